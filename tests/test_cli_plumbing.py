@@ -1,0 +1,23 @@
+"""The shared command-line plumbing: one-line errors, exit status 2, no tracebacks."""
+import subprocess
+import sys
+
+import pytest
+
+from shared.cli import run_cli
+
+
+def test_unknown_command_exits_2_with_one_line(capsys):
+    rc = run_cli("prog", "d", {}, ["nonsense"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and "invalid choice" in err
+
+
+@pytest.mark.parametrize("prog", ["catheter-sim", "catheter-slave", "catheter-master"])
+def test_entry_points_reject_bad_input_without_traceback(prog):
+    mod = {"catheter-sim": "sim.cli", "catheter-slave": "slave.cli", "catheter-master": "master.cli"}[prog]
+    out = subprocess.run([sys.executable, "-m", mod, "--no-such-flag"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
