@@ -1,0 +1,235 @@
+"""Slave configuration: loop rate, safety limits, controller gains, estimator settings.
+
+Everything is SI (m, m/s, N, s, rad); a field in another unit says so in its name. The
+configuration is a tree of frozen dataclasses; ``SlaveConfig.from_dict`` / ``to_dict`` turn
+it into JSON for the ``slave/config`` queryable and for files, and ``with_overrides`` applies
+dotted-key overrides (``{"limits.soft_force": 0.3}``) with a ValueError naming any unknown key
+or bad value.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from shared.units import GF, MM
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Hard envelope the safety layer enforces on every tick, whatever the input."""
+
+    handle_min: float = 0.0
+    """Lowest handle (knob) displacement, m (0 = relaxed, straight tip)."""
+    handle_max: float = 21.0 * MM
+    """Highest handle displacement, m (thesis ch. 6: the knob travels 0 to about 21 mm)."""
+    speed_max: float = 20.0 * MM
+    """Handle speed limit, m/s (the stage's 20 mm/s)."""
+    soft_force: float = 40.0 * GF
+    """Above this contact force (N) the handle backs off toward relaxed."""
+    hard_force: float = 60.0 * GF
+    """Above this contact force (N) the tip is relaxed and a fault latches until reset."""
+    backoff_gain: float = 2.0e-3 / GF / 10.0
+    """Back-off speed per newton of excess over the soft limit, (m/s)/N (0.2 mm/s per gf)."""
+    watchdog_timeout: float = 0.1
+    """No valid target for longer than this (s) while enabled -> safe hold."""
+    camera_timeout: float = 0.25
+    """No fresh tip observation for longer than this (s) while enabled -> safe hold."""
+    force_sensor_timeout: float = 0.05
+    """No force sample for longer than this (s) while the force feedback needs it -> safe hold."""
+    angle_min: float = math.radians(-5.0)
+    """Lowest accepted tip-angle target, rad."""
+    angle_max: float = math.radians(150.0)
+    """Highest accepted tip-angle target, rad."""
+    force_target_max: float = 40.0 * GF
+    """Highest accepted contact-force target, N (the soft limit)."""
+
+
+@dataclass(frozen=True)
+class ForceGains:
+    """Contact-force PID through the handle (ch. 4): handle = h0 + Kp·e + Ki·∫e + Kd·ė (e in N)."""
+
+    kp: float = 0.03 * MM / GF
+    """m/N (0.03 mm per gf)."""
+    ki: float = 0.15 * MM / GF
+    """m/(N·s)."""
+    kd: float = 0.0
+    """m·s/N."""
+    rate_max: float = 6.0 * MM
+    """Fastest handle motion the force loop asks for, m/s."""
+    derivative_tau: float = 0.05
+    """Low-pass time constant of the derivative term, s."""
+    setpoint_rate: float = 20.0 * GF
+    """Setpoint ramp, N/s (a step target becomes a ramp: no kick, little overshoot)."""
+    approach_rate: float = 3.0 * MM
+    """Handle speed while seeking contact (no contact yet), m/s."""
+
+
+@dataclass(frozen=True)
+class AngleGains:
+    """Tip-angle control: feed-forward through the inverse handle map plus an integral trim."""
+
+    ki: float = 0.5
+    """Integral trim gain on the measured angle error, 1/s (rad of feed-forward angle per rad·s)."""
+    trim_max: float = math.radians(15.0)
+    """Largest integral trim, rad."""
+    delay_compensation: bool = True
+    """Apply eq 6.1 (command the target predicted τ_d(f) ahead)."""
+
+
+@dataclass(frozen=True)
+class Compensation:
+    """Motion compensation (eq 6.2 generalised)."""
+
+    feedforward_gain: float = 1.0
+    """Scale on the feed-forward handle motion (1 = the inverse static map as is)."""
+    trim_kp: float = 0.0
+    """Force-trim proportional gain while compensating, m/N (0 = use ForceGains)."""
+    trim_ki: float = 0.0
+    """Force-trim integral gain while compensating, m/(N·s) (0 = use ForceGains)."""
+    min_confidence: float = 0.5
+    """The tissue estimate must be at least this confident (0..1) before feed-forward starts."""
+
+
+@dataclass(frozen=True)
+class Estimation:
+    """Sensorless force estimation and tissue-motion estimation settings."""
+
+    contact_direction: float = math.radians(-90.0)
+    """Direction (rad, base frame) of the tissue's force on the tip when it presses: the wall's
+    outward normal; for a wall on the bending side (+y) this is -90°."""
+    contact_angle_threshold: float = math.radians(1.0)
+    """Tip angle departure from the free-space angle that signals contact, rad."""
+    contact_release_ratio: float = 0.5
+    """Contact clears when the departure falls below this share of the threshold."""
+    contact_frames: int = 2
+    """Consecutive frames above threshold before contact is declared."""
+    free_angle_lag: float = -1.0
+    """First-order lag (s) of the tip behind the handle map; <0 = take from the calibration."""
+    free_angle_dead_time: float = -1.0
+    """Dead time (s) of the tip behind the handle; <0 = take from the calibration."""
+    tissue_harmonics: int = 2
+    """Fourier harmonics in the quasi-periodic tissue-motion model."""
+    tissue_freq_init_hz: float = 0.4
+    """Initial frequency guess of the tissue motion, Hz."""
+    tissue_freq_min_hz: float = 0.05
+    tissue_freq_max_hz: float = 3.0
+    tissue_meas_noise: float = 0.1 * MM
+    """Tissue-position measurement noise (std), m."""
+    tissue_freq_walk_hz: float = 0.02
+    """Frequency random walk, Hz/√s."""
+    tissue_amp_walk: float = 0.5 * MM
+    """Fourier-coefficient random walk, m/√s."""
+
+
+@dataclass(frozen=True)
+class SlaveConfig:
+    """Everything the slave's core and loop need."""
+
+    rate_hz: float = 500.0
+    """Control-loop rate, Hz."""
+    feedback: str = "measured"
+    """Force feedback source: ``measured`` (force sensor) or ``estimated`` (from the tip shape)."""
+    start_enabled: bool = False
+    """Start enabled (mode hold) instead of waiting for an ``enable`` command."""
+    limits: Limits = field(default_factory=Limits)
+    force: ForceGains = field(default_factory=ForceGains)
+    angle: AngleGains = field(default_factory=AngleGains)
+    compensation: Compensation = field(default_factory=Compensation)
+    estimation: Estimation = field(default_factory=Estimation)
+
+    def __post_init__(self) -> None:
+        _check_positive("rate_hz", self.rate_hz)
+        if self.feedback not in ("measured", "estimated"):
+            raise ValueError(f"feedback: expected 'measured' or 'estimated', got {self.feedback!r}")
+        lim = self.limits
+        if not (math.isfinite(lim.handle_min) and math.isfinite(lim.handle_max) and lim.handle_min < lim.handle_max):
+            raise ValueError("limits.handle_min/handle_max: need finite handle_min < handle_max")
+        for name in ("speed_max", "soft_force", "hard_force", "watchdog_timeout", "camera_timeout",
+                     "force_sensor_timeout", "force_target_max"):
+            _check_positive(f"limits.{name}", getattr(lim, name))
+        if lim.hard_force <= lim.soft_force:
+            raise ValueError("limits.hard_force must exceed limits.soft_force")
+        if not lim.angle_min < lim.angle_max:
+            raise ValueError("limits.angle_min must be below limits.angle_max")
+
+    @property
+    def period(self) -> float:
+        """Nominal loop period, s."""
+        return 1.0 / self.rate_hz
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready nested dict (SI units)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "SlaveConfig":
+        """Build from a nested dict as produced by ``to_dict``; unknown keys are a ValueError."""
+        return _build(cls, data, "")
+
+
+def with_overrides(cfg: SlaveConfig, overrides: Mapping[str, Any]) -> SlaveConfig:
+    """A copy of ``cfg`` with dotted-key overrides applied (``{"limits.soft_force": 0.3}``)."""
+    data = cfg.to_dict()
+    for key, value in overrides.items():
+        node = data
+        parts = key.split(".")
+        for part in parts[:-1]:
+            if not isinstance(node.get(part), dict):
+                raise ValueError(f"unknown slave config key {key!r}")
+            node = node[part]
+        if parts[-1] not in node or isinstance(node[parts[-1]], dict):
+            raise ValueError(f"unknown slave config key {key!r}")
+        node[parts[-1]] = value
+    return SlaveConfig.from_dict(data)
+
+
+def _check_positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
+
+
+def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{prefix or 'slave config'}: expected an object")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in fields:
+            raise ValueError(f"unknown slave config key {prefix + key!r}")
+        f = fields[key]
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        if dataclasses.is_dataclass(default):
+            kwargs[key] = _build(type(default), value, prefix + key + ".")
+        else:
+            kwargs[key] = _coerce(prefix + key, default, value)
+    return cls(**kwargs)
+
+
+def _coerce(name: str, default: Any, value: Any) -> Any:
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "false", "on", "off", "1", "0"):
+            return value.lower() in ("true", "on", "1")
+        raise ValueError(f"{name}: expected a boolean, got {value!r}")
+    if isinstance(default, int) and not isinstance(default, bool):
+        try:
+            out = int(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}: expected an integer, got {value!r}") from None
+        return out
+    if isinstance(default, float):
+        try:
+            out = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}: expected a number, got {value!r}") from None
+        if not math.isfinite(out):
+            raise ValueError(f"{name}: expected a finite number, got {value!r}")
+        return out
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ValueError(f"{name}: expected a string, got {value!r}")
+        return value
+    return value

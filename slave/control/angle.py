@@ -1,0 +1,124 @@
+"""Tip-angle control in free space with the delay-compensated trajectory (thesis §6.3.3).
+
+The handle is set through the inverse handle-to-angle map (feed-forward) of the modified
+trajectory of eq 6.1,
+
+    Φ_m(t) = Φ_des(t + τ_d)                                     # eq 6.1
+
+where τ_d = τ_d(f) is the handle→tip delay at the trajectory's frequency. The future
+desired angle comes from a quasi-periodic Kalman predictor fed with the streamed targets
+(the same model as the tissue motion); for a trajectory that is not periodic (a step, a
+slow drift) the prediction is not trusted and Φ_m = Φ_des. A slow integral trim on the
+camera's tip angle (compared with the target at the frame's exposure time) removes the
+static map error.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from slave.config import AngleGains, Estimation, Limits
+from slave.control.delay import DelayModel
+from slave.estimation.model import CatheterModel
+from slave.estimation.tissue import TissueMotionEstimator
+
+
+class AngleController:
+    """Feed-forward through the inverse map + eq 6.1 + integral trim."""
+
+    predictor_interval = 0.01
+    """Target samples fed to the periodic predictor at most this often, s."""
+
+    def __init__(self, gains: AngleGains, limits: Limits, calibration: Any,
+                 delay_model: DelayModel | None) -> None:
+        self.gains = gains
+        self.limits = limits
+        self.model = (calibration if isinstance(calibration, CatheterModel)
+                      else CatheterModel(calibration) if calibration is not None else None)
+        self.delay_model = delay_model
+        self._history: deque[tuple[float, float]] = deque(maxlen=2000)
+        self._predictor = self._new_predictor()
+        self._last_fed: float | None = None
+        self._trim = 0.0
+        self._last_obs_angle: float | None = None
+        self._prev_cmd_angle: float | None = None
+        self._direction = 0
+        self.last_modified: float | None = None
+        """Φ_m of the last step, rad."""
+
+    @staticmethod
+    def _new_predictor() -> TissueMotionEstimator:
+        # angles in rad instead of m: noise/walk settings scaled to a trajectory of ~10°
+        est = Estimation(tissue_harmonics=2, tissue_meas_noise=math.radians(0.05),
+                         tissue_amp_walk=math.radians(0.5), tissue_freq_walk_hz=0.02)
+        return TissueMotionEstimator(est)
+
+    def reset(self, base: float | None) -> None:
+        self._history.clear()
+        self._predictor = self._new_predictor()
+        self._predictor.dc.min_hysteresis = math.radians(0.5)
+        self._last_fed = None
+        self._trim = 0.0
+        self._prev_cmd_angle = None
+        self.last_modified = None
+
+    def observe_target(self, angle: float, now: float) -> None:
+        """A new target angle (rad) at time ``now`` (s)."""
+        self._history.append((now, angle))
+        if self._last_fed is None or now - self._last_fed >= self.predictor_interval:
+            self._predictor.update(angle, now)
+            self._last_fed = now
+
+    def target_at(self, t: float) -> float | None:
+        """Desired angle (rad) at past time ``t``, from the target history."""
+        if not self._history:
+            return None
+        ts = np.fromiter((h[0] for h in self._history), float)
+        vs = np.fromiter((h[1] for h in self._history), float)
+        return float(np.interp(t, ts, vs))
+
+    def modified_target(self, now: float) -> float | None:
+        """Φ_m(now) of eq 6.1 (rad)."""
+        if not self._history:
+            return None
+        current = self._history[-1][1]
+        if not self.gains.delay_compensation or self.delay_model is None:
+            return current
+        est = self._predictor.estimate(now)
+        if est.confidence < 0.5 or not math.isfinite(est.frequency_hz):
+            return current
+        tau = self.delay_model.delay(est.frequency_hz)
+        predicted = self._predictor.predict(now + tau)  # eq 6.1
+        if not math.isfinite(predicted):
+            return current
+        return predicted
+
+    def step(self, now: float, dt: float, measured: tuple[float, float] | float | None,
+             contact: bool) -> float:
+        """Desired handle position (m). ``measured`` is (tip angle rad, frame stamp s) or None."""
+        if self.model is None:
+            raise ValueError("angle control needs a calibration")
+        phi_m = self.modified_target(now)
+        if phi_m is None:
+            raise ValueError("angle control before any target")
+        g = self.gains
+        if measured is not None and not contact and g.ki > 0:
+            angle, stamp = measured
+            if stamp != self._last_obs_angle:
+                self._last_obs_angle = stamp
+                ref = self.target_at(stamp)
+                if ref is not None and math.isfinite(angle):
+                    frame_dt = 1.0 / 30.0
+                    self._trim += g.ki * (ref - angle) * frame_dt
+                    self._trim = min(max(self._trim, -g.trim_max), g.trim_max)
+        cmd_angle = phi_m + self._trim
+        if self._prev_cmd_angle is not None:
+            d = cmd_angle - self._prev_cmd_angle
+            if abs(d) > 1e-6:
+                self._direction = 1 if d > 0 else -1
+        self._prev_cmd_angle = cmd_angle
+        self.last_modified = phi_m
+        return self.model.handle_for_angle(cmd_angle, self._direction)

@@ -1,0 +1,537 @@
+"""The slave's core: one place where sense → estimate → control → safety → actuate happens.
+
+``SlaveCore.tick(now)`` runs one loop iteration against the device interfaces of
+``slave.devices`` (hardware drivers or the simulator's twins). Operator input arrives
+already validated by the transport (``submit_target``, ``submit_command``); the core checks
+it again and never acts on a non-finite or out-of-range value. The core owns the watchdog
+(no valid target for longer than ``limits.watchdog_timeout`` while enabled), camera and
+device staleness, force limits and fault latching. Every fault and rejection becomes an
+``Event`` (``drain_events``) for ``slave/event``.
+
+States: the core starts *disabled* (handle held where it is) unless
+``SlaveConfig.start_enabled``; ``enable`` starts following targets (mode ``hold`` until one
+arrives); ``disable`` holds; ``estop`` latches a fault; ``reset`` clears the faults whose
+cause has gone. With any fault latched the handle is held (safe hold), or — after the hard
+force limit — driven back to relaxed (``limits.handle_min``).
+
+Clock: ``now`` is whatever clock the devices stamp with (``time.monotonic()`` on hardware,
+simulated time in scenarios); target stamps are the sender's clock and are not compared
+with it (the transport checks their age).
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from shared.contract.targets import Command, CommandKind, Mode, ServoTarget
+from slave import safety
+from slave.config import SlaveConfig
+from slave.control.angle import AngleController
+from slave.control.force import ForceController
+from slave.control.compensation import MotionCompensator
+from slave.devices import Actuator, DeviceError, ForceSensor, TipObservation, TipTracker, Wrench
+from slave.estimation.bands import force_band
+from slave.estimation.force import ForceEstimate, ForceEstimator
+from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something for ``slave/event``: ``kind`` is ``rejected``, ``fault``, ``cleared``, ``command``
+    or ``mode``; ``reason`` says why; ``stamp`` on the core's clock (s)."""
+
+    kind: str
+    reason: str
+    stamp: float
+
+
+@dataclass(frozen=True)
+class SlaveState:
+    """The outcome of one tick (SI units)."""
+
+    t: float
+    enabled: bool
+    mode: str
+    motion_compensation: bool
+    handle: float | None
+    """Measured handle displacement, m (None when the actuator cannot be read)."""
+    handle_setpoint: float
+    """Handle position commanded this tick, m (always within the limits)."""
+    tip: tuple[float, float, float] | None
+    """Latest tip pose [x, y, phi] (m, m, rad)."""
+    tip_stamp: float | None
+    free_tip_angle: float | None
+    """Free-space tip angle expected from the handle, rad."""
+    force_estimate: float | None
+    """Sensorless contact-force magnitude, N (None when it cannot be estimated)."""
+    force_estimate_valid: bool
+    force_measured: float | None
+    """Force-sensor magnitude, N (None without a sensor)."""
+    force_feedback: float | None
+    """The force the controller and the limits act on, N."""
+    band: str | None
+    contact: bool
+    faults: tuple[str, ...]
+    fault_reasons: dict[str, str]
+    rejected: int
+    tissue: TissueEstimate | None
+    loop_period: float
+    loop_overruns: int
+    shape: np.ndarray | None = field(default=None, compare=False)
+
+    def measured(self) -> dict[str, Any]:
+        """The ``slave/measured`` body (the endpoint adds ``v``/``seq``/``stamp``)."""
+        tis = self.tissue
+        return {
+            "mode": self.mode,
+            "enabled": self.enabled,
+            "motion_compensation": self.motion_compensation,
+            "handle": self.handle,
+            "handle_setpoint": self.handle_setpoint,
+            "tip": list(self.tip) if self.tip is not None else None,
+            "free_tip_angle": self.free_tip_angle,
+            "force_estimate": self.force_estimate,
+            "force_estimate_valid": self.force_estimate_valid,
+            "force_measured": self.force_measured,
+            "band": self.band,
+            "contact": self.contact,
+            "faults": list(self.faults),
+            "rejected": self.rejected,
+            "tissue_position": tis.position if tis is not None else None,
+            "tissue_frequency": tis.frequency_hz if tis is not None else None,
+            "tissue_phase": tis.phase if tis is not None else None,
+            "loop_period": self.loop_period,
+            "loop_overruns": self.loop_overruns,
+        }
+
+    def feedback(self) -> dict[str, Any]:
+        """The ``slave/feedback`` body: the force the operator should feel (N) and its band."""
+        return {"force": self.force_feedback if self.force_feedback is not None else 0.0,
+                "band": self.band}
+
+
+class SlaveCore:
+    """Sense → estimate → control → safety → actuate, one ``tick`` at a time."""
+
+    def __init__(self, actuator: Actuator, tracker: TipTracker | None,
+                 force_sensor: ForceSensor | None = None, calibration: Any = None,
+                 config: SlaveConfig | None = None, delay_model: Any = None) -> None:
+        self.config = config or SlaveConfig()
+        self.actuator = actuator
+        self.tracker = tracker
+        self.force_sensor = force_sensor
+        self.calibration = calibration
+        lim = self.config.limits
+        self._faults = safety.FaultLatch()
+        self._events: list[Event] = []
+        self._rejected = 0
+        self._enabled = bool(self.config.start_enabled)
+        self._mode = Mode.HOLD
+        self._target: ServoTarget | None = None
+        self._last_target_seq: int | None = None
+        self._last_target_time: float | None = None
+        self._enabled_since: float | None = None
+        self._last_tick: float | None = None
+        self._overruns = 0
+        self._period = self.config.period
+        # actuation
+        self._setpoint: float | None = None
+        self._hold_position: float | None = None
+        self._handle: float | None = None
+        self._handle_hist: deque[tuple[float, float]] = deque(maxlen=4096)
+        self._actuator_ok = True
+        # sensing
+        self._obs: TipObservation | None = None
+        self._last_obs_time: float | None = None
+        self._camera_ok = True
+        self._wrench: Wrench | None = None
+        self._sensor_ok = True
+        self._created: float | None = None
+        # estimation
+        self.force_estimator: ForceEstimator | None = (
+            ForceEstimator(calibration, self.config.estimation) if calibration is not None else None)
+        self.tissue_estimator = TissueMotionEstimator(self.config.estimation)
+        self._force_est: ForceEstimate | None = None
+        self._tissue_est: TissueEstimate | None = None
+        # control
+        self.delay_model = delay_model if delay_model is not None else getattr(calibration, "delay", None)
+        self._force_ctl = ForceController(self.config.force, lim)
+        self._angle_ctl = AngleController(self.config.angle, lim, calibration, self.delay_model)
+        self._comp = MotionCompensator(self.config.compensation, calibration, self.delay_model,
+                                       self.config.estimation.contact_direction)
+        self._last_state: SlaveState | None = None
+
+    # ------------------------------------------------------------------ operator input
+    def submit_target(self, target: ServoTarget, now: float) -> bool:
+        """Take a validated streamed target; returns False (and counts a rejection) when the
+        core refuses it anyway: bad value, out of order, or a mode it cannot serve."""
+        reason = safety.check_target(target, self.config.limits)
+        if reason is None and self._last_target_seq is not None and target.seq <= self._last_target_seq:
+            reason = f"target.seq: {target.seq} not after {self._last_target_seq}"
+        if reason is None:
+            reason = self._mode_unavailable(Mode(target.mode))
+        if reason is not None:
+            self.note_rejected(reason, now)
+            return False
+        self._last_target_seq = target.seq
+        self._last_target_time = now
+        if not self._enabled or self._faults.active():
+            return True  # valid and keeps the watchdog fed, but nothing moves until enabled/reset
+        mode = Mode(target.mode)
+        prev = self._target
+        if mode != self._mode or prev is None or prev.motion_compensation != target.motion_compensation:
+            self._enter_mode(mode, target.motion_compensation, now)
+        self._target = target
+        if mode is Mode.ANGLE:
+            self._angle_ctl.observe_target(target.value, now)
+        return True
+
+    def submit_command(self, cmd: Command, now: float) -> None:
+        """Act on a validated discrete command."""
+        kind = CommandKind(cmd.command)
+        if kind is CommandKind.ENABLE:
+            if self._faults.active():
+                self._event("rejected", f"enable refused: faults latched ({', '.join(self._faults.names())})", now)
+                self._rejected += 1
+                return
+            if not self._enabled:
+                self._enabled = True
+                self._enabled_since = now
+                self._last_target_time = None
+                self._enter_mode(Mode.HOLD, False, now)
+            self._event("command", "enabled", now)
+        elif kind is CommandKind.DISABLE:
+            self._enabled = False
+            self._enter_mode(Mode.HOLD, False, now)
+            self._event("command", "disabled", now)
+        elif kind is CommandKind.ESTOP:
+            self._fault(safety.ESTOP, "emergency stop commanded", now)
+            self._enabled = False
+        elif kind is CommandKind.RESET:
+            self._reset(now)
+
+    def note_rejected(self, reason: str, now: float) -> None:
+        """The transport (or the core) refused a message: count it and report why."""
+        self._rejected += 1
+        self._event("rejected", str(reason), now)
+
+    def master_lost(self, now: float) -> None:
+        """The master's liveliness token went away: safe hold until reset."""
+        self._fault(safety.MASTER_LOST, "master liveliness token lost", now)
+
+    def drain_events(self) -> list[Event]:
+        """Events since the last call, oldest first."""
+        out, self._events = self._events, []
+        return out
+
+    @property
+    def faults(self) -> list[str]:
+        return self._faults.names()
+
+    @property
+    def enabled(self) -> bool:
+        return self._enabled
+
+    @property
+    def state(self) -> SlaveState | None:
+        """The last tick's state."""
+        return self._last_state
+
+    # ------------------------------------------------------------------ the loop body
+    def tick(self, now: float) -> SlaveState:
+        """One loop iteration at time ``now`` (s)."""
+        if not math.isfinite(now):
+            raise ValueError("now: not a finite time")
+        if self._created is None:
+            self._created = now
+        dt = self._period if self._last_tick is None else max(now - self._last_tick, 0.0)
+        if self._last_tick is not None and dt > 1.5 * self.config.period:
+            self._overruns += 1
+        self._period = dt if self._last_tick is not None else self.config.period
+        self._last_tick = now
+        lim = self.config.limits
+
+        # -- sense
+        stage_pos = self._read_actuator(now)
+        new_obs = self._read_tracker(now)
+        self._read_force_sensor(now)
+
+        # -- estimate
+        if new_obs is not None:
+            if self.force_estimator is not None:
+                self._force_est = self.force_estimator.update(
+                    new_obs, self._handle_at(new_obs.stamp), self._handle_direction(new_obs.stamp))
+            if new_obs.tissue is not None and math.isfinite(new_obs.tissue):
+                self._tissue_est = self.tissue_estimator.update(new_obs.tissue, new_obs.stamp)
+        if self._tissue_est is not None:
+            self._tissue_est = self.tissue_estimator.estimate(now)
+        force_meas = self._wrench.planar_magnitude if self._wrench is not None else None
+        est = self._force_est
+        force_est = est.force if est is not None and est.valid else None
+        feedback = self._feedback_force(force_meas, force_est)
+
+        # -- supervision: watchdog, staleness, force limits
+        self._supervise(now, force_meas, force_est)
+        limit_force = _max_known(force_meas, force_est)
+
+        # -- control
+        if self._setpoint is None:
+            self._setpoint = stage_pos if stage_pos is not None else lim.handle_min
+        if self._faults.active() or not self._enabled:
+            if safety.HARD_FORCE in self._faults:
+                desired = lim.handle_min
+            else:
+                if self._hold_position is None:
+                    self._hold_position = self._setpoint
+                desired = self._hold_position
+        else:
+            desired = self._control(now, dt, feedback, stage_pos)
+
+        # -- safety envelope: soft back-off, range, rate
+        backoff = safety.force_backoff(limit_force, lim)
+        if backoff > 0.0:
+            desired = min(desired, self._setpoint - backoff * dt)
+        cmd = safety.limit_handle(desired, self._setpoint, dt, lim)
+        if self._mode is Mode.FORCE and self._enabled and not self._faults.active():
+            self._force_ctl.track_actual(cmd.position)  # anti-windup against every limit
+        self._setpoint = cmd.position
+
+        # -- actuate
+        if self._actuator_ok:
+            try:
+                self.actuator.command(cmd.position, cmd.speed)
+            except DeviceError as exc:
+                self._actuator_failed(f"command failed: {exc}", now)
+
+        obs = self._obs
+        state = SlaveState(
+            t=now, enabled=self._enabled,
+            mode=self._mode.value if self._enabled and not self._faults.active() else Mode.HOLD.value,
+            motion_compensation=bool(self._target is not None and self._target.motion_compensation
+                                     and self._mode is Mode.FORCE),
+            handle=stage_pos, handle_setpoint=cmd.position,
+            tip=tuple(float(v) for v in obs.tip) if obs is not None else None,
+            tip_stamp=obs.stamp if obs is not None else None,
+            free_tip_angle=est.free_angle if est is not None else None,
+            force_estimate=force_est, force_estimate_valid=bool(est is not None and est.valid),
+            force_measured=force_meas, force_feedback=feedback,
+            band=force_band(feedback) if feedback is not None else None,
+            contact=bool(est.contact) if est is not None else bool(force_meas is not None and force_meas > 0.5 * 9.80665e-3),
+            faults=tuple(self._faults.names()), fault_reasons=self._faults.reasons(),
+            rejected=self._rejected, tissue=self._tissue_est,
+            loop_period=self._period, loop_overruns=self._overruns,
+            shape=obs.shape if obs is not None else None,
+        )
+        self._last_state = state
+        return state
+
+    # ------------------------------------------------------------------ internals
+    def _control(self, now: float, dt: float, feedback: float | None, stage_pos: float | None) -> float:
+        tgt = self._target
+        assert self._setpoint is not None
+        if tgt is None or self._mode is Mode.HOLD:
+            if self._hold_position is None:
+                self._hold_position = self._setpoint
+            return self._hold_position
+        if self._mode is Mode.HANDLE:
+            return float(tgt.value)
+        if self._mode is Mode.ANGLE:
+            obs = self._obs
+            measured = (float(obs.tip[2]), obs.stamp) if obs is not None else None
+            contact = bool(self._force_est is not None and self._force_est.contact)
+            return self._angle_ctl.step(now, dt, measured, contact)
+        # FORCE
+        contact = self._in_contact(feedback)
+        if tgt.motion_compensation:
+            offset = self._comp.feedforward(self._tissue_est, now, self._setpoint_base(),
+                                            self.tissue_estimator)
+        else:
+            offset = 0.0
+        return self._force_ctl.step(float(tgt.value), feedback, contact, dt, offset)
+
+    def _setpoint_base(self) -> float:
+        return self._force_ctl.base if self._force_ctl.base is not None else (self._setpoint or 0.0)
+
+    def _in_contact(self, feedback: float | None) -> bool:
+        if self.config.feedback == "estimated" or self.force_sensor is None:
+            return bool(self._force_est is not None and self._force_est.contact)
+        return feedback is not None and feedback > 0.5 * 9.80665e-3
+
+    def _feedback_force(self, measured: float | None, estimated: float | None) -> float | None:
+        if self.config.feedback == "measured" and self.force_sensor is not None:
+            return measured
+        return estimated
+
+    def _mode_unavailable(self, mode: Mode) -> str | None:
+        if mode is Mode.FORCE:
+            if self.config.feedback == "measured" and self.force_sensor is None:
+                return "force mode: feedback 'measured' needs a force sensor"
+            if self.config.feedback == "estimated" and self.force_estimator is None:
+                return "force mode: feedback 'estimated' needs a calibration"
+        if mode is Mode.ANGLE and self.calibration is None:
+            return "angle mode needs a calibration (handle-to-angle map)"
+        return None
+
+    def _enter_mode(self, mode: Mode, compensation: bool, now: float) -> None:
+        base = self._setpoint
+        self._mode = mode
+        self._hold_position = None
+        self._force_ctl.reset(base)
+        self._angle_ctl.reset(base)
+        self._comp.reset()
+        self._event("mode", f"{mode.value}{' +compensation' if compensation and mode is Mode.FORCE else ''}", now)
+
+    def _supervise(self, now: float, force_meas: float | None, force_est: float | None) -> None:
+        lim = self.config.limits
+        if self._enabled and not self._faults.active():
+            ref = self._last_target_time if self._last_target_time is not None else self._enabled_since
+            if ref is not None and now - ref > lim.watchdog_timeout:
+                self._fault(safety.WATCHDOG, f"no valid target for {now - ref:.3f} s "
+                                             f"(> {lim.watchdog_timeout:.3f} s)", now)
+            if self.tracker is not None:
+                seen = self._last_obs_time if self._last_obs_time is not None else self._enabled_since
+                if seen is not None and now - seen > lim.camera_timeout:
+                    self._fault(safety.CAMERA, f"camera stale: no tip observation for {now - seen:.3f} s", now)
+            if (self._mode is Mode.FORCE and self.config.feedback == "measured"
+                    and self.force_sensor is not None):
+                w = self._wrench
+                age = now - w.stamp if w is not None else None
+                if age is None or age > lim.force_sensor_timeout:
+                    if self._target_age_ok(now):
+                        self._fault(safety.FORCE_SENSOR, "force sensor stale: "
+                                    + ("no sample" if age is None else f"last sample {age:.3f} s old"), now)
+        for value, source in ((force_meas, "measured"), (force_est, "estimated")):
+            if safety.over_hard_limit(value, lim):
+                self._fault(safety.HARD_FORCE, f"{source} force {value / 9.80665e-3:.1f} gf over the hard "
+                                               f"limit {lim.hard_force / 9.80665e-3:.1f} gf", now)
+                self._enabled = False
+
+    def _target_age_ok(self, now: float) -> bool:
+        return self._last_target_time is not None
+
+    def _fault(self, name: str, reason: str, now: float) -> None:
+        if self._faults.set(name, reason):
+            self._event("fault", f"{name}: {reason}", now)
+            self._hold_position = self._handle if self._handle is not None else self._setpoint
+            if name in (safety.ESTOP, safety.ACTUATOR):
+                try:
+                    self.actuator.stop()
+                except DeviceError:
+                    pass
+
+    def _reset(self, now: float) -> None:
+        lim = self.config.limits
+        persisting: set[str] = set()
+        if not self._actuator_ok:
+            persisting.add(safety.ACTUATOR)
+        if not self._camera_ok:
+            persisting.add(safety.CAMERA)
+        if not self._sensor_ok:
+            persisting.add(safety.FORCE_SENSOR)
+        st = self._last_state
+        if st is not None and (safety.over_hard_limit(st.force_measured, lim)
+                               or safety.over_hard_limit(st.force_estimate, lim)):
+            persisting.add(safety.HARD_FORCE)
+        cleared, kept = self._faults.reset(persisting)
+        for name in cleared:
+            self._event("cleared", f"{name}: reset", now)
+        for name in kept:
+            self._event("rejected", f"reset: {name} persists", now)
+        if not kept:
+            self._last_target_seq = None
+            self._last_target_time = None
+            self._last_obs_time = now if self._camera_ok else self._last_obs_time
+            if self._enabled:
+                self._enabled_since = now
+            self._enter_mode(Mode.HOLD, False, now)
+
+    def _read_actuator(self, now: float) -> float | None:
+        try:
+            st = self.actuator.read()
+        except DeviceError as exc:
+            self._actuator_failed(f"read failed: {exc}", now)
+            return None
+        if st.fault:
+            self._actuator_failed(f"device fault: {st.fault}", now)
+            return None
+        if not math.isfinite(st.position):
+            self._actuator_failed("non-finite position reading", now)
+            return None
+        self._actuator_ok = True
+        self._handle = float(st.position)
+        self._handle_hist.append((now, self._handle))
+        return self._handle
+
+    def _actuator_failed(self, reason: str, now: float) -> None:
+        self._actuator_ok = False
+        self._fault(safety.ACTUATOR, reason, now)
+
+    def _read_tracker(self, now: float) -> TipObservation | None:
+        if self.tracker is None:
+            return None
+        try:
+            obs = self.tracker.latest()
+        except DeviceError as exc:
+            self._camera_ok = False
+            self._fault(safety.CAMERA, f"camera error: {exc}", now)
+            return None
+        self._camera_ok = True
+        if obs is None or not all(math.isfinite(v) for v in obs.tip):
+            return None
+        if self._obs is not None and obs.stamp <= self._obs.stamp:
+            return None
+        self._obs = obs
+        self._last_obs_time = now
+        return obs
+
+    def _read_force_sensor(self, now: float) -> None:
+        if self.force_sensor is None:
+            return
+        try:
+            w = self.force_sensor.read()
+        except DeviceError as exc:
+            self._sensor_ok = False
+            self._fault(safety.FORCE_SENSOR, f"force sensor error: {exc}", now)
+            return
+        self._sensor_ok = True
+        if w is not None and all(math.isfinite(v) for v in (w.fx, w.fy, w.fz)):
+            self._wrench = w
+
+    def _handle_at(self, t: float) -> float | None:
+        """Measured handle position (m) at time ``t``, interpolated from the history."""
+        if not self._handle_hist:
+            return None
+        ts = np.fromiter((h[0] for h in self._handle_hist), float)
+        xs = np.fromiter((h[1] for h in self._handle_hist), float)
+        return float(np.interp(t, ts, xs))
+
+    def _handle_direction(self, t: float) -> int:
+        """+1 while the handle was last moving up (push) before ``t``, -1 down, 0 unknown."""
+        return self._handle_dir_tracker(t)
+
+    def _handle_dir_tracker(self, t: float) -> int:
+        hist = self._handle_hist
+        if len(hist) < 2:
+            return 0
+        ref = None
+        for tt, x in reversed(hist):
+            if tt > t:
+                continue
+            if ref is None:
+                ref = x
+                continue
+            if abs(ref - x) > 2e-5:
+                return 1 if ref > x else -1
+        return 0
+
+    def _event(self, kind: str, reason: str, now: float) -> None:
+        self._events.append(Event(kind=kind, reason=reason, stamp=float(now)))
+
+
+def _max_known(*values: float | None) -> float | None:
+    known = [v for v in values if v is not None and math.isfinite(v)]
+    return max(known) if known else None

@@ -1,0 +1,1 @@
+"""Estimators: sensorless contact force from the tip shape, tissue motion and its frequency."""

@@ -1,0 +1,270 @@
+"""Tissue-motion estimation: a quasi-periodic Kalman filter whose frequency is a state, next to
+the thesis' direction-change frequency estimator (§6.4.3).
+
+Motion model (Fourier series with a drifting phase, one filterpy ``ExtendedKalmanFilter``):
+
+    state x = [c, θ, ω, a1, a2, b2, ..., aK, bK]
+    z = c + a1·cos θ + Σ_{k≥2} (a_k·cos kθ + b_k·sin kθ)      (measurement h(x))
+    θ' = θ + ω·dt; c, ω, a, b random walks                      (F, Q)
+
+The first harmonic's sine coefficient is fixed at zero so θ is the motion's phase (θ = 0 at
+the first-harmonic peak) and the state has no redundant rotation. The direction-change
+estimator times successive peaks (and troughs) of the tracked position, with an amplitude
+hysteresis against noise; each new cycle period is fed to the filter as a second, linear
+measurement of ω, which keeps the filter locked after a frequency jump (ch. 6: resynchronised
+within one or two cycles). ``predict(t)`` gives the tissue position at a future time — over
+the actuation delay for the motion compensator.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from slave.config import Estimation
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class TissueEstimate:
+    """Published tissue-motion state (SI units)."""
+
+    stamp: float
+    """Time the estimate refers to, s."""
+    position: float
+    """Filtered tissue position along its motion axis, m."""
+    mean: float
+    """Mean position (Fourier offset c), m."""
+    frequency_hz: float
+    """Kalman frequency estimate, Hz."""
+    phase: float
+    """Phase θ of the first harmonic in [0, 2π), rad (0 at its peak)."""
+    amplitude: float
+    """First-harmonic amplitude |a1|, m."""
+    frequency_dc_hz: float | None
+    """Direction-change (§6.4.3) frequency estimate, Hz (None before two like extrema)."""
+    confidence: float
+    """0..1: how far to trust the model for prediction."""
+
+
+class DirectionChangeEstimator:
+    """Frequency from the times at which the motion changes direction (§6.4.3).
+
+    A peak is declared when the position has fallen ``hysteresis`` below its running maximum
+    (a trough symmetrically); the period is the time between two peaks (or two troughs), so
+    asymmetric waveforms do not bias it. ``hysteresis`` adapts to a share of the recent
+    peak-to-peak amplitude.
+    """
+
+    def __init__(self, min_hysteresis: float = 0.3e-3, share: float = 0.2) -> None:
+        self.min_hysteresis = min_hysteresis
+        self.share = share
+        self._ext_val: float | None = None
+        self._ext_t: float | None = None
+        self._seeking_peak = True
+        self._peaks: deque[tuple[float, float]] = deque(maxlen=4)
+        self._troughs: deque[tuple[float, float]] = deque(maxlen=4)
+        self.frequency_hz: float | None = None
+        self.cycles = 0
+
+    def _hyst(self) -> float:
+        if self._peaks and self._troughs:
+            p2p = self._peaks[-1][1] - self._troughs[-1][1]
+            return max(self.min_hysteresis, self.share * abs(p2p))
+        return self.min_hysteresis
+
+    def update(self, z: float, t: float) -> float | None:
+        """Feed one position sample (m) at time t (s); returns a new period (s) when a cycle
+        just completed, else None."""
+        if self._ext_val is None:
+            self._ext_val, self._ext_t = z, t
+            return None
+        h = self._hyst()
+        new_period = None
+        if self._seeking_peak:
+            if z >= self._ext_val:
+                self._ext_val, self._ext_t = z, t
+            elif self._ext_val - z > h:
+                new_period = self._record(self._peaks, self._ext_t, self._ext_val)
+                self._seeking_peak = False
+                self._ext_val, self._ext_t = z, t
+        else:
+            if z <= self._ext_val:
+                self._ext_val, self._ext_t = z, t
+            elif z - self._ext_val > h:
+                new_period = self._record(self._troughs, self._ext_t, self._ext_val)
+                self._seeking_peak = True
+                self._ext_val, self._ext_t = z, t
+        return new_period
+
+    def _record(self, store: deque, t: float, v: float) -> float | None:
+        store.append((t, v))
+        if len(store) < 2:
+            return None
+        period = store[-1][0] - store[-2][0]
+        if period <= 0:
+            return None
+        self.frequency_hz = 1.0 / period
+        self.cycles += 1
+        return period
+
+
+class TissueMotionEstimator:
+    """EKF on the quasi-periodic model + direction-change frequency measurements."""
+
+    def __init__(self, config: Estimation | None = None) -> None:
+        self.config = cfg = config or Estimation()
+        self.K = max(1, int(cfg.tissue_harmonics))
+        self.n = 3 + 1 + 2 * (self.K - 1)
+        self.dc = DirectionChangeEstimator()
+        self.ekf = ExtendedKalmanFilter(dim_x=self.n, dim_z=1)
+        self._t: float | None = None
+        self._initialised = False
+        self._updates = 0
+        self._last: TissueEstimate | None = None
+
+    # -- model pieces (pure in the state) -----------------------------------------------
+    def hx(self, x: np.ndarray) -> np.ndarray:
+        """Measurement h(x): tissue position, m."""
+        return np.array([self._position(x, float(x[1]))])
+
+    def _position(self, x: np.ndarray, theta: float) -> float:
+        z = float(x[0]) + float(x[3]) * math.cos(theta)
+        for k in range(2, self.K + 1):
+            a, b = x[4 + 2 * (k - 2)], x[5 + 2 * (k - 2)]
+            z += float(a) * math.cos(k * theta) + float(b) * math.sin(k * theta)
+        return z
+
+    def HJacobian(self, x: np.ndarray) -> np.ndarray:
+        theta = float(x[1])
+        H = np.zeros((1, self.n))
+        H[0, 0] = 1.0
+        dth = -float(x[3]) * math.sin(theta)
+        H[0, 3] = math.cos(theta)
+        for k in range(2, self.K + 1):
+            ia, ib = 4 + 2 * (k - 2), 5 + 2 * (k - 2)
+            a, b = float(x[ia]), float(x[ib])
+            H[0, ia] = math.cos(k * theta)
+            H[0, ib] = math.sin(k * theta)
+            dth += k * (-a * math.sin(k * theta) + b * math.cos(k * theta))
+        H[0, 1] = dth
+        return H
+
+    def _FQ(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        F = np.eye(self.n)
+        F[1, 2] = dt  # θ' = θ + ω dt
+        q_w = (TWO_PI * cfg.tissue_freq_walk_hz) ** 2 * dt
+        q_a = cfg.tissue_amp_walk ** 2 * dt
+        Q = np.zeros((self.n, self.n))
+        Q[0, 0] = q_a
+        # ω random walk integrates into θ
+        Q[1, 1] = q_w * dt * dt / 3.0 + 1e-6 * dt
+        Q[1, 2] = Q[2, 1] = q_w * dt / 2.0
+        Q[2, 2] = q_w
+        for i in range(3, self.n):
+            Q[i, i] = q_a
+        return F, Q
+
+    # -- API ------------------------------------------------------------------------------
+    def _init(self, z: float, t: float) -> None:
+        cfg = self.config
+        x = np.zeros(self.n)
+        x[0] = z
+        x[2] = TWO_PI * cfg.tissue_freq_init_hz
+        self.ekf.x = x
+        P = np.eye(self.n) * (2e-3) ** 2
+        P[0, 0] = (3e-3) ** 2
+        P[1, 1] = math.pi ** 2
+        P[2, 2] = (TWO_PI * 0.3) ** 2
+        self.ekf.P = P
+        self.ekf.R = np.array([[cfg.tissue_meas_noise ** 2]])
+        self._t = t
+        self._initialised = True
+
+    def update(self, z: float, t: float) -> TissueEstimate:
+        """Fuse one tissue-position measurement ``z`` (m) taken at time ``t`` (s)."""
+        if not math.isfinite(z) or not math.isfinite(t):
+            raise ValueError("tissue measurement: z and t must be finite")
+        if not self._initialised:
+            self._init(z, t)
+        elif t > self._t:
+            self._propagate(t)
+        else:
+            return self.estimate(t)
+        self.ekf.update(np.array([z]), self.HJacobian, self.hx)
+        period = self.dc.update(z, t)
+        if period is not None:
+            self._fuse_frequency(1.0 / period)
+        self._clamp()
+        self._updates += 1
+        return self.estimate(t)
+
+    def _propagate(self, t: float) -> None:
+        dt = t - self._t
+        F, Q = self._FQ(dt)
+        self.ekf.F = F
+        self.ekf.Q = Q
+        self.ekf.predict()
+        self._t = t
+
+    def _fuse_frequency(self, f_hz: float) -> None:
+        """Linear measurement of ω from the direction-change estimator."""
+        cfg = self.config
+        if not cfg.tissue_freq_min_hz <= f_hz <= cfg.tissue_freq_max_hz:
+            return
+        H = np.zeros((1, self.n))
+        H[0, 2] = 1.0
+        R = np.array([[(TWO_PI * 0.03 * f_hz) ** 2]])
+        x, P = self.ekf.x, self.ekf.P
+        y = TWO_PI * f_hz - float(x[2])
+        S = H @ P @ H.T + R
+        K = P @ H.T / S
+        self.ekf.x = x + (K * y).ravel()
+        I_KH = np.eye(self.n) - K @ H
+        self.ekf.P = I_KH @ P @ I_KH.T + K @ R @ K.T
+
+    def _clamp(self) -> None:
+        cfg = self.config
+        x = self.ekf.x
+        w_lo, w_hi = TWO_PI * cfg.tissue_freq_min_hz, TWO_PI * cfg.tissue_freq_max_hz
+        x[2] = min(max(float(x[2]), w_lo), w_hi)
+        if x[3] < 0:  # keep a1 ≥ 0: shift the phase by π instead
+            x[3] = -x[3]
+            x[1] += math.pi
+            for k in range(2, self.K + 1):
+                if k % 2:
+                    x[4 + 2 * (k - 2)] *= -1
+                    x[5 + 2 * (k - 2)] *= -1
+        x[1] = math.fmod(float(x[1]), TWO_PI)
+        self.ekf.x = x
+
+    def predict(self, t: float) -> float:
+        """Tissue position (m) predicted at time ``t`` from the latest state (no covariance update)."""
+        if not self._initialised:
+            return math.nan
+        x = self.ekf.x
+        theta = float(x[1]) + float(x[2]) * (t - self._t)
+        return self._position(x, theta)
+
+    def estimate(self, t: float) -> TissueEstimate:
+        """The published estimate, propagated (without updating) to time ``t``."""
+        if not self._initialised:
+            return TissueEstimate(t, math.nan, math.nan, math.nan, math.nan, math.nan, None, 0.0)
+        x = self.ekf.x
+        theta = float(x[1]) + float(x[2]) * (t - self._t)
+        f = float(x[2]) / TWO_PI
+        sd_w = math.sqrt(max(float(self.ekf.P[2, 2]), 0.0))
+        rel = sd_w / max(float(x[2]), 1e-6)
+        conf = 0.0
+        if self.dc.cycles >= 1:
+            conf = max(0.0, min(1.0, 1.0 - rel / 0.1))
+            if self.dc.frequency_hz is not None and abs(self.dc.frequency_hz - f) > 0.15 * f:
+                conf *= 0.5
+        return TissueEstimate(stamp=t, position=self._position(x, theta), mean=float(x[0]),
+                              frequency_hz=f, phase=theta % TWO_PI, amplitude=abs(float(x[3])),
+                              frequency_dc_hz=self.dc.frequency_hz, confidence=conf)
