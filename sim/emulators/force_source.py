@@ -1,0 +1,110 @@
+"""Where the emulated force sensor's wrench comes from.
+
+A :class:`ForceSource` maps time to a wrench (Fx, Fy, Fz in N; Tx, Ty, Tz in N·m) in
+the sensor's frame, which on this bench is the catheter's planar frame (x along the
+sheath, y toward the bending side). Three sources:
+
+* :class:`ConstantWrench` — a fixed load (tests, bias checks);
+* :class:`SpringWall` — a linear spring engaged once the emulated stage passes a wall
+  position: the stand-in when no simulated bench is available;
+* :class:`WorldWrench` — the simulated bench (``sim.world.World``) driven by the
+  emulated stage: the handle follows the stage, the wrench is what the World's own
+  force sensor reads.
+"""
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+import numpy as np
+
+from sim.emulators.stage import StageModel
+
+
+class ForceSource(Protocol):
+    def wrench(self, t: float) -> Sequence[float]:
+        """(Fx, Fy, Fz, Tx, Ty, Tz) at time ``t`` (s, the emulator's clock): N and N·m."""
+        ...
+
+
+class ConstantWrench:
+    """A fixed wrench; ``values`` may be replaced at any time."""
+
+    def __init__(self, values: Sequence[float] = (0.0,) * 6) -> None:
+        self.values = tuple(float(v) for v in values)
+        if len(self.values) != 6:
+            raise ValueError(f"values must have 6 components, got {len(self.values)}")
+
+    def wrench(self, t: float) -> Sequence[float]:
+        return self.values
+
+
+class SpringWall:
+    """Force of a spring wall the handle-driven tip presses into.
+
+    Force magnitude = ``stiffness`` (N/m) × penetration of the stage past ``wall_m`` (m),
+    along the unit vector ``direction`` (sensor frame), plus Gaussian noise of standard
+    deviation ``noise_n`` (N) per axis. Torques are zero.
+    """
+
+    def __init__(self, stage: StageModel, wall_m: float = 0.012, stiffness: float = 20.0,
+                 direction: Sequence[float] = (0.0, -1.0, 0.0), noise_n: float = 0.0, seed: int | None = 0) -> None:
+        if not (math.isfinite(wall_m) and math.isfinite(stiffness) and stiffness >= 0):
+            raise ValueError(f"wall_m and stiffness must be finite (stiffness >= 0), got {wall_m!r}, {stiffness!r}")
+        d = np.asarray(direction, dtype=float)
+        if d.shape != (3,) or not np.isfinite(d).all() or np.linalg.norm(d) == 0:
+            raise ValueError(f"direction must be a non-zero 3-vector, got {direction!r}")
+        if not (math.isfinite(noise_n) and noise_n >= 0):
+            raise ValueError(f"noise_n must be finite and >= 0, got {noise_n!r}")
+        self.stage = stage
+        self.wall_m = wall_m
+        self.stiffness = stiffness
+        self.direction = d / np.linalg.norm(d)
+        self.noise_n = noise_n
+        self._rng = np.random.default_rng(seed)
+
+    def force_n(self, position_m: float) -> np.ndarray:
+        """Noise-free force (3-vector, N) at stage position ``position_m`` (m)."""
+        return self.stiffness * max(0.0, position_m - self.wall_m) * self.direction
+
+    def wrench(self, t: float) -> Sequence[float]:
+        self.stage.update(t)
+        f = self.force_n(self.stage.position_m)
+        if self.noise_n:
+            f = f + self._rng.normal(0.0, self.noise_n, 3)
+        return (*f.tolist(), 0.0, 0.0, 0.0)
+
+
+class WorldWrench:
+    """The simulated bench behind the emulated devices.
+
+    On every sample the World's handle is commanded to the emulated stage's position
+    (offset by ``handle_offset_m``) and the World is advanced to the elapsed time; the
+    wrench is the World force sensor's latest reading (planar fx, fy, fz and tz).
+    """
+
+    def __init__(self, world: Any, stage: StageModel, handle_offset_m: float = 0.0,
+                 max_speed: float = 0.02) -> None:
+        self.world = world
+        self.stage = stage
+        self.handle_offset_m = handle_offset_m
+        self.max_speed = max_speed
+        self._t0: float | None = None
+        self._lock = threading.Lock()
+        self._last: Sequence[float] = (0.0,) * 6
+
+    def wrench(self, t: float) -> Sequence[float]:
+        with self._lock:
+            if self._t0 is None:
+                self._t0 = t - float(self.world.t)
+            self.stage.update(t)
+            self.world.actuator.command(self.stage.position_m + self.handle_offset_m, self.max_speed)
+            sim_t = t - self._t0
+            if sim_t > self.world.t:
+                self.world.advance(sim_t)
+            sample = self.world.force_sensor.read()
+            if sample is not None:
+                self._last = (sample.fx, sample.fy, sample.fz, 0.0, 0.0, sample.tz)
+            return self._last
