@@ -1,0 +1,385 @@
+"""Catheter centerline, arc length and curvature from one camera frame (thesis §5.2.2, §5.3).
+
+Two methods share the front end (base point from the green disc, catheter weight image) and
+the back end (moving-average smoothing, parametric smoothing spline, arc length by eq 5.1,
+tangent angle at 0.5 mm spacing and curvature by eq 5.2):
+
+``"algorithm1"`` — Algorithm 1 of the thesis: a 5-px wide vertical window moves along the
+    image in 5-px steps and the centroid of the catheter pixels inside it is a centerline
+    point; once two successive centroids are more than 10 px apart (the tip is steeper than
+    ~60°, heading for 90°) the window turns horizontal and moves vertically. Beyond the
+    thesis it also turns back to vertical when the catheter heads backward (past ~120°), so
+    hooked shapes are followed too.
+``"trace"`` — tube tracing: from the base point, step along the current tangent and re-centre
+    on the catheter across a profile perpendicular to it. It needs no switching rule, so it
+    follows any bend (curls past 180°) and keeps the window square to the catheter, which
+    is where Algorithm 1's windows cut it obliquely.
+
+Which is better where (measured in tests/test_vision_centerline.py): both meet the accuracy
+targets on the bench's shapes up to ~100° of tip angle; Algorithm 1 is about 2× faster and
+is the default. Past ~150° (hooked tip) and on curls, use ``"trace"``.
+
+Centroids are weighted by a soft catheter mask (darkness scaled between the background and
+catheter grey levels) rather than the plain binary image, which makes them sub-pixel.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.interpolate import splev, splprep
+
+from slave.vision.image import PixelFrame, check_bgr, greenness, redness, weighted_centroid
+
+WINDOW_PX = 5
+"""Width of the moving window and its step (Algorithm 1)."""
+SWITCH_DISTANCE_PX = 10.0
+END_MASS_FRACTION = 0.85
+"""A window holding less catheter than this share of the previous ones (their lower quartile,
+so that marker discs do not count) has reached the tip end."""
+"""Centroid-to-centroid distance that turns the window (Algorithm 1, line 22)."""
+SAMPLE_SPACING_MM = 0.5
+"""Spacing of the tangent-angle samples for eq 5.2."""
+COLOUR_THRESHOLD = 60
+"""Red/green score above which a pixel is a marker disc (part of the catheter's silhouette)."""
+BASE_SEARCH_PX = 40
+"""The green base disc is looked for this far around the calibrated base pixel."""
+METHODS = ("algorithm1", "trace")
+SMOOTHING_PX = 0.15
+"""Expected scatter of centroids about the true line (px): sets the spline's smoothing."""
+
+
+class CenterlineNotFound(ValueError):
+    """The frame shows no catheter leaving the base point."""
+
+
+@dataclass(frozen=True)
+class Centerline:
+    """The extracted shape, sampled every ``SAMPLE_SPACING_MM`` of arc length from the base.
+
+    Base frame, mm: x along the sheath, y toward the bending side; ``angle_rad`` is the
+    tangent angle (counter-clockwise from +x), ``curvature_per_mm`` = d(angle)/ds (eq 5.2).
+    """
+
+    s_mm: np.ndarray
+    x_mm: np.ndarray
+    y_mm: np.ndarray
+    angle_rad: np.ndarray
+    curvature_per_mm: np.ndarray
+    method: str
+    base_found_px: tuple[float, float]
+    """Base point used: the green disc's centroid, or the calibrated pixel when no disc shows."""
+    points_px: np.ndarray = field(repr=False)
+    """Raw centroid points (u, v) found by the method, before smoothing."""
+
+    @property
+    def length_mm(self) -> float:
+        return float(self.s_mm[-1])
+
+    def point_at(self, distance_mm: float | np.ndarray) -> np.ndarray:
+        """Point(s) [x, y] (mm) at arc length ``distance_mm`` from the base (eq 5.1)."""
+        d = np.asarray(distance_mm, dtype=float)
+        if np.any(~np.isfinite(d)) or np.any(d < 0) or np.any(d > self.s_mm[-1]):
+            raise ValueError(f"distance_mm must lie in [0, {self.s_mm[-1]:.2f}] mm, got {distance_mm!r}")
+        return np.stack([np.interp(d, self.s_mm, self.x_mm), np.interp(d, self.s_mm, self.y_mm)], axis=-1)
+
+    def curvature_at(self, distance_mm: float | np.ndarray) -> np.ndarray:
+        """Curvature (1/mm) at arc length ``distance_mm`` (linear interpolation)."""
+        return np.interp(np.asarray(distance_mm, dtype=float), self.s_mm, self.curvature_per_mm)
+
+    def as_dict(self) -> dict:
+        """The DESIGN.md result of ``extract_centerline`` plus the tangent angle (deg)."""
+        return {"s_mm": self.s_mm.tolist(), "x_mm": self.x_mm.tolist(), "y_mm": self.y_mm.tolist(),
+                "curvature_per_mm": self.curvature_per_mm.tolist(),
+                "angle_deg": np.degrees(self.angle_rad).tolist(), "method": self.method}
+
+
+# ---------------------------------------------------------------- front end: base point and mask
+
+def find_base_point(image: np.ndarray, frame: PixelFrame) -> tuple[float, float]:
+    """Centroid of the green base disc near the calibrated base pixel (Algorithm 1, lines 3-9);
+    the calibrated pixel itself when no disc is visible."""
+    h, w = image.shape[:2]
+    u0, v0 = frame.base_px
+    x0, x1 = int(max(u0 - BASE_SEARCH_PX, 0)), int(min(u0 + BASE_SEARCH_PX + 1, w))
+    y0, y1 = int(max(v0 - BASE_SEARCH_PX, 0)), int(min(v0 + BASE_SEARCH_PX + 1, h))
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return frame.base_px
+    green = greenness(image[y0:y1, x0:x1])
+    if int(green.max()) < COLOUR_THRESHOLD:
+        return frame.base_px
+    weights = cv2.subtract(green, 12)
+    weights[green < COLOUR_THRESHOLD // 2] = 0
+    c = weighted_centroid(weights, x0, y0)
+    return frame.base_px if c is None else c
+
+
+def catheter_weights(image: np.ndarray) -> np.ndarray:
+    """Soft catheter mask in [0, 1] (float32): 1 on the dark catheter and its marker discs,
+    0 on the light background, in between on anti-aliased edges (Algorithm 1, lines 10-11).
+
+    Grey levels are split by Otsu's threshold; the two class medians scale the darkness.
+    """
+    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    t, _ = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+    sample = gray[::4, ::4]
+    dark, light = sample[sample <= t], sample[sample > t]
+    if dark.size == 0 or light.size == 0:
+        raise CenterlineNotFound("image has no contrast: no catheter to extract")
+    fg, bg = float(np.median(dark)), float(np.median(light))
+    if bg - fg < 20.0:
+        raise CenterlineNotFound(f"image contrast too low (catheter {fg:.0f} vs background {bg:.0f} grey)")
+    w = (bg - gray.astype(np.float32)) * np.float32(1.0 / (bg - fg))
+    np.clip(w, 0.0, 1.0, out=w)
+    colour = cv2.max(redness(image), greenness(image))
+    w[colour >= COLOUR_THRESHOLD] = 1.0
+    return w
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Half-open index ranges [a, b) of consecutive True values."""
+    d = np.diff(np.concatenate(([0], mask.view(np.int8), [0])))
+    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
+def _strip_centroid(w: np.ndarray, vertical: bool, centre: int, predicted: float,
+                    gate: float) -> tuple[tuple[float, float], float] | None:
+    """Centroid (u, v) of the catheter pixels in a WINDOW_PX-wide strip (vertical: columns around
+    ``centre``; horizontal: rows), taking the run of catheter pixels nearest ``predicted``
+    (the coordinate along the strip) within ``gate`` px. Also returns the run's catheter mass
+    (sum of weights), which drops where the window only partly covers the catheter."""
+    h, width = w.shape
+    half = WINDOW_PX // 2
+    limit = width if vertical else h
+    if centre - half < 0 or centre + half >= limit:
+        return None
+    lo_p = int(max(math.floor(predicted - gate), 0))
+    hi_p = int(min(math.ceil(predicted + gate) + 1, h if vertical else width))
+    if hi_p - lo_p < 2:
+        return None
+    block = w[lo_p:hi_p, centre - half:centre + half + 1] if vertical else w[centre - half:centre + half + 1, lo_p:hi_p].T
+    # block: rows along the strip, columns across its 5-px width
+    support = block.max(axis=1) > 0.5
+    runs = _runs(support)
+    if not runs:
+        return None
+    mids = [lo_p + 0.5 * (a + b - 1) for a, b in runs]
+    k = int(np.argmin([abs(m - predicted) for m in mids]))
+    a, b = runs[k]
+    a, b = max(a - 2, 0), min(b + 2, block.shape[0])          # anti-aliased rims
+    sub = block[a:b]
+    total = float(sub.sum())
+    if total <= 0.0:
+        return None
+    along = lo_p + a + float((sub.sum(axis=1) * np.arange(b - a)).sum()) / total
+    across = centre - half + float((sub.sum(axis=0) * np.arange(sub.shape[1])).sum()) / total
+    return ((across, along) if vertical else (along, across)), total
+
+
+def _catheter_width_px(w: np.ndarray, base: tuple[float, float]) -> float:
+    """Apparent catheter width (px) just beyond the base point, from a vertical strip."""
+    u = int(round(base[0])) + 3 * WINDOW_PX
+    if u >= w.shape[1]:
+        raise CenterlineNotFound("base point at the image edge")
+    col = w[:, max(u - 2, 0):u + 3].mean(axis=1)
+    runs = _runs(col > 0.5)
+    if not runs:
+        raise CenterlineNotFound("no catheter pixels beyond the base point")
+    a, b = min(runs, key=lambda r: abs(0.5 * (r[0] + r[1]) - base[1]))
+    if abs(0.5 * (a + b) - base[1]) > max(b - a, 10):
+        raise CenterlineNotFound("no catheter pixels at the base point")
+    flank = np.concatenate((col[max(a - 2 * (b - a) - 2, 0):max(a - 2, 0)], col[b + 2:b + 2 * (b - a) + 2]))
+    if flank.size == 0 or float(flank.mean()) > 0.25:
+        raise CenterlineNotFound("no clear catheter at the base point (cluttered or noisy frame)")
+    return float(col[max(a - 2, 0):b + 2].sum())
+
+
+# ---------------------------------------------------------------- method 1: Algorithm 1
+
+def algorithm1_points(w: np.ndarray, base: tuple[float, float], width_px: float) -> np.ndarray:
+    """Centroid points (u, v) from the base to the tip end by Algorithm 1's moving window."""
+    pts = [np.asarray(base, dtype=float)]
+    vertical, direction = True, 1          # start: vertical window moving toward +u (+x)
+    gate = max(1.5 * width_px, 8.0)
+    centre = int(round(base[0])) + WINDOW_PX
+    turned = False
+    masses: list[float] = []
+    for _ in range(4 * (w.shape[0] + w.shape[1])):          # a path cannot be longer than this
+        prev = pts[-1]
+        slope_prev = pts[-1] - pts[-2] if len(pts) > 1 else np.array([1.0, 0.0])
+        if vertical:
+            du = centre - prev[0]
+            predicted = prev[1] + (slope_prev[1] / slope_prev[0] * du if abs(slope_prev[0]) > 1e-9 else 0.0)
+        else:
+            dv = centre - prev[1]
+            predicted = prev[0] + (slope_prev[0] / slope_prev[1] * dv if abs(slope_prev[1]) > 1e-9 else 0.0)
+        found = _strip_centroid(w, vertical, centre, predicted, gate + WINDOW_PX)
+        if found is None:
+            break
+        new, mass = np.asarray(found[0]), found[1]
+        step = new - prev
+        if len(masses) >= 3 and mass < END_MASS_FRACTION * float(np.percentile(masses[-8:], 25)) \
+                and np.hypot(*step) <= SWITCH_DISTANCE_PX:
+            break                         # the window only partly covers the catheter: its end
+        if np.hypot(*step) > SWITCH_DISTANCE_PX and len(pts) > 1:
+            masses.clear()                # a turned window cuts the catheter differently
+            if turned:                    # turning again without a point found: the catheter ends
+                break
+            turned = True
+            # window cuts the catheter too obliquely: turn it (line 22), heading where the catheter goes
+            vertical = not vertical
+            direction = 1 if (step[0] if vertical else step[1]) > 0 else -1
+            centre = int(round(prev[0] if vertical else prev[1])) + direction * WINDOW_PX
+            continue
+        pts.append(new)
+        masses.append(mass)
+        turned = False
+        centre += direction * WINDOW_PX
+    return np.asarray(pts)
+
+
+# ---------------------------------------------------------------- method 2: tube tracing
+
+TRACE_STEP_PX = 4.0
+
+
+def trace_points(w: np.ndarray, base: tuple[float, float], width_px: float) -> np.ndarray:
+    """Centroid points (u, v) by stepping along the tangent and re-centring across the catheter."""
+    h, width = w.shape
+    half = 1.5 * width_px + 3.0
+    offsets = np.arange(-half, half + 0.25, 0.5, dtype=np.float32)
+    p = np.asarray(base, dtype=float)
+    t = np.array([1.0, 0.0])
+    pts = [p]
+    for _ in range(int(4 * (h + width) / TRACE_STEP_PX)):
+        q = p + TRACE_STEP_PX * t
+        n = np.array([-t[1], t[0]])
+        mu = (q[0] + offsets * n[0]).astype(np.float32)[None, :]
+        mv = (q[1] + offsets * n[1]).astype(np.float32)[None, :]
+        prof = cv2.remap(w, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)[0]
+        runs = _runs(prof > 0.5)
+        if not runs:
+            break
+        centre_idx = len(offsets) // 2
+        a, b = min(runs, key=lambda r: abs(0.5 * (r[0] + r[1] - 1) - centre_idx))
+        a, b = max(a - 4, 0), min(b + 4, len(prof))
+        sub = prof[a:b]
+        shift = float((sub * offsets[a:b]).sum() / sub.sum())
+        if abs(shift) > width_px:
+            break
+        q = q + shift * n
+        if not (0 <= q[0] < width and 0 <= q[1] < h):
+            break
+        t_new = (q - p) / np.hypot(*(q - p))
+        p, t = q, t_new
+        pts.append(q)
+    return np.asarray(pts)
+
+
+# ---------------------------------------------------------------- back end
+
+def _tip_end(w: np.ndarray, last: np.ndarray, tangent: np.ndarray, limit_px: float) -> np.ndarray | None:
+    """Where the catheter silhouette ends beyond ``last`` along ``tangent`` (w falls below 0.5)."""
+    steps = np.arange(0.0, limit_px, 0.25, dtype=np.float32)
+    mu = (last[0] + steps * tangent[0]).astype(np.float32)[None, :]
+    mv = (last[1] + steps * tangent[1]).astype(np.float32)[None, :]
+    prof = cv2.remap(w, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)[0]
+    below = np.flatnonzero(prof < 0.5)
+    if below.size == 0 or below[0] == 0:
+        return None
+    i = int(below[0])
+    f = (prof[i - 1] - 0.5) / max(prof[i - 1] - prof[i], 1e-6)   # linear interpolation of the crossing
+    return last + float(steps[i - 1] + f * (steps[i] - steps[i - 1])) * tangent
+
+
+def _end_line(pts: np.ndarray, n: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """Line through the last ``n`` points (the straight rigid tip): the last point projected on
+    it and its unit direction of travel."""
+    tail = pts[-n:]
+    mean = tail.mean(axis=0)
+    _, _, vt = np.linalg.svd(tail - mean)
+    d = vt[0] if np.dot(vt[0], tail[-1] - tail[0]) >= 0 else -vt[0]
+    return mean + np.dot(tail[-1] - mean, d) * d, d
+
+
+def moving_average(points: np.ndarray, window: int = 3) -> np.ndarray:
+    """Moving average of interior points (Algorithm 1, line 31); the two end points stay."""
+    if len(points) <= window or window < 2:
+        return points.copy()
+    kernel = np.ones(window) / window
+    out = points.copy()
+    k = window // 2
+    for j in range(2):
+        out[k:len(points) - k, j] = np.convolve(points[:, j], kernel, mode="valid")
+    return out
+
+
+def curve_from_points(points_px: np.ndarray, frame: PixelFrame, method: str, base_found: tuple[float, float],
+                      smoothing_px: float = SMOOTHING_PX) -> Centerline:
+    """Smoothing spline through the centroid points (line 32), resampled every 0.5 mm of arc
+    length (eq 5.1) with tangent angle and curvature (eq 5.2). ``smoothing_px`` is the expected
+    scatter of the centroids about the true line."""
+    x, y = frame.to_mm(points_px[:, 0], points_px[:, 1])
+    keep = np.concatenate(([True], np.hypot(np.diff(x), np.diff(y)) > 1e-6))
+    x, y = x[keep], y[keep]
+    if len(x) < 5:
+        raise CenterlineNotFound("too few centerline points found")
+    chord = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))))
+    sigma = smoothing_px * frame.mm_per_px
+    tck, _ = splprep([x, y], u=chord, s=len(x) * sigma ** 2, k=3)
+    fine = np.linspace(0.0, chord[-1], max(20 * len(x), 200))
+    dx, dy = splev(fine, tck, der=1)
+    speed = np.hypot(dx, dy)
+    arc = np.concatenate(([0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(fine))))  # eq 5.1
+    s = np.arange(0.0, arc[-1], SAMPLE_SPACING_MM)
+    if arc[-1] - s[-1] > 1e-3 * SAMPLE_SPACING_MM:
+        s = np.append(s, arc[-1])                 # keep the exact tip end
+    param = np.interp(s, arc, fine)
+    xs, ys = splev(param, tck)
+    dxs, dys = splev(param, tck, der=1)
+    phi = np.unwrap(np.arctan2(dys, dxs))
+    kappa = np.gradient(phi, s) if len(s) > 1 else np.zeros_like(s)      # eq 5.2
+    return Centerline(s, np.asarray(xs), np.asarray(ys), phi, kappa, method, base_found, points_px)
+
+
+def extract_centerline_detailed(image_bgr: np.ndarray, mm_per_px: float, base_px: tuple[float, float], *,
+                                method: str = "algorithm1", smooth_window: int = 3) -> Centerline:
+    """Extract the catheter centerline with ``method`` (``"algorithm1"`` or ``"trace"``).
+
+    Raises CenterlineNotFound (a ValueError) when the frame shows no catheter at the base
+    point, ValueError on bad arguments.
+    """
+    image = check_bgr(image_bgr)
+    frame = PixelFrame.checked(mm_per_px, base_px)
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    h, width = image.shape[:2]
+    u0, v0 = frame.base_px
+    if not (0 <= u0 < width and 0 <= v0 < h):
+        raise ValueError(f"base_px {base_px!r} lies outside the {width}×{h} image")
+    base = find_base_point(image, frame)
+    w = catheter_weights(image)
+    width_px = _catheter_width_px(w, base)
+    march = algorithm1_points if method == "algorithm1" else trace_points
+    pts = march(w, base, width_px)
+    if len(pts) < 4:
+        raise CenterlineNotFound("the catheter could not be followed from the base point")
+    last, tangent = _end_line(pts)
+    end = _tip_end(w, last, tangent, 3.0 * WINDOW_PX + width_px)
+    smoothed = moving_average(pts, smooth_window)
+    if end is not None:
+        smoothed = np.vstack([smoothed, end])
+    return curve_from_points(smoothed, frame, method, (float(base[0]), float(base[1])))
+
+
+def extract_centerline(image_bgr: np.ndarray, mm_per_px: float, base_px: tuple[float, float]) -> dict:
+    """Centerline of the catheter in the base frame (DESIGN.md public API).
+
+    Returns ``{"s_mm", "x_mm", "y_mm", "curvature_per_mm", "angle_deg", "method"}``: lists
+    sampled every 0.5 mm of arc length from the base point (mm, 1/mm, degrees). Raises
+    CenterlineNotFound (a ValueError) when no catheter leaves the base point.
+    """
+    return extract_centerline_detailed(image_bgr, mm_per_px, base_px).as_dict()

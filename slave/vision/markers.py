@@ -1,0 +1,181 @@
+"""Tip pose from the two red markers on the rigid ablation tip (thesis §6.2, Fig. 6.5).
+
+The red component of the frame is turned into a binary image, its connected regions are the
+marker candidates, and the tip pose follows from the centroids of the proximal and distal
+marker. Centroids are weighted by the red score so that anti-aliased edges count in
+proportion and the estimate is sub-pixel.
+
+To never report a wrong pose, a candidate only counts as a marker when it sits on the dark
+catheter (dark pixels in a ring around it), and more candidates than can be told apart give
+no pose: ``track_markers`` returns None and ``track_markers_detailed`` says why.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import cv2
+import numpy as np
+
+from slave.vision.image import PixelFrame, check_bgr, redness, weighted_centroid
+
+RED_THRESHOLD = 60
+"""Red score (R - max(G, B), 0-255) above which a pixel belongs to a marker candidate."""
+WEIGHT_FLOOR = 12
+"""Red score below which a pixel adds no weight to a centroid (camera noise)."""
+MIN_DARK_FRACTION = 0.08
+"""Share of dark pixels in the ring around a candidate for it to count as on the catheter."""
+MIN_SEPARATION_PX = 3.0
+"""Closer centroids give no usable tip angle."""
+
+
+class LossReason(str, Enum):
+    """Why no pose was reported."""
+
+    NO_MARKERS = "no_markers"          # no red region at all (also: channels swapped, blank frame)
+    ONE_MARKER = "one_marker"          # only one marker on the catheter: the other is occluded or out of view
+    OFF_CATHETER = "off_catheter"      # red regions exist but none sits on the catheter
+    AMBIGUOUS = "ambiguous"            # more red regions on the catheter than can be told apart
+    TOO_CLOSE = "too_close"            # the two centroids nearly coincide: no angle
+
+
+@dataclass(frozen=True)
+class MarkerCandidate:
+    """One red region: weighted centroid (px), area (px), whether it sits on the catheter."""
+
+    u: float
+    v: float
+    area: int
+    on_catheter: bool
+
+
+@dataclass(frozen=True)
+class MarkerTrack:
+    """Outcome of one frame. ``reason`` is None exactly when a pose was found."""
+
+    reason: LossReason | None
+    candidates: tuple[MarkerCandidate, ...] = ()
+    proximal_px: tuple[float, float] | None = None
+    distal_px: tuple[float, float] | None = None
+    proximal_mm: tuple[float, float] | None = None
+    distal_mm: tuple[float, float] | None = None
+    angle_deg: float | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.reason is None
+
+    def as_dict(self) -> dict | None:
+        """The DESIGN.md result of ``track_markers``, or None when a marker is lost."""
+        if self.reason is not None:
+            return None
+        return {"proximal_mm": list(self.proximal_mm), "distal_mm": list(self.distal_mm),
+                "angle_deg": self.angle_deg}
+
+
+def _candidates(image: np.ndarray, min_area_px: int) -> list[MarkerCandidate]:
+    red = redness(image)
+    _, mask = cv2.threshold(red, RED_THRESHOLD - 1, 255, cv2.THRESH_BINARY)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    h, w = red.shape
+    found: list[MarkerCandidate] = []
+    for i in range(1, n):
+        x, y, bw, bh, area = (int(c) for c in stats[i])
+        if area < min_area_px:
+            continue
+        pad = max(4, (bw + bh) // 4)
+        u0, v0 = max(x - pad, 0), max(y - pad, 0)
+        u1, v1 = min(x + bw + pad, w), min(y + bh + pad, h)
+        own = (labels[v0:v1, u0:u1] == i).astype(np.uint8)
+        near = cv2.dilate(own, np.ones((5, 5), np.uint8))          # anti-aliased rim of this region only
+        weights = cv2.subtract(red[v0:v1, u0:u1], WEIGHT_FLOOR) * near
+        c = weighted_centroid(weights, u0, v0)
+        if c is None:
+            continue
+        found.append(MarkerCandidate(c[0], c[1], area, _on_catheter(image[v0:v1, u0:u1], own, pad)))
+    return found
+
+
+def _on_catheter(patch_bgr: np.ndarray, own: np.ndarray, pad: int) -> bool:
+    """True when dark (catheter) pixels touch the region: a ring just outside it holds some."""
+    k = max(3, pad // 2) * 2 + 1
+    outer = cv2.dilate(own, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    inner = cv2.dilate(own, np.ones((5, 5), np.uint8))
+    ring = (outer > 0) & (inner == 0)
+    if not ring.any():
+        return False
+    gray = cv2.cvtColor(patch_bgr, cv2.COLOR_BGR2GRAY)[ring].astype(np.float32)
+    bright = float(np.percentile(gray, 90))
+    dark = gray < 0.6 * bright
+    return bright > 0 and float(dark.mean()) >= MIN_DARK_FRACTION
+
+
+def _pick_pair(cands: list[MarkerCandidate], spacing_px: float | None,
+               spacing_tol: float) -> tuple[MarkerCandidate, MarkerCandidate] | LossReason:
+    on = [c for c in cands if c.on_catheter]
+    if not cands:
+        return LossReason.NO_MARKERS
+    if not on:
+        return LossReason.OFF_CATHETER
+    if len(on) == 1:
+        return LossReason.ONE_MARKER
+    pairs = []
+    for i in range(len(on)):
+        for j in range(i + 1, len(on)):
+            a, b = on[i], on[j]
+            if spacing_px is not None:
+                d = math.hypot(a.u - b.u, a.v - b.v)
+                if abs(d - spacing_px) > spacing_tol * spacing_px:
+                    continue
+            # markers are discs of one size: prefer big, equal regions
+            score = min(a.area, b.area) / max(a.area, b.area) * (a.area + b.area)
+            pairs.append((score, a, b))
+    if not pairs:
+        return LossReason.ONE_MARKER if spacing_px is not None else LossReason.AMBIGUOUS
+    pairs.sort(key=lambda p: p[0], reverse=True)
+    if len(pairs) > 1 and pairs[1][0] > 0.5 * pairs[0][0]:
+        return LossReason.AMBIGUOUS
+    return pairs[0][1], pairs[0][2]
+
+
+def track_markers_detailed(image_bgr: np.ndarray, mm_per_px: float, base_px: tuple[float, float], *,
+                           spacing_mm: float | None = None, spacing_tol: float = 0.3,
+                           min_area_px: int = 6) -> MarkerTrack:
+    """Find the proximal and distal marker; the result says why when it cannot.
+
+    ``spacing_mm`` (optional, known from the catheter) rejects red regions whose distance does
+    not match the marker spacing within ``spacing_tol`` (relative). The proximal marker is the
+    one nearer the base point (true for bends below 180°). ``angle_deg`` is the direction from
+    the proximal to the distal marker, counter-clockwise from +x.
+    """
+    image = check_bgr(image_bgr)
+    frame = PixelFrame.checked(mm_per_px, base_px)
+    if spacing_mm is not None and not (math.isfinite(spacing_mm) and spacing_mm > 0):
+        raise ValueError(f"spacing_mm must be finite and > 0, got {spacing_mm!r}")
+    if not (0.0 < spacing_tol < 1.0):
+        raise ValueError(f"spacing_tol must be in (0, 1), got {spacing_tol!r}")
+    cands = _candidates(image, int(min_area_px))
+    spacing_px = None if spacing_mm is None else spacing_mm / frame.mm_per_px
+    picked = _pick_pair(cands, spacing_px, spacing_tol)
+    if isinstance(picked, LossReason):
+        return MarkerTrack(picked, tuple(cands))
+    u0, v0 = frame.base_px
+    a, b = sorted(picked, key=lambda c: math.hypot(c.u - u0, c.v - v0))
+    if math.hypot(a.u - b.u, a.v - b.v) < MIN_SEPARATION_PX:
+        return MarkerTrack(LossReason.TOO_CLOSE, tuple(cands))
+    xa, ya = frame.to_mm(a.u, a.v)
+    xb, yb = frame.to_mm(b.u, b.v)
+    angle = math.degrees(math.atan2(float(yb - ya), float(xb - xa)))
+    return MarkerTrack(None, tuple(cands), (a.u, a.v), (b.u, b.v),
+                       (float(xa), float(ya)), (float(xb), float(yb)), angle)
+
+
+def track_markers(image_bgr: np.ndarray, mm_per_px: float, base_px: tuple[float, float]) -> dict | None:
+    """Tip markers in the base frame (DESIGN.md public API).
+
+    Returns ``{"proximal_mm": [x, y], "distal_mm": [x, y], "angle_deg": a}`` (mm, degrees,
+    counter-clockwise from +x), or None when a marker is lost. Bad arguments raise ValueError.
+    Use ``track_markers_detailed`` for the loss reason.
+    """
+    return track_markers_detailed(image_bgr, mm_per_px, base_px).as_dict()
