@@ -1,0 +1,328 @@
+"""Per-catheter calibration file: one versioned JSON document (SI units throughout).
+
+Holds the geometry (flexing length, rigid tip length, diameter), the flexural rigidity EI,
+the PRB 3R parameters, the handle → free-space angle map (push and pull branches, eq 3.12),
+and optionally the optical strain-sensor maps (eqs 4.1, 4.2), a free-space curvature
+reference and the force-index class Gaussians (chapter 5). ``load_calibration`` validates
+everything and raises ValueError naming the offending key (``calibration.geometry.ei`` …).
+
+Layout (version 1)::
+
+    {"version": 1, "catheter_id": "cath0", "source": "...",
+     "geometry": {"flex_length": 0.065, "tip_length": 0.015, "diameter": 0.00233},
+     "ei": 5.9e-4,
+     "prb": {"gamma": [g0, g1, g2, g3], "k_theta": [k1, k2, k3]},
+     "handle_map": {"push": {"a", "b", "c", "d0", "handle_range", "fit"?}, "pull": {...}},
+     "strain": null | {"top": {"angle_of_voltage": {...}, "voltage_of_handle": {...} | null}, "bottom": ...},
+     "free_curvature_ref": null | {"handle_m": [...], "mean_curvature_per_m": [...]},
+     "force_index": null | {"labels": [...], "means": [...], "stds": [...]}}
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from shared.models import prb3r
+from shared.models._check import finite_array, non_negative, positive
+from shared.models.maps import HandleAngleMap, HysteresisMap, StrainFiber, _keys
+
+SCHEMA_VERSION = 1
+
+_ROOT = "calibration"
+
+
+def _wrap(where: str, fn, *args):
+    try:
+        return fn(*args)
+    except (TypeError, ValueError) as exc:
+        msg = str(exc)
+        raise ValueError(msg if msg.startswith(where) else f"{where}: {msg}") from None
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Lengths in m: the flexing section, the rigid ablation tip beyond it, the diameter."""
+
+    flex_length: float
+    tip_length: float
+    diameter: float
+
+    def __post_init__(self) -> None:
+        positive("flex_length", self.flex_length)
+        non_negative("tip_length", self.tip_length)
+        positive("diameter", self.diameter)
+
+    def to_dict(self) -> dict:
+        return {"flex_length": self.flex_length, "tip_length": self.tip_length, "diameter": self.diameter}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str) -> Geometry:
+        _keys(d, {"flex_length", "tip_length", "diameter"}, where)
+        return _wrap(where, lambda: cls(float(d["flex_length"]), float(d["tip_length"]), float(d["diameter"])))
+
+
+@dataclass(frozen=True)
+class PRBParams:
+    """PRB 3R link factors γ0..γ3 (sum 1) and normalised stiffnesses k_θ1..k_θ3."""
+
+    gamma: tuple[float, float, float, float]
+    k_theta: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        # PRB3R's constructor is the one place these are validated
+        prb3r.PRB3R(1.0, 1.0, self.gamma, self.k_theta)
+        object.__setattr__(self, "gamma", tuple(float(v) for v in self.gamma))
+        object.__setattr__(self, "k_theta", tuple(float(v) for v in self.k_theta))
+
+    def to_dict(self) -> dict:
+        return {"gamma": list(self.gamma), "k_theta": list(self.k_theta)}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str) -> PRBParams:
+        _keys(d, {"gamma", "k_theta"}, where)
+        return _wrap(where, lambda: cls(tuple(d["gamma"]), tuple(d["k_theta"])))
+
+
+@dataclass(frozen=True)
+class CurvatureReference:
+    """Mean free-space curvature of the flexing section (1/m) against handle displacement (m)."""
+
+    handle_m: tuple[float, ...]
+    mean_curvature_per_m: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        h = finite_array("handle_m", self.handle_m)
+        k = finite_array("mean_curvature_per_m", self.mean_curvature_per_m)
+        if h.ndim != 1 or h.size < 2 or h.shape != k.shape:
+            raise ValueError("handle_m and mean_curvature_per_m must be equal-length lists of >= 2 values")
+        if np.any(np.diff(h) <= 0):
+            raise ValueError("handle_m must be strictly increasing")
+        object.__setattr__(self, "handle_m", tuple(float(v) for v in h))
+        object.__setattr__(self, "mean_curvature_per_m", tuple(float(v) for v in k))
+
+    def at(self, handle):
+        """Reference curvature (1/m) at ``handle`` (m), linear interpolation, clamped at the ends."""
+        return np.interp(finite_array("handle", handle), self.handle_m, self.mean_curvature_per_m)
+
+    def to_dict(self) -> dict:
+        return {"handle_m": list(self.handle_m), "mean_curvature_per_m": list(self.mean_curvature_per_m)}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str) -> CurvatureReference:
+        _keys(d, {"handle_m", "mean_curvature_per_m"}, where)
+        return _wrap(where, lambda: cls(tuple(d["handle_m"]), tuple(d["mean_curvature_per_m"])))
+
+
+@dataclass(frozen=True)
+class ForceIndexModel:
+    """Gaussian class model of the force index (chapter 5.4): one mean and standard
+    deviation per label (scalars, or equal-length vectors for a multi-point index)."""
+
+    labels: tuple[str, ...]
+    means: tuple
+    stds: tuple
+
+    def __post_init__(self) -> None:
+        if (not isinstance(self.labels, (list, tuple)) or len(self.labels) < 2
+                or not all(isinstance(s, str) and s for s in self.labels)):
+            raise ValueError("labels must be a list of >= 2 non-empty strings")
+        if len(set(self.labels)) != len(self.labels):
+            raise ValueError("labels must be unique")
+        m = finite_array("means", self.means)
+        s = finite_array("stds", self.stds)
+        if m.shape[:1] != (len(self.labels),) or m.ndim > 2:
+            raise ValueError(f"means must have one entry per label ({len(self.labels)}), got shape {m.shape}")
+        if s.shape != m.shape:
+            raise ValueError(f"stds must have the shape of means {m.shape}, got {s.shape}")
+        if np.any(s <= 0):
+            raise ValueError("stds must be > 0")
+        object.__setattr__(self, "labels", tuple(self.labels))
+        object.__setattr__(self, "means", _nested_tuple(m))
+        object.__setattr__(self, "stds", _nested_tuple(s))
+
+    def to_dict(self) -> dict:
+        return {"labels": list(self.labels), "means": _nested_list(self.means), "stds": _nested_list(self.stds)}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str) -> ForceIndexModel:
+        _keys(d, {"labels", "means", "stds"}, where)
+        return _wrap(where, lambda: cls(tuple(d["labels"]), d["means"], d["stds"]))
+
+
+def _nested_tuple(a: np.ndarray):
+    return tuple(float(v) for v in a) if a.ndim == 1 else tuple(tuple(float(v) for v in row) for row in a)
+
+
+def _nested_list(t):
+    return [list(v) if isinstance(v, tuple) else v for v in t]
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Everything the slave needs to know about one catheter."""
+
+    catheter_id: str
+    geometry: Geometry
+    ei: float
+    """Flexural rigidity of the flexing section, N·m²."""
+    prb: PRBParams
+    handle_map: HysteresisMap
+    strain: dict[str, StrainFiber] | None = None
+    """Optical strain-sensor maps per fibre ("top", "bottom"), eqs 4.1/4.2."""
+    free_curvature_ref: CurvatureReference | None = None
+    force_index: ForceIndexModel | None = None
+    source: str = ""
+    """Free text: where the numbers came from."""
+    version: int = field(default=SCHEMA_VERSION)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.catheter_id, str) or not self.catheter_id:
+            raise ValueError("catheter_id must be a non-empty string")
+        for name, typ in (("geometry", Geometry), ("prb", PRBParams), ("handle_map", HysteresisMap)):
+            if not isinstance(getattr(self, name), typ):
+                raise ValueError(f"{name} must be a {typ.__name__}")
+        positive("ei", self.ei)
+        if self.strain is not None:
+            if not isinstance(self.strain, dict) or not self.strain or \
+                    not all(k in ("top", "bottom") and isinstance(v, StrainFiber) for k, v in self.strain.items()):
+                raise ValueError("strain must map 'top'/'bottom' to StrainFiber")
+        if self.free_curvature_ref is not None and not isinstance(self.free_curvature_ref, CurvatureReference):
+            raise ValueError("free_curvature_ref must be a CurvatureReference")
+        if self.force_index is not None and not isinstance(self.force_index, ForceIndexModel):
+            raise ValueError("force_index must be a ForceIndexModel")
+        if self.version != SCHEMA_VERSION:
+            raise ValueError(f"version: unsupported calibration version {self.version!r} "
+                             f"(this code reads {SCHEMA_VERSION})")
+
+    @cached_property
+    def model(self) -> prb3r.PRB3R:
+        """The PRB 3R model of this catheter (rigid tip included)."""
+        return prb3r.PRB3R(self.geometry.flex_length, self.ei, self.prb.gamma, self.prb.k_theta,
+                           rigid_tip=self.geometry.tip_length)
+
+    def free_angle(self, handle, direction="push"):
+        """Free-space tip angle (rad) at handle displacement ``handle`` (m)."""
+        return self.handle_map.angle(handle, direction)
+
+    def actuation_moment(self, handle, direction="push"):
+        """Tip moment (N·m) the handle state puts on the tip: the PRB moment bending the free
+        tip to the mapped angle (eqs 2.20, 3.12)."""
+        return self.model.actuation_moment(self.free_angle(handle, direction))
+
+    def to_dict(self) -> dict:
+        return {
+            "version": self.version,
+            "catheter_id": self.catheter_id,
+            "source": self.source,
+            "geometry": self.geometry.to_dict(),
+            "ei": self.ei,
+            "prb": self.prb.to_dict(),
+            "handle_map": self.handle_map.to_dict(),
+            "strain": None if self.strain is None else {k: v.to_dict() for k, v in self.strain.items()},
+            "free_curvature_ref": None if self.free_curvature_ref is None else self.free_curvature_ref.to_dict(),
+            "force_index": None if self.force_index is None else self.force_index.to_dict(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Calibration:
+        _keys(d, {"version", "catheter_id", "geometry", "ei", "prb", "handle_map"}, _ROOT,
+              {"source", "strain", "free_curvature_ref", "force_index"})
+        if d["version"] != SCHEMA_VERSION or isinstance(d["version"], bool):
+            raise ValueError(f"{_ROOT}.version: unsupported version {d['version']!r} (this code reads {SCHEMA_VERSION})")
+        if not isinstance(d["catheter_id"], str) or not d["catheter_id"]:
+            raise ValueError(f"{_ROOT}.catheter_id must be a non-empty string")
+        if not isinstance(d.get("source", ""), str):
+            raise ValueError(f"{_ROOT}.source must be a string")
+        ei = _wrap(f"{_ROOT}.ei", positive, "ei", d["ei"])
+        strain = d.get("strain")
+        if strain is not None:
+            _keys(strain, set(), f"{_ROOT}.strain", {"top", "bottom"})
+            if not strain:
+                raise ValueError(f"{_ROOT}.strain must name at least one fibre or be null")
+            strain = {k: StrainFiber.from_dict(v, f"{_ROOT}.strain.{k}") for k, v in strain.items()}
+        fcr = d.get("free_curvature_ref")
+        fi = d.get("force_index")
+        return cls(
+            catheter_id=d["catheter_id"],
+            geometry=Geometry.from_dict(d["geometry"], f"{_ROOT}.geometry"),
+            ei=ei,
+            prb=PRBParams.from_dict(d["prb"], f"{_ROOT}.prb"),
+            handle_map=HysteresisMap.from_dict(d["handle_map"], f"{_ROOT}.handle_map"),
+            strain=strain,
+            free_curvature_ref=None if fcr is None else CurvatureReference.from_dict(fcr, f"{_ROOT}.free_curvature_ref"),
+            force_index=None if fi is None else ForceIndexModel.from_dict(fi, f"{_ROOT}.force_index"),
+            source=d.get("source", ""),
+        )
+
+
+def to_json(cal: Calibration) -> str:
+    """The calibration as a JSON document (NaN/inf refused)."""
+    return json.dumps(cal.to_dict(), indent=2, allow_nan=False) + "\n"
+
+
+def from_json(text: str) -> Calibration:
+    """Parse and validate a calibration JSON document."""
+    try:
+        data = json.loads(text, parse_constant=_refuse_constant)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{_ROOT}: not valid JSON ({exc})") from None
+    return Calibration.from_dict(data)
+
+
+def _refuse_constant(name: str):
+    raise ValueError(f"{_ROOT}: {name} is not allowed in a calibration file")
+
+
+def load_calibration(path: str | os.PathLike) -> Calibration:
+    """Read and validate the calibration file at ``path``."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise ValueError(f"{p}: not a UTF-8 text file") from None
+    try:
+        return from_json(text)
+    except ValueError as exc:
+        raise ValueError(f"{p}: {exc}") from None
+
+
+def save_calibration(cal: Calibration, path: str | os.PathLike) -> None:
+    """Write ``cal`` to ``path`` atomically (a reader never sees half a file)."""
+    if not isinstance(cal, Calibration):
+        raise ValueError(f"cal must be a Calibration, got {type(cal).__name__}")
+    text = to_json(cal)
+    p = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent if str(p.parent) else ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def default_calibration(catheter_id: str = "cath0") -> Calibration:
+    """A 7-Fr catheter as described in the thesis: 65 mm flexing section plus a 15 mm rigid
+    ablation tip (ch. 5), EI ≈ 5.9e-4 N·m², the chapter-6 catheter PRB parameters and eq 3.12
+    for both handle directions. A starting point; a fitted file should replace it."""
+    return Calibration(
+        catheter_id=catheter_id,
+        geometry=Geometry(flex_length=0.065, tip_length=0.015, diameter=7.0 / 3.0 * 1e-3),
+        ei=5.9e-4,
+        prb=PRBParams(gamma=(0.05, 0.4, 0.5, 0.05), k_theta=(3.3, 2.05, 4.51)),
+        handle_map=HysteresisMap.single(HandleAngleMap.thesis_example()),
+        source="thesis defaults (ch. 3 eq 3.12, ch. 5 geometry, ch. 6 PRB parameters)",
+    )
+
+
+__all__ = ["SCHEMA_VERSION", "Geometry", "PRBParams", "CurvatureReference", "ForceIndexModel",
+           "Calibration", "load_calibration", "save_calibration", "default_calibration",
+           "to_json", "from_json"]

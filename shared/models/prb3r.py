@@ -1,0 +1,801 @@
+"""Pseudo-rigid-body 3R model of a cantilevered catheter tip (thesis §3.2, §3.4).
+
+A flexing section of length ``L`` is replaced by four rigid links of lengths γ0·L … γ3·L
+joined by three revolute joints with torsional springs k_i = k_θi·EI/L (eqs 3.1-3.6). A rigid
+ablation tip of length ``rigid_tip`` continues the last link; tip loads act at its distal end.
+
+Frame (DESIGN.md): origin at the base point, x along the sheath, angles counter-clockwise.
+Loads: tip force (fx, fy) in N, tip moment mz in N·m. Joint angles Θ1..Θ3 in rad.
+
+Every solver here uses one observation: given the tip angle φ and the loads, the joint
+equilibria k_i·Θ_i = τ_i (eqs 3.3, 3.4) can be swept from the tip towards the base in closed
+form (Θ3 first, then Θ2, then Θ1 = φ − Θ2 − Θ3), leaving one scalar residual: the
+equilibrium of joint 1. The forward model solves it for φ, the sensorless inverse solves it
+for the force magnitude; both by Newton with analytic derivatives, vectorised over arrays
+and in plain floats for single calls.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize as _sciopt
+
+from shared.models._check import finite_array, finite_scalar, non_negative, positive, vector
+
+SU_GAMMA = (0.1, 0.35, 0.4, 0.15)
+"""Su's characteristic radius factors γ0..γ3 (eq 3.5)."""
+SU_K_THETA = (3.51, 2.99, 2.58)
+"""Su's normalised spring stiffnesses k_θ1..k_θ3 (eq 3.6)."""
+
+_MAX_ITER = 60
+_STEP_PHI = 0.3        # rad: largest Newton step in tip angle
+_STEP_F = 2.0          # in units of EI/L²: largest Newton step in force magnitude
+_CONTINUATION_STEPS = 24
+
+
+@dataclass(frozen=True)
+class ForceEstimate:
+    """Full-pose least-squares estimate of the tip force (``PRB3R.estimate_force``)."""
+
+    fx: float
+    """N, base frame."""
+    fy: float
+    """N, base frame."""
+    residual: float
+    """Weighted pose misfit at the estimate: ‖[(x−x̂)/L, (y−ŷ)/L, φ−φ̂]‖ (dimensionless)."""
+    cond: float
+    """Condition number of the normalised pose-to-force sensitivity at the estimate."""
+    ok: bool
+    """False when the pose is not explained by the model or the force is ill-determined."""
+    reason: str = ""
+    """Why ``ok`` is False (empty when ok)."""
+
+    @property
+    def magnitude(self) -> float:
+        """|F| in N."""
+        return math.hypot(self.fx, self.fy)
+
+
+@dataclass(frozen=True)
+class OptimizeReport:
+    """What ``optimize`` found (normalised stiffnesses are k·L/EI)."""
+
+    gamma: tuple[float, float, float, float]
+    k_theta: tuple[float, float, float]
+    k_init: tuple[float, float, float] | None
+    k_fin: tuple[float, float, float] | None
+    criterion: str
+    """``k_consistency`` (thesis §3.4: min ‖k_init − k_fin‖) or ``tip_error`` (fallback when
+    the samples lack either pure-moment or loaded rows)."""
+    score: float
+    tip_rmse: float
+    """Tip position RMSE (m) of the returned model on the samples."""
+    angle_rmse: float
+    """Tip angle RMSE (rad) of the returned model on the samples."""
+    n_samples: int
+    n_candidates: int
+    load_ratio_bins: list = field(default_factory=list)
+
+
+class PRB3R:
+    """PRB 3R model of a flexing section of length ``length`` (m) and rigidity ``ei`` (N·m²).
+
+    ``gamma`` are γ0..γ3 (sum 1), ``k_theta`` the normalised spring constants k_θ1..k_θ3,
+    ``rigid_tip`` (m) a rigid link beyond the flexing section (loads act at its distal end).
+    """
+
+    def __init__(self, length: float, ei: float, gamma=SU_GAMMA, k_theta=SU_K_THETA,
+                 rigid_tip: float = 0.0) -> None:
+        self.length = positive("length", length)
+        self.ei = positive("ei", ei)
+        g = vector("gamma", gamma, 4)
+        if np.any(g < 0.0):
+            raise ValueError(f"gamma must be >= 0, got {g.tolist()}")
+        if abs(g.sum() - 1.0) > 1e-6:
+            raise ValueError(f"gamma must sum to 1 (eq 3.1), got sum {g.sum():.6g}")
+        kt = vector("k_theta", k_theta, 3)
+        if np.any(kt <= 0.0):
+            raise ValueError(f"k_theta must be > 0, got {kt.tolist()}")
+        self.rigid_tip = non_negative("rigid_tip", rigid_tip)
+        self.gamma = tuple(float(v) for v in g)
+        self.k_theta = tuple(float(v) for v in kt)
+        L = self.length
+        # link lengths (m): l0 fixed along x, l1..l3 follow joints 1..3; l3 carries the rigid tip
+        self._l0 = g[0] * L
+        self._l1 = g[1] * L
+        self._l2 = g[2] * L
+        self._l3 = g[3] * L + self.rigid_tip
+        scale = self.ei / L
+        self._k1, self._k2, self._k3 = (float(v) * scale for v in kt)   # N·m/rad
+        self._compliance = 1.0 / self._k1 + 1.0 / self._k2 + 1.0 / self._k3
+        self._f_scale = self.ei / L ** 2
+        self.report: OptimizeReport | None = None
+        """Set by ``optimize``: how the parameters were found."""
+
+    def __repr__(self) -> str:
+        return (f"PRB3R(length={self.length!r}, ei={self.ei!r}, gamma={self.gamma!r}, "
+                f"k_theta={self.k_theta!r}, rigid_tip={self.rigid_tip!r})")
+
+    @property
+    def stiffness(self) -> np.ndarray:
+        """Joint spring constants k1..k3 (N·m/rad)."""
+        return np.array([self._k1, self._k2, self._k3])
+
+    @property
+    def link_lengths(self) -> np.ndarray:
+        """l0..l3 (m); l3 includes the rigid tip."""
+        return np.array([self._l0, self._l1, self._l2, self._l3])
+
+    # ---------------------------------------------------------------- kinematics (eq 3.2)
+    def pose(self, theta) -> np.ndarray:
+        """Tip pose [x, y, φ] (m, m, rad) of joint angles ``theta`` (..., 3)."""
+        th = finite_array("theta", theta, (3,))
+        c1 = th[..., 0]
+        c2 = c1 + th[..., 1]
+        c3 = c2 + th[..., 2]
+        x = self._l0 + self._l1 * np.cos(c1) + self._l2 * np.cos(c2) + self._l3 * np.cos(c3)
+        y = self._l1 * np.sin(c1) + self._l2 * np.sin(c2) + self._l3 * np.sin(c3)
+        return np.stack([x, y, c3], axis=-1)
+
+    def joint_points(self, theta) -> np.ndarray:
+        """Base, the three joints and the tip, (..., 5, 2) in m: the link polyline."""
+        th = finite_array("theta", theta, (3,))
+        c = np.cumsum(th, axis=-1)
+        pts = np.zeros(th.shape[:-1] + (5, 2))
+        pts[..., 1, 0] = self._l0
+        for i, li in enumerate((self._l1, self._l2, self._l3)):
+            pts[..., i + 2, 0] = pts[..., i + 1, 0] + li * np.cos(c[..., i])
+            pts[..., i + 2, 1] = pts[..., i + 1, 1] + li * np.sin(c[..., i])
+        return pts
+
+    def jacobian(self, theta) -> np.ndarray:
+        """∂[x, y, φ]/∂Θ (..., 3, 3): the 3R manipulator Jacobian whose transpose maps tip
+        loads to joint torques (eq 3.3)."""
+        th = finite_array("theta", theta, (3,))
+        c = np.cumsum(th, axis=-1)
+        lengths = np.array([self._l1, self._l2, self._l3])
+        sx = -lengths * np.sin(c)
+        cy = lengths * np.cos(c)
+        # column m sums the links distal to joint m
+        sx_tail = np.cumsum(sx[..., ::-1], axis=-1)[..., ::-1]
+        cy_tail = np.cumsum(cy[..., ::-1], axis=-1)[..., ::-1]
+        jac = np.empty(th.shape[:-1] + (3, 3))
+        jac[..., 0, :] = sx_tail
+        jac[..., 1, :] = cy_tail
+        jac[..., 2, :] = 1.0
+        return jac
+
+    def joint_torques(self, theta, fx, fy, mz) -> np.ndarray:
+        """τ = Jᵀ·[fx, fy, mz] (eq 3.3), (..., 3) in N·m."""
+        jac = self.jacobian(theta)
+        w = np.stack(np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (fx, fy, mz))), axis=-1)
+        return np.einsum("...ji,...j->...i", jac, w)
+
+    def stability_hessian(self, theta, fx, fy) -> np.ndarray:
+        """Hessian of the potential energy ∂²U/∂Θ² (..., 3, 3), N·m/rad: positive definite on
+        a stable equilibrium, indefinite on a buckling branch."""
+        th = finite_array("theta", theta, (3,))
+        fx = np.asarray(fx, dtype=float)
+        fy = np.asarray(fy, dtype=float)
+        c = np.cumsum(th, axis=-1)
+        b = [-li * (fy * np.sin(c[..., i]) + fx * np.cos(c[..., i]))
+             for i, li in enumerate((self._l1, self._l2, self._l3))]
+        return _hessian(self._k1, self._k2, self._k3, b[0], b[1], b[2], np)
+
+    # ------------------------------------------------------------------ closed-form pieces
+    def actuation_moment(self, phi_free):
+        """Tip moment (N·m) that bends the unloaded tip to ``phi_free`` (rad): with only a tip
+        moment every joint carries it, Θ_i = Mz/k_i, so Mz = φ / Σ 1/k_i (PRB form of eq 2.20)."""
+        if np.ndim(phi_free) == 0:
+            return finite_scalar("phi_free", phi_free) / self._compliance
+        return finite_array("phi_free", phi_free) / self._compliance
+
+    def free_angle(self, mz):
+        """Tip angle (rad) of the unloaded tip under tip moment ``mz`` (N·m): the inverse of
+        ``actuation_moment``."""
+        if np.ndim(mz) == 0:
+            return finite_scalar("mz", mz) * self._compliance
+        return finite_array("mz", mz) * self._compliance
+
+    # --------------------------------------------------------------- the tip-to-base sweep
+    def _sweep(self, phi, fx, fy, mz, dphi, dfx, dfy, cos, sin):
+        """Joint equilibria 3 and 2 solved from the tip; returns the joint-1 residual
+        r = k1·Θ1 − τ1, its directional derivative along (dphi, dfx, dfy), and Θ1..Θ3."""
+        l1, l2, l3 = self._l1, self._l2, self._l3
+        k1, k2, k3 = self._k1, self._k2, self._k3
+        c, s = cos(phi), sin(phi)
+        tau3 = l3 * (fy * c - fx * s) + mz
+        dtau3 = l3 * (-(fy * s + fx * c) * dphi + c * dfy - s * dfx)
+        th3 = tau3 / k3
+        dth3 = dtau3 / k3
+        c2 = phi - th3
+        dc2 = dphi - dth3
+        c, s = cos(c2), sin(c2)
+        tau2 = tau3 + l2 * (fy * c - fx * s)
+        dtau2 = dtau3 + l2 * (-(fy * s + fx * c) * dc2 + c * dfy - s * dfx)
+        th2 = tau2 / k2
+        dth2 = dtau2 / k2
+        th1 = c2 - th2
+        dth1 = dc2 - dth2
+        c, s = cos(th1), sin(th1)
+        tau1 = tau2 + l1 * (fy * c - fx * s)
+        dtau1 = dtau2 + l1 * (-(fy * s + fx * c) * dth1 + c * dfy - s * dfx)
+        return k1 * th1 - tau1, k1 * dth1 - dtau1, th1, th2, th3
+
+    def _stable(self, th1, th2, phi, fx, fy, cos, sin, xp_all):
+        l1, l2, l3 = self._l1, self._l2, self._l3
+        c2 = th1 + th2
+        b1 = -l1 * (fy * sin(th1) + fx * cos(th1))
+        b2 = -l2 * (fy * sin(c2) + fx * cos(c2))
+        b3 = -l3 * (fy * sin(phi) + fx * cos(phi))
+        m1, m2, m3 = _leading_minors(self._k1, self._k2, self._k3, b1, b2, b3)
+        tol = 1e-12 * self._k1
+        return xp_all((m1 > tol), (m2 > tol * self._k1), (m3 > tol * self._k1 ** 2))
+
+    def _tip_xy(self, th1, th2, phi, cos, sin):
+        c2 = th1 + th2
+        x = self._l0 + self._l1 * cos(th1) + self._l2 * cos(c2) + self._l3 * cos(phi)
+        y = self._l1 * sin(th1) + self._l2 * sin(c2) + self._l3 * sin(phi)
+        return x, y
+
+    # ---------------------------------------------------------------------------- statics
+    def _phi_guess(self, fx, fy, mz, cos, sin, atan2, clip):
+        """Small-deflection estimate of φ, clipped between the moment-only angle and the
+        force direction (a tip under a large force turns towards it)."""
+        phi_m = mz * self._compliance
+        # linear statics at Θ = 0: τ_i = fy·Σ_{j≥i} l_j + mz
+        t3 = self._l3 * fy + mz
+        t2 = t3 + self._l2 * fy
+        t1 = t2 + self._l1 * fy
+        phi_lin = t1 / self._k1 + t2 / self._k2 + t3 / self._k3
+        theta_f = atan2(fy, fx)
+        theta_f = theta_f + 2 * math.pi * _round((phi_m - theta_f) / (2 * math.pi))
+        lo = _minimum(phi_m, theta_f)
+        hi = _maximum(phi_m, theta_f)
+        return clip(phi_lin, lo, hi)
+
+    def _newton_phi(self, fx, fy, mz, phi, cos, sin, absmax, clip):
+        """Newton on the joint-1 residual in φ; returns (phi, converged, Θ1, Θ2, Θ3)."""
+        tol = 1e-13
+        converged = False
+        for _ in range(_MAX_ITER):
+            r, dr, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, cos, sin)
+            step = clip(-r / dr, -_STEP_PHI, _STEP_PHI)
+            phi = phi + step
+            if absmax(step) < tol:
+                converged = True
+                break
+        r, dr, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, cos, sin)
+        return phi, converged, th1, th2, th3, r
+
+    def statics(self, fx, fy=0.0, mz=0.0, theta0=None) -> np.ndarray:
+        """Joint angles Θ (..., 3) in rad at the stable equilibrium under tip loads
+        (fx, fy, mz); ``theta0`` (..., 3) warm-starts the Newton iteration.
+
+        Raises ValueError when the loads admit no stable equilibrium reachable from the
+        unloaded shape (e.g. an axial compression beyond buckling on the straight tip)."""
+        fx, fy, mz = _broadcast_loads(fx, fy, mz)
+        phi0 = None if theta0 is None else finite_array("theta0", theta0, (3,)).sum(axis=-1)
+        phi, th1, th2, th3 = self._solve_statics(fx, fy, mz, phi0)
+        return np.stack(np.broadcast_arrays(th1, th2, th3), axis=-1)
+
+    def _solve_statics(self, fx, fy, mz, phi0=None):
+        if fx.ndim == 0 and (phi0 is None or np.ndim(phi0) == 0):
+            fxs, fys, mzs = float(fx), float(fy), float(mz)
+            phi = (self._phi_guess(fxs, fys, mzs, math.cos, math.sin, math.atan2, _clip_f)
+                   if phi0 is None else float(phi0))
+            phi, conv, th1, th2, th3, r = self._newton_phi(fxs, fys, mzs, phi, math.cos, math.sin,
+                                                           abs, _clip_f)
+            if conv and self._stable(th1, th2, phi, fxs, fys, math.cos, math.sin, _all_f):
+                return phi, th1, th2, th3
+            fx, fy, mz = (np.atleast_1d(v) for v in (fx, fy, mz))
+            phi, th1, th2, th3 = self._solve_statics_array(fx, fy, mz, None)
+            return phi[0], th1[0], th2[0], th3[0]
+        return self._solve_statics_array(fx, fy, mz, phi0)
+
+    def _solve_statics_array(self, fx, fy, mz, phi0):
+        fx, fy, mz = np.broadcast_arrays(fx, fy, mz)
+        phi = (self._phi_guess(fx, fy, mz, np.cos, np.sin, np.arctan2, np.clip)
+               if phi0 is None else np.broadcast_to(np.asarray(phi0, dtype=float), fx.shape).copy())
+        phi, _, th1, th2, th3, r = self._newton_phi(fx, fy, mz, phi, np.cos, np.sin, _absmax, np.clip)
+        good = (np.abs(r) < 1e-9 * self._k1) & self._stable(th1, th2, phi, fx, fy, np.cos, np.sin, _all_a)
+        if not np.all(good):
+            bad = ~good
+            phb, okb = self._continuation(fx[bad], fy[bad], mz[bad])
+            if not np.all(okb):
+                i = np.flatnonzero(bad)[np.flatnonzero(~okb)[0]]
+                raise ValueError(
+                    f"fx, fy: no stable equilibrium for tip loads fx={fx.flat[i]:.6g} N, "
+                    f"fy={fy.flat[i]:.6g} N, mz={mz.flat[i]:.6g} N·m (buckling branch)")
+            phi = phi.copy()
+            phi[bad] = phb
+            _, _, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, np.cos, np.sin)
+        return phi, th1, th2, th3
+
+    def _continuation(self, fx, fy, mz):
+        """Fallback for loads where Newton from the small-deflection guess failed: scan the
+        joint-1 residual over a window of tip angles, refine every sign change with Brent's
+        method, keep the stable roots and return the one of least potential energy. Two
+        stable mirror-image roots of equal energy (a straight tip under pure compression)
+        have no preferred branch and count as a failure."""
+        phi_out = np.zeros(fx.shape)
+        ok = np.zeros(fx.shape, dtype=bool)
+        grid_n = 1441
+        for i in range(fx.size):
+            f_x, f_y, m_z = float(fx.flat[i]), float(fy.flat[i]), float(mz.flat[i])
+            centre = m_z * self._compliance
+            grid = centre + np.linspace(-2.0 * math.pi, 2.0 * math.pi, grid_n)
+            r = self._sweep(grid, f_x, f_y, m_z, 1.0, 0.0, 0.0, np.cos, np.sin)[0]
+
+            def res(p):
+                return self._sweep(p, f_x, f_y, m_z, 1.0, 0.0, 0.0, math.cos, math.sin)[0]
+
+            cands = []
+            for j in np.flatnonzero(np.sign(r[:-1]) * np.sign(r[1:]) <= 0):
+                try:
+                    p = _sciopt.brentq(res, grid[j], grid[j + 1], xtol=1e-15, rtol=1e-15)
+                except ValueError:
+                    continue
+                _, _, th1, th2, th3 = self._sweep(p, f_x, f_y, m_z, 1.0, 0.0, 0.0, math.cos, math.sin)
+                if self._stable(th1, th2, p, f_x, f_y, math.cos, math.sin, _all_f):
+                    x, y = self._tip_xy(th1, th2, p, math.cos, math.sin)
+                    energy = 0.5 * (self._k1 * th1 ** 2 + self._k2 * th2 ** 2 + self._k3 * th3 ** 2) \
+                        - f_x * x - f_y * y - m_z * p
+                    cands.append((energy, p))
+            if not cands:
+                continue
+            cands.sort()
+            if len(cands) > 1 and abs(cands[1][0] - cands[0][0]) <= 1e-9 * abs(cands[0][0]) + 1e-15 \
+                    and abs(cands[1][1] - cands[0][1]) > 1e-6:
+                continue                                        # symmetric buckling: ambiguous
+            phi_out.flat[i] = cands[0][1]
+            ok.flat[i] = True
+        return phi_out, ok
+
+    def forward(self, fx, fy=0.0, mz=0.0) -> np.ndarray:
+        """Tip pose [x, y, φ] (..., 3) in m, m, rad under tip loads fx, fy (N) and mz (N·m)
+        at the distal end of the rigid tip; broadcasts over arrays."""
+        fx, fy, mz = _broadcast_loads(fx, fy, mz)
+        phi, th1, th2, th3 = self._solve_statics(fx, fy, mz)
+        if np.ndim(phi) == 0:
+            x, y = self._tip_xy(float(th1), float(th2), float(phi), math.cos, math.sin)
+            return np.array([x, y, float(phi)])
+        x, y = self._tip_xy(th1, th2, phi, np.cos, np.sin)
+        return np.stack([x, y, phi], axis=-1)
+
+    # ----------------------------------------------------------------- sensorless inverse
+    def force_from_angle(self, phi, mz, direction, errors: str = "raise"):
+        """Force magnitude (N) of a tip force along ``direction`` (rad, base frame) that turns
+        the tip, bent by the actuation moment ``mz`` (N·m), to the tip angle ``phi`` (rad).
+
+        This is the sensorless estimate of chapters 3, 4 and 6 (the PRB counterpart of
+        eq 4.4). The result is signed: negative when the observed angle needs the force to
+        point against ``direction`` (e.g. measurement noise around the free angle); callers
+        clip as their physics demands. Broadcasts over arrays.
+
+        Raises ValueError naming ``phi`` when no stable equilibrium with a force along
+        ``direction`` produces that angle; with ``errors="nan"`` such entries become NaN.
+        """
+        if errors not in ("raise", "nan"):
+            raise ValueError(f"errors must be 'raise' or 'nan', got {errors!r}")
+        if np.ndim(phi) == 0 and np.ndim(mz) == 0 and np.ndim(direction) == 0:
+            p = finite_scalar("phi", phi)
+            m = finite_scalar("mz", mz)
+            d = finite_scalar("direction", direction)
+            f, ok = self._newton_force(p, m, math.cos(d), math.sin(d), math.cos, math.sin, abs,
+                                       _clip_f, _all_f)
+            if ok:
+                return f
+            f, ok = self._force_continuation(np.array([p]), np.array([m]), np.array([d]))
+            if ok[0]:
+                return float(f[0])
+            if errors == "nan":
+                return math.nan
+            raise ValueError(self._unreachable_message(p, m, d))
+        p = finite_array("phi", phi)
+        m = finite_array("mz", mz)
+        d = finite_array("direction", direction)
+        try:
+            p, m, d = np.broadcast_arrays(p, m, d)
+        except ValueError:
+            raise ValueError(f"phi, mz, direction: shapes {p.shape}, {m.shape}, {d.shape} "
+                             "do not broadcast") from None
+        cd, sd = np.cos(d), np.sin(d)
+        f, ok = self._newton_force(p, m, cd, sd, np.cos, np.sin, _absmax, np.clip, _all_a)
+        if not np.all(ok):
+            bad = ~ok
+            fb, okb = self._force_continuation(p[bad], m[bad], d[bad])
+            f = np.array(f, dtype=float, copy=True)
+            f[bad] = np.where(okb, fb, np.nan)
+            if errors == "raise" and not np.all(okb):
+                i = np.flatnonzero(bad)[np.flatnonzero(~okb)[0]]
+                raise ValueError(self._unreachable_message(p.flat[i], m.flat[i], d.flat[i]))
+        return f
+
+    def angle_sensitivity(self, phi, mz, direction):
+        """dφ/d|F| (rad/N) at the equilibrium ``force_from_angle`` finds: how strongly the tip
+        angle witnesses a force along ``direction``. Near zero (a force almost along the
+        tip) the angle cannot tell the force magnitude and estimates are unreliable."""
+        f = self.force_from_angle(phi, mz, direction)
+        d = np.asarray(direction, dtype=float)
+        cd, sd = np.cos(d), np.sin(d)
+        _, dr_df, *_ = self._sweep(np.asarray(phi, dtype=float), f * cd, f * sd, np.asarray(mz, dtype=float),
+                                   0.0, cd, sd, np.cos, np.sin)
+        _, dr_dphi, *_ = self._sweep(np.asarray(phi, dtype=float), f * cd, f * sd, np.asarray(mz, dtype=float),
+                                     1.0, 0.0, 0.0, np.cos, np.sin)
+        out = -dr_df / dr_dphi
+        return float(out) if np.ndim(out) == 0 else out
+
+    def _unreachable_message(self, phi, mz, direction) -> str:
+        return (f"phi: tip angle {math.degrees(phi):.4g} deg is unreachable with the actuation "
+                f"moment mz={mz:.4g} N·m and a force along direction "
+                f"{math.degrees(direction):.4g} deg (no stable equilibrium)")
+
+    def _newton_force(self, phi, mz, cd, sd, cos, sin, absmax, clip, xp_all):
+        tol = 1e-13 * self._f_scale
+        big = _STEP_F * self._f_scale
+        f = 0.0 * phi
+        converged = False
+        for _ in range(_MAX_ITER):
+            r, dr, *_ = self._sweep(phi, f * cd, f * sd, mz, 0.0, cd, sd, cos, sin)
+            step = clip(-r / dr, -big, big)
+            f = f + step
+            if absmax(step) < tol:
+                converged = True
+                break
+        fx, fy = f * cd, f * sd
+        r, dr, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 0.0, cd, sd, cos, sin)
+        ok = self._stable(th1, th2, phi, fx, fy, cos, sin, xp_all)
+        if isinstance(ok, bool):
+            ok = ok and converged and abs(r) < 1e-9 * self._k1
+        else:
+            ok = ok & (np.abs(r) < 1e-9 * self._k1) & np.isfinite(f)
+        return f, ok
+
+    def _force_continuation(self, phi, mz, direction):
+        """March the tip angle from the free angle to ``phi``, tracking the force on the
+        stable branch; fails at a fold (the angle is then unreachable)."""
+        cd, sd = np.cos(direction), np.sin(direction)
+        phi_free = mz * self._compliance
+        f = np.zeros_like(phi)
+        big = _STEP_F * self._f_scale
+        with np.errstate(all="ignore"):
+            for lam in np.linspace(0.0, 1.0, _CONTINUATION_STEPS + 1)[1:]:
+                target = phi_free + lam * (phi - phi_free)
+                for _ in range(_MAX_ITER):
+                    r, dr, *_ = self._sweep(target, f * cd, f * sd, mz, 0.0, cd, sd, np.cos, np.sin)
+                    step = np.clip(-r / dr, -big, big)
+                    f = f + step
+                    if np.nanmax(np.abs(step), initial=0.0) < 1e-13 * self._f_scale:
+                        break
+            fx, fy = f * cd, f * sd
+            r, _, th1, th2, _ = self._sweep(phi, fx, fy, mz, 0.0, cd, sd, np.cos, np.sin)
+            ok = (np.abs(r) < 1e-9 * self._k1) & self._stable(th1, th2, phi, fx, fy, np.cos, np.sin,
+                                                             _all_a) & np.isfinite(f)
+        return f, ok
+
+    # ----------------------------------------------------------- full-pose least squares
+    def pose_sensitivity(self, theta, fx, fy) -> np.ndarray:
+        """∂[x, y, φ]/∂[fx, fy, mz] at an equilibrium (..., 3, 3): J·H⁻¹·Jᵀ."""
+        jac = self.jacobian(theta)
+        hess = self.stability_hessian(theta, fx, fy)
+        return jac @ np.linalg.solve(hess, np.swapaxes(jac, -1, -2))
+
+    def estimate_force(self, pose, mz: float, *, max_residual: float = 0.02,
+                       max_cond: float = 1e3, max_force: float | None = None) -> ForceEstimate:
+        """Least-squares tip force (fx, fy) that best explains a measured tip ``pose``
+        [x, y, φ] (m, m, rad) given the actuation moment ``mz`` (N·m).
+
+        The misfit is ‖[(x−x̂)/L, (y−ŷ)/L, φ−φ̂]‖. The estimate is flagged (``ok=False``) when
+        that misfit exceeds ``max_residual`` (the model cannot explain the pose), the
+        normalised sensitivity is worse conditioned than ``max_cond``, or the force hits
+        ``max_force`` (N, default 50·EI/L²): such a pose is not turned into a huge force.
+        """
+        meas = vector("pose", pose, 3)
+        mz = finite_scalar("mz", mz)
+        positive("max_residual", max_residual)
+        positive("max_cond", max_cond)
+        fmax = 50.0 * self._f_scale if max_force is None else positive("max_force", max_force)
+        L, fs = self.length, self._f_scale
+        scale = np.array([1.0 / L, 1.0 / L, 1.0])
+        cache: dict = {}
+
+        def solve(u):
+            key = (float(u[0]), float(u[1]))
+            if key not in cache:
+                try:
+                    th = self.statics(u[0] * fs, u[1] * fs, mz)
+                    cache[key] = (self.pose(th), th)
+                except ValueError:
+                    cache[key] = (None, None)
+            return cache[key]
+
+        def residual(u):
+            p, _ = solve(u)
+            if p is None:
+                return np.full(3, 10.0)
+            return (p - meas) * scale
+
+        def jac(u):
+            p, th = solve(u)
+            if p is None:
+                return np.zeros((3, 2))
+            sens = self.pose_sensitivity(th, u[0] * fs, u[1] * fs)[:, :2]
+            return sens * fs * scale[:, None]
+
+        # start from the force along the local normal that explains the angle alone
+        u0 = np.zeros(2)
+        normal = meas[2] - math.pi / 2 if meas[2] >= self.free_angle(mz) else meas[2] + math.pi / 2
+        f0 = self.force_from_angle(meas[2], mz, normal, errors="nan")
+        if math.isfinite(f0) and abs(f0) < fmax:
+            u0 = np.array([f0 * math.cos(normal), f0 * math.sin(normal)]) / fs
+        bound = fmax / fs
+        u0 = np.clip(u0, -0.999 * bound, 0.999 * bound)
+        sol = _sciopt.least_squares(residual, u0, jac=jac, bounds=(-bound, bound), method="trf",
+                                    xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        fx, fy = sol.x * fs
+        p, th = solve(sol.x)
+        if p is None:
+            return ForceEstimate(fx, fy, math.inf, math.inf, False, "no stable equilibrium")
+        res = float(np.linalg.norm((p - meas) * scale))
+        sv = np.linalg.svd(jac(sol.x), compute_uv=False)
+        cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+        reason = ""
+        if res > max_residual:
+            reason = f"pose misfit {res:.3g} > max_residual {max_residual:.3g}"
+        elif cond > max_cond:
+            reason = f"condition number {cond:.3g} > max_cond {max_cond:.3g}"
+        elif np.any(np.abs(sol.x) >= 0.999 * bound):
+            reason = f"force reached max_force {fmax:.3g} N"
+        return ForceEstimate(float(fx), float(fy), res, cond, reason == "", reason)
+
+
+# ----------------------------------------------------------------------------- helpers
+def _hessian(k1, k2, k3, b1, b2, b3, xp):
+    h = xp.zeros(np.shape(b1) + (3, 3))
+    s23 = b2 + b3
+    h[..., 0, 0] = k1 - (b1 + s23)
+    h[..., 1, 1] = k2 - s23
+    h[..., 2, 2] = k3 - b3
+    h[..., 0, 1] = h[..., 1, 0] = -s23
+    h[..., 0, 2] = h[..., 2, 0] = -b3
+    h[..., 1, 2] = h[..., 2, 1] = -b3
+    return h
+
+
+def _leading_minors(k1, k2, k3, b1, b2, b3):
+    s23 = b2 + b3
+    h11 = k1 - (b1 + s23)
+    h22 = k2 - s23
+    h33 = k3 - b3
+    h12 = -s23
+    h13 = h23 = -b3
+    m2 = h11 * h22 - h12 * h12
+    m3 = h11 * (h22 * h33 - h23 * h23) - h12 * (h12 * h33 - h23 * h13) + h13 * (h12 * h23 - h22 * h13)
+    return h11, m2, m3
+
+
+def _broadcast_loads(fx, fy, mz):
+    if np.ndim(fx) == 0 and np.ndim(fy) == 0 and np.ndim(mz) == 0:
+        return (np.asarray(finite_scalar("fx", fx)), np.asarray(finite_scalar("fy", fy)),
+                np.asarray(finite_scalar("mz", mz)))
+    fx = finite_array("fx", fx)
+    fy = finite_array("fy", fy)
+    mz = finite_array("mz", mz)
+    try:
+        return tuple(np.array(v) for v in np.broadcast_arrays(fx, fy, mz))
+    except ValueError:
+        raise ValueError(f"fx, fy, mz: shapes {fx.shape}, {fy.shape}, {mz.shape} do not broadcast") from None
+
+
+def _clip_f(v, lo, hi):
+    return lo if v < lo else hi if v > hi else v
+
+
+def _absmax(v):
+    return float(np.max(np.abs(v))) if np.size(v) else 0.0
+
+
+def _all_f(*conds):
+    return all(bool(c) for c in conds)
+
+
+def _all_a(*conds):
+    out = conds[0]
+    for c in conds[1:]:
+        out = out & c
+    return out
+
+
+def _round(v):
+    return np.round(v) if isinstance(v, np.ndarray) else float(round(v))
+
+
+def _minimum(a, b):
+    return np.minimum(a, b) if isinstance(a, np.ndarray) or isinstance(b, np.ndarray) else min(a, b)
+
+
+def _maximum(a, b):
+    return np.maximum(a, b) if isinstance(a, np.ndarray) or isinstance(b, np.ndarray) else max(a, b)
+
+
+# ================================================================ parameter search (§3.4)
+def inverse_kinematics(gamma, length: float, pose, rigid_tip: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Joint angles Θ (..., 3) placing the 3R chain (link factors ``gamma``) at tip ``pose``
+    (..., 3) = [x, y, φ]; of the two elbow solutions the one with least Σ Θ² (a bending
+    beam does not zig-zag). Returns (theta, reach_error): where the wrist point is out of
+    reach the chain is stretched towards it and ``reach_error`` (m) says by how much."""
+    g = np.asarray(gamma, dtype=float)
+    p = np.asarray(pose, dtype=float)
+    L = float(length)
+    l0, l1, l2 = g[..., 0] * L, g[..., 1] * L, g[..., 2] * L
+    l3 = g[..., 3] * L + rigid_tip
+    wx = p[..., 0] - l3 * np.cos(p[..., 2]) - l0
+    wy = p[..., 1] - l3 * np.sin(p[..., 2])
+    d = np.hypot(wx, wy)
+    d_c = np.clip(d, np.abs(l1 - l2) + 1e-15, l1 + l2)
+    reach_error = np.abs(d - d_c)
+    cos2 = np.clip((d_c ** 2 - l1 ** 2 - l2 ** 2) / (2 * l1 * l2), -1.0, 1.0)
+    base = np.arctan2(wy, wx)
+    best = None
+    for sign in (1.0, -1.0):
+        t2 = sign * np.arccos(cos2)
+        t1 = base - np.arctan2(l2 * np.sin(t2), l1 + l2 * np.cos(t2))
+        t3 = p[..., 2] - t1 - t2
+        th = np.stack(np.broadcast_arrays(t1, t2, t3), axis=-1)
+        if best is None:
+            best = th
+        else:
+            pick = (th ** 2).sum(-1) < (best ** 2).sum(-1)
+            best = np.where(pick[..., None], th, best)
+    return best, reach_error
+
+
+def _gamma_grid(step: float, lo: float, hi: float) -> np.ndarray:
+    n = int(round(1.0 / step))
+    if abs(n * step - 1.0) > 1e-9:
+        raise ValueError(f"step must divide 1, got {step!r}")
+    ilo, ihi = int(math.ceil(lo / step - 1e-9)), int(math.floor(hi / step + 1e-9))
+    rows = [c for c in itertools.product(range(ilo, ihi + 1), repeat=3)
+            if ilo <= n - sum(c) <= ihi]
+    grid = np.array([(*c, n - sum(c)) for c in rows], dtype=float) * step
+    if grid.size == 0:
+        raise ValueError("gamma bounds admit no link set summing to 1")
+    return grid
+
+
+def _sample_torques(gamma, length, theta, loads, rigid_tip):
+    """τ_i = Jᵀw per sample (eq 3.3) for every candidate gamma: (G, N, 3)."""
+    g = gamma[:, None, :]
+    l1, l2 = g[..., 1] * length, g[..., 2] * length
+    l3 = g[..., 3] * length + rigid_tip
+    fx, fy, mz = loads[None, :, 0], loads[None, :, 1], loads[None, :, 2]
+    c = np.cumsum(theta, axis=-1)
+    a = [li * (fy * np.cos(c[..., i]) - fx * np.sin(c[..., i])) for i, li in enumerate((l1, l2, l3))]
+    t3 = a[2] + mz
+    t2 = t3 + a[1]
+    t1 = t2 + a[0]
+    return np.stack([t1, t2, t3], axis=-1)
+
+
+def _lsq_stiffness(tau, theta, mask):
+    """k_i minimising Σ (τ_i − k_i Θ_i)² over the masked samples (eq 3.4), (G, 3)."""
+    w = mask[None, :, None]
+    num = (tau * theta * w).sum(axis=1)
+    den = (theta ** 2 * w).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(den > 0, num / den, np.nan)
+
+
+def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step: float = 0.05,
+             gamma_bounds: tuple[float, float] = (0.05, 0.5), n_ratio_bins: int = 8,
+             force_tol: float | None = None) -> PRB3R:
+    """PRB 3R parameter search of §3.4 on ``samples`` (N, 6): rows (fx, fy, mz, x, y, φ)
+    with tip loads (N, N, N·m) and the measured tip pose (m, m, rad) they produced.
+
+    Link factors γ0..γ3 run over a grid (``step``) on ``gamma_bounds`` summing to 1. For each
+    set, joint angles come from inverse kinematics of each pose and joint torques from eq 3.3;
+    k_init is the least-squares stiffness of the pure-moment rows (|F| ≤ ``force_tol``,
+    default 1e-6·EI/L²) and k_fin that of the loaded rows. The chosen set minimises
+    ‖k_init − k_fin‖ (normalised by EI/L); its stiffness is then the mean of per-bin
+    least-squares values over load-ratio bins κ = Mz²/(2·|F|·EI) (eq 3.8), so every load mode
+    weighs the same. If the samples lack either kind of row, the set with the least
+    tip-pose error is chosen instead. Returns the model; ``model.report`` is an OptimizeReport.
+    """
+    length = positive("length", length)
+    ei = positive("ei", ei)
+    rigid_tip = non_negative("rigid_tip", rigid_tip)
+    s = finite_array("samples", samples, (6,))
+    if s.ndim != 2 or s.shape[0] < 3:
+        raise ValueError(f"samples must be an (N, 6) array with N >= 3, got shape {s.shape}")
+    lo, hi = gamma_bounds
+    if not (0 <= lo < hi <= 1):
+        raise ValueError(f"gamma_bounds must satisfy 0 <= lo < hi <= 1, got {gamma_bounds!r}")
+    if n_ratio_bins < 1:
+        raise ValueError(f"n_ratio_bins must be >= 1, got {n_ratio_bins!r}")
+    f_scale = ei / length ** 2
+    ftol = 1e-6 * f_scale if force_tol is None else non_negative("force_tol", force_tol)
+    loads, poses = s[:, :3], s[:, 3:]
+    fmag = np.hypot(loads[:, 0], loads[:, 1])
+    pure = fmag <= ftol
+    loaded = ~pure
+    grid = _gamma_grid(step, lo, hi)
+    theta, reach = inverse_kinematics(grid[:, None, :], length, poses[None, :, :], rigid_tip)
+    tau = _sample_torques(grid, length, theta, loads, rigid_tip)
+    unit = ei / length
+    all_rows = np.ones(len(s), dtype=bool)
+    use_consistency = pure.sum() >= 1 and loaded.sum() >= 1
+    reach_ok = reach.max(axis=1) <= 1e-3 * length
+    if use_consistency:
+        k_init = _lsq_stiffness(tau, theta, pure) / unit
+        k_fin = _lsq_stiffness(tau, theta, loaded) / unit
+        score = np.linalg.norm(k_init - k_fin, axis=1)
+        valid = np.all(k_init > 0, axis=1) & np.all(k_fin > 0, axis=1) & reach_ok
+        criterion = "k_consistency"
+    else:
+        k_all = _lsq_stiffness(tau, theta, all_rows) / unit
+        valid = np.all(k_all > 0, axis=1) & reach_ok
+        score = np.full(len(grid), np.inf)
+        for gi in np.flatnonzero(valid):
+            try:
+                m = PRB3R(length, ei, grid[gi], k_all[gi], rigid_tip)
+                pred = m.forward(loads[:, 0], loads[:, 1], loads[:, 2])
+                score[gi] = float(np.sqrt(np.mean(np.sum((pred[:, :2] - poses[:, :2]) ** 2, axis=1))))
+            except ValueError:
+                pass
+        criterion = "tip_error"
+    score = np.where(valid & np.isfinite(score), score, np.inf)
+    if not np.isfinite(score).any():
+        raise ValueError("samples: no link set explains the poses (unreachable or non-positive stiffness)")
+    best = int(np.argmin(score))
+    gamma = grid[best]
+    k_theta, bins = _ratio_averaged_stiffness(tau[best], theta[best], loads, pure, ei, unit, n_ratio_bins)
+    model = PRB3R(length, ei, gamma, k_theta, rigid_tip)
+    pred = model.forward(loads[:, 0], loads[:, 1], loads[:, 2])
+    tip_rmse = float(np.sqrt(np.mean(np.sum((pred[:, :2] - poses[:, :2]) ** 2, axis=1))))
+    ang_rmse = float(np.sqrt(np.mean((pred[:, 2] - poses[:, 2]) ** 2)))
+    model.report = OptimizeReport(
+        gamma=tuple(float(v) for v in gamma), k_theta=tuple(float(v) for v in k_theta),
+        k_init=tuple(float(v) for v in k_init[best]) if use_consistency else None,
+        k_fin=tuple(float(v) for v in k_fin[best]) if use_consistency else None,
+        criterion=criterion, score=float(score[best]), tip_rmse=tip_rmse, angle_rmse=ang_rmse,
+        n_samples=len(s), n_candidates=len(grid), load_ratio_bins=bins)
+    return model
+
+
+def _ratio_averaged_stiffness(tau, theta, loads, pure, ei, unit, n_bins):
+    """Normalised k_θ for one link set: mean over load-ratio bins of the per-bin
+    least-squares stiffness (loaded rows); pure-moment rows only if nothing else exists."""
+    loaded = ~pure
+    if loaded.sum() < 2 * n_bins:
+        n_bins = max(1, int(loaded.sum() // 2))
+    if loaded.sum() == 0:
+        k = _lsq_stiffness(tau[None], theta[None], pure)[0] / unit
+        return k, []
+    fmag = np.hypot(loads[:, 0], loads[:, 1])
+    with np.errstate(divide="ignore"):
+        ratio = loads[:, 2] ** 2 / (2.0 * fmag * ei)          # eq 3.8 (dimensionless)
+    r = ratio[loaded]
+    edges = np.unique(np.quantile(r, np.linspace(0.0, 1.0, n_bins + 1)))
+    ks, bins = [], []
+    idx = np.flatnonzero(loaded)
+    which = np.clip(np.searchsorted(edges, r, side="right") - 1, 0, max(len(edges) - 2, 0))
+    for b in range(max(len(edges) - 1, 1)):
+        rows = np.zeros(len(loads), dtype=bool)
+        rows[idx[which == b]] = True
+        if rows.sum() == 0:
+            continue
+        k = _lsq_stiffness(tau[None], theta[None], rows)[0] / unit
+        if np.all(np.isfinite(k)) and np.all(k > 0):
+            ks.append(k)
+            bins.append({"ratio_lo": float(edges[b]), "ratio_hi": float(edges[min(b + 1, len(edges) - 1)]),
+                         "n": int(rows.sum()), "k_theta": [float(v) for v in k]})
+    if not ks:
+        k = _lsq_stiffness(tau[None], theta[None], np.ones(len(loads), dtype=bool))[0] / unit
+        if not (np.all(np.isfinite(k)) and np.all(k > 0)):
+            raise ValueError("samples: no positive joint stiffness fits the chosen link set")
+        return k, []
+    return np.mean(ks, axis=0), bins

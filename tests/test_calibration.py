@@ -1,0 +1,88 @@
+"""Calibration file: versioned JSON, round trip, validation with the key named."""
+import json
+
+import numpy as np
+import pytest
+
+from shared.calibration import (Calibration, CurvatureReference, ForceIndexModel, default_calibration,
+                                load_calibration, save_calibration)
+from shared.models.maps import HandleVoltageMap, StrainFiber, VoltageAngleMap
+
+
+def _full():
+    base = default_calibration("cath7")
+    strain = {"top": StrainFiber(VoltageAngleMap.thesis_example("top"), HandleVoltageMap.thesis_example("top")),
+              "bottom": StrainFiber(VoltageAngleMap.thesis_example("bottom"))}
+    return Calibration(
+        catheter_id="cath7", geometry=base.geometry, ei=base.ei, prb=base.prb, handle_map=base.handle_map,
+        strain=strain,
+        free_curvature_ref=CurvatureReference(handle_m=(0.0, 0.01, 0.02), mean_curvature_per_m=(0.0, 9.5, 24.0)),
+        force_index=ForceIndexModel(labels=("I", "S", "E"), means=(0.1, 0.4, 0.8), stds=(0.05, 0.1, 0.1)),
+        source="test")
+
+
+def test_round_trip_through_file(tmp_path):
+    cal = _full()
+    path = tmp_path / "cal.json"
+    save_calibration(cal, path)
+    back = load_calibration(path)
+    assert back == cal
+    doc = json.loads(path.read_text())
+    assert doc["version"] == 1 and doc["geometry"]["flex_length"] == 0.065
+    assert back.free_curvature_ref.at(0.015) == pytest.approx(16.75)
+    assert not list(tmp_path.glob(".cal.json.*"))            # atomic write left no temp file
+
+
+def test_model_from_calibration_uses_geometry():
+    cal = default_calibration()
+    m = cal.model
+    assert m.length == 0.065 and m.rigid_tip == 0.015 and m.ei == cal.ei
+    phi = cal.free_angle(0.012)
+    assert m.forward(0.0, 0.0, cal.actuation_moment(0.012))[2] == pytest.approx(phi, abs=1e-12)
+
+
+def test_force_index_vector_means():
+    fi = ForceIndexModel(labels=["I", "S"], means=[[0.1, 0.2], [0.5, 0.6]], stds=[[0.01, 0.02], [0.03, 0.04]])
+    assert ForceIndexModel.from_dict(fi.to_dict(), "fi") == fi
+    with pytest.raises(ValueError, match="stds"):
+        ForceIndexModel(labels=["I", "S"], means=[0.1, 0.2], stds=[0.1, -1.0])
+
+
+@pytest.mark.parametrize("mutate, needle", [
+    (lambda d: d.pop("ei"), "calibration: missing ei"),
+    (lambda d: d.update(ei=-1.0), "calibration.ei"),
+    (lambda d: d.update(version=2), "calibration.version"),
+    (lambda d: d.update(colour="red"), "calibration: unknown colour"),
+    (lambda d: d["geometry"].update(diameter=0.0), "calibration.geometry: diameter"),
+    (lambda d: d["prb"].update(k_theta=[1.0, 2.0]), "calibration.prb: k_theta"),
+    (lambda d: d["handle_map"]["push"].update(b="x"), "calibration.handle_map.push"),
+    (lambda d: d["free_curvature_ref"].update(handle_m=[0.0, 0.0, 0.01]), "calibration.free_curvature_ref"),
+    (lambda d: d["force_index"].update(labels=["I", "I", "E"]), "calibration.force_index: labels"),
+    (lambda d: d["strain"].update(left={}), "calibration.strain: unknown left"),
+])
+def test_validation_names_the_key(mutate, needle):
+    d = _full().to_dict()
+    mutate(d)
+    with pytest.raises(ValueError) as exc:
+        Calibration.from_dict(d)
+    assert needle in str(exc.value)
+
+
+def test_load_rejects_bad_files(tmp_path):
+    p = tmp_path / "c.json"
+    p.write_text('{"version": 1, "ei": NaN}')
+    with pytest.raises(ValueError, match="NaN"):
+        load_calibration(p)
+    p.write_text("not json")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        load_calibration(p)
+    with pytest.raises(FileNotFoundError):
+        load_calibration(tmp_path / "missing.json")
+    with pytest.raises(ValueError, match="cal"):
+        save_calibration({"version": 1}, p)
+
+
+def test_free_angle_push_pull_vectorised():
+    cal = default_calibration()
+    h = np.linspace(0.0, 0.02, 5)
+    assert np.allclose(cal.free_angle(h, "push"), cal.free_angle(h, "pull"))
