@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 from scipy.interpolate import splev, splprep
 
-from slave.vision.image import PixelFrame, check_bgr, greenness, redness, weighted_centroid
+from slave.vision.image import PixelFrame, check_bgr, colourfulness, greenness, weighted_centroid
 
 WINDOW_PX = 5
 """Width of the moving window and its step (Algorithm 1)."""
@@ -43,7 +43,8 @@ so that marker discs do not count) has reached the tip end."""
 SAMPLE_SPACING_MM = 0.5
 """Spacing of the tangent-angle samples for eq 5.2."""
 COLOUR_THRESHOLD = 60
-"""Red/green score above which a pixel is a marker disc (part of the catheter's silhouette)."""
+"""Channel spread (or green score) above which a pixel is a red marker or the green base disc,
+counted as part of the catheter's silhouette."""
 BASE_SEARCH_PX = 40
 """The green base disc is looked for this far around the calibrated base pixel."""
 METHODS = ("algorithm1", "trace")
@@ -116,26 +117,30 @@ def find_base_point(image: np.ndarray, frame: PixelFrame) -> tuple[float, float]
     return frame.base_px if c is None else c
 
 
-def catheter_weights(image: np.ndarray) -> np.ndarray:
+def catheter_weights(image: np.ndarray, base: tuple[float, float]) -> np.ndarray:
     """Soft catheter mask in [0, 1] (float32): 1 on the dark catheter and its marker discs,
     0 on the light background, in between on anti-aliased edges (Algorithm 1, lines 10-11).
 
-    Grey levels are split by Otsu's threshold; the two class medians scale the darkness.
+    The background grey level is the image's median (the background fills most of the view);
+    the catheter's is read where it leaves the base point (darkest tenth of a patch there),
+    which stays right when the catheter is a thin sliver of the image and the background is
+    uneven, where a global threshold (Otsu) splits the background instead.
     """
     gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    t, _ = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-    sample = gray[::4, ::4]
-    dark, light = sample[sample <= t], sample[sample > t]
-    if dark.size == 0 or light.size == 0:
-        raise CenterlineNotFound("image has no contrast: no catheter to extract")
-    fg, bg = float(np.median(dark)), float(np.median(light))
-    if bg - fg < 20.0:
-        raise CenterlineNotFound(f"image contrast too low (catheter {fg:.0f} vs background {bg:.0f} grey)")
-    w = (bg - gray.astype(np.float32)) * np.float32(1.0 / (bg - fg))
-    np.clip(w, 0.0, 1.0, out=w)
-    colour = cv2.max(redness(image), greenness(image))
-    w[colour >= COLOUR_THRESHOLD] = 1.0
-    return w
+    h, w = gray.shape
+    u0, v0 = int(round(base[0])), int(round(base[1]))
+    patch = gray[max(v0 - 4 * WINDOW_PX, 0):max(v0 + 4 * WINDOW_PX, 0), max(u0 + 2, 0):max(u0 + 6 * WINDOW_PX, 0)]
+    if patch.size < 20:
+        raise CenterlineNotFound("base point too close to the image edge")
+    fg = float(np.percentile(patch, 10))
+    bg = float(np.median(gray[::4, ::4]))
+    if bg - fg < 40.0:
+        raise CenterlineNotFound(f"no dark catheter at the base point (grey {fg:.0f} vs background {bg:.0f})")
+    levels = np.arange(256, dtype=np.float32)
+    darkness = np.clip((bg - levels) / (bg - fg), 0.0, 1.0).astype(np.float32)
+    wts = cv2.LUT(gray, darkness)
+    colour = colourfulness(image)
+    return cv2.max(wts, cv2.LUT(colour, (levels >= COLOUR_THRESHOLD).astype(np.float32)))
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -221,7 +226,7 @@ def algorithm1_points(w: np.ndarray, base: tuple[float, float], width_px: float)
             break
         new, mass = np.asarray(found[0]), found[1]
         step = new - prev
-        if len(masses) >= 3 and mass < END_MASS_FRACTION * float(np.percentile(masses[-8:], 25)) \
+        if len(masses) >= 3 and mass < END_MASS_FRACTION * sorted(masses[-8:])[len(masses[-8:]) // 4] \
                 and np.hypot(*step) <= SWITCH_DISTANCE_PX:
             break                         # the window only partly covers the catheter: its end
         if np.hypot(*step) > SWITCH_DISTANCE_PX and len(pts) > 1:
@@ -361,7 +366,7 @@ def extract_centerline_detailed(image_bgr: np.ndarray, mm_per_px: float, base_px
     if not (0 <= u0 < width and 0 <= v0 < h):
         raise ValueError(f"base_px {base_px!r} lies outside the {width}×{h} image")
     base = find_base_point(image, frame)
-    w = catheter_weights(image)
+    w = catheter_weights(image, base)
     width_px = _catheter_width_px(w, base)
     march = algorithm1_points if method == "algorithm1" else trace_points
     pts = march(w, base, width_px)

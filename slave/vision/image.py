@@ -80,6 +80,13 @@ def greenness(image_bgr: np.ndarray) -> np.ndarray:
     return cv2.subtract(g, cv2.max(r, b))
 
 
+def colourfulness(image_bgr: np.ndarray) -> np.ndarray:
+    """Channel spread per pixel, uint8: max(B, G, R) - min(B, G, R); high on saturated discs,
+    near 0 on the grey catheter and background."""
+    b, g, r = cv2.split(image_bgr)
+    return cv2.subtract(cv2.max(cv2.max(b, g), r), cv2.min(cv2.min(b, g), r))
+
+
 def weighted_centroid(weights: np.ndarray, u_offset: int = 0, v_offset: int = 0) -> tuple[float, float] | None:
     """Centroid (u, v) of a non-negative weight patch whose top-left pixel is (u_offset, v_offset)."""
     m = cv2.moments(weights.astype(np.float32, copy=False))

@@ -75,26 +75,45 @@ class MarkerTrack:
 
 
 def _candidates(image: np.ndarray, min_area_px: int) -> list[MarkerCandidate]:
-    red = redness(image)
-    _, mask = cv2.threshold(red, RED_THRESHOLD - 1, 255, cv2.THRESH_BINARY)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    h, w = red.shape
+    """Red regions: found on a half-resolution copy (4× fewer pixels to label), then measured
+    at full resolution inside each region's box."""
+    h, w = image.shape[:2]
+    small = cv2.resize(image, (w // 2, h // 2), interpolation=cv2.INTER_NEAREST)
+    _, mask = cv2.threshold(redness(small), RED_THRESHOLD - 1, 255, cv2.THRESH_BINARY)
+    n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     found: list[MarkerCandidate] = []
     for i in range(1, n):
-        x, y, bw, bh, area = (int(c) for c in stats[i])
-        if area < min_area_px:
+        x, y, bw, bh = (2 * int(c) for c in stats[i][:4])
+        area = int(stats[i][4])
+        if 4 * area < min_area_px:
             continue
-        pad = max(4, (bw + bh) // 4)
+        pad = max(6, (bw + bh) // 4)
         u0, v0 = max(x - pad, 0), max(y - pad, 0)
         u1, v1 = min(x + bw + pad, w), min(y + bh + pad, h)
-        own = (labels[v0:v1, u0:u1] == i).astype(np.uint8)
-        near = cv2.dilate(own, np.ones((5, 5), np.uint8))          # anti-aliased rim of this region only
-        weights = cv2.subtract(red[v0:v1, u0:u1], WEIGHT_FLOOR) * near
-        c = weighted_centroid(weights, u0, v0)
-        if c is None:
-            continue
-        found.append(MarkerCandidate(c[0], c[1], area, _on_catheter(image[v0:v1, u0:u1], own, pad)))
+        cand = _measure(image[v0:v1, u0:u1], (x + bw / 2 - u0, y + bh / 2 - v0), pad, min_area_px)
+        if cand is not None:
+            found.append(MarkerCandidate(cand[0] + u0, cand[1] + v0, cand[2], cand[3]))
     return found
+
+
+def _measure(patch: np.ndarray, centre: tuple[float, float], pad: int,
+             min_area_px: int) -> tuple[float, float, int, bool] | None:
+    """Weighted centroid (patch px), area and on-catheter test of the red region nearest ``centre``."""
+    red = redness(patch)
+    _, mask = cv2.threshold(red, RED_THRESHOLD - 1, 255, cv2.THRESH_BINARY)
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n < 2:
+        return None
+    i = 1 + int(np.argmin(np.hypot(cents[1:, 0] - centre[0], cents[1:, 1] - centre[1])))
+    area = int(stats[i][4])
+    if area < min_area_px:
+        return None
+    own = (labels == i).astype(np.uint8)
+    near = cv2.dilate(own, np.ones((5, 5), np.uint8))          # anti-aliased rim of this region only
+    c = weighted_centroid(cv2.subtract(red, WEIGHT_FLOOR) * near)
+    if c is None:
+        return None
+    return c[0], c[1], area, _on_catheter(patch, own, pad)
 
 
 def _on_catheter(patch_bgr: np.ndarray, own: np.ndarray, pad: int) -> bool:
