@@ -1,0 +1,133 @@
+"""Actuation chain: linear stage on the handle knob → pull wire → intrinsic curvature.
+
+Stage (:func:`stage_step`): tracks its target at no more than the commanded speed (capped
+by the stage's limit) and the acceleration limit, braking so that it stops on the target.
+
+Pull wire (:class:`WireChain`), in order:
+
+1. *Wire lag and creep* — the wire and the polymer shaft are viscoelastic: the effective
+   wire pull ``w`` follows the knob displacement ``d`` through a first-order lag (``lag_s``),
+   and a fraction ``creep_frac`` of it only through a slow relaxation (``creep_s``):
+   ``y' = (d − y)/lag_s``, ``z' = (y − z)/creep_s``, ``w = (1 − β) y + β z``. Statically w = d.
+2. *Distributed friction/backlash* — the wire slides in its lumen against friction that
+   accumulates along the bending section, so each joint j of the rod sees the wire through a
+   play (backlash) operator of half-width ``b_j`` growing linearly from ``play_base_mm`` at
+   the base to ``play_tip_mm`` at the distal end: ``u_j ← clip(u_j, w − b_j, w + b_j)``.
+   This is rate independent: pushing and pulling give different tip angles for the same d
+   (static hysteresis, thesis Fig. 6.6) and, because the distal joints lag more, different
+   shapes for the same tip angle (the position loop of width LW, Table 6.1).
+3. *Shaft shortening* — the wire tension compresses the shaft, so the body retracts into the
+   sheath by ``shortening``·w; friction of the body in the sheath makes that retraction follow
+   through a play of half-width ``sheath_play_mm``. The result, ``slip0`` (m, ≤ 0), is the rest
+   position of the rod's base slip spring. It shifts the tip path along the sheath axis
+   between pushing and pulling: the tip position loop (width LW, Table 6.1), rate independent.
+4. *Viscoelastic bending* — the polymer section's bending trails its wire drive through a
+   first-order lag (``tip_lag_s``): per joint, ``ξ_j' = (u_j − ξ_j)/tip_lag_s``.
+5. *Curvature map* — wire drive → curvature with the power-law shape of eq 3.12 (little
+   bending for small pulls, steep beyond): a joint whose drive is u would, if every joint had
+   it, give the free tip angle ``map_gain_deg·((u_mm + 1)^map_exponent − 1)``; that angle is
+   spread over the joints by the curvature profile (ch. 5: ~0 at the base, rising over the
+   first 2 cm, constant 2-6 cm, ~0 on the rigid tip).
+
+All functions broadcast over leading batch axes (used to run several sweeps at once).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from sim.config import ActuationConfig, CatheterConfig
+
+
+def stage_step(pos: np.ndarray, vel: np.ndarray, target: np.ndarray, vmax: np.ndarray,
+               amax: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """One step of the stage (m, m/s): accelerate toward ``target`` within ``vmax``/``amax``
+    and brake to stop on it. Returns the new (position, velocity)."""
+    err = target - pos
+    # largest speed from which the stage can still stop on the target
+    v_stop = np.sqrt(2.0 * amax * np.abs(err))
+    v_des = np.sign(err) * np.minimum(vmax, v_stop)
+    dv = np.clip(v_des - vel, -amax * dt, amax * dt)
+    v_new = vel + dv
+    step = 0.5 * (vel + v_new) * dt
+    # never overshoot the target within one step
+    over = np.abs(step) >= np.abs(err)
+    pos_new = np.where(over, target, pos + step)
+    v_new = np.where(over & (np.abs(v_new) <= amax * dt * 2), 0.0, v_new)
+    return pos_new, v_new
+
+
+def curvature_profile(s: np.ndarray, cath: CatheterConfig) -> np.ndarray:
+    """Shape of the pull-wire curvature along the flexing section (0..1), ch. 5."""
+    s = np.asarray(s, dtype=float)
+    rise = np.clip(s / cath.ramp_length, 0.0, 1.0)
+    fall = np.clip((cath.flex_length - s) / max(cath.flex_length - cath.plateau_end, 1e-12), 0.0, 1.0)
+    return np.minimum(rise, fall)
+
+
+def joint_weights(s_joint: np.ndarray, cell: np.ndarray, cath: CatheterConfig, samples: int = 16) -> np.ndarray:
+    """∫ profile over each joint's dual cell, normalised to sum to 1."""
+    w = np.empty(len(s_joint))
+    for j, (s, c) in enumerate(zip(s_joint, cell)):
+        lo = max(s - 0.5 * c, 0.0) if 0 < j < len(s_joint) - 1 else (s if j == 0 else s - c)
+        hi = lo + c
+        x = lo + (np.arange(samples) + 0.5) / samples * c
+        w[j] = np.mean(curvature_profile(x, cath)) * (hi - lo)
+    return w / np.sum(w)
+
+
+def free_angle_deg(u: np.ndarray, act: ActuationConfig) -> np.ndarray:
+    """Free-space tip angle (deg) if every joint's wire drive were ``u`` (m); eq 3.12's form."""
+    u_mm = np.maximum(np.asarray(u, dtype=float), 0.0) * 1e3
+    return act.map_gain_deg * ((u_mm + 1.0) ** act.map_exponent - 1.0)
+
+
+class WireChain:
+    """State of the pull-wire chain for one catheter (or a batch: ``shape`` leading axes)."""
+
+    def __init__(self, act: ActuationConfig, s_joint: np.ndarray, weights: np.ndarray,
+                 length: float, shape: tuple[int, ...] = (), d0: float | np.ndarray = 0.0) -> None:
+        self.act = act
+        frac = np.asarray(s_joint, dtype=float) / length
+        self.half_play = 1e-3 * (act.play_base_mm + (act.play_tip_mm - act.play_base_mm) * frac)
+        """Play half-width per joint, m."""
+        self.weights = np.asarray(weights, dtype=float)
+        d0 = np.broadcast_to(np.asarray(d0, dtype=float), shape)
+        self.y = np.array(d0, dtype=float)
+        self.z = np.array(d0, dtype=float)
+        # settled after a slow push to d0 (the wire drive trails the knob by the play)
+        self.u = np.maximum(d0[..., None] - self.half_play, 0.0) * np.ones_like(self.half_play)
+        self.sheath_play = 1e-3 * act.sheath_play_mm
+        self.slip0 = np.minimum(0.0, -act.shortening * d0 + self.sheath_play)
+        """Rest position of the base slip (m): retraction into the sheath is negative."""
+        self.xi = self.u.copy()
+        """Lagged wire drive per joint that sets the curvature, m."""
+
+    @property
+    def wire(self) -> np.ndarray:
+        """Effective wire pull w (m) after lag and creep."""
+        b = self.act.creep_frac
+        return (1.0 - b) * self.y + b * self.z
+
+    def step(self, d: np.ndarray | float, dt: float) -> None:
+        """Advance by ``dt`` (s) with knob displacement ``d`` (m), exact for d held over dt."""
+        d = np.asarray(d, dtype=float)
+        a1 = -np.expm1(-dt / self.act.lag_s)
+        a2 = -np.expm1(-dt / self.act.creep_s)
+        self.z = self.z + (self.y - self.z) * a2
+        self.y = self.y + (d - self.y) * a1
+        w = self.wire[..., None]
+        self.u = np.clip(self.u, w - self.half_play, w + self.half_play)
+        self.xi = self.xi + (self.u - self.xi) * (-np.expm1(-dt / self.act.tip_lag_s))
+        target = -self.act.shortening * w[..., 0]
+        self.slip0 = np.clip(self.slip0, target - self.sheath_play, target + self.sheath_play)
+
+    def alpha(self) -> np.ndarray:
+        """Joint rest angles (rad), shape (…, joints)."""
+        return np.deg2rad(free_angle_deg(self.xi, self.act)) * self.weights
+
+    def free_tip_angle(self) -> np.ndarray:
+        """Tip angle in free space for the current drive (rad)."""
+        return np.sum(self.alpha(), axis=-1)
+
+
+__all__ = ["stage_step", "curvature_profile", "joint_weights", "free_angle_deg", "WireChain"]

@@ -1,0 +1,324 @@
+"""The simulated bench's configuration: every physical parameter in one versioned place.
+
+The default bench lives in ``sim/bench_default.json`` (``"version": 1``); its actuation
+parameters come from ``sim/identify.py`` (fit against thesis Table 6.1). All values are SI
+(m, rad, N, s) unless the name carries another unit (``_deg``, ``_mm``). Sections:
+
+* ``catheter`` (:class:`CatheterConfig`) — the 7-Fr unidirectional catheter: 65 mm flexing
+  section + 15 mm rigid ablation tip (thesis ch. 5), bending stiffness, the pull-wire
+  curvature profile (~0 at the base, rising over the first 2 cm, constant 2-6 cm, ~0 on the
+  rigid tip), the compliant base in the sheath (rotation and slip springs), marker positions.
+* ``actuation`` (:class:`ActuationConfig`) — stage limits and the pull-wire chain (lags,
+  creep, distributed wire friction/backlash, handle→curvature power map of eq 3.12's form).
+* ``tissue`` (:class:`TissueConfig`) — flat artificial-tissue wall: rest pose, stiffness,
+  damping, Coulomb friction.
+* ``force_sensor`` (:class:`ForceSensorConfig`) — Nano17-like sensor under the tissue.
+* ``camera`` (:class:`sim.camera.CameraConfig`) — side camera (owned by the render module).
+* ``sim`` (:class:`StepConfig`) — integration step and rod-solve period.
+
+``with_overrides(cfg, {"tissue.stiffness": 120.0})`` returns a modified copy; unknown keys
+or bad values raise ValueError naming the parameter.
+"""
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from sim.camera import CameraConfig
+
+CONFIG_VERSION = 1
+DEFAULT_PATH = Path(__file__).with_name("bench_default.json")
+
+
+def _check(name: str, value: float, lo: float | None = None, hi: float | None = None,
+           lo_open: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if lo is not None and (value < lo or (lo_open and value == lo)):
+        raise ValueError(f"{name} must be {'>' if lo_open else '>='} {lo}, got {value!r}")
+    if hi is not None and value > hi:
+        raise ValueError(f"{name} must be <= {hi}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class CatheterConfig:
+    """Geometry and elasticity of the catheter's distal section (SI)."""
+
+    flex_length: float = 0.065
+    """Flexing section from the sheath exit (base point) to the rigid tip, m (thesis ch. 5)."""
+    tip_length: float = 0.015
+    """Rigid ablation tip, m."""
+    diameter: float = 7.0 / 3.0 * 1e-3
+    """Outer diameter, m (7 Fr = 7/3 mm)."""
+    ei: float = 1.0e-3
+    """Bending stiffness E·I of the flexing section, N·m² (a 5-Fr shaft is ~6e-4, thesis §2.3)."""
+    segments: int = 40
+    """Discrete rod segments over the flexing section."""
+    ramp_length: float = 0.020
+    """Pull-wire curvature rises linearly from 0 at the base over this length, m."""
+    plateau_end: float = 0.060
+    """Curvature constant from ``ramp_length`` up to here, then falls linearly to 0 at the rigid tip, m."""
+    base_rot_stiffness: float = 0.05
+    """Rotational spring of the body at the sheath exit, N·m/rad (compliant base, Table 3.3)."""
+    base_slip_stiffness: float = 300.0
+    """Axial spring of the body sliding in the sheath, N/m."""
+    marker_offsets: tuple[float, float] = (0.003, 0.011)
+    """Proximal and distal red markers: distance from the proximal end of the rigid tip, m."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "marker_offsets", tuple(float(v) for v in self.marker_offsets))
+        for n in ("flex_length", "diameter", "ei", "ramp_length", "plateau_end"):
+            _check(f"catheter.{n}", getattr(self, n), 0.0, lo_open=True)
+        _check("catheter.tip_length", self.tip_length, 0.0)
+        _check("catheter.base_rot_stiffness", self.base_rot_stiffness, 0.0, lo_open=True)
+        _check("catheter.base_slip_stiffness", self.base_slip_stiffness, 0.0, lo_open=True)
+        if isinstance(self.segments, bool) or int(self.segments) != self.segments or not 4 <= self.segments <= 2000:
+            raise ValueError(f"catheter.segments must be a whole number in 4..2000, got {self.segments!r}")
+        if not self.ramp_length < self.plateau_end <= self.flex_length:
+            raise ValueError("catheter: need ramp_length < plateau_end <= flex_length")
+        a, b = self.marker_offsets
+        if len(self.marker_offsets) != 2 or not 0.0 <= a < b <= self.tip_length:
+            raise ValueError("catheter.marker_offsets must be (proximal, distal) with 0 <= proximal < distal <= tip_length")
+
+
+@dataclass(frozen=True)
+class ActuationConfig:
+    """Linear stage on the handle knob and the pull-wire chain to the tip curvature.
+
+    Chain (see :mod:`sim.actuation`): stage position d → wire lag (fast time constant
+    ``lag_s``) and viscoelastic creep (fraction ``creep_frac`` relaxing with ``creep_s``) →
+    distributed wire friction: each rod segment's wire drive follows through a play (backlash)
+    of half-width growing from ``play_base_mm`` at the base to ``play_tip_mm`` at the distal end
+    → curvature from the power map of eq 3.12's form,
+    ``phi_free_deg(u) = map_gain_deg·((u_mm + 1)^map_exponent − 1)``, distributed over the
+    curvature profile.
+    """
+
+    stage_min: float = 0.0
+    """Stage travel, m."""
+    stage_max: float = 0.021
+    max_speed: float = 0.020
+    """Stage speed limit, m/s (Zaber T-LSM, thesis §6.2)."""
+    max_accel: float = 0.20
+    """Stage acceleration limit, m/s²."""
+    map_gain_deg: float = 2.2e-3
+    map_exponent: float = 3.5
+    play_base_mm: float = 0.8
+    play_tip_mm: float = 1.6
+    lag_s: float = 0.15
+    creep_frac: float = 0.3
+    creep_s: float = 2.0
+    tip_lag_s: float = 0.1
+    """Viscoelastic lag of the section's bending behind its wire drive, s."""
+    shortening: float = 0.5
+    """Axial retraction of the body into the sheath per unit of wire pull (shaft compression
+    under the wire tension), m/m."""
+    sheath_play_mm: float = 1.8
+    """Half-width of the play of that retraction (friction of the body in the sheath), mm."""
+
+    def __post_init__(self) -> None:
+        _check("actuation.stage_min", self.stage_min, 0.0)
+        _check("actuation.stage_max", self.stage_max, 0.0, lo_open=True)
+        if self.stage_max <= self.stage_min:
+            raise ValueError("actuation.stage_max must exceed actuation.stage_min")
+        for n in ("max_speed", "max_accel", "map_gain_deg", "map_exponent", "lag_s", "creep_s", "tip_lag_s"):
+            _check(f"actuation.{n}", getattr(self, n), 0.0, lo_open=True)
+        _check("actuation.play_base_mm", self.play_base_mm, 0.0, 10.0)
+        _check("actuation.play_tip_mm", self.play_tip_mm, 0.0, 10.0)
+        _check("actuation.creep_frac", self.creep_frac, 0.0, 0.99)
+        _check("actuation.shortening", self.shortening, 0.0, 2.0)
+        _check("actuation.sheath_play_mm", self.sheath_play_mm, 0.0, 10.0)
+
+
+@dataclass(frozen=True)
+class TissueConfig:
+    """Flat artificial-tissue wall; moved along its normal by the motion object."""
+
+    point: tuple[float, float] = (0.040, 0.060)
+    """A point of the wall surface at rest, base frame, m."""
+    normal: tuple[float, float] = (0.0, -1.0)
+    """Unit outward normal of the surface (pointing toward the catheter)."""
+    stiffness: float = 100.0
+    """Normal contact stiffness, N/m (artificial tissue, ~50-200 N/m)."""
+    damping: float = 0.5
+    """Normal contact damping, N·s/m."""
+    friction: float = 0.3
+    """Coulomb friction coefficient between tip and tissue."""
+    tangential_stiffness: float = 400.0
+    """Penalty stiffness of the stuck (not sliding) contact point, N/m."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "point", tuple(float(v) for v in self.point))
+        object.__setattr__(self, "normal", tuple(float(v) for v in self.normal))
+        if len(self.point) != 2 or not all(math.isfinite(v) for v in self.point):
+            raise ValueError(f"tissue.point must be two finite numbers, got {self.point!r}")
+        if len(self.normal) != 2 or not all(math.isfinite(v) for v in self.normal):
+            raise ValueError(f"tissue.normal must be two finite numbers, got {self.normal!r}")
+        n = math.hypot(*self.normal)
+        if n < 1e-9:
+            raise ValueError("tissue.normal must be non-zero")
+        object.__setattr__(self, "normal", (self.normal[0] / n, self.normal[1] / n))
+        _check("tissue.stiffness", self.stiffness, 0.0, lo_open=True)
+        _check("tissue.damping", self.damping, 0.0)
+        _check("tissue.friction", self.friction, 0.0, 5.0)
+        _check("tissue.tangential_stiffness", self.tangential_stiffness, 0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class ForceSensorConfig:
+    """Nano17-like six-axis sensor under the tissue (only the planar forces are modelled)."""
+
+    rate_hz: float = 1000.0
+    resolution_n: float = 0.3 * 9.80665e-3
+    """Quantisation step of the reading, N (~0.3 gf)."""
+    noise_n: float = 0.15 * 9.80665e-3
+    """σ of white noise per axis, N."""
+    bias_n: float = 3.0 * 9.80665e-3
+    """σ of the random offset per axis drawn at start-up (removed by ``bias()``), N."""
+    drift_n_per_s: float = 0.002 * 9.80665e-3
+    """σ of the random-walk drift rate of the offset, N/√s."""
+
+    def __post_init__(self) -> None:
+        _check("force_sensor.rate_hz", self.rate_hz, 0.0, lo_open=True)
+        for n in ("resolution_n", "noise_n", "bias_n", "drift_n_per_s"):
+            _check(f"force_sensor.{n}", getattr(self, n), 0.0)
+
+
+@dataclass(frozen=True)
+class StepConfig:
+    """Integration settings of :class:`sim.world.World`."""
+
+    step_s: float = 0.001
+    """Fixed internal step (stage, wire chain, force sensor), s."""
+    rod_period_s: float = 0.002
+    """Rod static solve period, s (a whole number of steps; held in between)."""
+    newton_tol: float = 1e-10
+    """Newton stop: max |residual| in N·m."""
+    newton_max_iter: int = 30
+
+    def __post_init__(self) -> None:
+        _check("sim.step_s", self.step_s, 1e-5, 0.01)
+        _check("sim.rod_period_s", self.rod_period_s, 1e-5, 0.05)
+        _check("sim.newton_tol", self.newton_tol, 0.0, lo_open=True)
+        if self.newton_max_iter < 1:
+            raise ValueError("sim.newton_max_iter must be >= 1")
+        ratio = self.rod_period_s / self.step_s
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise ValueError("sim.rod_period_s must be a whole multiple of sim.step_s")
+
+    @property
+    def rod_every(self) -> int:
+        """Steps per rod solve."""
+        return int(round(self.rod_period_s / self.step_s))
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """The whole simulated bench."""
+
+    catheter: CatheterConfig = field(default_factory=CatheterConfig)
+    actuation: ActuationConfig = field(default_factory=ActuationConfig)
+    tissue: TissueConfig = field(default_factory=TissueConfig)
+    force_sensor: ForceSensorConfig = field(default_factory=ForceSensorConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    sim: StepConfig = field(default_factory=StepConfig)
+    version: int = CONFIG_VERSION
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (tuples as lists), the format of ``bench_default.json``."""
+        def plain(v: Any) -> Any:
+            if isinstance(v, tuple):
+                return [plain(x) for x in v]
+            if isinstance(v, dict):
+                return {k: plain(x) for k, x in v.items()}
+            return v
+        return plain(asdict(self))
+
+
+_SECTIONS: dict[str, type] = {
+    "catheter": CatheterConfig, "actuation": ActuationConfig, "tissue": TissueConfig,
+    "force_sensor": ForceSensorConfig, "camera": CameraConfig, "sim": StepConfig,
+}
+
+
+def _section(name: str, cls: type, values: Mapping[str, Any]) -> Any:
+    if not isinstance(values, Mapping):
+        raise ValueError(f"bench config section {name!r} must be an object")
+    known = {f.name for f in fields(cls)}
+    data = {k: v for k, v in values.items() if not k.startswith("_")}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f"unknown {name} parameter(s): {', '.join(unknown)}")
+    try:
+        return cls(**data)
+    except TypeError as exc:
+        raise ValueError(f"bad {name} section: {exc}") from None
+
+
+def config_from_dict(data: Mapping[str, Any]) -> BenchConfig:
+    """Build a :class:`BenchConfig` from its JSON form; keys starting with ``_`` are comments."""
+    version = data.get("version")
+    if version != CONFIG_VERSION:
+        raise ValueError(f"bench config version must be {CONFIG_VERSION}, got {version!r}")
+    unknown = sorted(k for k in data if k not in _SECTIONS and k != "version" and not k.startswith("_"))
+    if unknown:
+        raise ValueError(f"unknown bench config section(s): {', '.join(unknown)}")
+    parts = {name: _section(name, cls, data.get(name, {})) for name, cls in _SECTIONS.items()}
+    return BenchConfig(**parts, version=CONFIG_VERSION)
+
+
+def load_bench_config(path: str | Path | None = None) -> BenchConfig:
+    """Read a bench configuration JSON (default: ``sim/bench_default.json``)."""
+    p = Path(path) if path is not None else DEFAULT_PATH
+    try:
+        data = json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{p}: not valid JSON ({exc})") from None
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{p}: bench config must be a JSON object")
+    return config_from_dict(data)
+
+
+def with_overrides(cfg: BenchConfig, overrides: Mapping[str, Any]) -> BenchConfig:
+    """Copy of ``cfg`` with dotted-key overrides, e.g. ``{"tissue.stiffness": 120.0}``."""
+    sections = {name: getattr(cfg, name) for name in _SECTIONS}
+    for key, value in overrides.items():
+        parts = str(key).split(".")
+        if len(parts) != 2 or parts[0] not in sections:
+            raise ValueError(f"unknown bench parameter {key!r} (use section.name, sections: {', '.join(_SECTIONS)})")
+        sec, name = parts
+        current = sections[sec]
+        if name not in {f.name for f in fields(current)}:
+            raise ValueError(f"unknown bench parameter {key!r}")
+        old = getattr(current, name)
+        if isinstance(old, tuple):
+            value = tuple(value)
+        elif isinstance(old, int) and not isinstance(old, bool) and isinstance(value, float) and value.is_integer():
+            value = int(value)
+        elif isinstance(old, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        try:
+            sections[sec] = replace(current, **{name: value})
+        except TypeError as exc:
+            raise ValueError(f"bad value for {key}: {exc}") from None
+    return BenchConfig(**sections, version=cfg.version)
+
+
+def save_bench_config(cfg: BenchConfig, path: str | Path, notes: Mapping[str, Any] | None = None) -> None:
+    """Write ``cfg`` as JSON (with optional ``_notes``)."""
+    data: dict[str, Any] = {"version": cfg.version}
+    if notes:
+        data["_notes"] = dict(notes)
+    body = cfg.to_dict()
+    body.pop("version")
+    data.update(body)
+    Path(path).write_text(json.dumps(data, indent=2) + "\n")
+
+
+__all__ = ["BenchConfig", "CatheterConfig", "ActuationConfig", "TissueConfig", "ForceSensorConfig",
+           "StepConfig", "CameraConfig", "load_bench_config", "with_overrides", "config_from_dict",
+           "save_bench_config", "CONFIG_VERSION"]

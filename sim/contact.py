@@ -1,0 +1,111 @@
+"""Point contact between the distal end of the rigid tip and a flat moving tissue wall.
+
+The wall surface passes through ``c(t) = c₀ + z(t)·n`` (n: unit outward normal, z: the tissue
+motion offset, m) and is Kelvin-Voigt artificial tissue: for a penetration p = (c − P)·n > 0
+of the tip point P, the normal force on the catheter is
+
+    F_n = k p + c_d (p − p_prev)/Δt      (≥ 0; implicit Euler on the damping)
+
+Tangentially the tip sticks to a material point of the wall (anchor a along t = (−n_y, n_x))
+through a penalty spring, F_t = −k_t (s − a) with s = (P − c₀)·t, and slides when that exceeds
+the Coulomb cone, F_t = σ μ F_n (σ the sign of the stuck trial force). :meth:`WallContact.load`
+gives the force and its analytic Jacobian ∂F/∂P for the rod's Newton solve; :meth:`commit`
+records the converged state (penetration, anchor) at the end of each solve.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.config import TissueConfig
+
+
+@dataclass(frozen=True)
+class ContactState:
+    """Result of a committed contact evaluation."""
+
+    force: np.ndarray
+    """Force on the catheter (2,), N, base frame."""
+    normal_force: float
+    """F_n ≥ 0, N."""
+    penetration: float
+    """p (m); negative = gap."""
+    sliding: bool
+    in_contact: bool
+
+
+class WallContact:
+    """Penalty contact with Coulomb friction against the tissue wall (see the module docstring)."""
+
+    def __init__(self, tissue: TissueConfig) -> None:
+        self.cfg = tissue
+        self.n = np.array(tissue.normal, dtype=float)
+        self.t = np.array([-self.n[1], self.n[0]])
+        self.c0 = np.array(tissue.point, dtype=float)
+        self.offset = 0.0
+        self.dt = 1e-3
+        self._p_prev = 0.0
+        self._anchor: float | None = None
+        self._s_prev = 0.0
+        self._nn = np.outer(self.n, self.n)
+        self._tt = np.outer(self.t, self.t)
+        self._tn = np.outer(self.t, self.n)
+
+    def begin(self, offset: float, dt: float) -> None:
+        """Set the wall's motion offset z (m) for the coming solve spanning ``dt`` (s)."""
+        self.offset = float(offset)
+        self.dt = float(dt)
+
+    def surface_point(self) -> np.ndarray:
+        """A point of the (moved) wall surface, m."""
+        return self.c0 + self.offset * self.n
+
+    def gap(self, p: np.ndarray) -> float:
+        """Signed distance of the point p from the wall surface (m), positive outside."""
+        return float((np.asarray(p) - self.surface_point()) @ self.n)
+
+    def _evaluate(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float, bool]:
+        pen = float((self.surface_point() - p) @ self.n)
+        if pen <= 0.0:
+            return np.zeros(2), np.zeros((2, 2)), 0.0, pen, False
+        k_eff = self.cfg.stiffness + self.cfg.damping / self.dt
+        fn = self.cfg.stiffness * pen + self.cfg.damping * (pen - max(self._p_prev, 0.0)) / self.dt
+        if fn <= 0.0:                                         # separating faster than the tissue recovers
+            return np.zeros(2), np.zeros((2, 2)), 0.0, pen, False
+        s = float((p - self.c0) @ self.t)
+        anchor = self._anchor if self._anchor is not None else self._s_prev
+        ft = -self.cfg.tangential_stiffness * (s - anchor)
+        limit = self.cfg.friction * fn
+        if abs(ft) <= limit:
+            force = fn * self.n + ft * self.t
+            dfdp = -k_eff * self._nn - self.cfg.tangential_stiffness * self._tt
+            return force, dfdp, fn, pen, False
+        sigma = 1.0 if ft > 0 else -1.0
+        force = fn * self.n + sigma * limit * self.t
+        dfdp = -k_eff * self._nn - sigma * self.cfg.friction * k_eff * self._tn
+        return force, dfdp, fn, pen, True
+
+    def load(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Force on the catheter at tip point p (N) and ∂F/∂P (N/m); no state change."""
+        force, dfdp, _, _, _ = self._evaluate(p)
+        return force, dfdp
+
+    def commit(self, p: np.ndarray) -> ContactState:
+        """Record the converged tip point p: penetration for the damping, stick anchor."""
+        force, _, fn, pen, sliding = self._evaluate(p)
+        s = float((np.asarray(p) - self.c0) @ self.t)
+        if fn > 0.0:
+            if sliding:
+                sigma = 1.0 if float(force @ self.t) > 0 else -1.0
+                self._anchor = s + sigma * self.cfg.friction * fn / self.cfg.tangential_stiffness
+            elif self._anchor is None:
+                self._anchor = self._s_prev
+        else:
+            self._anchor = None
+        self._p_prev = pen
+        self._s_prev = s
+        return ContactState(force=force, normal_force=fn, penetration=pen, sliding=sliding, in_contact=fn > 0.0)
+
+
+__all__ = ["WallContact", "ContactState"]

@@ -1,0 +1,373 @@
+"""The simulated bench: catheter, actuation, moving tissue and sensors, stepped in time.
+
+``World(cfg, seed, motion, vision)`` integrates with a fixed internal step (``cfg.sim.step_s``,
+1 ms): each step moves the stage toward its streamed command, advances the pull-wire chain,
+and samples the force sensor (1 kHz). The rod is quasi-static (its dynamics are much faster
+than the handle's); its static equilibrium against the tissue is solved every
+``cfg.sim.rod_period_s`` (2 ms) by warm-started Newton and held between solves (zero-order
+hold; the tissue damping term uses that period). When the unloaded shape does not reach the
+wall, the unloaded shape *is* the equilibrium and no Newton iteration is needed.
+
+In-process device twins implement :mod:`slave.devices`:
+
+* ``world.actuator`` — the stage (travel, speed and acceleration limits of ``cfg.actuation``),
+* ``world.force_sensor`` — Nano17-like, under the tissue: it reads the force the catheter
+  exerts *on the tissue* (= −contact force on the catheter), base frame, with offset, drift,
+  noise and ~0.3 gf quantisation,
+* ``world.tracker`` — the camera path at ``cfg.camera.fps`` with 1-2 frames of delivery
+  latency: tip pose from the ground-truth marker centroids plus pixel noise, or (``vision=True``)
+  from rendered frames through ``slave.vision.track_markers``.
+
+Each twin has ``fail(reason)`` to make it raise :class:`slave.devices.DeviceError` (a lost
+device), for safety scenarios. Everything random is drawn from ``seed``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from sim.actuation import WireChain, joint_weights, stage_step
+from sim.camera import FrameDelay
+from sim.config import BenchConfig
+from sim.contact import WallContact
+from sim.force_sensor import ForceSensorModel
+from sim.rod import Rod
+from slave.devices import DeviceError, StageState, TipObservation, Wrench
+
+
+class MotionLike(Protocol):
+    def position(self, t: Any) -> Any: ...
+
+
+class _Still:
+    def position(self, t: Any) -> Any:
+        return 0.0 * np.asarray(t, dtype=float)
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Ground truth of the bench at one instant (SI, base frame)."""
+
+    t: float
+    handle: float
+    """Stage (knob) position, m."""
+    handle_target: float
+    """Stage command being tracked, m."""
+    tip: tuple[float, float, float]
+    """Distal end of the rigid tip (x, y, phi), m, m, rad."""
+    free_tip_angle: float
+    """Tip angle the same wire state gives in free space, rad."""
+    contact_force: tuple[float, float]
+    """Force of the tissue on the catheter, N."""
+    force_magnitude: float
+    in_contact: bool
+    tissue_position: float
+    """Tissue motion offset along its normal, m."""
+    centerline: np.ndarray = field(compare=False)
+    """(N+2)×2 nodes from the base point to the distal end of the rigid tip, m."""
+    markers: dict[str, tuple[float, float]] = field(compare=False)
+    """Centroids of the proximal and distal red markers, m."""
+    sliding: bool = False
+    """The tip slides on the tissue (Coulomb limit reached)."""
+    base_rotation: float = 0.0
+    """Rotation of the body in the sheath, rad."""
+    base_slip: float = 0.0
+    """Axial slip of the body in the sheath, m."""
+
+
+def build_rod(cfg: BenchConfig) -> Rod:
+    """The catheter rod of a bench configuration."""
+    c = cfg.catheter
+    return Rod(c.flex_length, c.ei, c.segments, tip_length=c.tip_length,
+               base_rot_stiffness=c.base_rot_stiffness, base_slip_stiffness=c.base_slip_stiffness)
+
+
+def build_chain(cfg: BenchConfig, rod: Rod, shape: tuple[int, ...] = (), d0: float | np.ndarray = 0.0) -> WireChain:
+    """The pull-wire chain for ``rod`` (optionally a batch of ``shape``)."""
+    w = joint_weights(rod.s_joint, rod.cell, cfg.catheter)
+    return WireChain(cfg.actuation, rod.s_joint, w, cfg.catheter.flex_length, shape=shape, d0=d0)
+
+
+class World:
+    """The bench; see the module docstring. ``motion``: an object with ``position(t) -> m``
+    (a :mod:`sim.tissue` motion), the tissue's offset along its normal; None = still."""
+
+    def __init__(self, cfg: BenchConfig, seed: int = 0, motion: MotionLike | None = None,
+                 vision: bool = False, handle0: float = 0.0) -> None:
+        self.cfg = cfg
+        self.motion = motion if motion is not None else _Still()
+        self.vision = bool(vision)
+        self._rng = np.random.default_rng(seed)
+        self.rod = build_rod(cfg)
+        a = cfg.actuation
+        if not a.stage_min <= handle0 <= a.stage_max:
+            raise ValueError(f"handle0 must be within the stage travel, got {handle0!r}")
+        self.chain = build_chain(cfg, self.rod, d0=handle0)
+        self.contact = WallContact(cfg.tissue)
+        self._step = cfg.sim.step_s
+        self._rod_every = cfg.sim.rod_every
+        self._k = 0                                   # steps taken
+        self.t = 0.0
+        self._stage_pos = float(handle0)
+        self._stage_vel = 0.0
+        self._stage_target = float(handle0)
+        self._stage_speed = a.max_speed
+        self._q = self.rod.free_angles(self.chain.alpha(), float(self.chain.slip0))
+        self._force = np.zeros(2)
+        self._contact_state = None
+        self.solve_stats = {"solves": 0, "newton_solves": 0, "iterations": 0, "not_converged": 0}
+        self._sensor_model = ForceSensorModel(cfg.force_sensor, np.random.default_rng(self._rng.integers(2**63)))
+        self._sensor_period = 1.0 / cfg.force_sensor.rate_hz
+        self._next_sample = 0.0
+        self._camera_rng = np.random.default_rng(self._rng.integers(2**63))
+        self._render_rng = np.random.default_rng(self._rng.integers(2**63))
+        self._frames: FrameDelay = FrameDelay(cfg.camera, np.random.default_rng(self._rng.integers(2**63)))
+        self._next_frame_k = 1
+        self.actuator = SimActuator(self)
+        self.force_sensor = SimForceSensor(self)
+        self.tracker = SimTipTracker(self)
+        self._solve_rod()
+        self._sample_sensor()
+        self._expose()
+
+    # ---- time -------------------------------------------------------------------------
+    def advance(self, t: float) -> None:
+        """Integrate up to time ``t`` (s) in fixed steps (a no-op if ``t`` is not ahead)."""
+        if not math.isfinite(t):
+            raise ValueError(f"t must be finite, got {t!r}")
+        n = int(math.floor((t - self.t) / self._step + 1e-9))
+        a = self.cfg.actuation
+        amax = a.max_accel
+        for _ in range(max(n, 0)):
+            pos, vel = stage_step(np.float64(self._stage_pos), np.float64(self._stage_vel),
+                                  np.float64(self._stage_target), np.float64(self._stage_speed), amax, self._step)
+            self._stage_pos, self._stage_vel = float(pos), float(vel)
+            self.chain.step(self._stage_pos, self._step)
+            self._k += 1
+            self.t = self._k * self._step
+            if self._k % self._rod_every == 0:
+                self._solve_rod()
+            while self._next_sample <= self.t + 1e-12:
+                self._sample_sensor()
+            if self._next_frame_k / self.cfg.camera.fps <= self.t + 1e-12:
+                self._expose()
+
+    def _solve_rod(self) -> None:
+        alpha = self.chain.alpha()
+        offset = float(self.motion.position(self.t))
+        self.contact.begin(offset, self._step * self._rod_every)
+        slip0 = float(self.chain.slip0)
+        q_free = self.rod.free_angles(alpha, slip0)
+        free_tip = self.rod.tip_pose(q_free)
+        self.solve_stats["solves"] += 1
+        if self.contact.gap(free_tip[:2]) >= 0.0:
+            self._q = q_free
+        else:
+            q0 = self._q if self._contact_state is not None and self._contact_state.in_contact else q_free
+            sol = self.rod.solve(alpha, self.contact.load, q0=q0, slip0=slip0, tol=self.cfg.sim.newton_tol,
+                                 max_iter=self.cfg.sim.newton_max_iter)
+            self.solve_stats["newton_solves"] += 1
+            self.solve_stats["iterations"] += sol.iterations
+            if not sol.converged:
+                self.solve_stats["not_converged"] += 1
+            self._q = sol.q
+        tip = self.rod.tip_pose(self._q)
+        self._contact_state = self.contact.commit(tip[:2])
+        self._force = self._contact_state.force
+
+    def _sample_sensor(self) -> None:
+        reading = self._sensor_model.sample(-self._force, self._next_sample)
+        self.force_sensor._push(reading, self._next_sample)
+        self._next_sample += self._sensor_period
+
+    def _expose(self) -> None:
+        stamp = self._next_frame_k / self.cfg.camera.fps if self._k else 0.0
+        if self._k:
+            self._next_frame_k += 1
+        obs = self.tracker._observe(stamp)
+        self._frames.push(stamp, obs)
+
+    # ---- truth ------------------------------------------------------------------------
+    def markers(self, q: np.ndarray | None = None) -> dict[str, tuple[float, float]]:
+        """Red marker centroids (m) for unknowns ``q`` (default: current)."""
+        q = self._q if q is None else q
+        pts = self.rod.point_on_tip(q, np.array(self.cfg.catheter.marker_offsets))
+        return {"proximal": (float(pts[0, 0]), float(pts[0, 1])), "distal": (float(pts[1, 0]), float(pts[1, 1]))}
+
+    def truth(self) -> Truth:
+        """Ground truth now."""
+        tip = self.rod.tip_pose(self._q)
+        cs = self._contact_state
+        return Truth(
+            t=self.t, handle=self._stage_pos, handle_target=self._stage_target,
+            tip=(float(tip[0]), float(tip[1]), float(tip[2])),
+            free_tip_angle=float(self.chain.free_tip_angle()),
+            contact_force=(float(self._force[0]), float(self._force[1])),
+            force_magnitude=float(np.hypot(*self._force)),
+            in_contact=bool(cs is not None and cs.in_contact),
+            tissue_position=float(self.motion.position(self.t)),
+            centerline=self.rod.centerline(self._q), markers=self.markers(),
+            sliding=bool(cs is not None and cs.sliding),
+            base_rotation=float(self._q[1]), base_slip=float(self._q[0]),
+        )
+
+    @property
+    def camera_calibration(self) -> dict[str, Any]:
+        """What a camera calibration yields: ``{"mm_per_px", "base_px"}``."""
+        return self.cfg.camera.calibration()
+
+    def tissue_surface(self) -> tuple[np.ndarray, np.ndarray]:
+        """(point, outward normal) of the tissue surface now, m."""
+        return self.contact.surface_point(), self.contact.n.copy()
+
+    def render(self, rng: np.random.Generator | None = None, blur: bool = True):
+        """Camera frame of the current state: ``(bgr 480×640×3 uint8, sim.render.FrameTruth)``.
+        ``rng`` None uses the world's own noise source."""
+        from sim.render import render_frame
+        return render_frame(self.rod.centerline(self._q), self.cfg.catheter.tip_length, self.cfg.catheter.diameter,
+                            self.markers(), self.tissue_surface(), self.cfg.camera,
+                            self._render_rng if rng is None else rng, blur=blur, stamp=self.t)
+
+
+class SimActuator:
+    """Stage twin (implements :class:`slave.devices.Actuator`)."""
+
+    def __init__(self, world: World) -> None:
+        self._w = world
+        self._fault: str | None = None
+        self._closed = False
+
+    def _check(self) -> None:
+        if self._closed:
+            raise DeviceError("actuator closed")
+        if self._fault is not None:
+            raise DeviceError(f"actuator: {self._fault}")
+
+    def read(self) -> StageState:
+        self._check()
+        w = self._w
+        moving = abs(w._stage_vel) > 0.0 or abs(w._stage_target - w._stage_pos) > 1e-9
+        return StageState(position=w._stage_pos, moving=moving, stamp=w.t)
+
+    def command(self, position: float, speed: float) -> None:
+        """Move toward ``position`` (m, clamped to the travel) at ≤ ``speed`` (m/s, capped at the limit)."""
+        self._check()
+        if not (isinstance(position, (int, float)) and math.isfinite(position)):
+            raise ValueError(f"position must be a finite number of metres, got {position!r}")
+        if not (isinstance(speed, (int, float)) and math.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed must be a positive finite number of m/s, got {speed!r}")
+        a = self._w.cfg.actuation
+        self._w._stage_target = min(max(float(position), a.stage_min), a.stage_max)
+        self._w._stage_speed = min(float(speed), a.max_speed)
+
+    def stop(self) -> None:
+        """Decelerate at the acceleration limit to a stop."""
+        self._check()
+        w = self._w
+        v, amax = w._stage_vel, w.cfg.actuation.max_accel
+        a = w.cfg.actuation
+        w._stage_target = min(max(w._stage_pos + math.copysign(v * v / (2 * amax), v), a.stage_min), a.stage_max)
+
+    def close(self) -> None:
+        self._closed = True
+
+    def fail(self, reason: str = "device lost") -> None:
+        """Make every further call raise DeviceError (the stage froze where it was)."""
+        self._fault = reason
+        self._w._stage_target = self._w._stage_pos
+
+
+class SimForceSensor:
+    """Force sensor twin under the tissue (implements :class:`slave.devices.ForceSensor`)."""
+
+    def __init__(self, world: World) -> None:
+        self._w = world
+        self._latest: Wrench | None = None
+        self._fault: str | None = None
+        self._closed = False
+
+    def _push(self, reading: np.ndarray, stamp: float) -> None:
+        self._latest = Wrench(fx=float(reading[0]), fy=float(reading[1]), fz=float(reading[2]), stamp=stamp)
+
+    def read(self) -> Wrench | None:
+        if self._closed:
+            raise DeviceError("force sensor closed")
+        if self._fault is not None:
+            raise DeviceError(f"force sensor: {self._fault}")
+        return self._latest
+
+    def bias(self) -> None:
+        if self._closed or self._fault is not None:
+            raise DeviceError("force sensor unavailable")
+        self._w._sensor_model.tare()
+
+    def close(self) -> None:
+        self._closed = True
+
+    def fail(self, reason: str = "device lost") -> None:
+        self._fault = reason
+
+
+class SimTipTracker:
+    """Camera + marker tracking twin (implements :class:`slave.devices.TipTracker`)."""
+
+    def __init__(self, world: World) -> None:
+        self._w = world
+        self._fault: str | None = None
+        self._closed = False
+        self.frames = 0
+        self.lost = 0
+
+    def _observe(self, stamp: float) -> TipObservation | None:
+        """Observation of the exposure at ``stamp`` (the world's current state)."""
+        w = self._w
+        cam = w.cfg.camera
+        cath = w.cfg.catheter
+        self.frames += 1
+        if w.vision:
+            from slave.vision import track_markers
+            bgr, _ = w.render()
+            seen = track_markers(bgr, cam.mm_per_px, cam.base_px)
+            if seen is None:
+                self.lost += 1
+                return None
+            prox = np.asarray(seen["proximal_mm"], dtype=float) * 1e-3
+            dist = np.asarray(seen["distal_mm"], dtype=float) * 1e-3
+        else:
+            m = w.markers()
+            noise = w._camera_rng.normal(0.0, cam.marker_noise_px * cam.metres_per_px, (2, 2))
+            prox = np.asarray(m["proximal"]) + noise[0]
+            dist = np.asarray(m["distal"]) + noise[1]
+            if not _inside(cam.to_px(np.stack([prox, dist])), cam.width, cam.height):
+                self.lost += 1
+                return None
+        d = dist - prox
+        phi = math.atan2(d[1], d[0])
+        tip = dist + (cath.tip_length - cath.marker_offsets[1]) * np.array([math.cos(phi), math.sin(phi)])
+        tissue = float(w.motion.position(stamp)) + float(w._camera_rng.normal(0.0, cam.marker_noise_px * cam.metres_per_px))
+        return TipObservation(tip=(float(tip[0]), float(tip[1]), phi), stamp=stamp, tissue=tissue,
+                              shape=w.rod.centerline(w._q))
+
+    def latest(self) -> TipObservation | None:
+        if self._closed:
+            raise DeviceError("camera closed")
+        if self._fault is not None:
+            raise DeviceError(f"camera: {self._fault}")
+        got = self._w._frames.latest(self._w.t)
+        return None if got is None else got[1]
+
+    def close(self) -> None:
+        self._closed = True
+
+    def fail(self, reason: str = "camera lost") -> None:
+        self._fault = reason
+
+
+def _inside(px: np.ndarray, width: int, height: int) -> bool:
+    return bool(np.all((px[:, 0] >= 0) & (px[:, 0] <= width - 1) & (px[:, 1] >= 0) & (px[:, 1] <= height - 1)))
+
+
+__all__ = ["World", "Truth", "SimActuator", "SimForceSensor", "SimTipTracker", "build_rod", "build_chain"]
