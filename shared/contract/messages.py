@@ -1,0 +1,210 @@
+"""Wire messages: JSON with a JSON Schema per message and a schema version.
+
+Every message carries ``v`` (schema version), ``seq`` (int, increasing per sender) and
+``stamp`` (s, sender's wall clock, ``time.time()``). SI units throughout (m, rad, N, s).
+
+``encode`` refuses NaN/inf and anything its schema forbids, so a sender cannot emit what a
+receiver would reject; ``decode`` is the first half of validation on receipt (parse +
+schema); :mod:`shared.contract.validation` adds age and sequence checks.
+"""
+from __future__ import annotations
+
+import json
+import math
+from functools import lru_cache
+from typing import Any
+
+import jsonschema
+
+SCHEMA_VERSION = 1
+MAX_PAYLOAD_BYTES = 65536
+"""Bigger payloads are rejected before parsing (a hostile sender cannot make us parse megabytes)."""
+
+# Plausible physical ranges on the wire. The slave's safety layer applies the real limits;
+# these only reject values no sane master would ever send.
+MAX_ANGLE = math.pi            # rad, |free-space tip angle target|
+MAX_FORCE = 2.0                # N (~204 gf), force target
+MAX_HANDLE = 0.05              # m, handle (knob) displacement target
+MAX_SEQ = 2**53                # JSON-safe integer
+
+
+class Rejected(ValueError):
+    """A received message failed validation; ``reason`` is a short machine-readable cause."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+        self.detail = detail
+
+
+_num = {"type": "number"}
+_header = {
+    "v": {"const": SCHEMA_VERSION},
+    "seq": {"type": "integer", "minimum": 0, "maximum": MAX_SEQ},
+    "stamp": {"type": "number", "minimum": 0},
+}
+_header_required = ["v", "seq", "stamp"]
+
+
+def _schema(title: str, description: str, props: dict, required: list[str], closed: bool) -> dict:
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": {**_header, **props},
+        "required": _header_required + required,
+        "additionalProperties": not closed,
+    }
+
+
+SERVO = _schema(
+    "catheter.master.servo", "Streamed target from the master. value: rad (angle), N (force), m (handle); ignored in hold.",
+    {
+        "mode": {"enum": ["hold", "angle", "force", "handle"]},
+        "value": _num,
+        "motion_compensation": {"type": "boolean"},
+        "clutch": {"type": "boolean"},
+    },
+    ["mode", "value", "motion_compensation"], closed=True)
+SERVO["allOf"] = [
+    {"if": {"properties": {"mode": {"const": "angle"}}},
+     "then": {"properties": {"value": {"minimum": -MAX_ANGLE, "maximum": MAX_ANGLE}}}},
+    {"if": {"properties": {"mode": {"const": "force"}}},
+     "then": {"properties": {"value": {"minimum": 0.0, "maximum": MAX_FORCE}}}},
+    {"if": {"properties": {"mode": {"const": "handle"}}},
+     "then": {"properties": {"value": {"minimum": -MAX_HANDLE, "maximum": MAX_HANDLE}}}},
+]
+
+COMMAND = _schema(
+    "catheter.master.command", "Discrete command from the master.",
+    {"command": {"enum": ["enable", "disable", "estop", "reset"]}},
+    ["command"], closed=True)
+
+_nullable_num = {"type": ["number", "null"]}
+_band = {"enum": ["insufficient", "safe", "excessive", None]}
+MEASURED = _schema(
+    "catheter.slave.measured", "Slave state at loop rate. Lengths m, angles rad, forces N, times s.",
+    {
+        "mode": {"type": "string"},
+        "enabled": {"type": "boolean"},
+        "handle": _nullable_num,
+        "handle_setpoint": _num,
+        "tip": {"type": ["array", "null"], "items": _num, "minItems": 3, "maxItems": 3},
+        "force_estimate": _nullable_num,
+        "force_measured": _nullable_num,
+        "band": _band,
+        "contact": {"type": "boolean"},
+        "faults": {"type": "array", "items": {"type": "string"}},
+        "rejected": {"type": "integer", "minimum": 0},
+        "servo_seq": {"type": ["integer", "null"]},
+        "servo_dwell": _nullable_num,
+        "servo_received": {"type": "integer", "minimum": 0},
+    },
+    ["mode", "handle", "handle_setpoint", "tip", "force_estimate", "force_measured", "band", "contact",
+     "faults", "rejected"], closed=False)
+
+FEEDBACK = _schema(
+    "catheter.slave.feedback", "Force feedback for the haptic/console side.",
+    {"force": _num, "band": _band, "contact": {"type": "boolean"}},
+    ["force", "band"], closed=False)
+
+SHAPE = _schema(
+    "catheter.slave.shape", "Catheter centerline in the base frame (m), at camera rate; optional free-space ghost.",
+    {
+        "points": {"type": "array", "items": {"type": "array", "items": _num, "minItems": 2, "maxItems": 2}},
+        "free_points": {"type": ["array", "null"],
+                        "items": {"type": "array", "items": _num, "minItems": 2, "maxItems": 2}},
+        "tip_length": _nullable_num,
+        "tissue": {"type": ["object", "null"]},
+    },
+    ["points"], closed=False)
+
+EVENT = _schema(
+    "catheter.slave.event", "Rejected commands and faults, with the reason.",
+    {"kind": {"type": "string"}, "reason": {"type": "string"}},
+    ["kind", "reason"], closed=False)
+
+SCHEMAS: dict[str, dict] = {
+    "servo": SERVO, "command": COMMAND, "measured": MEASURED,
+    "feedback": FEEDBACK, "shape": SHAPE, "event": EVENT,
+}
+"""Message name → JSON Schema (draft 2020-12)."""
+
+
+@lru_cache(maxsize=None)
+def _validator(name: str) -> jsonschema.protocols.Validator:
+    schema = SCHEMAS[name]
+    cls = jsonschema.validators.validator_for(schema)
+    cls.check_schema(schema)
+    return cls(schema)
+
+
+def _no_constants(token: str) -> float:
+    raise Rejected("non_finite", f"{token} in JSON")
+
+
+def _finite(obj: Any, depth: int = 0) -> None:
+    """Reject inf/NaN that slipped through as huge literals (1e999 parses to inf)."""
+    if isinstance(obj, float):
+        if not math.isfinite(obj):
+            raise Rejected("non_finite", "number overflows to inf")
+    elif isinstance(obj, dict):
+        for v in obj.values():
+            _finite(v, depth + 1)
+    elif isinstance(obj, list):
+        for v in obj:
+            _finite(v, depth + 1)
+
+
+def encode(name: str, msg: dict) -> bytes:
+    """Message dict → JSON bytes; ValueError if it breaks its schema or holds NaN/inf."""
+    if name not in SCHEMAS:
+        raise ValueError(f"name: unknown message {name!r}")
+    try:
+        text = json.dumps(msg, allow_nan=False, separators=(",", ":"))
+    except ValueError as exc:
+        raise ValueError(f"msg: {name} holds NaN/inf ({exc})") from None
+    errors = sorted(_validator(name).iter_errors(msg), key=lambda e: e.path)
+    if errors:
+        raise ValueError(f"msg: {name} breaks its schema: {errors[0].message}")
+    return text.encode()
+
+
+def decode(name: str, payload: bytes | bytearray | memoryview | str) -> dict:
+    """JSON bytes → message dict, checked against its schema; raises :class:`Rejected`."""
+    if name not in SCHEMAS:
+        raise ValueError(f"name: unknown message {name!r}")
+    if isinstance(payload, str):
+        payload = payload.encode("utf-8", "surrogatepass")
+    payload = bytes(payload)
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise Rejected("too_large", f"{len(payload)} bytes")
+    try:
+        msg = json.loads(payload.decode("utf-8"), parse_constant=_no_constants)
+    except Rejected:
+        raise
+    except UnicodeDecodeError:
+        raise Rejected("bad_encoding", "not UTF-8") from None
+    except RecursionError:
+        raise Rejected("malformed", "nesting too deep") from None
+    except ValueError as exc:
+        raise Rejected("malformed", str(exc)[:80]) from None
+    if not isinstance(msg, dict):
+        raise Rejected("schema", "not a JSON object")
+    try:
+        _finite(msg)
+    except RecursionError:
+        raise Rejected("malformed", "nesting too deep") from None
+    if isinstance(msg.get("v"), int) and not isinstance(msg.get("v"), bool) and msg["v"] != SCHEMA_VERSION:
+        raise Rejected("version", f"v={msg['v']}, expected {SCHEMA_VERSION}")
+    error = jsonschema.exceptions.best_match(_validator(name).iter_errors(msg))
+    if error is not None:
+        where = "/".join(str(p) for p in error.absolute_path) or "message"
+        raise Rejected("schema", f"{where}: {error.message[:100]}")
+    return msg
+
+
+def schema_json(name: str) -> str:
+    """The JSON Schema text of a message (for MCAP channels and docs)."""
+    return json.dumps(SCHEMAS[name], sort_keys=True)
