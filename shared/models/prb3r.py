@@ -34,6 +34,7 @@ _MAX_ITER = 60
 _STEP_PHI = 0.3        # rad: largest Newton step in tip angle
 _STEP_F = 2.0          # in units of EI/L²: largest Newton step in force magnitude
 _CONTINUATION_STEPS = 24
+_LOAD_STEPS = 2        # proportional-loading steps of the forward model
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,7 @@ class OptimizeReport:
     k_fin: tuple[float, float, float] | None
     criterion: str
     """``k_consistency`` (thesis §3.4: min ‖k_init − k_fin‖) or ``tip_error`` (fallback when
-    the samples lack either pure-moment or loaded rows)."""
+    the samples lack either pure-moment or loaded rows), with ``+refined`` after stage 2."""
     score: float
     tip_rmse: float
     """Tip position RMSE (m) of the returned model on the samples."""
@@ -78,6 +79,8 @@ class OptimizeReport:
     n_samples: int
     n_candidates: int
     load_ratio_bins: list = field(default_factory=list)
+    thesis_gamma: tuple[float, float, float, float] | None = None
+    """The link set the §3.4 criterion alone ranks first (equal to ``gamma`` unless refined)."""
 
 
 class PRB3R:
@@ -242,20 +245,24 @@ class PRB3R:
         return x, y
 
     # ---------------------------------------------------------------------------- statics
-    def _phi_guess(self, fx, fy, mz, cos, sin, atan2, clip):
-        """Small-deflection estimate of φ, clipped between the moment-only angle and the
-        force direction (a tip under a large force turns towards it)."""
-        phi_m = mz * self._compliance
-        # linear statics at Θ = 0: τ_i = fy·Σ_{j≥i} l_j + mz
-        t3 = self._l3 * fy + mz
-        t2 = t3 + self._l2 * fy
-        t1 = t2 + self._l1 * fy
-        phi_lin = t1 / self._k1 + t2 / self._k2 + t3 / self._k3
-        theta_f = atan2(fy, fx)
-        theta_f = theta_f + 2 * math.pi * _round((phi_m - theta_f) / (2 * math.pi))
-        lo = _minimum(phi_m, theta_f)
-        hi = _maximum(phi_m, theta_f)
-        return clip(phi_lin, lo, hi)
+    def _track_phi(self, fx, fy, mz, cos, sin, clip):
+        """Proportional loading from the unloaded tip (load factor λ: 0 → 1 in
+        ``_LOAD_STEPS`` steps), Euler predictor dφ/dλ = −(∂r/∂λ)/(∂r/∂φ) and a few Newton
+        corrections per step: the branch a tip follows as the load builds up, not whichever
+        equilibrium a single Newton solve happens to reach."""
+        phi = mz * self._compliance
+        dlam = 1.0 / _LOAD_STEPS
+        for k in range(_LOAD_STEPS):
+            lam = k * dlam
+            _, dr_dlam, *_ = self._sweep(phi, lam * fx, lam * fy, mz, 0.0, fx, fy, cos, sin)
+            _, dr_dphi, *_ = self._sweep(phi, lam * fx, lam * fy, mz, 1.0, 0.0, 0.0, cos, sin)
+            phi = phi + clip(-dr_dlam / dr_dphi * dlam, -_STEP_PHI, _STEP_PHI)
+            if k < _LOAD_STEPS - 1:
+                lam1 = lam + dlam
+                for _ in range(3):
+                    r, dr, *_ = self._sweep(phi, lam1 * fx, lam1 * fy, mz, 1.0, 0.0, 0.0, cos, sin)
+                    phi = phi + clip(-r / dr, -_STEP_PHI, _STEP_PHI)
+        return phi
 
     def _newton_phi(self, fx, fy, mz, phi, cos, sin, absmax, clip):
         """Newton on the joint-1 residual in φ; returns (phi, converged, Θ1, Θ2, Θ3)."""
@@ -285,10 +292,16 @@ class PRB3R:
     def _solve_statics(self, fx, fy, mz, phi0=None):
         if fx.ndim == 0 and (phi0 is None or np.ndim(phi0) == 0):
             fxs, fys, mzs = float(fx), float(fy), float(mz)
-            phi = (self._phi_guess(fxs, fys, mzs, math.cos, math.sin, math.atan2, _clip_f)
-                   if phi0 is None else float(phi0))
-            phi, conv, th1, th2, th3, r = self._newton_phi(fxs, fys, mzs, phi, math.cos, math.sin,
-                                                           abs, _clip_f)
+            try:
+                phi = (self._track_phi(fxs, fys, mzs, math.cos, math.sin, _clip_f)
+                       if phi0 is None else float(phi0))
+            except ZeroDivisionError:
+                phi = mzs * self._compliance
+            try:
+                phi, conv, th1, th2, th3, r = self._newton_phi(fxs, fys, mzs, phi, math.cos, math.sin,
+                                                               abs, _clip_f)
+            except ZeroDivisionError:
+                conv = False
             if conv and self._stable(th1, th2, phi, fxs, fys, math.cos, math.sin, _all_f):
                 return phi, th1, th2, th3
             fx, fy, mz = (np.atleast_1d(v) for v in (fx, fy, mz))
@@ -298,9 +311,11 @@ class PRB3R:
 
     def _solve_statics_array(self, fx, fy, mz, phi0):
         fx, fy, mz = np.broadcast_arrays(fx, fy, mz)
-        phi = (self._phi_guess(fx, fy, mz, np.cos, np.sin, np.arctan2, np.clip)
-               if phi0 is None else np.broadcast_to(np.asarray(phi0, dtype=float), fx.shape).copy())
-        phi, _, th1, th2, th3, r = self._newton_phi(fx, fy, mz, phi, np.cos, np.sin, _absmax, np.clip)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            phi = (self._track_phi(fx, fy, mz, np.cos, np.sin, np.clip)
+                   if phi0 is None else np.broadcast_to(np.asarray(phi0, dtype=float), fx.shape).copy())
+            phi = np.where(np.isfinite(phi), phi, mz * self._compliance)
+            phi, _, th1, th2, th3, r = self._newton_phi(fx, fy, mz, phi, np.cos, np.sin, _absmax, np.clip)
         good = (np.abs(r) < 1e-9 * self._k1) & self._stable(th1, th2, phi, fx, fy, np.cos, np.sin, _all_a)
         if not np.all(good):
             bad = ~good
@@ -690,20 +705,40 @@ def _lsq_stiffness(tau, theta, mask):
         return np.where(den > 0, num / den, np.nan)
 
 
+def _pose_misfit(model: PRB3R, loads, poses, weights=(1.0, 1.0, 1.0)) -> np.ndarray:
+    """Residuals [w_x(x−x̂)/L, w_y(y−ŷ)/L, w_φ(φ−φ̂)] per sample, flattened; inf if a load
+    buckles the model."""
+    try:
+        pred = model.forward(loads[:, 0], loads[:, 1], loads[:, 2])
+    except ValueError:
+        return np.full(3 * len(loads), np.inf)
+    scale = np.array([1.0 / model.length, 1.0 / model.length, 1.0]) * np.asarray(weights)
+    return ((pred - poses) * scale).ravel()
+
+
 def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step: float = 0.05,
              gamma_bounds: tuple[float, float] = (0.05, 0.5), n_ratio_bins: int = 8,
-             force_tol: float | None = None) -> PRB3R:
+             force_tol: float | None = None, refine: bool = True, top: int = 4,
+             weights: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> PRB3R:
     """PRB 3R parameter search of §3.4 on ``samples`` (N, 6): rows (fx, fy, mz, x, y, φ)
     with tip loads (N, N, N·m) and the measured tip pose (m, m, rad) they produced.
 
-    Link factors γ0..γ3 run over a grid (``step``) on ``gamma_bounds`` summing to 1. For each
-    set, joint angles come from inverse kinematics of each pose and joint torques from eq 3.3;
-    k_init is the least-squares stiffness of the pure-moment rows (|F| ≤ ``force_tol``,
-    default 1e-6·EI/L²) and k_fin that of the loaded rows. The chosen set minimises
-    ‖k_init − k_fin‖ (normalised by EI/L); its stiffness is then the mean of per-bin
-    least-squares values over load-ratio bins κ = Mz²/(2·|F|·EI) (eq 3.8), so every load mode
-    weighs the same. If the samples lack either kind of row, the set with the least
-    tip-pose error is chosen instead. Returns the model; ``model.report`` is an OptimizeReport.
+    Stage 1 (the thesis' search): link factors γ0..γ3 run over a grid (``step``) on
+    ``gamma_bounds`` summing to 1. For each set, joint angles come from inverse kinematics
+    of each pose and joint torques from eq 3.3; k_init is the least-squares stiffness of the
+    pure-moment rows (|F| ≤ ``force_tol``, default 1e-6·EI/L²) and k_fin that of the loaded
+    rows; sets are ranked by ‖k_init − k_fin‖ (normalised by EI/L), and a set's stiffness is
+    the mean of per-bin least-squares values over load-ratio bins κ = Mz²/(2·|F|·EI)
+    (eq 3.8), so every load mode weighs the same. If the samples lack either kind of row the
+    sets are ranked by tip-pose error instead.
+
+    Stage 2 (``refine``, default on): the inverse-kinematics stiffness estimates are biased
+    wherever a 3R chain cannot follow the beam exactly, so every link set is also screened
+    by the pose misfit [(x−x̂)/L, (y−ŷ)/L, φ−φ̂] of its least-squares stiffness; the thesis
+    pick and the ``top`` best-screened sets get their k_θ polished by least squares on that
+    misfit, and the set with the least misfit wins. ``weights`` (w_x, w_y, w_φ) weigh the
+    misfit terms: an estimator that reads force from the tip angle alone wants w_φ ≫ w_x, w_y. With ``refine=False`` the result is the
+    pure thesis pick. ``model.report`` (OptimizeReport) records both.
     """
     length = positive("length", length)
     ei = positive("ei", ei)
@@ -716,6 +751,8 @@ def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step:
         raise ValueError(f"gamma_bounds must satisfy 0 <= lo < hi <= 1, got {gamma_bounds!r}")
     if n_ratio_bins < 1:
         raise ValueError(f"n_ratio_bins must be >= 1, got {n_ratio_bins!r}")
+    if not (isinstance(top, int) and top >= 1):
+        raise ValueError(f"top must be an int >= 1, got {top!r}")
     f_scale = ei / length ** 2
     ftol = 1e-6 * f_scale if force_tol is None else non_negative("force_tol", force_tol)
     loads, poses = s[:, :3], s[:, 3:]
@@ -726,9 +763,24 @@ def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step:
     theta, reach = inverse_kinematics(grid[:, None, :], length, poses[None, :, :], rigid_tip)
     tau = _sample_torques(grid, length, theta, loads, rigid_tip)
     unit = ei / length
-    all_rows = np.ones(len(s), dtype=bool)
-    use_consistency = pure.sum() >= 1 and loaded.sum() >= 1
     reach_ok = reach.max(axis=1) <= 1e-3 * length
+    use_consistency = pure.sum() >= 1 and loaded.sum() >= 1
+
+    def stage1_stiffness(gi):
+        try:
+            return _ratio_averaged_stiffness(tau[gi], theta[gi], loads, pure, ei, unit, n_ratio_bins)
+        except ValueError:
+            return None, []
+
+    w = vector("weights", weights, 3)
+    if np.any(w < 0) or not np.any(w > 0):
+        raise ValueError(f"weights must be >= 0 and not all zero, got {w.tolist()}")
+
+    def misfit_rms(gamma, k):
+        r = _pose_misfit(PRB3R(length, ei, gamma, k, rigid_tip), loads, poses, w)
+        return float(np.sqrt(np.mean(r ** 2)))
+
+    k_init = k_fin = None
     if use_consistency:
         k_init = _lsq_stiffness(tau, theta, pure) / unit
         k_fin = _lsq_stiffness(tau, theta, loaded) / unit
@@ -736,34 +788,62 @@ def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step:
         valid = np.all(k_init > 0, axis=1) & np.all(k_fin > 0, axis=1) & reach_ok
         criterion = "k_consistency"
     else:
-        k_all = _lsq_stiffness(tau, theta, all_rows) / unit
+        k_all = _lsq_stiffness(tau, theta, np.ones(len(s), dtype=bool)) / unit
         valid = np.all(k_all > 0, axis=1) & reach_ok
         score = np.full(len(grid), np.inf)
         for gi in np.flatnonzero(valid):
-            try:
-                m = PRB3R(length, ei, grid[gi], k_all[gi], rigid_tip)
-                pred = m.forward(loads[:, 0], loads[:, 1], loads[:, 2])
-                score[gi] = float(np.sqrt(np.mean(np.sum((pred[:, :2] - poses[:, :2]) ** 2, axis=1))))
-            except ValueError:
-                pass
+            score[gi] = misfit_rms(grid[gi], k_all[gi])
         criterion = "tip_error"
     score = np.where(valid & np.isfinite(score), score, np.inf)
     if not np.isfinite(score).any():
         raise ValueError("samples: no link set explains the poses (unreachable or non-positive stiffness)")
-    best = int(np.argmin(score))
-    gamma = grid[best]
-    k_theta, bins = _ratio_averaged_stiffness(tau[best], theta[best], loads, pure, ei, unit, n_ratio_bins)
-    model = PRB3R(length, ei, gamma, k_theta, rigid_tip)
+    ranked = [int(i) for i in np.argsort(score) if np.isfinite(score[i])]
+    thesis_pick = ranked[0]
+    gi_best, k_best, bins = thesis_pick, *stage1_stiffness(thesis_pick)
+    if k_best is None:
+        raise ValueError("samples: no positive joint stiffness fits the chosen link set")
+    if refine:
+        k_all = _lsq_stiffness(tau, theta, np.ones(len(s), dtype=bool)) / unit
+        screen = np.full(len(grid), np.inf)
+        for gi in np.flatnonzero(reach_ok & np.all(k_all > 0, axis=1)):
+            screen[gi] = misfit_rms(grid[gi], k_all[gi])
+        finalists = [thesis_pick] + [int(i) for i in np.argsort(screen)[:top] if np.isfinite(screen[i])]
+        best_rms = math.inf
+        for gi in dict.fromkeys(finalists):
+            start_k = k_best if gi == thesis_pick else k_all[gi]
+            k = _refine_stiffness(length, ei, grid[gi], start_k, rigid_tip, loads, poses, w)
+            rms = misfit_rms(grid[gi], k)
+            if rms < best_rms:
+                gi_best, best_rms = gi, rms
+                k_best = k
+                if gi != thesis_pick:
+                    bins = []
+        criterion += "+refined"
+    gamma = grid[gi_best]
+    model = PRB3R(length, ei, gamma, k_best, rigid_tip)
     pred = model.forward(loads[:, 0], loads[:, 1], loads[:, 2])
     tip_rmse = float(np.sqrt(np.mean(np.sum((pred[:, :2] - poses[:, :2]) ** 2, axis=1))))
     ang_rmse = float(np.sqrt(np.mean((pred[:, 2] - poses[:, 2]) ** 2)))
     model.report = OptimizeReport(
-        gamma=tuple(float(v) for v in gamma), k_theta=tuple(float(v) for v in k_theta),
-        k_init=tuple(float(v) for v in k_init[best]) if use_consistency else None,
-        k_fin=tuple(float(v) for v in k_fin[best]) if use_consistency else None,
-        criterion=criterion, score=float(score[best]), tip_rmse=tip_rmse, angle_rmse=ang_rmse,
-        n_samples=len(s), n_candidates=len(grid), load_ratio_bins=bins)
+        gamma=tuple(float(v) for v in gamma), k_theta=tuple(float(v) for v in k_best),
+        k_init=tuple(float(v) for v in k_init[gi_best]) if k_init is not None else None,
+        k_fin=tuple(float(v) for v in k_fin[gi_best]) if k_fin is not None else None,
+        criterion=criterion, score=float(score[gi_best]), tip_rmse=tip_rmse, angle_rmse=ang_rmse,
+        n_samples=len(s), n_candidates=len(grid), load_ratio_bins=bins,
+        thesis_gamma=tuple(float(v) for v in grid[thesis_pick]))
     return model
+
+
+def _refine_stiffness(length, ei, gamma, k0, rigid_tip, loads, poses, weights) -> np.ndarray:
+    """k_θ minimising the pose misfit for a fixed link set (log-parametrised: stays > 0)."""
+    def res(lk):
+        return np.nan_to_num(_pose_misfit(PRB3R(length, ei, gamma, np.exp(lk), rigid_tip), loads, poses, weights),
+                             posinf=10.0)
+    start = np.log(np.asarray(k0, dtype=float))
+    sol = _sciopt.least_squares(res, start, method="lm", xtol=1e-10, ftol=1e-10)
+    if sol.success and np.all(np.isfinite(sol.x)) and np.sum(res(sol.x) ** 2) <= np.sum(res(start) ** 2):
+        return np.exp(sol.x)
+    return np.asarray(k0, dtype=float)
 
 
 def _ratio_averaged_stiffness(tau, theta, loads, pure, ei, unit, n_bins):
@@ -776,7 +856,7 @@ def _ratio_averaged_stiffness(tau, theta, loads, pure, ei, unit, n_bins):
         k = _lsq_stiffness(tau[None], theta[None], pure)[0] / unit
         return k, []
     fmag = np.hypot(loads[:, 0], loads[:, 1])
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):
         ratio = loads[:, 2] ** 2 / (2.0 * fmag * ei)          # eq 3.8 (dimensionless)
     r = ratio[loaded]
     edges = np.unique(np.quantile(r, np.linspace(0.0, 1.0, n_bins + 1)))
