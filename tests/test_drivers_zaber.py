@@ -8,7 +8,7 @@ import time
 import pytest
 
 from sim.emulators.pty_port import SerialEmulator
-from sim.emulators.stage import StageModel, StageSpec
+from sim.emulators.stage import X_SERIES_STAGE, StageModel, StageSpec
 from sim.emulators.zaber_ascii import ZaberAsciiDevice
 from sim.emulators.zaber_binary import ZaberBinaryDevice
 from slave.devices import Actuator, DeviceError
@@ -17,8 +17,7 @@ from slave.drivers.zaber_ascii import ZaberAsciiStage
 from slave.drivers.zaber_binary import ZaberBinaryStage
 
 BINARY_SPEC = StageSpec()  # T-LSR-like: 0.496 µm microsteps
-ASCII_SPEC = StageSpec(microstep_m=0.047625e-6, max_position=530_000, max_speed=600_000.0,
-                       default_speed=200_000.0, default_accel=4_000_000.0, home_speed=400_000.0)
+ASCII_SPEC = X_SERIES_STAGE
 PROTOCOLS = {
     "binary": (ZaberBinaryDevice, ZaberBinaryStage, BINARY_SPEC, 9600, 25.0),
     "ascii": (ZaberAsciiDevice, ZaberAsciiStage, ASCII_SPEC, 115200, 50.0),

@@ -7,14 +7,13 @@ import time
 import pytest
 
 from sim.emulators.pty_port import SerialEmulator
-from sim.emulators.stage import StageModel, StageSpec
+from sim.emulators.stage import X_SERIES_STAGE, StageModel, StageSpec
 from sim.emulators.zaber_ascii import ZaberAsciiDevice, frame_command, lrc, parse_reply
 
 za = pytest.importorskip("zaber_motion.ascii")
 from zaber_motion import exceptions as zm_exceptions  # noqa: E402
 
-SPEC = StageSpec(microstep_m=0.047625e-6, max_position=440_000, max_speed=600_000.0,
-                 default_speed=200_000.0, default_accel=4_000_000.0, home_speed=400_000.0)
+SPEC = X_SERIES_STAGE
 
 
 @pytest.fixture(scope="module")

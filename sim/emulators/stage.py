@@ -54,6 +54,14 @@ class StageSpec:
             raise ValueError(f"StageSpec.start_position must be within [0, max_position], got {self.start_position!r}")
 
 
+T_SERIES_STAGE = StageSpec()
+"""Binary-protocol stage of the bench: T-LSR-like, 0.496 µm microsteps, ≈ 25 mm travel."""
+
+X_SERIES_STAGE = StageSpec(microstep_m=0.047625e-6, max_position=530_000, max_speed=600_000.0,
+                           default_speed=200_000.0, default_accel=4_000_000.0, home_speed=400_000.0)
+"""ASCII-protocol stage of the bench: X-LSM-like, 0.047625 µm microsteps, ≈ 25 mm travel."""
+
+
 class StageModel:
     """Thread-safe carriage kinematics. All positions in microsteps, speeds in microsteps/s."""
 
