@@ -11,16 +11,19 @@
 - a green disc on the base point;
 - then Gaussian optical blur and sensor noise (read noise + signal-dependent shot noise).
 
-Drawing uses OpenCV's anti-aliased primitives at 1/16 px resolution (``shift=4``), so edges and
-centroids are sub-pixel accurate. OpenCV's anti-aliased fills spread every edge outwards by
-about 0.6 px (measured: a disc of radius r px covers the area of radius r + 0.6); outlines are
-drawn that much inside so the tube and discs keep their true size. Blur and noise are
-symmetric, so they do not move centroids. Image conventions: see :mod:`sim.camera`.
+The tube and the tissue surface get analytic edge coverage from the exact distance of each
+pixel centre to the axis or surface line; the discs use OpenCV's anti-aliased circles at
+1/16 px resolution (``shift=4``). Both are sub-pixel accurate, where OpenCV's anti-aliased
+polygon fill is not (its edges move by up to ~0.5 px with their slope). OpenCV's anti-aliased
+discs spread outwards by about 0.65 px (a disc of radius r px covers the area of one of
+r + 0.6-0.7 px), so they are drawn that much smaller. Blur and noise are symmetric, so they
+do not move centroids. Image conventions: see :mod:`sim.camera`.
 
-Cost: about 1-2 ms per 640×480 frame. The noise comes from a fixed bank of unit-normal
-samples (generated once) cropped at offsets drawn from ``rng`` each frame, scaled per pixel
-by the sensor model's σ: a frame-to-frame independent look at a fraction of the cost of
-drawing 0.9 M normal samples per frame.
+Cost: about 3-4 ms of CPU per 640×480 frame (tube ~1.2 ms, noise ~1 ms, blur ~0.5 ms). The
+noise comes from a fixed bank of unit-normal samples (generated once, 0.1 s) cropped at an
+offset drawn from ``rng`` each frame and scaled per pixel by the sensor model's σ: it looks
+independent from frame to frame at a fraction of the cost of drawing 0.9 M normal samples
+(≈ 9 ms with numpy).
 """
 from __future__ import annotations
 
@@ -38,7 +41,7 @@ from sim.camera import CameraConfig
 SHIFT = 4
 """Fractional bits of the OpenCV drawing coordinates (1/16 px)."""
 _SCALE = 1 << SHIFT
-AA_SPREAD_PX = 0.6
+AA_SPREAD_PX = 0.65
 """Outward spread of OpenCV's anti-aliased edges, px (measured; compensated in every outline)."""
 MARKER_NAMES = ("proximal", "distal")
 _NOISE_PAD = 96
@@ -154,12 +157,7 @@ def render_frame(
         tissue_px = _draw_tissue(img, point, normal, camera, style)
 
     arc_px = np.concatenate([[0.0], np.cumsum(seg)]) / s
-    _fill(img, _tube_outline(c_px, arc_px, r_px), style.catheter_bgr)
-    if tip_length > 0.0:
-        start = _point_at(c_px, arc_px, arc_px[-1] - tip_length / s)
-        rigid = np.vstack([start[0], c_px[start[1]:]])
-        _fill(img, _tube_outline(rigid, np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(rigid, axis=0).T))]),
-                                 r_px), style.rigid_tip_bgr)
+    _draw_tube(img, c_px, arc_px, r_px, arc_px[-1] - tip_length / s, style.catheter_bgr, style.rigid_tip_bgr)
 
     marker_r_px = 0.5 * (style.marker_diameter or diameter) / s
     markers_px = {name: tuple(float(q) for q in camera.to_px(marker_m[name])) for name in MARKER_NAMES}
@@ -209,21 +207,99 @@ def _disc(img: np.ndarray, centre_px: tuple[float, float], radius_px: float, bgr
     cv2.circle(img, centre, radius, bgr, -1, cv2.LINE_AA, SHIFT)
 
 
-def _tube_outline(axis_px: np.ndarray, arc_px: np.ndarray, radius_px: float) -> np.ndarray:
-    """Closed outline of a tube of ``radius_px`` around a polyline (arc lengths ``arc_px``),
-    flat at its start and with a rounded end whose apex is the polyline's last point."""
-    r = max(radius_px - AA_SPREAD_PX, 0.25)
-    if arc_px[-1] > radius_px:  # the dome's centre sits one radius short of the end
+def _coverage(signed_distance: np.ndarray) -> np.ndarray:
+    """Share of a pixel inside an edge, from the signed distance (px, > 0 outside) of its centre.
+
+    The linear ramp has the same odd symmetry as the true square-pixel coverage, so the
+    integral across an edge, and thus every edge position and width, is exact at any slope."""
+    return np.clip(0.5 - signed_distance, 0.0, 1.0)
+
+
+def _draw_tube(img: np.ndarray, axis_px: np.ndarray, arc_px: np.ndarray, radius_px: float, s_rigid_px: float,
+               flex_bgr: tuple[int, int, int], rigid_bgr: tuple[int, int, int]) -> None:
+    """Tube of ``radius_px`` around a polyline, drawn with analytic edge coverage.
+
+    The tube is the set of points within ``radius_px`` of the axis, which is first shortened by
+    one radius so that the rounded distal end has its apex on the axis's last point. Its core
+    (more than 1 px inside the wall) is a plain polygon fill. Pixels near the wall and around
+    both ends are labelled with a nearby segment (padded strips and squares drawn per segment);
+    their distance to the axis is the least over that segment and its two neighbours, and
+    gives their coverage. Arc length beyond ``s_rigid_px`` gets the rigid tip's colour."""
+    h, w = img.shape[:2]
+    if arc_px[-1] > radius_px:
         end, k = _point_at(axis_px, arc_px, arc_px[-1] - radius_px)
         axis_px = np.vstack([axis_px[:k], end])
+        arc_px = np.concatenate([arc_px[:k], [arc_px[-1] - radius_px]])
+    pad = radius_px + 1.5
+    lo = np.floor(axis_px.min(axis=0) - pad).astype(int)
+    hi = np.ceil(axis_px.max(axis=0) + pad).astype(int)
+    x0, y0 = max(lo[0], 0), max(lo[1], 0)
+    x1, y1 = min(hi[0], w - 1), min(hi[1], h - 1)
+    if x1 < x0 or y1 < y0:
+        return  # wholly outside the image
+
+    core = radius_px - 1.0
+    if core > 0.5:
+        _fill_core(img, axis_px, core, flex_bgr, cv2.LINE_8)
+        if s_rigid_px < arc_px[-1]:
+            start, k = _point_at(axis_px, arc_px, max(s_rigid_px, 0.0))
+            _fill_core(img, np.vstack([start, axis_px[k:]]), core, rigid_bgr, cv2.LINE_8)
+
+    a = axis_px[:-1]
+    d = np.diff(axis_px, axis=0)
+    seg_len = np.hypot(d[:, 0], d[:, 1])
+    t = d / seg_len[:, None]
+    nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)
+    inner, outer = nrm * max(core - 0.5, 0.0), nrm * pad
+    te = t * 1.0  # a pixel of overlap covers the joints between strips
+    origin = np.array([x0, y0], dtype=float)
+    left = np.stack([a - te + inner, a + d + te + inner, a + d + te + outer, a - te + outer], axis=1)
+    right = np.stack([a - te - inner, a + d + te - inner, a + d + te - outer, a - te - outer], axis=1)
+    label = np.zeros((y1 - y0 + 1, x1 - x0 + 1), np.uint16 if len(a) < 65535 else np.int32)
+    fl, fr = _fixed(left - origin), _fixed(right - origin)
+    for k in range(len(a)):
+        cv2.fillConvexPoly(label, fl[k], k + 1, cv2.LINE_8, SHIFT)
+        cv2.fillConvexPoly(label, fr[k], k + 1, cv2.LINE_8, SHIFT)
+    for k, p in ((0, axis_px[0]), (len(a) - 1, axis_px[-1])):  # both rounded ends
+        sq = p + pad * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) - origin
+        cv2.fillConvexPoly(label, _fixed(sq), k + 1, cv2.LINE_8, SHIFT)
+
+    ys, xs = np.nonzero(label)
+    seg = label[ys, xs].astype(np.intp) - 1
+    qx, qy = xs + float(x0), ys + float(y0)
+    best_d = np.full(len(seg), np.inf)
+    best_s = np.zeros(len(seg))
+    for step in (-1, 0, 1):
+        j = np.clip(seg + step, 0, len(a) - 1)
+        rx, ry = qx - a[j, 0], qy - a[j, 1]
+        tx, ty = t[j, 0], t[j, 1]
+        u = np.clip(rx * tx + ry * ty, 0.0, seg_len[j])
+        dist = np.hypot(rx - u * tx, ry - u * ty)
+        better = dist < best_d
+        best_d[better] = dist[better]
+        best_s[better] = arc_px[j[better]] + u[better]
+    alpha = _coverage(best_d - radius_px)
+    keep = alpha > 0.0
+    ys, xs, alpha, best_s = ys[keep] + y0, xs[keep] + x0, alpha[keep], best_s[keep]
+    rigid = np.clip(best_s - s_rigid_px + 0.5, 0.0, 1.0)[:, None]
+    flex = np.asarray(flex_bgr, float)
+    colour = flex + rigid * (np.asarray(rigid_bgr, float) - flex)
+    under = img[ys, xs].astype(float)
+    img[ys, xs] = np.round(under + alpha[:, None] * (colour - under)).astype(np.uint8)
+
+
+def _fill_core(img: np.ndarray, axis_px: np.ndarray, r: float, bgr: tuple[int, int, int], line_type: int) -> None:
+    """Polygon of the points within ``r`` of a polyline (flat start, rounded end)."""
+    if len(axis_px) < 2:
+        return
     t = np.gradient(axis_px, axis=0)
     t /= np.maximum(np.hypot(t[:, 0], t[:, 1]), 1e-12)[:, None]
     n = np.stack([-t[:, 1], t[:, 0]], axis=1)
-    # half circle from the left side (+n) through the end tangent to the right side (-n)
     a0 = math.atan2(n[-1, 1], n[-1, 0])
-    ang = a0 - np.linspace(0.0, math.pi, 15)[1:-1]
+    ang = a0 - np.linspace(0.0, math.pi, 15)[1:-1]  # from +n through the end tangent to -n
     cap = axis_px[-1] + r * np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    return np.concatenate([axis_px + r * n, cap, (axis_px - r * n)[::-1]])
+    outline = np.concatenate([axis_px + r * n, cap, (axis_px - r * n)[::-1]])
+    cv2.fillPoly(img, [_fixed(outline)], bgr, line_type, SHIFT)
 
 
 def _point_at(points: np.ndarray, arc: np.ndarray, s0: float) -> tuple[np.ndarray, int]:
@@ -236,17 +312,39 @@ def _point_at(points: np.ndarray, arc: np.ndarray, s0: float) -> tuple[np.ndarra
 
 def _draw_tissue(img: np.ndarray, point: np.ndarray, normal: np.ndarray, camera: CameraConfig,
                  style: RenderStyle) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Tissue slab behind its surface line. The surface edge gets analytic coverage (it is what
+    a tracker of the wall measures); the far side is an ordinary anti-aliased fill."""
     tangent = np.array([-normal[1], normal[0]])
     reach = 4.0 * max(camera.width, camera.height) * camera.metres_per_px  # well past the image edges
     back = point - style.tissue_thickness * normal
-    quad = np.array([point + reach * tangent, point - reach * tangent, back - reach * tangent, back + reach * tangent])
-    q = camera.to_px(quad)
-    # the surface edge is the true boundary: keep it exact, let the far side carry the AA spread
+    quad = camera.to_px(np.array([point + reach * tangent, point - reach * tangent,
+                                  back - reach * tangent, back + reach * tangent]))
     n_img = np.array([normal[0], -normal[1]])
-    q[:2] -= AA_SPREAD_PX * n_img
-    _fill(img, q, style.tissue_bgr)
     p_px = camera.to_px(point)
+    quad[:2] -= 2.0 * n_img  # the fill stops 2 px inside the surface; the edge band does the rest
+    _fill(img, quad, style.tissue_bgr)
+    ys, xs = _line_band(p_px, n_img, img.shape[:2], 3.0)
+    sd = (xs - p_px[0]) * n_img[0] + (ys - p_px[1]) * n_img[1]
+    alpha = _coverage(sd)  # the slab is many px deep, so the 3 px band never reaches its far side
+    under = img[ys, xs].astype(float)
+    img[ys, xs] = np.round(under + alpha[:, None] * (np.asarray(style.tissue_bgr, float) - under)).astype(np.uint8)
     return (float(p_px[0]), float(p_px[1])), (float(n_img[0]), float(n_img[1]))
+
+
+def _line_band(p: np.ndarray, n: np.ndarray, shape: tuple[int, int], half_width: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel rows and columns within ``half_width`` px of the line through ``p`` with unit normal ``n``."""
+    h, w = shape
+    along_u = abs(n[1]) >= abs(n[0])  # the line runs more along the columns than along the rows
+    major = np.arange(w if along_u else h, dtype=float)
+    nm, nn = (n[0], n[1]) if along_u else (n[1], n[0])
+    pm, pn = (p[0], p[1]) if along_u else (p[1], p[0])
+    centre = pn - (major - pm) * nm / nn
+    k = int(math.ceil(half_width / abs(nn))) + 1
+    minor = np.round(centre)[:, None] + np.arange(-k, k + 1)[None, :]
+    mj = np.broadcast_to(major[:, None], minor.shape)
+    ok = (minor >= 0) & (minor <= (h - 1 if along_u else w - 1))
+    mj, minor = mj[ok].astype(np.intp), minor[ok].astype(np.intp)
+    return (minor, mj) if along_u else (mj, minor)
 
 
 @functools.lru_cache(maxsize=8)
@@ -268,19 +366,25 @@ def _background(camera: CameraConfig, style: RenderStyle) -> np.ndarray:
 
 # -- sensor noise --------------------------------------------------------------------------
 
-# Fixed-point noise arithmetic (int16/uint8 is ~3x faster than float32 here):
-# unit noise × _UNIT_ONE, σ × _SIGMA_ONE, product scaled back to whole DN.
-_UNIT_ONE = 1024
-_SIGMA_ONE = 16
+# The noise is applied with saturating uint8 arithmetic only (OpenCV's fastest path, ~4x
+# quicker than float or mixed int16): a unit-normal sample z is stored as its positive and
+# negative parts (× _UNIT_ONE) and the per-pixel σ as σ × _SIGMA_ONE, so that
+# img + z σ = img + pos·σ' / 256 - neg·σ' / 256, each product rounded to whole DN.
+_UNIT_ONE = 32
+_SIGMA_ONE = 8
 
 
 @functools.lru_cache(maxsize=4)
-def _noise_bank(height: int, width: int) -> np.ndarray:
-    """Unit-normal samples (× _UNIT_ONE, int16), a margin larger than the image on each axis."""
-    unit = np.random.default_rng(20140101).standard_normal((height + _NOISE_PAD, width + _NOISE_PAD, 3))
-    bank = np.round(np.clip(unit, -6.0, 6.0) * _UNIT_ONE).astype(np.int16)
-    bank.setflags(write=False)
-    return bank
+def _noise_bank(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Positive and negative parts of unit-normal samples (× _UNIT_ONE, uint8), a margin larger
+    than the image on each axis."""
+    z = np.random.default_rng(20140101).standard_normal((height + _NOISE_PAD, width + _NOISE_PAD, 3))
+    z = np.clip(z, -255 / _UNIT_ONE, 255 / _UNIT_ONE)
+    pos = np.round(np.maximum(z, 0.0) * _UNIT_ONE).astype(np.uint8)
+    neg = np.round(np.maximum(-z, 0.0) * _UNIT_ONE).astype(np.uint8)
+    pos.setflags(write=False)
+    neg.setflags(write=False)
+    return pos, neg
 
 
 @functools.lru_cache(maxsize=8)
@@ -293,13 +397,13 @@ def _sigma_lut(read_noise_dn: float, electrons_per_dn: float) -> np.ndarray:
 
 def _add_sensor_noise(img: np.ndarray, camera: CameraConfig, rng: np.random.Generator) -> np.ndarray:
     h, w = img.shape[:2]
-    dy, dx = (int(k) for k in rng.integers(0, _NOISE_PAD + 1, size=2))
-    flip = int(rng.integers(-1, 3))  # cv2.flip code: -1 both axes, 0 vertical, 1 horizontal; 2 = none
-    unit = _noise_bank(h, w)[dy:dy + h, dx:dx + w]
-    unit = cv2.flip(unit, flip) if flip < 2 else np.ascontiguousarray(unit)
+    dy, dx = (int(k) for k in rng.integers(0, _NOISE_PAD + 1, size=2))  # one of ~9400 crops
+    pos, neg = (part[dy:dy + h, dx:dx + w] for part in _noise_bank(h, w))
     sigma = cv2.LUT(img, _sigma_lut(camera.read_noise_dn, camera.electrons_per_dn))
-    noise = cv2.multiply(unit, sigma, scale=1.0 / (_UNIT_ONE * _SIGMA_ONE), dtype=cv2.CV_16S)
-    return cv2.add(img, noise, dtype=cv2.CV_8U)
+    scale = 1.0 / (_UNIT_ONE * _SIGMA_ONE)
+    up = cv2.multiply(pos, sigma, scale=scale)
+    down = cv2.multiply(neg, sigma, scale=scale)
+    return cv2.subtract(cv2.add(img, up), down)
 
 
 # -- input checks --------------------------------------------------------------------------
