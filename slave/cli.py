@@ -7,6 +7,7 @@ from shared.cli import run_cli
 
 # name -> (module defining configure(parser) and run(args), one-line help); see shared.cli
 COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("slave.commands.run", "run the slave: Zenoh endpoint + fixed-rate loop, on hardware or --sim"),
 }
 
 

@@ -1,0 +1,190 @@
+"""``catheter-slave [run]``: the slave process, on hardware or (``--sim``) on the simulated bench.
+
+The composition root: it builds the devices (the simulator's in-process twins with ``--sim``,
+else the drivers of ``slave.drivers`` from the device options), the core, the Zenoh session
+and endpoint, then runs ``endpoint.tick`` in a fixed-rate loop until SIGINT/SIGTERM or
+``--duration``. With ``--sim`` the simulated bench is advanced to the loop's clock before each
+tick, so it runs in real time. The first line on stdout is a JSON object saying where the slave
+listens (``{"ready": true, "id": ..., "listen": [...]}``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+
+from shared.cli import UsageError
+from shared.contract.keys import Keys
+from shared.contract.transport import AclOptions, add_transport_args, open_session, options_from_args
+
+MM = 1e-3
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    add_transport_args(p)
+    p.add_argument("--sim", action="store_true", help="run on the in-process simulated bench")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--slave-config", metavar="FILE", help="SlaveConfig JSON (slave.config.SlaveConfig.to_dict form)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="SlaveConfig override, dotted key (limits.watchdog_timeout=0.1); repeatable")
+    p.add_argument("--calibration", default="auto", metavar="FILE|auto|none",
+                   help="calibration JSON; 'auto' = the simulated bench's own calibration with --sim")
+    p.add_argument("--max-age", type=float, help="reject targets older than this, s (default: watchdog timeout)")
+    p.add_argument("--acl-master-cn", help="access control: only the peer whose TLS certificate has this "
+                                           "common name may publish on master/*")
+    p.add_argument("--acl-master-user", help="access control: only this authenticated user may publish on master/*")
+    p.add_argument("--stats", action="store_true", help="print loop statistics as JSON on exit")
+    g = p.add_argument_group("simulated bench (--sim)")
+    g.add_argument("--bench-config", metavar="FILE", help="sim bench configuration JSON")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--tissue-motion", default="cardiac",
+                   choices=("fixed", "sinusoid", "cardiac"), help="tissue motion of the simulated heart")
+    g.add_argument("--tissue-freq-hz", type=float, default=1.0)
+    g.add_argument("--tissue-amplitude-mm", type=float, default=2.0)
+    h = p.add_argument_group("hardware")
+    h.add_argument("--zaber-binary", metavar="PORT", help="Zaber stage, binary protocol, on this serial port")
+    h.add_argument("--zaber-ascii", metavar="PORT", help="Zaber stage, ASCII protocol, on this serial port")
+    h.add_argument("--microstep-um", type=float, default=0.1905, help="stage travel per microstep, µm")
+    h.add_argument("--netft", metavar="HOST:PORT", help="ATI Net F/T sensor (RDT over UDP)")
+    h.add_argument("--camera", metavar="INDEX|URL|FILE", help="camera for tip tracking")
+    h.add_argument("--mm-per-px", type=float, help="camera scale, mm per pixel")
+    h.add_argument("--base-px", type=float, nargs=2, metavar=("U", "V"), help="base point pixel")
+
+
+def _slave_config(args):
+    from slave.config import SlaveConfig, with_overrides
+    cfg = SlaveConfig()
+    if args.slave_config:
+        with open(args.slave_config) as f:
+            cfg = SlaveConfig.from_dict(json.load(f))
+    overrides = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise UsageError(f"--set: expected KEY=VALUE, got {item!r}")
+        try:
+            overrides[key] = json.loads(value)
+        except json.JSONDecodeError:
+            overrides[key] = value
+    return with_overrides(cfg, overrides) if overrides else cfg
+
+
+def _load_calibration(spec: str, bench_cfg=None):
+    if spec == "none":
+        return None
+    if spec == "auto":
+        if bench_cfg is None:
+            return None
+        from sim.scenarios.calibration import bench_calibration
+        return bench_calibration(bench_cfg, verbose=True).calibration
+    from shared.calibration import load_calibration
+    return load_calibration(spec)
+
+
+def build_sim(args):
+    """Simulated bench devices: (world, actuator, tracker, force_sensor, scene)."""
+    from sim.config import load_bench_config
+    from sim.tissue import Cardiac, Fixed, Sinusoid
+    from sim.world import World
+    bench = load_bench_config(args.bench_config)
+    amp = args.tissue_amplitude_mm * MM
+    motion = {"fixed": lambda: Fixed(), "sinusoid": lambda: Sinusoid(amp, args.tissue_freq_hz),
+              "cardiac": lambda: Cardiac(amplitude=amp, freq_hz=args.tissue_freq_hz)}[args.tissue_motion]()
+    world = World(bench, seed=args.seed, motion=motion)
+    point, normal = world.tissue_surface()
+    scene = {"tip_length": bench.catheter.tip_length,
+             "tissue": {"point": [float(v) for v in point], "normal": [float(v) for v in normal]}}
+    return world, world.actuator, world.tracker, world.force_sensor, scene
+
+
+def build_hardware(args, limits):
+    """Drivers from the device options: (actuator, tracker, force_sensor)."""
+    from slave.drivers.stage import StageConfig
+    if bool(args.zaber_binary) == bool(args.zaber_ascii):
+        raise UsageError("hardware: give exactly one of --zaber-binary PORT / --zaber-ascii PORT (or --sim)")
+    scfg = StageConfig(port=args.zaber_binary or args.zaber_ascii, microstep_m=args.microstep_um * 1e-6,
+                       handle_min=limits.handle_min, handle_max=limits.handle_max, max_speed=limits.speed_max)
+    if args.zaber_binary:
+        from slave.drivers.zaber_binary import ZaberBinaryStage
+        actuator = ZaberBinaryStage(scfg)
+    else:
+        from slave.drivers.zaber_ascii import ZaberAsciiStage
+        actuator = ZaberAsciiStage(scfg)
+    sensor = None
+    if args.netft:
+        from slave.drivers.netft import NetFTConfig, NetFTSensor
+        host, _, port = args.netft.rpartition(":")
+        if not host or not port.isdigit():
+            raise UsageError(f"--netft: expected HOST:PORT, got {args.netft!r}")
+        sensor = NetFTSensor(NetFTConfig(host=host, port=int(port)))
+    tracker = None
+    if args.camera is not None:
+        if args.mm_per_px is None or args.base_px is None:
+            raise UsageError("--camera needs --mm-per-px and --base-px")
+        from slave.drivers.camera import Camera, CameraTipTracker, CaptureConfig
+        source: int | str = int(args.camera) if args.camera.isdigit() else args.camera
+        tracker = CameraTipTracker(Camera(CaptureConfig(source=source)), args.mm_per_px, tuple(args.base_px))
+    return actuator, tracker, sensor
+
+
+def run(args) -> int:
+    from slave.core import SlaveCore
+    from slave.endpoint import SlaveEndpoint
+    from slave.loop import RateLoop
+    from shared.contract.validation import InboundValidator
+
+    sys.setswitchinterval(0.0005)  # the loop thread must get the GIL back quickly from Zenoh callbacks
+    keys = Keys(args.id)
+    acl = None
+    if args.acl_master_cn or args.acl_master_user:
+        acl = AclOptions(args.id, master_cert_cn=args.acl_master_cn, master_user=args.acl_master_user)
+    topts = options_from_args(args, acl=acl)
+    cfg = _slave_config(args)
+    world = None
+    scene = None
+    if args.sim:
+        world, actuator, tracker, sensor, scene = build_sim(args)
+        calibration = _load_calibration(args.calibration, world.cfg)
+    else:
+        actuator, tracker, sensor = build_hardware(args, cfg.limits)
+        calibration = _load_calibration(args.calibration if args.calibration != "auto" else "none")
+    core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg)
+    session = open_session(topts)
+    validator = InboundValidator(max_age=args.max_age or cfg.limits.watchdog_timeout)
+    endpoint = SlaveEndpoint(session, core, keys, validator=validator, scene=scene)
+
+    t0 = time.monotonic()
+    if world is not None:
+        def tick(now: float):
+            world.advance(now - t0)
+            return endpoint.tick(now - t0)
+        endpoint.clock = lambda: time.monotonic() - t0
+    else:
+        tick = endpoint.tick
+    loop = RateLoop(cfg.rate_hz, tick)
+
+    def _stop(*_):
+        loop.stop()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _stop)
+        signal.signal(signal.SIGINT, _stop)
+    print(json.dumps({"ready": True, "id": args.id, "listen": list(topts.listen), "sim": bool(args.sim),
+                      "zid": str(session.zid())}), flush=True)
+    try:
+        stats = loop.run(duration=args.duration)
+    finally:
+        endpoint.close()
+        session.close()
+        for dev in (actuator, tracker, sensor):
+            if dev is not None and hasattr(dev, "close"):
+                try:
+                    dev.close()
+                except Exception:
+                    pass
+    if args.stats:
+        print(json.dumps({"loop": stats.to_dict(), "rejected": endpoint.inputs_rejected,
+                          "servo_received": endpoint.servo_received}), flush=True)
+    return 0
