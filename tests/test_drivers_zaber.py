@@ -25,10 +25,11 @@ PROTOCOLS = {
 
 
 class Bench:
-    def __init__(self, protocol: str, tmp_path, spec_overrides: dict | None = None, **config):
+    def __init__(self, protocol: str, tmp_path, spec_overrides: dict | None = None, homed: bool = True, **config):
         device_cls, self.driver_cls, default_spec, baud, command_hz = PROTOCOLS[protocol]
         self.spec = StageSpec(**{**default_spec.__dict__, **(spec_overrides or {})})
-        self.device = device_cls(StageModel(self.spec, time.monotonic()))
+        extra = {} if homed or protocol == "binary" else {"homed": False}  # T-Series has no such flag
+        self.device = device_cls(StageModel(self.spec, time.monotonic()), **extra)
         self.emulator = SerialEmulator(self.device, baud=baud, link=tmp_path / "zaber0")
         settings = dict(port=str(tmp_path / "zaber0"), microstep_m=self.spec.microstep_m, baud=baud,
                         timeout=0.3, reconnect_interval=0.1, command_hz=command_hz)
@@ -50,11 +51,12 @@ class Bench:
 def make_bench(request, tmp_path):
     benches = []
 
-    def make(spec_overrides=None, **config):
-        bench = Bench(request.param, tmp_path, spec_overrides, **config)
+    def make(spec_overrides=None, homed=True, **config):
+        bench = Bench(request.param, tmp_path, spec_overrides, homed, **config)
         benches.append(bench)
         return bench
 
+    make.protocol = request.param
     yield make
     for bench in benches:
         bench.close()
@@ -87,8 +89,8 @@ def test_reads_position_in_metres_from_microsteps(make_bench):
 
 
 def test_command_moves_the_carriage_with_unit_conversion(make_bench):
-    bench = make_bench()
-    zero = bench.spec.max_position - 1000  # stage mounted reversed: handle 0 near the far end
+    zero = PROTOCOLS[make_bench.protocol][2].max_position - 1000  # mounted reversed: handle 0 near the far end
+    bench = make_bench({"start_position": zero})
     bench.config = dataclasses.replace(bench.config, zero_microsteps=zero, direction=-1)
     driver = bench.connect()
     driver.command(0.0042, 0.01)
@@ -199,6 +201,17 @@ def test_stop_halts_a_move(make_bench):
     driver.stop()
     assert wait_for(lambda: not bench.device.stage.busy)
     assert bench.device.stage.position * bench.spec.microstep_m < 0.01
+
+
+def test_home_run_clears_the_missing_reference(make_bench):
+    bench = make_bench({"start_position": 3_000}, homed=False)
+    driver = bench.connect()
+    if isinstance(bench.device, ZaberAsciiDevice):
+        assert driver.read().fault.startswith("WR")  # the device says it has no reference yet
+    driver.home()
+    assert wait_for(lambda: settled(driver, 0.0, 0.5 * bench.spec.microstep_m))
+    assert bench.device.stage.position == 0 and bench.device.stage.homed
+    assert wait_for(lambda: driver.read().fault is None)
 
 
 def test_missing_port_fails_fast(tmp_path):

@@ -131,6 +131,11 @@ class StageModel:
     def homed(self) -> bool:
         return self._homed
 
+    def lose_reference(self) -> None:
+        """Forget the home reference (power-up without a retained position) until homed."""
+        with self._lock:
+            self._homed = False
+
     def take_limit_event(self) -> bool:
         """True once after a constant-speed move ran into a travel end."""
         with self._lock:

@@ -115,7 +115,10 @@ class ZaberAsciiDevice:
         self.firmware = firmware
         self.stats = AsciiStats()
         self._line: bytearray | None = None
-        self._warnings: set[str] = set() if homed else {"WR"}
+        self._warnings: set[str] = set()
+        if not homed:
+            self.stage.lose_reference()
+            self._warnings.add("WR")
         self._comm_checksum = 0
         self._limit_min = 0
         self._limit_max = self.stage.spec.max_position

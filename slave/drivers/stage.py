@@ -109,7 +109,7 @@ class StreamingStage(ABC):
 
     Subclass hooks run on the I/O thread only: :meth:`_connect` (open the port and
     initialise the device; raise on failure), :meth:`_disconnect`, :meth:`_send_speed`,
-    :meth:`_send_move`, :meth:`_send_stop` and :meth:`_poll` (returns position in
+    :meth:`_send_move`, :meth:`_send_stop`, :meth:`_send_home` and :meth:`_poll` (returns position in
     microsteps and whether the stage is moving; raises :class:`DeviceTimeout`).
     """
 
@@ -124,6 +124,7 @@ class StreamingStage(ABC):
         self._sent_target: int | None = None
         self._sent_speed: float | None = None
         self._stop_requested = False
+        self._home_requested = False
         self._state: StageState | None = None
         self._last_reply = 0.0
         self._error: str | None = None
@@ -173,6 +174,13 @@ class StreamingStage(ABC):
             self._stop_requested, self._target = True, None
         self._wake.set()
 
+    def home(self) -> None:
+        """Start the stage's homing run (toward its home sensor, position 0 afterwards).
+        Returns at once; ``read().moving`` says when it is done. Drops the current target."""
+        with self._lock:
+            self._home_requested, self._target = True, None
+        self._wake.set()
+
     def close(self) -> None:
         if self._closed.is_set():
             return
@@ -214,6 +222,9 @@ class StreamingStage(ABC):
     def _send_stop(self) -> None: ...
 
     @abstractmethod
+    def _send_home(self) -> None: ...
+
+    @abstractmethod
     def _poll(self) -> tuple[float, bool]: ...
 
     # -- I/O thread ---------------------------------------------------------------------
@@ -228,7 +239,7 @@ class StreamingStage(ABC):
                     self._connect()
                     with self._lock:
                         self._target, self._sent_target, self._sent_speed = None, None, None
-                        self._stop_requested = False
+                        self._stop_requested = self._home_requested = False
                     self._service(poll_due=True, move_due=False)  # a first position before anyone reads
                 except Exception as exc:  # port missing, device silent, bad reply
                     with self._lock:
@@ -280,9 +291,13 @@ class StreamingStage(ABC):
         moved = False
         with self._lock:
             stop, self._stop_requested = self._stop_requested, False
+            home, self._home_requested = self._home_requested, False
             target, speed = self._target, self._speed
         if stop:
             self._send_stop()
+            self._sent_target = None
+        elif home:
+            self._send_home()
             self._sent_target = None
         elif target is not None and move_due:
             speed_changed = self._sent_speed is None or abs(speed - self._sent_speed) > 0.02 * self._sent_speed
@@ -295,7 +310,7 @@ class StreamingStage(ABC):
                 self._sent_target = target
                 self.moves_sent += 1
                 moved = True
-        if poll_due or stop:
+        if poll_due or stop or home:
             position, moving = self._poll()
             self.polls_sent += 1
             now = time.monotonic()

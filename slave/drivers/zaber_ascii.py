@@ -151,6 +151,9 @@ class ZaberAsciiStage(StreamingStage):
     def _send_stop(self) -> None:
         self._transact("stop")
 
+    def _send_home(self) -> None:
+        self._transact("home")
+
     def _poll(self) -> tuple[float, bool]:
         reply = self._transact("get pos")
         if reply.flag != "OK":

@@ -132,6 +132,10 @@ class ZaberBinaryStage(StreamingStage):
     def _send_stop(self) -> None:
         self._write(STOP, 0)
 
+    def _send_home(self) -> None:
+        self._write(HOME, 0)
+        self._moving = True
+
     def _poll(self) -> tuple[float, bool]:
         position = self._request(RETURN_CURRENT_POSITION)
         return float(position), self._moving
