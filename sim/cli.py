@@ -7,6 +7,7 @@ from shared.cli import run_cli
 
 # name -> (module defining configure(parser) and run(args), one-line help); see shared.cli
 COMMANDS: dict[str, tuple[str, str]] = {
+    "render": ("sim.commands.render", "one camera frame at a knob position (optionally pressing with a force) and its truth"),
     "bench": ("sim.commands.bench", "device emulators (Zaber binary/ASCII on ptys, Net F/T RDT on UDP) until SIGINT/SIGTERM"),
 }
 

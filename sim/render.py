@@ -3,10 +3,12 @@
 :func:`render_frame` is pure: it draws one 8-bit BGR frame of the catheter shape it is given
 (no World import) and returns the truth of that frame. Scene, back to front:
 
-- a light, slightly vignetted background and the sheath (a pale tube along -x up to the base);
+- a light, slightly vignetted background;
 - the tissue (when given): a pink slab behind its surface line;
 - the catheter: a dark tube of the given diameter along the centerline, its last
   ``tip_length`` of arc length (the rigid ablation tip) a lighter dark grey with a rounded end;
+- the sheath: a pale tube along -x up to the base point, hiding any part of the centerline
+  at x < 0 (the body drawn back into the sheath by base slip);
 - two saturated red discs at the proximal and distal marker positions;
 - a green disc on the base point;
 - then Gaussian optical blur and sensor noise (read noise + signal-dependent shot noise).
@@ -76,7 +78,8 @@ class FrameTruth:
     """Ground truth of one rendered frame, in pixels (u, v) and in the base frame (m, rad)."""
 
     centerline_px: np.ndarray = field(compare=False)
-    """N×2 pixel coordinates of the catheter axis, base point to distal end of the rigid tip."""
+    """N×2 pixel coordinates of the catheter axis as given, to the distal end of the rigid tip
+    (points at x < 0, drawn back into the sheath, are hidden in the image)."""
     markers_px: dict[str, tuple[float, float]]
     """Marker disc centres, keys ``proximal`` and ``distal``."""
     base_px: tuple[float, float]
@@ -158,6 +161,8 @@ def render_frame(
 
     arc_px = np.concatenate([[0.0], np.cumsum(seg)]) / s
     _draw_tube(img, c_px, arc_px, r_px, arc_px[-1] - tip_length / s, style.catheter_bgr, style.rigid_tip_bgr)
+
+    _draw_sheath(img, camera, style)
 
     marker_r_px = 0.5 * (style.marker_diameter or diameter) / s
     markers_px = {name: tuple(float(q) for q in camera.to_px(marker_m[name])) for name in MARKER_NAMES}
@@ -349,19 +354,23 @@ def _line_band(p: np.ndarray, n: np.ndarray, shape: tuple[int, int], half_width:
 
 @functools.lru_cache(maxsize=8)
 def _background(camera: CameraConfig, style: RenderStyle) -> np.ndarray:
-    """The static part of the scene: vignetted background and the sheath. Read-only, cached."""
+    """The static back of the scene: a lit, vignetted background. Read-only, cached."""
     h, w = camera.height, camera.width
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     r2 = ((xx - (w - 1) / 2) ** 2 + (yy - (h - 1) / 2) ** 2) / (((w - 1) / 2) ** 2 + ((h - 1) / 2) ** 2)
     gain = 1.0 - camera.vignetting * r2
     img = (gain[..., None] * np.array(style.background_bgr, np.float32)).round().astype(np.uint8)
-    u0, v0 = camera.base_px
-    r = 0.5 * style.sheath_diameter / camera.metres_per_px - AA_SPREAD_PX
-    far = -4.0 * w
-    cv2.fillPoly(img, [_fixed(np.array([[far, v0 - r], [u0, v0 - r], [u0, v0 + r], [far, v0 + r]]))],
-                 style.sheath_bgr, cv2.LINE_AA, SHIFT)
     img.setflags(write=False)
     return img
+
+
+def _draw_sheath(img: np.ndarray, camera: CameraConfig, style: RenderStyle) -> None:
+    """The sheath along -x up to the base point, in front of the part of the body inside it."""
+    u0, v0 = camera.base_px
+    r = 0.5 * style.sheath_diameter / camera.metres_per_px - AA_SPREAD_PX
+    far = -4.0 * camera.width
+    cv2.fillPoly(img, [_fixed(np.array([[far, v0 - r], [u0, v0 - r], [u0, v0 + r], [far, v0 + r]]))],
+                 style.sheath_bgr, cv2.LINE_AA, SHIFT)
 
 
 # -- sensor noise --------------------------------------------------------------------------

@@ -16,6 +16,8 @@ Motions and their parameters (SI; defaults in brackets):
 motion                     parameters
 =========================  ================================================================
 ``Fixed``                  ``offset`` [0] m
+``Ramp``                   ``start``, ``end`` m, ``duration`` s, ``t0`` [0] s: constant-speed move, then
+                           still (bringing the tissue to the catheter)
 ``Sinusoid``               ``amplitude`` m, ``freq_hz``, ``phase`` [0] rad, ``offset`` [0] m
 ``Cardiac``                ``amplitude`` [4.25e-3] m (8.5 mm peak-to-peak, atrial wall, thesis
                            §6.2), ``freq_hz`` [1.0], ``n_harmonics`` [8]: a ventricular-wall-like
@@ -271,6 +273,33 @@ class Fixed(Motion):
         return {"kind": "fixed", "offset": self.offset}
 
 
+class Ramp(Motion):
+    """The wall moves at constant speed from ``start`` to ``end`` (m) over ``duration`` (s),
+    starting at ``t0`` (s), and then stays: e.g. bringing the tissue up to the catheter."""
+
+    def __init__(self, start: float, end: float, duration: float, t0: float = 0.0) -> None:
+        self.start = _finite("start", start)
+        self.end = _finite("end", end)
+        self.duration = _positive("duration", duration)
+        self.t0 = _non_negative("t0", t0)
+
+    def _progress(self, t: np.ndarray) -> np.ndarray:
+        return np.clip((t - self.t0) / self.duration, 0.0, 1.0)
+
+    def _position(self, t: np.ndarray) -> np.ndarray:
+        return self.start + (self.end - self.start) * self._progress(t)
+
+    def _velocity(self, t: np.ndarray) -> np.ndarray:
+        moving = (t >= self.t0) & (t < self.t0 + self.duration)
+        return np.where(moving, (self.end - self.start) / self.duration, 0.0)
+
+    def _frequency(self, t: np.ndarray) -> np.ndarray:
+        return np.zeros(t.shape)
+
+    def to_spec(self) -> dict[str, Any]:
+        return {"kind": "ramp", "start": self.start, "end": self.end, "duration": self.duration, "t0": self.t0}
+
+
 class PeriodicMotion(Motion):
     """``offset + amplitude · w(φ(t))`` for a waveform ``w`` and a rate profile."""
 
@@ -401,6 +430,7 @@ class RespirationHeartbeat(Motion):
 
 MOTIONS: dict[str, type[Motion]] = {
     "fixed": Fixed,
+    "ramp": Ramp,
     "sinusoid": Sinusoid,
     "cardiac": Cardiac,
     "respiration_heartbeat": RespirationHeartbeat,
@@ -461,7 +491,7 @@ def _non_negative(name: str, value: Any) -> float:
 
 
 __all__ = [
-    "CARDIAC_KEYPOINTS", "Cardiac", "ConstantRate", "Fixed", "FrequencyStep", "HeartRateVariability", "MOTIONS",
+    "CARDIAC_KEYPOINTS", "Cardiac", "ConstantRate", "Fixed", "Ramp", "FrequencyStep", "HeartRateVariability", "MOTIONS",
     "ModulatedRate", "Motion", "PeriodicMotion", "RateProfile", "RespirationHeartbeat", "SINE", "Sinusoid",
     "StepRate", "Waveform", "cardiac_waveform", "motion_from_spec",
 ]

@@ -323,3 +323,72 @@ def test_frame_delay_delivers_one_to_two_frames_late_in_order():
     assert lags.min() >= 1.0 - 1e-9 and lags.max() <= 2.5 + 1e-9   # 1-2 frames (+ the half-frame look)
     assert {1, 2} <= set(np.round(lags - 0.5).astype(int))        # both latencies occur
     assert delay.pending() <= 2
+
+
+# -- catheter-sim render -------------------------------------------------------------------
+
+def _measured_markers(img):
+    found = sorted((b for b in blobs(redness(img) > 100) if b[0] > 20), key=lambda b: -b[0])[:2]
+    return [c for _, c in found]
+
+
+def test_render_command_presses_with_the_requested_force_and_writes_truth(tmp_path, capsys):
+    import json
+
+    from sim.cli import main
+
+    out, truth = tmp_path / "frame.png", tmp_path / "truth.json"
+    rc = main(["render", "--handle-mm", "21", "--force-gf", "10", "--out", str(out), "--truth", str(truth), "--json"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    record = json.loads(truth.read_text())
+    assert summary["force_gf"] == pytest.approx(10.0, abs=0.05) and record["in_contact"]
+    assert record["handle_mm"] == pytest.approx(21.0)
+    img = cv2.imread(str(out))
+    assert img.shape == (480, 640, 3)
+    # the PNG shows the markers where the truth file says, and the truth follows DESIGN.md's mapping
+    for key in ("proximal", "distal"):
+        want = np.array(record["markers_px"][key])
+        np.testing.assert_allclose(want, expected_px(np.array(record["markers_m"][key])), atol=1e-9)
+        got = min(_measured_markers(img), key=lambda c: np.hypot(*(c - want)))
+        assert np.hypot(*(got - want)) < 0.3
+    assert record["calibration"] == {"mm_per_px": CAM.mm_per_px, "base_px": list(CAM.base_px)}
+    # the tip touches the tissue surface drawn in the frame (penetration = force / stiffness)
+    (pu, pv), (nu, nv) = record["tissue_px"]
+    tip = np.array(record["tip_px"])
+    depth_px = -((tip[0] - pu) * nu + (tip[1] - pv) * nv)
+    assert depth_px * CAM.mm_per_px * 1e-3 * 100.0 == pytest.approx(10.0 * 9.80665e-3, rel=0.1)
+
+
+def test_render_command_free_space_frame(tmp_path, capsys):
+    import json
+
+    from sim.cli import main
+
+    out = tmp_path / "free.png"
+    assert main(["render", "--handle-mm", "15", "--out", str(out), "--json", "--clean"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["force_gf"] == 0.0 and not summary["in_contact"] and summary["markers_visible"]
+    img = cv2.imread(str(out))
+    for key in ("proximal", "distal"):
+        want = np.array(summary["markers_px"][key])
+        got = min(_measured_markers(img), key=lambda c: np.hypot(*(c - want)))
+        assert np.hypot(*(got - want)) < 0.3
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--handle-mm", "30"], "handle-mm"),
+    (["--handle-mm", "10", "--force-gf", "-1"], "force-gf"),
+    (["--handle-mm", "10", "--out-ext", "jpg"], "png"),
+    (["--handle-mm", "nan"], "handle-mm"),
+])
+def test_render_command_bad_input_exits_2_with_one_line(tmp_path, capsys, argv, match):
+    from sim.cli import main
+
+    if "--out-ext" in argv:
+        argv = argv[:2] + ["--out", str(tmp_path / "frame.jpg")]
+    else:
+        argv = argv + ["--out", str(tmp_path / "frame.png")]
+    assert main(["render", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and match in err
