@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from sim.emulators.stage import T_SERIES_STAGE, X_SERIES_STAGE
+from sim.emulators.stage import T_SERIES_STAGE
 from slave.drivers.netft import NetFTConfig, NetFTSensor
 from slave.drivers.stage import StageConfig
 from slave.drivers.zaber_ascii import ZaberAsciiStage
@@ -48,8 +48,7 @@ def test_bench_serves_all_devices_and_stops_cleanly_on_sigterm(bench_process):
         connection.close()
 
     stage = ZaberBinaryStage(StageConfig(port=endpoints["zaber_binary"], microstep_m=T_SERIES_STAGE.microstep_m))
-    ascii_stage = ZaberAsciiStage(StageConfig(port=endpoints["zaber_ascii"], microstep_m=X_SERIES_STAGE.microstep_m,
-                                              baud=115200, command_hz=50.0))
+    ascii_stage = ZaberAsciiStage(StageConfig(port=endpoints["zaber_ascii"], microstep_m=T_SERIES_STAGE.microstep_m))
     sensor = NetFTSensor(NetFTConfig(host=host, port=int(port), stale_after=0.2))
     try:
         sensor.bias()
@@ -63,7 +62,7 @@ def test_bench_serves_all_devices_and_stops_cleanly_on_sigterm(bench_process):
             time.sleep(0.05)
         assert force >= 0.03, f"no contact force seen through RDT ({force} N)"
         assert stage.read().position == pytest.approx(0.021, abs=2e-4)
-        assert ascii_stage.read().position == pytest.approx(0.003, abs=1e-6)
+        assert ascii_stage.read().position == pytest.approx(0.003, abs=T_SERIES_STAGE.microstep_m)
     finally:
         sensor.close()
         stage.close()

@@ -1,8 +1,9 @@
 """``catheter-sim bench``: the bench's devices on their real protocols.
 
 Starts a Zaber T-Series stage on the binary protocol (pty, paced at 9600 baud), a Zaber
-X-Series stage on the ASCII protocol (pty, 115200 baud) and an ATI Net F/T box on RDT
-(UDP on loopback), prints where they are, then serves until SIGINT or SIGTERM.
+A/X-Series stage on the ASCII protocol (pty) — both 0.1905 µm per microstep, ≈ 25 mm of
+travel, position 0 at the handle's rest — and an ATI Net F/T box on RDT (UDP on
+loopback), prints where they are, then serves until SIGINT or SIGTERM.
 First line of output (``--json``)::
 
     {"zaber_binary": "/dev/pts/N", "zaber_ascii": "/dev/pts/M", "netft": "127.0.0.1:PORT"}
@@ -27,7 +28,7 @@ from sim.commands._bench_args import add_bench_arguments, bench_from_args
 from sim.emulators.force_source import ForceSource, SpringWall, WorldWrench
 from sim.emulators.netft import NetFTConfig, NetFTEmulator
 from sim.emulators.pty_port import SerialEmulator
-from sim.emulators.stage import T_SERIES_STAGE, X_SERIES_STAGE, StageModel
+from sim.emulators.stage import T_SERIES_STAGE, StageModel
 from sim.emulators.zaber_ascii import ZaberAsciiDevice
 from sim.emulators.zaber_binary import ZaberBinaryDevice
 
@@ -70,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
                                rate_hz=args.rdt_rate)
     clock = time.monotonic
     binary_stage = StageModel(T_SERIES_STAGE, clock())
-    ascii_stage = StageModel(X_SERIES_STAGE, clock())
+    ascii_stage = StageModel(T_SERIES_STAGE, clock())
     source, source_text = _force_source(args, binary_stage if args.force_from == "binary" else ascii_stage)
 
     stop = threading.Event()
@@ -89,10 +90,9 @@ def run(args: argparse.Namespace) -> int:
         else:
             for name, where in endpoints.items():
                 print(f"{name:13s} {where}", flush=True)
-        print(f"bench: binary stage T-Series-like, {T_SERIES_STAGE.microstep_m * 1e6:.6g} µm/microstep, "
-              f"travel {T_SERIES_STAGE.max_position} microsteps; ASCII stage X-Series-like, "
-              f"{X_SERIES_STAGE.microstep_m * 1e6:.6g} µm/microstep, travel {X_SERIES_STAGE.max_position} "
-              f"microsteps; force box: {source_text} behind the {args.force_from} stage, "
+        print(f"bench: both stages {T_SERIES_STAGE.microstep_m * 1e6:.6g} µm/microstep, travel "
+              f"{T_SERIES_STAGE.max_position} microsteps (binary paced at 9600 baud); "
+              f"force box: {source_text} behind the {args.force_from} stage, "
               f"{args.counts_per_force:g} counts/N; serving until SIGINT/SIGTERM", file=sys.stderr, flush=True)
         deadline = None if args.duration is None else time.monotonic() + args.duration
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):

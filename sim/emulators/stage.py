@@ -28,17 +28,17 @@ class Motion(Enum):
 class StageSpec:
     """Mechanical description of the emulated stage."""
 
-    microstep_m: float = 0.49609375e-6
-    """Carriage travel per microstep, m (T-LSR-like lead screw at 64 microsteps/step)."""
-    max_position: int = 50_800
-    """Travel range, microsteps (≈ 25.2 mm at the default microstep)."""
-    max_speed: float = 50_000.0
-    """Hardware speed ceiling, microsteps/s (≈ 24.8 mm/s)."""
-    default_speed: float = 20_000.0
-    """Target speed at power-up, microsteps/s."""
-    default_accel: float = 400_000.0
+    microstep_m: float = 0.1905e-6
+    """Carriage travel per microstep, m (a lead-screw stage at 64 microsteps/step)."""
+    max_position: int = 133_333
+    """Travel range, microsteps (≈ 25.4 mm at the default microstep)."""
+    max_speed: float = 131_000.0
+    """Hardware speed ceiling, microsteps/s (≈ 25 mm/s)."""
+    default_speed: float = 52_500.0
+    """Target speed at power-up, microsteps/s (≈ 10 mm/s)."""
+    default_accel: float = 1_050_000.0
     """Acceleration at power-up, microsteps/s² (≈ 0.2 m/s²)."""
-    home_speed: float = 20_000.0
+    home_speed: float = 52_500.0
     """Homing speed, microsteps/s."""
     start_position: int = 0
     """Position at power-up, microsteps."""
@@ -55,11 +55,11 @@ class StageSpec:
 
 
 T_SERIES_STAGE = StageSpec()
-"""Binary-protocol stage of the bench: T-LSR-like, 0.496 µm microsteps, ≈ 25 mm travel."""
+"""The bench's stage (both protocols in ``catheter-sim bench``): 0.1905 µm microsteps, ≈ 25 mm travel."""
 
 X_SERIES_STAGE = StageSpec(microstep_m=0.047625e-6, max_position=530_000, max_speed=600_000.0,
                            default_speed=200_000.0, default_accel=4_000_000.0, home_speed=400_000.0)
-"""ASCII-protocol stage of the bench: X-LSM-like, 0.047625 µm microsteps, ≈ 25 mm travel."""
+"""A finer stage (0.047625 µm microsteps, ≈ 25 mm travel), to test another scale."""
 
 
 class StageModel:

@@ -20,7 +20,7 @@ import math
 import threading
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any, Mapping
 
 from slave.devices import DeviceError, StageState
@@ -38,7 +38,8 @@ class StageConfig:
     """Device number on the daisy chain."""
     axis: int = 1
     """Axis number (ASCII protocol only)."""
-    baud: int = 9600
+    baud: int | None = None
+    """Line rate; None = the protocol's factory default (binary 9600, ASCII 115200)."""
     zero_microsteps: int = 0
     """Stage position (microsteps) where the handle displacement is 0."""
     direction: int = 1
@@ -52,8 +53,8 @@ class StageConfig:
     """Stage acceleration set at connection, m/s²."""
     timeout: float = 0.5
     """A reply slower than this, or no position for this long, is a DeviceError, s."""
-    command_hz: float = 25.0
-    """Most move commands sent per second."""
+    command_hz: float | None = None
+    """Most move commands sent per second; None = the protocol's default (binary 25, ASCII 50)."""
     poll_hz: float = 20.0
     """Position polls per second."""
     deadband: float = 2e-6
@@ -66,6 +67,8 @@ class StageConfig:
             raise ValueError(f"port must be a non-empty path, got {self.port!r}")
         for name in ("microstep_m", "max_speed", "accel", "timeout", "command_hz", "poll_hz", "reconnect_interval"):
             value = getattr(self, name)
+            if value is None and name == "command_hz":
+                continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
         if not (math.isfinite(self.deadband) and self.deadband >= 0):
@@ -74,7 +77,7 @@ class StageConfig:
             raise ValueError(f"need finite handle_min < handle_max, got {self.handle_min!r}, {self.handle_max!r}")
         if self.direction not in (1, -1):
             raise ValueError(f"direction must be +1 or -1, got {self.direction!r}")
-        if not (isinstance(self.baud, int) and self.baud > 0):
+        if self.baud is not None and not (isinstance(self.baud, int) and self.baud > 0):
             raise ValueError(f"baud must be a positive integer, got {self.baud!r}")
 
     @classmethod
@@ -113,7 +116,12 @@ class StreamingStage(ABC):
     microsteps and whether the stage is moving; raises :class:`DeviceTimeout`).
     """
 
+    DEFAULT_BAUD = 9600
+    DEFAULT_COMMAND_HZ = 25.0
+
     def __init__(self, config: StageConfig, connect_timeout: float | None = None) -> None:
+        config = replace(config, baud=config.baud or self.DEFAULT_BAUD,
+                         command_hz=config.command_hz or self.DEFAULT_COMMAND_HZ)
         self.config = config
         self._lock = threading.Lock()
         self._wake = threading.Event()

@@ -77,7 +77,10 @@ def parse_reply(line: bytes) -> AsciiReply | None:
 
 
 class ZaberAsciiStage(StreamingStage):
-    """A/X-Series stage; ``config.baud`` is normally 115200."""
+    """A/X-Series stage; ``config.baud`` defaults to the factory 115200."""
+
+    DEFAULT_BAUD = 115200
+    DEFAULT_COMMAND_HZ = 50.0
 
     def __init__(self, config: StageConfig, connect_timeout: float | None = None) -> None:
         self._serial: serial.Serial | None = None

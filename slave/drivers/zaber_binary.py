@@ -39,7 +39,7 @@ PACKET_GAP_S = 0.05  # bytes older than this without completing a packet are lin
 
 
 class ZaberBinaryStage(StreamingStage):
-    """T-Series stage; ``config.baud`` is normally 9600."""
+    """T-Series stage; ``config.baud`` defaults to the factory 9600."""
 
     def __init__(self, config: StageConfig, connect_timeout: float | None = None) -> None:
         self._serial: serial.Serial | None = None
