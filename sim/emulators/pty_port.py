@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import select
+import sys
 import threading
 import time
 import tty
@@ -174,7 +175,6 @@ class SerialEmulator:
                     replies = []
                 replies += self.handler.poll(now)
             except Exception as exc:  # a handler bug must not kill the device thread
-                import sys
                 print(f"emulator {port.path}: handler error: {exc!r}", file=sys.stderr)
                 continue
             if replies and not self._muted.is_set():
