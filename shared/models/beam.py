@@ -159,6 +159,13 @@ class _Problem:
                 return phi, it
         return phi, -1
 
+    def energy(self, phi, f) -> float:
+        """Potential energy in units of EI/L (κ0 and mz enter only through k_end)."""
+        w = self.Q[-1]                                     # Clenshaw-Curtis weights on [0, 1]
+        dphi = self.D @ phi
+        return float(0.5 * w @ dphi ** 2 - self.k_end * phi[-1] - f * (w @ np.cos(phi - self.theta))
+                     - self.lam * f * math.cos(phi[-1] - self.theta))
+
     def stable(self, phi, f) -> bool:
         """Second variation positive definite: the Jacobi field h'' = f·cos(φ−θ)·h with h(0) = 0,
         h'(0) = 1 stays positive on (0, 1] and h'(1) + λ·f·cos(φ(1)−θ)·h(1) > 0."""
@@ -216,8 +223,26 @@ def solve(length: float, ei: float, fx: float = 0.0, fy: float = 0.0, mz: float 
             total += it
         if it > 0 and prob.stable(phi, f):
             return _finish(prob, phi, f, L, EI, rt, total)
+    # past a bifurcation the tracked branch is unstable: push it along the buckling mode
+    # both ways and keep the stable equilibrium of least energy
+    cands = []
+    if it > 0:
+        mode = np.sin(0.5 * np.pi * prob.s)
+        for amp in (0.3, 1.0, 2.0):
+            for sign in (1.0, -1.0):
+                trial, it2 = prob.newton(phi + sign * amp * mode, f)
+                if it2 > 0 and prob.stable(trial, f):
+                    cands.append((prob.energy(trial, f), trial))
+    if cands:
+        cands.sort(key=lambda c: c[0])
+        e0, best = cands[0]
+        rivals = [c for c in cands[1:] if abs(c[0] - e0) <= 1e-9 * max(1.0, abs(e0))
+                  and np.max(np.abs(c[1] - best)) > 1e-6]
+        if not rivals:
+            return _finish(prob, best, f, L, EI, rt, total)
     raise ValueError(f"fx, fy: no stable equilibrium reached for fx={fx:.6g} N, fy={fy:.6g} N, "
-                     f"mz={mz:.6g} N·m (buckling branch or ambiguous post-buckling)")
+                     f"mz={mz:.6g} N·m (buckling branch, or a symmetric post-buckling with no "
+                     "preferred side)")
 
 
 def tip_pose(length: float, ei: float, fx: float = 0.0, fy: float = 0.0, mz: float = 0.0,
