@@ -1,0 +1,99 @@
+"""The operator console in a terminal: live force gauge with the bands, tip angle, handle,
+mode, tissue frequency, faults, link latency, and the key help.
+
+:func:`render_screen` is pure (state → lines); :class:`TerminalConsole` draws it with ANSI
+escapes (no curses: it works on any VT100 terminal, tmux and a pty) and restores the terminal.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import termios
+import tty
+
+from master.feedback import EXCESSIVE_GF, INSUFFICIENT_GF, band_of
+from master.operator import OperatorState
+from shared.units import GF
+
+GAUGE_MAX_GF = 60.0
+GAUGE_WIDTH = 60
+HELP = ("keys: 1 hold 2 angle 3 force 4 handle | +/- or arrows target | m motion comp | c clutch | "
+        "e enable d disable SPACE e-stop r reset | q quit")
+
+
+def gauge(force_gf: float | None, width: int = GAUGE_WIDTH, max_gf: float = GAUGE_MAX_GF) -> str:
+    """``[.....|====#....|.....]``: the filled part up to the force; band edges marked ``|``."""
+    cells = []
+    fill = 0 if force_gf is None or not math.isfinite(force_gf) else round(min(max(force_gf, 0.0), max_gf) / max_gf * width)
+    edges = {round(INSUFFICIENT_GF / max_gf * width), round(EXCESSIVE_GF / max_gf * width)}
+    for i in range(width):
+        if i in edges:
+            cells.append("|")
+        elif i < fill:
+            cells.append("#")
+        else:
+            cells.append(".")
+    return "[" + "".join(cells) + "]"
+
+
+def _fmt(v, fmt: str, scale: float = 1.0, none: str = "--") -> str:
+    return none if v is None else format(v * scale, fmt)
+
+
+def render_screen(op: OperatorState, snapshot: dict, latency: float | None, slave_alive: bool,
+                  events: list[dict] | None = None) -> list[str]:
+    """Console lines from the operator state and the newest slave messages (SI → mm/deg/gf)."""
+    m = snapshot.get("measured") or {}
+    fb = snapshot.get("feedback") or {}
+    force = fb.get("force")
+    force_gf = force / GF if force is not None else None
+    band = fb.get("band") or band_of(force)
+    tip = m.get("tip")
+    target = {"hold": "--", "angle": f"{math.degrees(op.angle):6.1f} deg", "force": f"{op.force / GF:6.1f} gf",
+              "handle": f"{op.handle * 1e3:6.2f} mm"}[op.mode]
+    lines = [
+        f"catheter console   slave {'ALIVE' if slave_alive else 'LOST'}   link rtt "
+        f"{_fmt(latency, '.2f', 1e3)} ms",
+        f"force {_fmt(force_gf, '6.1f')} gf {gauge(force_gf)} {(band or 'no force').upper()}",
+        f"      0 gf{' ' * round(INSUFFICIENT_GF / GAUGE_MAX_GF * GAUGE_WIDTH - 4)}15"
+        f"{' ' * round((EXCESSIVE_GF - INSUFFICIENT_GF) / GAUGE_MAX_GF * GAUGE_WIDTH - 2)}35"
+        f"{' ' * round((GAUGE_MAX_GF - EXCESSIVE_GF) / GAUGE_MAX_GF * GAUGE_WIDTH - 2)}60",
+        f"estimated {_fmt(m.get('force_estimate'), '6.1f', 1 / GF)} gf   measured "
+        f"{_fmt(m.get('force_measured'), '6.1f', 1 / GF)} gf   contact {'yes' if m.get('contact') else 'no'}",
+        f"tip angle {_fmt(tip[2] if tip else None, '6.1f', 180 / math.pi)} deg   handle "
+        f"{_fmt(m.get('handle'), '6.2f', 1e3)} mm (setpoint {_fmt(m.get('handle_setpoint'), '6.2f', 1e3)} mm)",
+        f"slave mode {m.get('mode', '--'):7s} enabled {'yes' if m.get('enabled') else 'no '}   "
+        f"operator mode {op.mode:7s} target {target}   motion comp {'ON' if op.motion_compensation else 'off'}"
+        f"   clutch {'ENGAGED' if op.clutch else 'off'}",
+        f"tissue frequency {_fmt(m.get('tissue_frequency'), '5.2f')} Hz   rejected {m.get('rejected', 0)}",
+        f"faults: {', '.join(m.get('faults') or []) or 'none'}",
+    ]
+    if events:
+        lines.append("last event: " + f"{events[-1].get('kind')}: {events[-1].get('reason')}"[:100])
+    lines.append(HELP)
+    return lines
+
+
+class TerminalConsole:
+    """Draws the screen on a terminal; puts stdin in cbreak mode while open (if it is a tty)."""
+
+    def __init__(self, out=None, in_fd: int | None = None) -> None:
+        self.out = out or sys.stdout
+        self.in_fd = sys.stdin.fileno() if in_fd is None else in_fd
+        self._saved = None
+        if os.isatty(self.in_fd):
+            self._saved = termios.tcgetattr(self.in_fd)
+            tty.setcbreak(self.in_fd)
+        self.out.write("\x1b[?25l\x1b[2J")
+
+    def draw(self, lines: list[str]) -> None:
+        self.out.write("\x1b[H" + "".join(f"{line}\x1b[K\n" for line in lines) + "\x1b[J")
+        self.out.flush()
+
+    def close(self) -> None:
+        if self._saved is not None:
+            termios.tcsetattr(self.in_fd, termios.TCSADRAIN, self._saved)
+            self._saved = None
+        self.out.write("\x1b[?25h\n")
+        self.out.flush()

@@ -1,0 +1,105 @@
+"""MCAP session logs: every channel of the wire contract with its JSON Schema (opens in Foxglove).
+
+One MCAP channel per key (topic = the Zenoh key expression), schema encoding ``jsonschema``,
+message encoding ``json``; ``log_time`` is the master's receipt (or send) time, ``publish_time``
+the sender's ``stamp``, and the MCAP ``sequence`` the message's wire ``seq``. Writing is
+thread-safe (Zenoh delivers from its own threads). :func:`read_session` loads a log back.
+"""
+from __future__ import annotations
+
+import json
+import threading
+from collections import defaultdict
+from pathlib import Path
+
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from shared.contract.keys import CHANNEL_MESSAGE, Keys
+from shared.contract.messages import SCHEMAS, schema_json
+
+
+class SessionLog:
+    """Record messages to ``path``; use as a context manager or call ``close``."""
+
+    def __init__(self, path: str | Path, keys: Keys, metadata: dict[str, str] | None = None) -> None:
+        self.path = Path(path)
+        if self.path.suffix != ".mcap":
+            raise ValueError(f"path: a session log ends in .mcap, got {str(path)!r}")
+        self.keys = keys
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="catheter-teleop")
+        self._lock = threading.Lock()
+        self._channels: dict[str, int] = {}
+        self.counts: dict[str, int] = defaultdict(int)
+        for channel, name in CHANNEL_MESSAGE.items():
+            sid = self._writer.register_schema(name=SCHEMAS[name]["title"], encoding="jsonschema",
+                                               data=schema_json(name).encode())
+            topic = f"{keys.prefix}/{channel}"
+            self._channels[channel] = self._writer.register_channel(topic=topic, message_encoding="json",
+                                                                    schema_id=sid)
+        if metadata:
+            self._writer.add_metadata("session", {str(k): str(v) for k, v in metadata.items()})
+        self._closed = False
+
+    def record(self, channel: str, log_time_ns: int, payload: bytes) -> None:
+        """Add one message (``channel`` like ``slave/measured``); unknown channels are ignored."""
+        cid = self._channels.get(channel)
+        if cid is None:
+            return
+        try:
+            head = json.loads(payload)
+            seq = int(head.get("seq", 0)) & 0xFFFFFFFF
+            pub = int(float(head.get("stamp", 0.0)) * 1e9)
+        except (ValueError, TypeError, AttributeError):
+            seq, pub = 0, log_time_ns
+        with self._lock:
+            if self._closed:
+                return
+            self._writer.add_message(channel_id=cid, log_time=log_time_ns, data=payload,
+                                     publish_time=max(pub, 0), sequence=seq)
+            self.counts[channel] += 1
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._writer.finish()
+            self._file.close()
+
+    def __enter__(self) -> "SessionLog":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def read_session(path: str | Path) -> dict[str, list[dict]]:
+    """Channel (``slave/measured`` …) → decoded messages in log order, each with ``_log_time`` (s)."""
+    out: dict[str, list[dict]] = defaultdict(list)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for _schema, channel, message in reader.iter_messages(log_time_order=True):
+            short = channel.topic.split("/", 2)[2] if channel.topic.count("/") >= 3 else channel.topic
+            msg = json.loads(message.data)
+            msg["_log_time"] = message.log_time / 1e9
+            out[short].append(msg)
+    return dict(out)
+
+
+def session_summary(path: str | Path) -> dict:
+    """Channels with their schema names and message counts (from the MCAP summary section)."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    if summary is None:
+        raise ValueError(f"path: {path} has no MCAP summary (not closed?)")
+    stats = summary.statistics
+    channels = {}
+    for cid, ch in summary.channels.items():
+        schema = summary.schemas.get(ch.schema_id)
+        channels[ch.topic] = {"schema": schema.name if schema else None,
+                              "schema_encoding": schema.encoding if schema else None,
+                              "messages": stats.channel_message_counts.get(cid, 0) if stats else None}
+    return {"channels": channels, "message_count": stats.message_count if stats else None}
