@@ -7,7 +7,7 @@ import time
 import pytest
 
 from sim.emulators.pty_port import SerialEmulator
-from sim.emulators.stage import X_SERIES_STAGE, StageModel, StageSpec
+from sim.emulators.stage import X_SERIES_STAGE, StageModel
 from sim.emulators.zaber_ascii import ZaberAsciiDevice, frame_command, lrc, parse_reply
 
 za = pytest.importorskip("zaber_motion.ascii")
