@@ -11,17 +11,17 @@
   at x < 0 (the body drawn back into the sheath by base slip);
 - two saturated red discs at the proximal and distal marker positions;
 - a green disc on the base point;
-- then Gaussian optical blur and sensor noise (read noise + signal-dependent shot noise).
+- then sensor noise (read noise + signal-dependent shot noise).
 
-The tube and the tissue surface get analytic edge coverage from the exact distance of each
-pixel centre to the axis or surface line; the discs use OpenCV's anti-aliased circles at
-1/16 px resolution (``shift=4``). Both are sub-pixel accurate, where OpenCV's anti-aliased
-polygon fill is not (its edges move by up to ~0.5 px with their slope). OpenCV's anti-aliased
-discs spread outwards by about 0.65 px (a disc of radius r px covers the area of one of
-r + 0.6-0.7 px), so they are drawn that much smaller. Blur and noise are symmetric, so they
-do not move centroids. Image conventions: see :mod:`sim.camera`.
+Every edge gets its analytic coverage, Gaussian optical blur included, from the exact
+distance of each pixel centre to the axis, circle or line it belongs to (see the drawing
+section below), so the image is what the camera's blur makes of the ideal scene and every
+edge and centroid is where the geometry puts it to ~0.05 px. (OpenCV's anti-aliased polygon
+fill moves edges by up to ~0.5 px depending on their slope, and its discs spread ~0.65 px
+outward; it is only used here for interiors.) Noise is zero-mean, so it does not move
+centroids. Image conventions: see :mod:`sim.camera`.
 
-Cost: about 3-4 ms of CPU per 640×480 frame (tube ~1.2 ms, noise ~1 ms, blur ~0.5 ms). The
+Cost: about 3 ms of CPU per 640×480 frame (tube ~1 ms, noise ~1 ms). The
 noise comes from a fixed bank of unit-normal samples (generated once, 0.1 s) cropped at an
 offset drawn from ``rng`` each frame and scaled per pixel by the sensor model's σ: it looks
 independent from frame to frame at a fraction of the cost of drawing 0.9 M normal samples
@@ -43,8 +43,6 @@ from sim.camera import CameraConfig
 SHIFT = 4
 """Fractional bits of the OpenCV drawing coordinates (1/16 px)."""
 _SCALE = 1 << SHIFT
-AA_SPREAD_PX = 0.65
-"""Outward spread of OpenCV's anti-aliased edges, px (measured; compensated in every outline)."""
 MARKER_NAMES = ("proximal", "distal")
 _NOISE_PAD = 96
 
@@ -152,26 +150,25 @@ def render_frame(
     s = camera.metres_per_px
     c_px = camera.to_px(c)
     r_px = 0.5 * diameter / s
+    sigma_e = _edge_sigma(camera, blur)
     img = _background(camera, style).copy()
 
     tissue_px = None
     if surface is not None:
         point, normal = surface
-        tissue_px = _draw_tissue(img, point, normal, camera, style)
+        tissue_px = _draw_tissue(img, point, normal, camera, style, sigma_e)
 
     arc_px = np.concatenate([[0.0], np.cumsum(seg)]) / s
-    _draw_tube(img, c_px, arc_px, r_px, arc_px[-1] - tip_length / s, style.catheter_bgr, style.rigid_tip_bgr)
-
-    _draw_sheath(img, camera, style)
+    _draw_tube(img, c_px, arc_px, r_px, arc_px[-1] - tip_length / s, style.catheter_bgr, style.rigid_tip_bgr,
+               sigma_e)
+    _draw_sheath(img, camera, style, sigma_e)
 
     marker_r_px = 0.5 * (style.marker_diameter or diameter) / s
     markers_px = {name: tuple(float(q) for q in camera.to_px(marker_m[name])) for name in MARKER_NAMES}
     for name in MARKER_NAMES:
-        _disc(img, markers_px[name], marker_r_px, style.marker_bgr)
-    _disc(img, camera.base_px, 0.5 * style.base_diameter / s, style.base_bgr)
+        _draw_disc(img, markers_px[name], marker_r_px, style.marker_bgr, sigma_e)
+    _draw_disc(img, camera.base_px, 0.5 * style.base_diameter / s, style.base_bgr, sigma_e)
 
-    if blur and camera.blur_sigma_px > 0.0:
-        img = cv2.GaussianBlur(img, (0, 0), camera.blur_sigma_px)
     if rng is not None:
         img = _add_sensor_noise(img, camera, rng)
 
@@ -197,45 +194,83 @@ def render_frame(
 
 
 # -- drawing -------------------------------------------------------------------------------
+#
+# Every edge is drawn with its analytic blurred coverage: a pixel whose centre lies at signed
+# distance d (px, > 0 outside) from a straight edge sees a share S(-d) of the inside, where S
+# is a smooth step with the variance σ_e² = σ_blur² + 1/12 of the camera's Gaussian blur plus
+# the pixel's own square footprint projected on the edge normal (1/12 at any edge slope). S is
+# the cubic smoothstep over a width √20·σ_e rather than the Gaussian's Φ: same variance, same
+# odd symmetry S(d) + S(-d) = 1 (so every edge position and tube width is exact), but compact
+# support and no special function, which keeps the frame cheap. This is the camera's blur of
+# the ideal scene without filtering the whole frame; curved edges (tube, discs) are locally
+# straight at these radii (≥ 5 px against σ_e ≈ 0.8 px).
 
 def _fixed(points_px: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(points_px) * _SCALE).astype(np.int32)
 
 
-def _fill(img: np.ndarray, outline_px: np.ndarray, bgr: tuple[int, int, int]) -> None:
-    cv2.fillPoly(img, [_fixed(outline_px)], bgr, cv2.LINE_AA, SHIFT)
+def _edge_sigma(camera: CameraConfig, blur: bool) -> float:
+    """σ_e (px) of the edge profile: blur ⊕ pixel footprint."""
+    sigma = camera.blur_sigma_px if blur else 0.0
+    return math.sqrt(sigma * sigma + 1.0 / 12.0)
 
 
-def _disc(img: np.ndarray, centre_px: tuple[float, float], radius_px: float, bgr: tuple[int, int, int]) -> None:
-    centre = (int(round(centre_px[0] * _SCALE)), int(round(centre_px[1] * _SCALE)))
-    radius = int(round(max(radius_px - AA_SPREAD_PX, 0.25) * _SCALE))
-    cv2.circle(img, centre, radius, bgr, -1, cv2.LINE_AA, SHIFT)
+def _reach(sigma_e: float) -> float:
+    """Distance from an edge (px) beyond which its profile is exactly 0 or 1."""
+    return 0.5 * math.sqrt(20.0) * sigma_e
 
 
-def _coverage(signed_distance: np.ndarray) -> np.ndarray:
-    """Share of a pixel inside an edge, from the signed distance (px, > 0 outside) of its centre.
+def _inside(signed_distance: np.ndarray, sigma_e: float) -> np.ndarray:
+    """Share of the inside seen by a pixel at ``signed_distance`` (px, > 0 outside) from an edge."""
+    x = np.clip(0.5 - signed_distance * (1.0 / (math.sqrt(20.0) * sigma_e)), 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
 
-    The linear ramp has the same odd symmetry as the true square-pixel coverage, so the
-    integral across an edge, and thus every edge position and width, is exact at any slope."""
-    return np.clip(0.5 - signed_distance, 0.0, 1.0)
+
+def _blend(img: np.ndarray, ys: np.ndarray, xs: np.ndarray, alpha: np.ndarray, colour: np.ndarray) -> None:
+    """img[ys, xs] ← (1 - α)·img + α·colour (colour: (3,) or (n, 3)); pixels with α = 0 untouched."""
+    touched = alpha > 0.0
+    flat = img.reshape(-1, 3)
+    idx = ys[touched] * img.shape[1] + xs[touched]
+    a = alpha[touched, None].astype(np.float32)
+    col = np.asarray(colour, np.float32)
+    if col.ndim == 2:
+        col = col[touched]
+    under = flat[idx].astype(np.float32)
+    flat[idx] = (under + a * (col - under) + 0.5).astype(np.uint8)
+
+
+def _draw_disc(img: np.ndarray, centre: tuple[float, float], radius: float, bgr: tuple[int, int, int],
+               sigma_e: float) -> None:
+    h, w = img.shape[:2]
+    reach = radius + _reach(sigma_e)
+    x0, y0 = max(int(math.floor(centre[0] - reach)), 0), max(int(math.floor(centre[1] - reach)), 0)
+    x1, y1 = min(int(math.ceil(centre[0] + reach)), w - 1), min(int(math.ceil(centre[1] + reach)), h - 1)
+    if x1 < x0 or y1 < y0:
+        return
+    ys, xs = np.mgrid[y0:y1 + 1, x0:x1 + 1]
+    ys, xs = ys.ravel(), xs.ravel()
+    alpha = _inside(np.hypot(xs - centre[0], ys - centre[1]) - radius, sigma_e)
+    _blend(img, ys, xs, alpha, np.asarray(bgr, float))
 
 
 def _draw_tube(img: np.ndarray, axis_px: np.ndarray, arc_px: np.ndarray, radius_px: float, s_rigid_px: float,
-               flex_bgr: tuple[int, int, int], rigid_bgr: tuple[int, int, int]) -> None:
-    """Tube of ``radius_px`` around a polyline, drawn with analytic edge coverage.
+               flex_bgr: tuple[int, int, int], rigid_bgr: tuple[int, int, int], sigma_e: float) -> None:
+    """Tube of ``radius_px`` around a polyline (arc lengths ``arc_px``).
 
     The tube is the set of points within ``radius_px`` of the axis, which is first shortened by
     one radius so that the rounded distal end has its apex on the axis's last point. Its core
-    (more than 1 px inside the wall) is a plain polygon fill. Pixels near the wall and around
-    both ends are labelled with a nearby segment (padded strips and squares drawn per segment);
-    their distance to the axis is the least over that segment and its two neighbours, and
-    gives their coverage. Arc length beyond ``s_rigid_px`` gets the rigid tip's colour."""
+    (farther than the edge profile reaches inside the wall) is a plain polygon fill. Pixels
+    near the wall and around both ends are labelled with a nearby segment (padded strips and
+    squares drawn per segment); their distance to the axis is the least over that segment and
+    its two neighbours and sets their coverage. Arc length beyond ``s_rigid_px`` gets the rigid
+    tip's colour (with the same soft transition)."""
     h, w = img.shape[:2]
     if arc_px[-1] > radius_px:
         end, k = _point_at(axis_px, arc_px, arc_px[-1] - radius_px)
         axis_px = np.vstack([axis_px[:k], end])
         arc_px = np.concatenate([arc_px[:k], [arc_px[-1] - radius_px]])
-    pad = radius_px + 1.5
+    reach = _reach(sigma_e)
+    pad = radius_px + reach
     lo = np.floor(axis_px.min(axis=0) - pad).astype(int)
     hi = np.ceil(axis_px.max(axis=0) + pad).astype(int)
     x0, y0 = max(lo[0], 0), max(lo[1], 0)
@@ -243,19 +278,19 @@ def _draw_tube(img: np.ndarray, axis_px: np.ndarray, arc_px: np.ndarray, radius_
     if x1 < x0 or y1 < y0:
         return  # wholly outside the image
 
-    core = radius_px - 1.0
+    core = radius_px - reach - 0.5
     if core > 0.5:
-        _fill_core(img, axis_px, core, flex_bgr, cv2.LINE_8)
+        _fill_core(img, axis_px, core, flex_bgr)
         if s_rigid_px < arc_px[-1]:
             start, k = _point_at(axis_px, arc_px, max(s_rigid_px, 0.0))
-            _fill_core(img, np.vstack([start, axis_px[k:]]), core, rigid_bgr, cv2.LINE_8)
+            _fill_core(img, np.vstack([start, axis_px[k:]]), core, rigid_bgr)
 
     a = axis_px[:-1]
     d = np.diff(axis_px, axis=0)
     seg_len = np.hypot(d[:, 0], d[:, 1])
     t = d / seg_len[:, None]
     nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)
-    inner, outer = nrm * max(core - 0.5, 0.0), nrm * pad
+    inner, outer = nrm * max(core - 1.0, 0.0), nrm * pad
     te = t * 1.0  # a pixel of overlap covers the joints between strips
     origin = np.array([x0, y0], dtype=float)
     left = np.stack([a - te + inner, a + d + te + inner, a + d + te + outer, a - te + outer], axis=1)
@@ -283,18 +318,16 @@ def _draw_tube(img: np.ndarray, axis_px: np.ndarray, arc_px: np.ndarray, radius_
         better = dist < best_d
         best_d[better] = dist[better]
         best_s[better] = arc_px[j[better]] + u[better]
-    alpha = _coverage(best_d - radius_px)
+    alpha = _inside(best_d - radius_px, sigma_e)
     keep = alpha > 0.0
-    ys, xs, alpha, best_s = ys[keep] + y0, xs[keep] + x0, alpha[keep], best_s[keep]
-    rigid = np.clip(best_s - s_rigid_px + 0.5, 0.0, 1.0)[:, None]
+    rigid = _inside(s_rigid_px - best_s[keep], sigma_e)[:, None]
     flex = np.asarray(flex_bgr, float)
     colour = flex + rigid * (np.asarray(rigid_bgr, float) - flex)
-    under = img[ys, xs].astype(float)
-    img[ys, xs] = np.round(under + alpha[:, None] * (colour - under)).astype(np.uint8)
+    _blend(img, ys[keep] + y0, xs[keep] + x0, alpha[keep], colour)
 
 
-def _fill_core(img: np.ndarray, axis_px: np.ndarray, r: float, bgr: tuple[int, int, int], line_type: int) -> None:
-    """Polygon of the points within ``r`` of a polyline (flat start, rounded end)."""
+def _fill_core(img: np.ndarray, axis_px: np.ndarray, r: float, bgr: tuple[int, int, int]) -> None:
+    """Polygon of the points within ``r`` of a polyline (flat start, rounded end), no anti-aliasing."""
     if len(axis_px) < 2:
         return
     t = np.gradient(axis_px, axis=0)
@@ -304,7 +337,7 @@ def _fill_core(img: np.ndarray, axis_px: np.ndarray, r: float, bgr: tuple[int, i
     ang = a0 - np.linspace(0.0, math.pi, 15)[1:-1]  # from +n through the end tangent to -n
     cap = axis_px[-1] + r * np.stack([np.cos(ang), np.sin(ang)], axis=1)
     outline = np.concatenate([axis_px + r * n, cap, (axis_px - r * n)[::-1]])
-    cv2.fillPoly(img, [_fixed(outline)], bgr, line_type, SHIFT)
+    cv2.fillPoly(img, [_fixed(outline)], bgr, cv2.LINE_8, SHIFT)
 
 
 def _point_at(points: np.ndarray, arc: np.ndarray, s0: float) -> tuple[np.ndarray, int]:
@@ -316,28 +349,32 @@ def _point_at(points: np.ndarray, arc: np.ndarray, s0: float) -> tuple[np.ndarra
 
 
 def _draw_tissue(img: np.ndarray, point: np.ndarray, normal: np.ndarray, camera: CameraConfig,
-                 style: RenderStyle) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Tissue slab behind its surface line. The surface edge gets analytic coverage (it is what
-    a tracker of the wall measures); the far side is an ordinary anti-aliased fill."""
-    tangent = np.array([-normal[1], normal[0]])
-    reach = 4.0 * max(camera.width, camera.height) * camera.metres_per_px  # well past the image edges
-    back = point - style.tissue_thickness * normal
-    quad = camera.to_px(np.array([point + reach * tangent, point - reach * tangent,
-                                  back - reach * tangent, back + reach * tangent]))
+                 style: RenderStyle, sigma_e: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Tissue slab of ``style.tissue_thickness`` behind its surface line: the inside is a plain
+    fill, both long edges get their analytic profile."""
+    depth = style.tissue_thickness / camera.metres_per_px
+    band = _reach(sigma_e) + 1.0
+    if depth < 2.0 * band + 1.0:
+        raise ValueError(f"style.tissue_thickness is {depth:.1f} px at this scale; it must be at least "
+                         f"{(2.0 * band + 1.0) * camera.mm_per_px:.2f} mm")
     n_img = np.array([normal[0], -normal[1]])
+    t_img = np.array([-n_img[1], n_img[0]])
     p_px = camera.to_px(point)
-    quad[:2] -= 2.0 * n_img  # the fill stops 2 px inside the surface; the edge band does the rest
-    _fill(img, quad, style.tissue_bgr)
-    ys, xs = _line_band(p_px, n_img, img.shape[:2], 3.0)
-    sd = (xs - p_px[0]) * n_img[0] + (ys - p_px[1]) * n_img[1]
-    alpha = _coverage(sd)  # the slab is many px deep, so the 3 px band never reaches its far side
-    under = img[ys, xs].astype(float)
-    img[ys, xs] = np.round(under + alpha[:, None] * (np.asarray(style.tissue_bgr, float) - under)).astype(np.uint8)
+    reach = 4.0 * (camera.width + camera.height)  # well past the image edges
+    front, back = p_px - (band - 0.5) * n_img, p_px - (depth - band + 0.5) * n_img
+    quad = np.array([front + reach * t_img, front - reach * t_img, back - reach * t_img, back + reach * t_img])
+    cv2.fillPoly(img, [_fixed(quad)], style.tissue_bgr, cv2.LINE_8, SHIFT)
+    bands = [_line_band(p_px, n_img, img.shape[:2], band), _line_band(p_px - depth * n_img, n_img, img.shape[:2], band)]
+    ys = np.concatenate([b[0] for b in bands])
+    xs = np.concatenate([b[1] for b in bands])
+    sd = (xs - p_px[0]) * n_img[0] + (ys - p_px[1]) * n_img[1]   # > 0 in front of the surface
+    alpha = _inside(sd, sigma_e) * _inside(-depth - sd, sigma_e)
+    _blend(img, ys, xs, alpha, np.asarray(style.tissue_bgr, float))
     return (float(p_px[0]), float(p_px[1])), (float(n_img[0]), float(n_img[1]))
 
 
 def _line_band(p: np.ndarray, n: np.ndarray, shape: tuple[int, int], half_width: float) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel rows and columns within ``half_width`` px of the line through ``p`` with unit normal ``n``."""
+    """Pixel rows and columns within ``half_width`` px (at least) of the line through ``p`` with unit normal ``n``."""
     h, w = shape
     along_u = abs(n[1]) >= abs(n[0])  # the line runs more along the columns than along the rows
     major = np.arange(w if along_u else h, dtype=float)
@@ -364,13 +401,20 @@ def _background(camera: CameraConfig, style: RenderStyle) -> np.ndarray:
     return img
 
 
-def _draw_sheath(img: np.ndarray, camera: CameraConfig, style: RenderStyle) -> None:
+def _draw_sheath(img: np.ndarray, camera: CameraConfig, style: RenderStyle, sigma_e: float) -> None:
     """The sheath along -x up to the base point, in front of the part of the body inside it."""
+    h, w = img.shape[:2]
     u0, v0 = camera.base_px
-    r = 0.5 * style.sheath_diameter / camera.metres_per_px - AA_SPREAD_PX
-    far = -4.0 * camera.width
-    cv2.fillPoly(img, [_fixed(np.array([[far, v0 - r], [u0, v0 - r], [u0, v0 + r], [far, v0 + r]]))],
-                 style.sheath_bgr, cv2.LINE_AA, SHIFT)
+    r = 0.5 * style.sheath_diameter / camera.metres_per_px
+    reach = _reach(sigma_e)
+    y0, y1 = max(int(math.floor(v0 - r - reach)), 0), min(int(math.ceil(v0 + r + reach)), h - 1)
+    x1 = min(int(math.ceil(u0 + reach)), w - 1)
+    if y1 < y0 or x1 < 0:
+        return
+    ys, xs = np.mgrid[y0:y1 + 1, 0:x1 + 1]
+    ys, xs = ys.ravel(), xs.ravel()
+    alpha = _inside(np.abs(ys - v0) - r, sigma_e) * _inside(xs - u0, sigma_e)
+    _blend(img, ys, xs, alpha, np.asarray(style.sheath_bgr, float))
 
 
 # -- sensor noise --------------------------------------------------------------------------
@@ -460,4 +504,4 @@ def _checked_tissue(tissue: tuple[Any, Any] | None) -> tuple[np.ndarray, np.ndar
     return point, normal / norm
 
 
-__all__ = ["AA_SPREAD_PX", "DEFAULT_STYLE", "FrameTruth", "MARKER_NAMES", "RenderStyle", "render_frame"]
+__all__ = ["DEFAULT_STYLE", "FrameTruth", "MARKER_NAMES", "RenderStyle", "render_frame"]

@@ -146,6 +146,28 @@ def test_markers_base_and_centerline_are_where_the_truth_says(name):
     assert np.median(widths) == pytest.approx(2 * r_px, abs=0.3)
 
 
+@pytest.mark.parametrize("angle_deg", [a for a in range(0, 360, 15) if not 150 <= a <= 210])
+def test_tube_centre_and_width_hold_at_every_slope(angle_deg):
+    """Straight tubes at all slopes (anti-aliasing that depends on slope would show here)."""
+    cam = CameraConfig(base_px=(320.0, 240.0))
+    d = np.array([math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))])
+    centerline = np.linspace(0.0, 0.04, 41)[:, None] * d
+    markers = {"proximal": 0.030 * d, "distal": 0.036 * d}
+    img, _ = render_frame(centerline, 0.012, DIAMETER, markers, None, cam, np.random.default_rng(angle_deg))
+    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    px = expected_px(centerline, cam)
+    r_px = 0.5 * DIAMETER / (cam.mm_per_px * 1e-3)
+    n = np.array([-d[1], -d[0]])          # image-axis normal (v points down)
+    found = [tube_centre_and_width(gray, px[i], n, r_px) for i in range(6, 26)]
+    offsets, widths = np.array(found).T
+    assert np.abs(offsets).max() < 0.15
+    assert np.median(widths) == pytest.approx(2 * r_px, abs=0.2)
+    marks = [b for b in blobs(redness(img) > 100) if b[0] > 20]
+    for key in ("proximal", "distal"):
+        want = expected_px(markers[key], cam)
+        assert min(np.hypot(*(c - want)) for _, c in marks) < 0.2
+
+
 def test_tissue_is_drawn_behind_its_surface_line():
     centerline, markers, _ = arc(60.0)
     point, normal = np.array([0.075, 0.02]), np.array([-1.0, 0.25])

@@ -15,6 +15,7 @@ from sim.tissue import (
     FrequencyStep,
     HeartRateVariability,
     MOTIONS,
+    Ramp,
     RespirationHeartbeat,
     Sinusoid,
     motion_from_spec,
@@ -27,6 +28,7 @@ ALL = [
     RespirationHeartbeat(),
     FrequencyStep(0.3, 0.6, 10.0, 4e-3),
     HeartRateVariability(4e-3, 1.1),
+    Ramp(-1e-3, 4e-3, 2.0, t0=1.0),
 ]
 
 
@@ -46,7 +48,8 @@ def test_sinusoid_is_the_analytic_sine():
     assert np.all(m.frequency(t) == 0.37)
 
 
-@pytest.mark.parametrize("motion", ALL[1:], ids=lambda m: type(m).__name__)
+@pytest.mark.parametrize("motion", [m for m in ALL if hasattr(m, "amplitude") or isinstance(m, RespirationHeartbeat)],
+                         ids=lambda m: type(m).__name__)
 def test_amplitude_is_half_the_peak_to_peak_excursion(motion):
     t = np.linspace(0.0, 120.0, 240001)
     x = motion.position(t)
@@ -65,6 +68,8 @@ def test_velocity_is_the_derivative_of_position(motion):
     keep = np.ones_like(t, bool)
     if isinstance(motion, FrequencyStep):
         keep = np.abs(t - motion.rate.t_step) > 2 * h
+    if isinstance(motion, Ramp):
+        keep = (np.abs(t - motion.t0) > 2 * h) & (np.abs(t - motion.t0 - motion.duration) > 2 * h)
     scale = max(np.abs(numeric).max(), 1e-9)
     assert np.abs(motion.velocity(t) - numeric)[keep].max() < 1e-5 * scale + 1e-12
 
@@ -114,6 +119,13 @@ def test_cardiac_trace_is_periodic_with_a_fast_systole_and_harmonics():
     keyed = np.interp(kp[:, 0] * period, t[:401], np.r_[cycle, cycle[0]])
     relative = (keyed - lo) / (hi - lo)
     assert np.abs(relative - kp[:, 1]).max() < 0.12
+
+
+def test_ramp_moves_at_constant_speed_then_stays():
+    m = Ramp(-1e-3, 4e-3, 2.0, t0=1.0)
+    assert m.position(0.5) == -1e-3 and m.position(2.0) == pytest.approx(1.5e-3) and m.position(9.0) == 4e-3
+    assert m.velocity(2.0) == pytest.approx(2.5e-3) and m.velocity(0.5) == 0.0 and m.velocity(3.5) == 0.0
+    assert m.frequency(2.0) == 0.0
 
 
 def test_frequency_step_changes_rate_without_a_jump_in_position():
@@ -190,6 +202,7 @@ def test_specs_round_trip(motion):
     (lambda: HeartRateVariability(1e-3, 1.0, seed=1.5), "seed"),
     (lambda: RespirationHeartbeat(resp_hz=1.5, heart_hz=1.0), "resp_hz"),
     (lambda: Fixed(float("inf")), "offset"),
+    (lambda: Ramp(0.0, 1e-3, 0.0), "duration"),
     (lambda: motion_from_spec({"kind": "square"}), "unknown motion kind"),
     (lambda: motion_from_spec({"kind": "sinusoid", "amplitude": 1e-3}), "freq_hz"),
     (lambda: motion_from_spec({"kind": "sinusoid", "amplitude": 1e-3, "freq_hz": 1, "colour": 2}), "colour"),
