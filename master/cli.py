@@ -7,6 +7,8 @@ from shared.cli import run_cli
 
 # name -> (module defining configure(parser) and run(args), one-line help); see shared.cli
 COMMANDS: dict[str, tuple[str, str]] = {
+    "console": ("master.commands.console", "operator console: keyboard, scripted session or serial knob; force feedback, viewer, log"),
+    "report": ("master.commands.report", "plots and JSON summary of an MCAP session log"),
 }
 
 

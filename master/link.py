@@ -47,6 +47,8 @@ class MasterLink:
         self._seq = Sequencer(clock=clock, start=int(clock() * 1e6))
         self._lock = threading.Lock()
         self.latest: dict[str, dict] = {}
+        self.received_at: dict[str, float] = {}
+        """Message name → ``time.monotonic()`` of its newest receipt."""
         self.events: deque[dict] = deque(maxlen=1000)
         self.stats = LinkStats()
         self._sent: dict[int, float] = {}
@@ -116,6 +118,7 @@ class MasterLink:
         self._record(channel, payload)
         with self._lock:
             self.latest[name] = msg
+            self.received_at[name] = time.monotonic()
             if name == "measured":
                 self._on_measured(msg, t)
             elif name == "event":

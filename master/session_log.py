@@ -39,8 +39,8 @@ class SessionLog:
             topic = f"{keys.prefix}/{channel}"
             self._channels[channel] = self._writer.register_channel(topic=topic, message_encoding="json",
                                                                     schema_id=sid)
-        if metadata:
-            self._writer.add_metadata("session", {str(k): str(v) for k, v in metadata.items()})
+        self.metadata: dict[str, str] = {str(k): str(v) for k, v in (metadata or {}).items()}
+        """Written as the MCAP ``session`` metadata record on close (add to it while recording)."""
         self._closed = False
 
     def record(self, channel: str, log_time_ns: int, payload: bytes) -> None:
@@ -66,6 +66,8 @@ class SessionLog:
             if self._closed:
                 return
             self._closed = True
+            if self.metadata:
+                self._writer.add_metadata("session", {str(k): str(v) for k, v in self.metadata.items()})
             self._writer.finish()
             self._file.close()
 

@@ -40,6 +40,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("simulated bench (--sim)")
     g.add_argument("--bench-config", metavar="FILE", help="sim bench configuration JSON")
     g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--bench-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="bench override, dotted key (tissue.stiffness=120, tissue.point=[0.065,0.032]); repeatable")
     g.add_argument("--tissue-motion", default="cardiac",
                    choices=("fixed", "sinusoid", "cardiac"), help="tissue motion of the simulated heart")
     g.add_argument("--tissue-freq-hz", type=float, default=1.0)
@@ -54,21 +56,26 @@ def configure(p: argparse.ArgumentParser) -> None:
     h.add_argument("--base-px", type=float, nargs=2, metavar=("U", "V"), help="base point pixel")
 
 
+def _overrides(items: list[str], flag: str) -> dict:
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise UsageError(f"{flag}: expected KEY=VALUE, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
 def _slave_config(args):
     from slave.config import SlaveConfig, with_overrides
     cfg = SlaveConfig()
     if args.slave_config:
         with open(args.slave_config) as f:
             cfg = SlaveConfig.from_dict(json.load(f))
-    overrides = {}
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise UsageError(f"--set: expected KEY=VALUE, got {item!r}")
-        try:
-            overrides[key] = json.loads(value)
-        except json.JSONDecodeError:
-            overrides[key] = value
+    overrides = _overrides(args.set, "--set")
     return with_overrides(cfg, overrides) if overrides else cfg
 
 
@@ -86,10 +93,12 @@ def _load_calibration(spec: str, bench_cfg=None):
 
 def build_sim(args):
     """Simulated bench devices: (world, actuator, tracker, force_sensor, scene)."""
-    from sim.config import load_bench_config
+    from sim.config import load_bench_config, with_overrides
     from sim.tissue import Cardiac, Fixed, Sinusoid
     from sim.world import World
     bench = load_bench_config(args.bench_config)
+    if args.bench_set:
+        bench = with_overrides(bench, _overrides(args.bench_set, "--bench-set"))
     amp = args.tissue_amplitude_mm * MM
     motion = {"fixed": lambda: Fixed(), "sinusoid": lambda: Sinusoid(amp, args.tissue_freq_hz),
               "cardiac": lambda: Cardiac(amplitude=amp, freq_hz=args.tissue_freq_hz)}[args.tissue_motion]()
@@ -151,6 +160,8 @@ def run(args) -> int:
     else:
         actuator, tracker, sensor = build_hardware(args, cfg.limits)
         calibration = _load_calibration(args.calibration if args.calibration != "auto" else "none")
+    if sensor is not None:
+        sensor.bias()  # zero the force sensor with the catheter unloaded, before anything moves
     core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg)
     session = open_session(topts)
     validator = InboundValidator(max_age=args.max_age or cfg.limits.watchdog_timeout)

@@ -1,0 +1,88 @@
+"""The master's loop: input device → operator state → ``master/servo`` at a fixed rate,
+``slave/feedback`` → feedback rendering → device, console and viewer refresh, session log.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+from master.feedback import FeedbackRenderer
+from master.inputs import InputDevice
+from master.link import MasterLink
+from master.operator import OperatorState, apply
+
+
+@dataclass
+class AppStats:
+    steps: int = 0
+    commands: list[tuple[float, str]] = field(default_factory=list)
+    overruns: int = 0
+
+
+class MasterApp:
+    """``rate_hz``: servo stream rate; the console redraws at ``console_hz``, the viewer at its own rate."""
+
+    def __init__(self, link: MasterLink, device: InputDevice, renderer: FeedbackRenderer | None = None,
+                 console=None, viewer=None, rate_hz: float = 500.0, console_hz: float = 10.0,
+                 state: OperatorState | None = None) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"rate_hz: must be > 0, got {rate_hz!r}")
+        self.link = link
+        self.device = device
+        self.renderer = renderer or FeedbackRenderer()
+        self.console = console
+        self.viewer = viewer
+        self.period = 1.0 / rate_hz
+        self.console_period = 1.0 / console_hz
+        self.state = state or OperatorState()
+        self.stats = AppStats()
+        self.last_cue = None
+        self._t0: float | None = None
+
+    def step(self, now: float) -> None:
+        """One iteration at ``now`` (s since start)."""
+        for action in self.device.poll(now):
+            self.state, command = apply(self.state, action)
+            if command is not None:
+                self.link.send_command(command)
+                self.stats.commands.append((now, command))
+        st = self.state
+        self.link.send_servo(st.mode, st.value, st.motion_compensation, st.clutch)
+        snap = self.link.snapshot()
+        fb = snap.get("feedback")
+        t_fb = self.link.received_at.get("feedback")
+        age = time.monotonic() - t_fb if t_fb is not None else None
+        cue = self.renderer.render(fb.get("force") if fb else None, age)
+        self.last_cue = cue
+        self.device.feedback(cue)
+        if self.viewer is not None:
+            self.viewer.update(snap.get("shape"), snap.get("measured"), force=fb.get("force") if fb else None,
+                               band=cue.band)
+        self.stats.steps += 1
+
+    def run(self, duration: float | None = None) -> AppStats:
+        """Until the device finishes, the operator quits, or ``duration`` s."""
+        from master.console import render_screen
+        t0 = time.monotonic()
+        self._t0 = t0
+        deadline = t0
+        next_draw = t0
+        while True:
+            now = time.monotonic()
+            rel = now - t0
+            if self.state.quit or self.device.finished or (duration is not None and rel >= duration):
+                break
+            self.step(rel)
+            if self.console is not None and now >= next_draw:
+                next_draw = now + self.console_period
+                self.console.draw(render_screen(self.state, self.link.snapshot(), self.link.latency(),
+                                                self.link.slave_alive, list(self.link.events)[-1:]))
+            deadline += self.period
+            wait = deadline - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            elif wait < -self.period:
+                self.stats.overruns += 1
+                deadline = time.monotonic()
+        return self.stats
