@@ -18,7 +18,8 @@ parameter                   default     meaning
 ``width``, ``height``       640, 480    image size, px (thesis §2.2, §6.2)
 ``mm_per_px``               0.2         scale; 128 × 96 mm field of view, 7 Fr tube ≈ 11.7 px
 ``base_px``                 (110, 400)  pixel (u, v) of the base point
-``blur_sigma_px``           0.7         Gaussian optical blur (defocus + lens), px; 0 = off
+``blur_sigma_px``           0.7         Gaussian optical blur (defocus + lens), px, applied
+                                        analytically to every drawn edge; 0 = off
 ``read_noise_dn``           2.0         σ of additive read noise, DN (8-bit counts)
 ``electrons_per_dn``        40          conversion gain; shot-noise variance = signal / gain,
                                         DN² (≈ 2.2 DN σ on the 200 DN background)

@@ -168,6 +168,18 @@ def test_tube_centre_and_width_hold_at_every_slope(angle_deg):
         assert min(np.hypot(*(c - want)) for _, c in marks) < 0.2
 
 
+def test_body_drawn_back_into_the_sheath_is_hidden_by_it():
+    centerline, markers, _ = arc(70.0)
+    slip = np.array([-0.005, 0.0])                   # the whole catheter 5 mm back into the sheath
+    img, truth = render_frame(centerline + slip, TIP, DIAMETER, {k: v + slip for k, v in markers.items()}, None,
+                              CAM, None)
+    u, v = expected_px(np.array([-0.0035, 0.0])).round().astype(int)   # on the axis, inside the sheath
+    assert np.abs(img[v, u].astype(int) - DEFAULT_STYLE.sheath_bgr).max() <= 3
+    u, v = expected_px(centerline[20] + slip).round().astype(int)      # outside: the dark tube
+    assert np.abs(img[v, u].astype(int) - DEFAULT_STYLE.catheter_bgr).max() <= 3
+    np.testing.assert_allclose(truth.centerline_px[0], expected_px(slip), atol=1e-9)
+
+
 def test_tissue_is_drawn_behind_its_surface_line():
     centerline, markers, _ = arc(60.0)
     point, normal = np.array([0.075, 0.02]), np.array([-1.0, 0.25])
