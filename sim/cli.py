@@ -7,7 +7,10 @@ from shared.cli import run_cli
 
 # name -> (module defining configure(parser) and run(args), one-line help); see shared.cli
 COMMANDS: dict[str, tuple[str, str]] = {
+    "static-sweep": ("sim.commands.static_sweep", "free-space tip angle vs knob displacement, push and pull"),
+    "frequency-response": ("sim.commands.frequency_response", "Table 6.1 features of a sinusoidal knob sweep"),
     "render": ("sim.commands.render", "one camera frame at a knob position (optionally pressing with a force) and its truth"),
+    "demo": ("sim.commands.demo", "the main job: simulated slave + scripted master over Zenoh; log, report, metrics"),
     "bench": ("sim.commands.bench", "device emulators (Zaber binary/ASCII on ptys, Net F/T RDT on UDP) until SIGINT/SIGTERM"),
 }
 

@@ -1,0 +1,115 @@
+"""``catheter-sim demo``: the main job. A simulated slave process (``catheter-slave --sim``) and
+a master process running the scripted demo session over Zenoh on loopback: enable, approach,
+contact, hold 20 gf on beating tissue without and with motion compensation, the handle held
+fixed (for the FTI ratio), release. Prints the summary, writes the MCAP log and the report
+(plots + summary.json); with ``--json`` the last line of output is one JSON object holding
+DESIGN.md's scenario metrics; with ``--view`` the master serves a meshcat view and prints
+its address.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from importlib import resources
+from pathlib import Path
+
+from shared.cli import print_json
+
+DEMO_BENCH = ["tissue.point=[0.065,0.032]"]
+"""The demo's wall: within reach of the tip as the knob is pushed (the default bench wall is not)."""
+METRIC_KEYS = ("fti_gfs", "fti_fixed_handle_gfs", "fti_ratio", "in_band_frac", "rms_error_gf",
+               "steady_state_error_gf", "max_force_gf", "contact_loss_frac", "freq_est_hz", "resync_cycles",
+               "force_est_rmse_gf")
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--duration", type=float, help="session length, s (the script's 30 s timeline is scaled to it)")
+    p.add_argument("--log", metavar="FILE.mcap", default="catheter-demo.mcap", help="session log (default %(default)s)")
+    p.add_argument("--report", metavar="DIR", help="report folder (default: LOG_report/ beside the log)")
+    p.add_argument("--json", action="store_true", help="last line: one JSON object with the scenario metrics")
+    p.add_argument("--view", action="store_true", help="meshcat viewer (prints its address)")
+    p.add_argument("--calibration", default="auto", metavar="auto|none|FILE",
+                   help="slave calibration: 'auto' calibrates the simulated bench once (cached), 'none' skips "
+                        "the sensorless estimate")
+    p.add_argument("--tissue-freq-hz", type=float, default=1.0, help="heart rate of the simulated tissue, Hz")
+    p.add_argument("--tissue-amplitude-mm", type=float, default=2.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--port", type=int, default=0, help="slave's TCP port on 127.0.0.1 (default: a free one)")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _log(msg: str) -> None:
+    print(f"demo: {msg}", file=sys.stderr, flush=True)
+
+
+def run(args) -> int:
+    script = resources.files("master") / "sessions" / "demo.toml"
+    from master.inputs import load_script
+    _, end, _ = load_script(str(script))
+    if args.duration is not None and not (args.duration >= 5.0):
+        raise ValueError(f"duration: at least 5 s, got {args.duration}")
+    scale = (args.duration / end) if args.duration else 1.0
+    log = Path(args.log)
+    if log.suffix != ".mcap":
+        raise ValueError(f"log: must end in .mcap, got {args.log!r}")
+    report = Path(args.report) if args.report else log.with_name(log.stem + "_report")
+    port = args.port or _free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    py = sys.executable
+    slave_cmd = [py, "-m", "slave.cli", "run", "--sim", "--listen", endpoint, "--calibration", args.calibration,
+                 "--tissue-motion", "cardiac", "--tissue-freq-hz", str(args.tissue_freq_hz),
+                 "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--seed", str(args.seed),
+                 "--duration", str(end * scale + 120.0)]
+    for item in DEMO_BENCH:
+        slave_cmd += ["--bench-set", item]
+    _log(f"starting the simulated slave on {endpoint}")
+    slave = subprocess.Popen(slave_cmd, stdout=subprocess.PIPE, stderr=None, text=True)
+    try:
+        ready = slave.stdout.readline()
+        if not ready:
+            raise ValueError(f"slave: exited before it was ready (status {slave.wait()})")
+        _log(f"slave ready: {ready.strip()}")
+        master_cmd = [py, "-m", "master.cli", "console", "--connect", endpoint, "--script", str(script),
+                      "--time-scale", repr(scale), "--log", str(log), "--report", str(report), "--no-console", "--json"]
+        if args.view:
+            master_cmd.append("--view")
+        _log(f"running the scripted session ({end * scale:.0f} s): enable, approach, contact, hold 20 gf, "
+             "motion compensation, fixed handle, release")
+        out = subprocess.run(master_cmd, stdout=subprocess.PIPE, stderr=None, text=True)
+        if out.returncode != 0:
+            raise ValueError(f"master: exited with status {out.returncode}")
+        summary = json.loads(out.stdout.strip().splitlines()[-1])
+    finally:
+        if slave.poll() is None:
+            slave.send_signal(signal.SIGTERM)
+            try:
+                slave.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                slave.kill()
+                slave.wait()
+    metrics = summary.get("metrics", {})
+    result = {k: metrics.get(k) for k in METRIC_KEYS}
+    result.update(log=str(log), report=str(report), servo_sent=summary["servo_sent"],
+                  measured_received=summary["measured_received"], measured_gaps=summary["measured_gaps"],
+                  rtt_p50_us=summary["rtt_p50_us"], rtt_p99_us=summary["rtt_p99_us"],
+                  rejected=summary["final"]["rejected"], faults=summary["final"]["faults"])
+    lines = [f"session log: {log}", f"report: {report}/ (force.png, fti.png, tip_angle.png, handle.png, "
+             "frequency.png, summary.json)"]
+    for k in METRIC_KEYS:
+        v = result[k]
+        lines.append(f"  {k:24s} {'--' if v is None else format(v, '.3f')}")
+    print("\n".join(lines), flush=True)
+    if args.json:
+        print_json(result)
+    return 0
