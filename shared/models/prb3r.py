@@ -638,11 +638,12 @@ def _maximum(a, b):
 
 
 # ================================================================ parameter search (§3.4)
-def inverse_kinematics(gamma, length: float, pose, rigid_tip: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def inverse_kinematics(gamma, length: float, pose, rigid_tip: float = 0.0, both: bool = False):
     """Joint angles Θ (..., 3) placing the 3R chain (link factors ``gamma``) at tip ``pose``
     (..., 3) = [x, y, φ]; of the two elbow solutions the one with least Σ Θ² (a bending
     beam does not zig-zag). Returns (theta, reach_error): where the wrist point is out of
-    reach the chain is stretched towards it and ``reach_error`` (m) says by how much."""
+    reach the chain is stretched towards it and ``reach_error`` (m) says by how much.
+    With ``both`` it returns (theta_elbow_a, theta_elbow_b, reach_error)."""
     g = np.asarray(gamma, dtype=float)
     p = np.asarray(pose, dtype=float)
     L = float(length)
@@ -655,18 +656,16 @@ def inverse_kinematics(gamma, length: float, pose, rigid_tip: float = 0.0) -> tu
     reach_error = np.abs(d - d_c)
     cos2 = np.clip((d_c ** 2 - l1 ** 2 - l2 ** 2) / (2 * l1 * l2), -1.0, 1.0)
     base = np.arctan2(wy, wx)
-    best = None
+    branches = []
     for sign in (1.0, -1.0):
         t2 = sign * np.arccos(cos2)
         t1 = base - np.arctan2(l2 * np.sin(t2), l1 + l2 * np.cos(t2))
         t3 = p[..., 2] - t1 - t2
-        th = np.stack(np.broadcast_arrays(t1, t2, t3), axis=-1)
-        if best is None:
-            best = th
-        else:
-            pick = (th ** 2).sum(-1) < (best ** 2).sum(-1)
-            best = np.where(pick[..., None], th, best)
-    return best, reach_error
+        branches.append(np.stack(np.broadcast_arrays(t1, t2, t3), axis=-1))
+    if both:
+        return branches[0], branches[1], reach_error
+    pick = (branches[1] ** 2).sum(-1) < (branches[0] ** 2).sum(-1)
+    return np.where(pick[..., None], branches[1], branches[0]), reach_error
 
 
 def _gamma_grid(step: float, lo: float, hi: float) -> np.ndarray:
@@ -760,8 +759,16 @@ def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step:
     pure = fmag <= ftol
     loaded = ~pure
     grid = _gamma_grid(step, lo, hi)
-    theta, reach = inverse_kinematics(grid[:, None, :], length, poses[None, :, :], rigid_tip)
-    tau = _sample_torques(grid, length, theta, loads, rigid_tip)
+    # of the two elbow solutions keep, per sample, the one whose springs all carry their
+    # torque the right way (τ_i·Θ_i > 0, eq 3.4 with k_i > 0); ties go to the smaller Σ Θ²
+    th_a, th_b, reach = inverse_kinematics(grid[:, None, :], length, poses[None, :, :], rigid_tip, both=True)
+    tau_a = _sample_torques(grid, length, th_a, loads, rigid_tip)
+    tau_b = _sample_torques(grid, length, th_b, loads, rigid_tip)
+    good_a = (tau_a * th_a > 0).sum(-1) - 1e-3 * (th_a ** 2).sum(-1)
+    good_b = (tau_b * th_b > 0).sum(-1) - 1e-3 * (th_b ** 2).sum(-1)
+    use_b = (good_b > good_a)[..., None]
+    theta = np.where(use_b, th_b, th_a)
+    tau = np.where(use_b, tau_b, tau_a)
     unit = ei / length
     reach_ok = reach.max(axis=1) <= 1e-3 * length
     use_consistency = pure.sum() >= 1 and loaded.sum() >= 1
