@@ -13,10 +13,11 @@
 - a green disc on the base point;
 - then sensor noise (read noise + signal-dependent shot noise).
 
-Every edge gets its analytic coverage, Gaussian optical blur included, from the exact
-distance of each pixel centre to the axis, circle or line it belongs to (see the drawing
-section below), so the image is what the camera's blur makes of the ideal scene and every
-edge and centroid is where the geometry puts it to ~0.05 px. (OpenCV's anti-aliased polygon
+Every edge gets its analytic coverage, optical blur included, from the exact distance of each
+pixel centre to the axis, circle or line it belongs to (see the drawing section below): the
+image is the ideal scene blurred with the camera's σ (by a compact smooth-step edge profile of
+the Gaussian's variance), and every edge and centroid is where the geometry puts it to
+~0.05 px. (OpenCV's anti-aliased polygon
 fill moves edges by up to ~0.5 px depending on their slope, and its discs spread ~0.65 px
 outward; it is only used here for interiors.) Noise is zero-mean, so it does not move
 centroids. Image conventions: see :mod:`sim.camera`.
@@ -47,6 +48,11 @@ MARKER_NAMES = ("proximal", "distal")
 _NOISE_PAD = 96
 
 
+def _check_length(name: str, value: float, upper: float) -> None:
+    if not (isinstance(value, (int, float, np.floating)) and math.isfinite(value) and 0.0 < value <= upper):
+        raise ValueError(f"{name} must be a length in (0, {upper}] m, got {value!r}")
+
+
 @dataclass(frozen=True)
 class RenderStyle:
     """Scene appearance. Colours are BGR 0-255; sizes in m."""
@@ -66,6 +72,17 @@ class RenderStyle:
     base_bgr: tuple[int, int, int] = (40, 185, 46)
     base_diameter: float = 3.5e-3
     """Green base disc diameter, m."""
+
+    def __post_init__(self) -> None:
+        for name in ("background_bgr", "sheath_bgr", "tissue_bgr", "catheter_bgr", "rigid_tip_bgr", "marker_bgr",
+                     "base_bgr"):
+            bgr = getattr(self, name)
+            if len(bgr) != 3 or not all(isinstance(v, (int, np.integer)) and 0 <= v <= 255 for v in bgr):
+                raise ValueError(f"{name} must be three integers 0-255 (B, G, R), got {bgr!r}")
+        for name in ("sheath_diameter", "tissue_thickness", "base_diameter"):
+            _check_length(name, getattr(self, name), upper=0.05)
+        if self.marker_diameter is not None:
+            _check_length("marker_diameter", self.marker_diameter, upper=0.05)
 
 
 DEFAULT_STYLE = RenderStyle()
@@ -470,11 +487,6 @@ def _checked_centerline(centerline: Any) -> np.ndarray:
     if np.any(np.hypot(*np.diff(c, axis=0).T) <= 0.0):
         raise ValueError("centerline has repeated consecutive points")
     return c
-
-
-def _check_length(name: str, value: float, upper: float) -> None:
-    if not (isinstance(value, (int, float, np.floating)) and math.isfinite(value) and 0.0 < value <= upper):
-        raise ValueError(f"{name} must be a length in (0, {upper}] m, got {value!r}")
 
 
 def _checked_markers(markers: Mapping[str, Any]) -> dict[str, np.ndarray]:

@@ -306,6 +306,24 @@ def test_bad_input_is_a_value_error_naming_the_parameter(kwargs, match):
         render_frame(**args)
 
 
+@pytest.mark.parametrize("kwargs", [{"marker_bgr": (0, 0, 300)}, {"tissue_thickness": 0.0}, {"base_diameter": -1.0},
+                                    {"marker_diameter": float("nan")}])
+def test_render_style_rejects_bad_values(kwargs):
+    from sim.render import RenderStyle
+
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
+        RenderStyle(**kwargs)
+
+
+def test_a_catheter_outside_the_image_renders_an_empty_scene():
+    centerline, markers, _ = arc(40.0)
+    far = np.array([1.0, 1.0])
+    img, truth = render_frame(centerline + far, TIP, DIAMETER, {k: v + far for k, v in markers.items()}, None,
+                              CAM, None)
+    assert not truth.markers_visible
+    assert not np.any(redness(img) > 100)
+
+
 # -- camera --------------------------------------------------------------------------------
 
 def test_camera_mapping_round_trips_and_matches_design_convention():
