@@ -35,6 +35,8 @@ _STEP_PHI = 0.3        # rad: largest Newton step in tip angle
 _STEP_F = 2.0          # in units of EI/L²: largest Newton step in force magnitude
 _CONTINUATION_STEPS = 24
 _LOAD_STEPS = 2        # proportional-loading steps of the forward model
+_LOAD_STEPS_FINE = 32  # ... when the coarse steps lost the branch
+_STEP_PRED = 1.0       # rad: largest predictor step of the load tracking
 
 
 @dataclass(frozen=True)
@@ -245,24 +247,33 @@ class PRB3R:
         return x, y
 
     # ---------------------------------------------------------------------------- statics
-    def _track_phi(self, fx, fy, mz, cos, sin, clip):
+    def _track_phi(self, fx, fy, mz, cos, sin, clip, steps: int = 0):
         """Proportional loading from the unloaded tip (load factor λ: 0 → 1 in
         ``_LOAD_STEPS`` steps), Euler predictor dφ/dλ = −(∂r/∂λ)/(∂r/∂φ) and a few Newton
         corrections per step: the branch a tip follows as the load builds up, not whichever
-        equilibrium a single Newton solve happens to reach."""
+        equilibrium a single Newton solve happens to reach.
+
+        Returns (φ guess at λ = 1, last predictor step, lost) where ``lost`` flags a corrector
+        that travelled much further than its predictor (the coarse steps jumped branches)."""
+        steps = steps or _LOAD_STEPS
         phi = mz * self._compliance
-        dlam = 1.0 / _LOAD_STEPS
-        for k in range(_LOAD_STEPS):
+        dlam = 1.0 / steps
+        lost = False
+        pred = 0.0
+        for k in range(steps):
             lam = k * dlam
             _, dr_dlam, *_ = self._sweep(phi, lam * fx, lam * fy, mz, 0.0, fx, fy, cos, sin)
             _, dr_dphi, *_ = self._sweep(phi, lam * fx, lam * fy, mz, 1.0, 0.0, 0.0, cos, sin)
-            phi = phi + clip(-dr_dlam / dr_dphi * dlam, -_STEP_PHI, _STEP_PHI)
-            if k < _LOAD_STEPS - 1:
+            pred = clip(-dr_dlam / dr_dphi * dlam, -_STEP_PRED, _STEP_PRED)
+            phi = phi + pred
+            if k < steps - 1:
                 lam1 = lam + dlam
+                start = phi
                 for _ in range(3):
                     r, dr, *_ = self._sweep(phi, lam1 * fx, lam1 * fy, mz, 1.0, 0.0, 0.0, cos, sin)
                     phi = phi + clip(-r / dr, -_STEP_PHI, _STEP_PHI)
-        return phi
+                lost = lost | _jumped(phi - start, pred)
+        return phi, pred, lost
 
     def _newton_phi(self, fx, fy, mz, phi, cos, sin, absmax, clip):
         """Newton on the joint-1 residual in φ; returns (phi, converged, Θ1, Θ2, Θ3)."""
@@ -293,16 +304,16 @@ class PRB3R:
         if fx.ndim == 0 and (phi0 is None or np.ndim(phi0) == 0):
             fxs, fys, mzs = float(fx), float(fy), float(mz)
             try:
-                phi = (self._track_phi(fxs, fys, mzs, math.cos, math.sin, _clip_f)
-                       if phi0 is None else float(phi0))
-            except ZeroDivisionError:
-                phi = mzs * self._compliance
-            try:
-                phi, conv, th1, th2, th3, r = self._newton_phi(fxs, fys, mzs, phi, math.cos, math.sin,
+                if phi0 is None:
+                    guess, pred, lost = self._track_phi(fxs, fys, mzs, math.cos, math.sin, _clip_f)
+                else:
+                    guess, pred, lost = float(phi0), 0.0, False
+                phi, conv, th1, th2, th3, r = self._newton_phi(fxs, fys, mzs, guess, math.cos, math.sin,
                                                                abs, _clip_f)
+                lost = lost or (phi0 is None and _jumped(phi - guess, pred))
             except ZeroDivisionError:
                 conv = False
-            if conv and self._stable(th1, th2, phi, fxs, fys, math.cos, math.sin, _all_f):
+            if conv and not lost and self._stable(th1, th2, phi, fxs, fys, math.cos, math.sin, _all_f):
                 return phi, th1, th2, th3
             fx, fy, mz = (np.atleast_1d(v) for v in (fx, fy, mz))
             phi, th1, th2, th3 = self._solve_statics_array(fx, fy, mz, None)
@@ -312,10 +323,25 @@ class PRB3R:
     def _solve_statics_array(self, fx, fy, mz, phi0):
         fx, fy, mz = np.broadcast_arrays(fx, fy, mz)
         with np.errstate(divide="ignore", invalid="ignore"):
-            phi = (self._track_phi(fx, fy, mz, np.cos, np.sin, np.clip)
-                   if phi0 is None else np.broadcast_to(np.asarray(phi0, dtype=float), fx.shape).copy())
-            phi = np.where(np.isfinite(phi), phi, mz * self._compliance)
-            phi, _, th1, th2, th3, r = self._newton_phi(fx, fy, mz, phi, np.cos, np.sin, _absmax, np.clip)
+            if phi0 is None:
+                guess, pred, lost = self._track_phi(fx, fy, mz, np.cos, np.sin, np.clip)
+            else:
+                guess = np.broadcast_to(np.asarray(phi0, dtype=float), fx.shape).copy()
+            guess = np.where(np.isfinite(guess), guess, mz * self._compliance)
+            phi, _, th1, th2, th3, r = self._newton_phi(fx, fy, mz, guess, np.cos, np.sin, _absmax, np.clip)
+            if phi0 is None:
+                # a corrector ran far beyond its predictor: the coarse steps lost the branch
+                # (a fold nearby); track those loads again in fine steps
+                jumped = np.broadcast_to(lost | _jumped(phi - guess, pred), fx.shape)
+                if np.any(jumped):
+                    idx = np.flatnonzero(jumped)
+                    g2, _, _ = self._track_phi(fx.flat[idx], fy.flat[idx], mz.flat[idx], np.cos, np.sin,
+                                               np.clip, steps=_LOAD_STEPS_FINE)
+                    p2, *_ = self._newton_phi(fx.flat[idx], fy.flat[idx], mz.flat[idx], g2, np.cos, np.sin,
+                                              _absmax, np.clip)
+                    phi = np.array(phi, dtype=float, copy=True)
+                    phi.flat[idx] = p2
+                    r, _, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, np.cos, np.sin)
         good = (np.abs(r) < 1e-9 * self._k1) & self._stable(th1, th2, phi, fx, fy, np.cos, np.sin, _all_a)
         if not np.all(good):
             bad = ~good
@@ -604,6 +630,11 @@ def _broadcast_loads(fx, fy, mz):
         return tuple(np.array(v) for v in np.broadcast_arrays(fx, fy, mz))
     except ValueError:
         raise ValueError(f"fx, fy, mz: shapes {fx.shape}, {fy.shape}, {mz.shape} do not broadcast") from None
+
+
+def _jumped(correction, predicted):
+    """A corrector moving further than half its predictor step plus 0.1 rad left the branch."""
+    return abs(correction) > 0.5 * abs(predicted) + 0.1
 
 
 def _clip_f(v, lo, hi):
