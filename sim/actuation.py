@@ -24,8 +24,9 @@ Pull wire (:class:`WireChain`), in order:
 4. *Viscoelastic bending* — the polymer section's bending trails its wire drive through a
    first-order lag (``tip_lag_s``): per joint, ``ξ_j' = (u_j − ξ_j)/tip_lag_s``.
 5. *Curvature map* — wire drive → curvature with the power-law shape of eq 3.12 (little
-   bending for small pulls, steep beyond): a joint whose drive is u would, if every joint had
-   it, give the free tip angle ``map_gain_deg·((u_mm + 1)^map_exponent − 1)``; that angle is
+   bending for small pulls, steep beyond; the first ``slack_mm`` of drive only takes up the
+   wire's slack): a joint whose drive is u would, if every joint had it, give the free tip
+   angle ``map_gain_deg·((max(u_mm − slack_mm, 0) + 1)^map_exponent − 1)``; that angle is
    spread over the joints by the curvature profile (ch. 5: ~0 at the base, rising over the
    first 2 cm, constant 2-6 cm, ~0 on the rigid tip).
 
@@ -41,19 +42,18 @@ from sim.config import ActuationConfig, CatheterConfig
 def stage_step(pos: np.ndarray, vel: np.ndarray, target: np.ndarray, vmax: np.ndarray,
                amax: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """One step of the stage (m, m/s): accelerate toward ``target`` within ``vmax``/``amax``
-    and brake to stop on it. Returns the new (position, velocity)."""
+    and brake so as to stop on it. Semi-implicit Euler (x += v_new·dt); the braking speed is
+    the discrete one, the largest v from which steps of decreasing speed v, v − a·dt, …
+    cover no more than the remaining distance. Returns the new (position, velocity)."""
     err = target - pos
-    # largest speed from which the stage can still stop on the target
-    v_stop = np.sqrt(2.0 * amax * np.abs(err))
+    adt = amax * dt
+    v_stop = adt * (np.sqrt(0.25 + 2.0 * np.abs(err) / (adt * dt)) - 0.5)
     v_des = np.sign(err) * np.minimum(vmax, v_stop)
-    dv = np.clip(v_des - vel, -amax * dt, amax * dt)
-    v_new = vel + dv
-    step = 0.5 * (vel + v_new) * dt
-    # never overshoot the target within one step
-    over = np.abs(step) >= np.abs(err)
-    pos_new = np.where(over, target, pos + step)
-    v_new = np.where(over & (np.abs(v_new) <= amax * dt * 2), 0.0, v_new)
-    return pos_new, v_new
+    v_new = vel + np.clip(v_des - vel, -adt, adt)
+    step = v_new * dt
+    arrive = (np.abs(step) >= np.abs(err)) & (np.abs(v_new) <= adt * (1 + 1e-9))
+    pos_new = np.where(arrive, target, pos + step)
+    return pos_new, np.where(arrive, 0.0, v_new)
 
 
 def curvature_profile(s: np.ndarray, cath: CatheterConfig) -> np.ndarray:
@@ -76,8 +76,9 @@ def joint_weights(s_joint: np.ndarray, cell: np.ndarray, cath: CatheterConfig, s
 
 
 def free_angle_deg(u: np.ndarray, act: ActuationConfig) -> np.ndarray:
-    """Free-space tip angle (deg) if every joint's wire drive were ``u`` (m); eq 3.12's form."""
-    u_mm = np.maximum(np.asarray(u, dtype=float), 0.0) * 1e3
+    """Free-space tip angle (deg) if every joint's wire drive were ``u`` (m): eq 3.12's form
+    Φ = a (d + 1)^b + c, with the wire's slack taken up first and Φ(0) = 0."""
+    u_mm = np.maximum(np.asarray(u, dtype=float) * 1e3 - act.slack_mm, 0.0)
     return act.map_gain_deg * ((u_mm + 1.0) ** act.map_exponent - 1.0)
 
 

@@ -54,15 +54,16 @@ class CatheterConfig:
     """Rigid ablation tip, m."""
     diameter: float = 7.0 / 3.0 * 1e-3
     """Outer diameter, m (7 Fr = 7/3 mm)."""
-    ei: float = 1.0e-3
-    """Bending stiffness E·I of the flexing section, N·m² (a 5-Fr shaft is ~6e-4, thesis §2.3)."""
+    ei: float = 2.0e-3
+    """Bending stiffness E·I of the flexing section, N·m² (7-Fr braided shaft; thesis §2.3 uses
+    6e-4 nominal for a 5-Fr tip). With the base spring, ~13 N/m laterally at the tip."""
     segments: int = 40
     """Discrete rod segments over the flexing section."""
     ramp_length: float = 0.020
     """Pull-wire curvature rises linearly from 0 at the base over this length, m."""
     plateau_end: float = 0.060
     """Curvature constant from ``ramp_length`` up to here, then falls linearly to 0 at the rigid tip, m."""
-    base_rot_stiffness: float = 0.05
+    base_rot_stiffness: float = 0.2
     """Rotational spring of the body at the sheath exit, N·m/rad (compliant base, Table 3.3)."""
     base_slip_stiffness: float = 300.0
     """Axial spring of the body sliding in the sheath, N/m."""
@@ -94,8 +95,8 @@ class ActuationConfig:
     distributed wire friction: each rod segment's wire drive follows through a play (backlash)
     of half-width growing from ``play_base_mm`` at the base to ``play_tip_mm`` at the distal end
     → curvature from the power map of eq 3.12's form,
-    ``phi_free_deg(u) = map_gain_deg·((u_mm + 1)^map_exponent − 1)``, distributed over the
-    curvature profile.
+    ``phi_free_deg(u) = map_gain_deg·((max(u_mm − slack_mm, 0) + 1)^map_exponent − 1)``,
+    distributed over the curvature profile.
     """
 
     stage_min: float = 0.0
@@ -107,6 +108,8 @@ class ActuationConfig:
     """Stage acceleration limit, m/s²."""
     map_gain_deg: float = 2.2e-3
     map_exponent: float = 3.5
+    slack_mm: float = 0.0
+    """Dead band of the pull wire: drive taken up before it starts to bend the section, mm."""
     play_base_mm: float = 0.8
     play_tip_mm: float = 1.6
     lag_s: float = 0.15
@@ -128,6 +131,7 @@ class ActuationConfig:
         for n in ("max_speed", "max_accel", "map_gain_deg", "map_exponent", "lag_s", "creep_s", "tip_lag_s"):
             _check(f"actuation.{n}", getattr(self, n), 0.0, lo_open=True)
         _check("actuation.play_base_mm", self.play_base_mm, 0.0, 10.0)
+        _check("actuation.slack_mm", self.slack_mm, 0.0, 15.0)
         _check("actuation.play_tip_mm", self.play_tip_mm, 0.0, 10.0)
         _check("actuation.creep_frac", self.creep_frac, 0.0, 0.99)
         _check("actuation.shortening", self.shortening, 0.0, 2.0)
@@ -296,6 +300,8 @@ def with_overrides(cfg: BenchConfig, overrides: Mapping[str, Any]) -> BenchConfi
             raise ValueError(f"unknown bench parameter {key!r}")
         old = getattr(current, name)
         if isinstance(old, tuple):
+            if not isinstance(value, (list, tuple)) or len(value) != len(old):
+                raise ValueError(f"{key} must be a list of {len(old)} values, got {value!r}")
             value = tuple(value)
         elif isinstance(old, int) and not isinstance(old, bool) and isinstance(value, float) and value.is_integer():
             value = int(value)
@@ -303,9 +309,26 @@ def with_overrides(cfg: BenchConfig, overrides: Mapping[str, Any]) -> BenchConfi
             value = float(value)
         try:
             sections[sec] = replace(current, **{name: value})
-        except TypeError as exc:
-            raise ValueError(f"bad value for {key}: {exc}") from None
+        except (TypeError, ValueError) as exc:
+            msg = str(exc)
+            raise ValueError(msg if key in msg else f"bad value for {key}: {msg}") from None
     return BenchConfig(**sections, version=cfg.version)
+
+
+def parse_overrides(items: list[str] | None) -> dict[str, Any]:
+    """``["tissue.stiffness=120", "tissue.point=[0.04,0.05]"]`` → override dict; values are
+    JSON (numbers, lists, strings without quotes allowed). ValueError on a missing ``=``."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--set expects key=value, got {item!r}")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        out[key.strip()] = value
+    return out
 
 
 def save_bench_config(cfg: BenchConfig, path: str | Path, notes: Mapping[str, Any] | None = None) -> None:
@@ -321,4 +344,4 @@ def save_bench_config(cfg: BenchConfig, path: str | Path, notes: Mapping[str, An
 
 __all__ = ["BenchConfig", "CatheterConfig", "ActuationConfig", "TissueConfig", "ForceSensorConfig",
            "StepConfig", "CameraConfig", "load_bench_config", "with_overrides", "config_from_dict",
-           "save_bench_config", "CONFIG_VERSION"]
+           "save_bench_config", "parse_overrides", "CONFIG_VERSION"]

@@ -4,8 +4,12 @@
   allowed to settle at each step; returns the tip angle per step and the direction
   (``push``: knob displacement increasing, ``pull``: decreasing).
 * :func:`frequency_response` (§6.3.2, Table 6.1): the knob follows a sinusoid of
-  ``amplitude`` about ``centre`` (default 6 mm about 14 mm, the text's command) for each
-  frequency; after one warm-up cycle (≥ 5 s) the features are averaged over the whole cycles
+  ``amplitude`` about ``centre`` for each frequency, starting at its lowest point. The default
+  is the full travel, 0 → 21 mm → 0: the thesis defines its features over that range (PL
+  "from d = 0 to d = 22 mm and back", Φmin "when d = 0", Φmax "for d = 22 mm"), although its
+  text also mentions a 6 mm command about 14 mm; ``centre``/``amplitude`` select either. At
+  full travel the stage's 20 mm/s limit is reached above ~0.3 Hz, so the knob itself falls
+  behind the command and short of the ends there; after one warm-up cycle (≥ 5 s) the features are averaged over the whole cycles
   of a ``window_s`` (20 s) window:
 
   - ``tip_freq_hz`` F_t: 1 / mean interval between upward crossings of the tip angle's mean,
@@ -13,9 +17,10 @@
     of the tip position loop, as the larger of the two directed Hausdorff distances,
   - ``path_length_mm`` PL: length of the tip path per cycle,
   - ``phi_min_deg`` / ``phi_max_deg``: extreme tip angles per cycle,
-  - ``delay_s`` τ_d: from the commanded knob displacement crossing the centre upward to the
-    tip angle crossing its mean upward (the command, as the thesis' bench commanded the stage;
-    the stage's own lag behind it, at its speed limit near 0.63 Hz, is part of the delay).
+  - ``delay_s`` τ_d: from the commanded knob displacement crossing d = 14 mm upward (the
+    thesis' definition; :data:`DELAY_REFERENCE`, clipped into the sinusoid's range) to the tip
+    angle crossing its mean upward. The command is the reference, as the thesis' bench
+    commanded the stage, so the stage's own lag at its speed limit is part of the delay.
 
   The tip position is the distal red marker's (the thesis tracks the marker closest to the
   ablation tip). In free space the rod's equilibrium is its rest shape (no load), so the shape
@@ -33,8 +38,10 @@ from sim.actuation import stage_step
 from sim.config import BenchConfig
 from sim.world import build_chain, build_rod
 
-CENTRE = 0.014
-AMPLITUDE = 0.006
+CENTRE = 0.0105
+AMPLITUDE = 0.0105
+DELAY_REFERENCE = 0.014
+"""Knob displacement from whose crossing τ_d is timed, m (thesis: "when d = 14 mm")."""
 WINDOW_S = 20.0
 
 
@@ -114,7 +121,8 @@ def simulate_sinusoid(cfg: BenchConfig, freqs_hz: Sequence[float], centre: float
     for i in range(n):
         keep = times <= total[i] + 1e-9
         out.append({"t": times[keep] - warm[i], "d": rec_d[keep, i], "command": rec_cmd[keep, i], "phi": rec_phi[keep, i],
-                    "xy": rec_xy[keep, i], "freq": float(f[i]), "cycles": int(cycles[i]), "centre": centre})
+                    "xy": rec_xy[keep, i], "freq": float(f[i]), "cycles": int(cycles[i]), "centre": centre,
+                    "amplitude": amplitude})
     return out
 
 
@@ -161,7 +169,9 @@ def features(rec: dict) -> dict[str, float]:
     ups_all = ups[ups >= -period]
     tip_freq = 1.0 / float(np.mean(np.diff(ups_all))) if len(ups_all) >= 2 else float("nan")
     mins, maxs, paths, widths, delays = [], [], [], [], []
-    d_ups = _crossings_up(t, rec["command"], rec["centre"])
+    lo_d, hi_d = rec["centre"] - rec["amplitude"], rec["centre"] + rec["amplitude"]
+    ref = min(max(DELAY_REFERENCE, lo_d + 0.05 * (hi_d - lo_d)), hi_d - 0.05 * (hi_d - lo_d))
+    d_ups = _crossings_up(t, rec["command"], ref)
     for k in range(n):
         lo, hi = k * period, (k + 1) * period
         sel = (t >= lo - 1e-9) & (t <= hi + 1e-9)

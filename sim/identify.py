@@ -3,7 +3,7 @@
 The free parameters of :class:`sim.config.ActuationConfig` — curvature map gain and exponent
 (eq 3.12's power form), play half-widths at the base and at the distal end, wire lag, creep
 fraction and creep time constant — are fitted so that the simulated sinusoidal sweep
-(:func:`sim.experiments.frequency_response`, 6 mm about 14 mm) reproduces, for the rows
+(:func:`sim.experiments.frequency_response`, full travel 0-21 mm) reproduces, for the rows
 0.05-0.63 Hz, the delay τ_d and the angle range Φmax − Φmin, and on average the loop width
 LW, while the static free-space map keeps the shape of §6.3.1 (little bending below ~8 mm,
 beyond 90° at 21 mm). Each residual is divided by its tolerance (35 % delay, 25 % range,
@@ -30,25 +30,36 @@ from sim.experiments import frequency_response
 from sim.world import build_rod
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "thesis_figures.json"
+TABLE6_1 = (
+    # Fa_hz, Ft_hz, LW_mm, PL_mm, phi_min_deg, phi_max_deg, tau_d_s (thesis Table 6.1)
+    (0.02, 0.02, 3.69, 119.61, 40.37, 126.7, 3.05),
+    (0.05, 0.05, 4.78, 91.1, 37.88, 115.89, 1.42),
+    (0.13, 0.14, 4.14, 55.91, 39.57, 82.55, 0.71),
+    (0.25, 0.25, 3.64, 48.66, 42.86, 80.39, 0.48),
+    (0.36, 0.36, 3.78, 47.12, 35.71, 70.69, 0.39),
+    (0.46, 0.46, 3.93, 39.27, 35.57, 63.15, 0.39),
+    (0.52, 0.52, 4.34, 37.14, 34.76, 60.28, 0.41),
+    (0.63, 0.63, 3.58, 36.2, 28.12, 49.5, 0.45),
+)
+TABLE_KEYS = ("freq_hz", "tip_freq_hz", "loop_width_mm", "path_length_mm", "phi_min_deg", "phi_max_deg", "delay_s")
 FIT_FREQS = (0.05, 0.13, 0.25, 0.36, 0.46, 0.52, 0.63)
 TOL_DELAY, TOL_RANGE, TOL_LW = 0.35, 0.25, 0.25
 STATIC_MIN_DEG_AT_MAX = 95.0
 """Free-space angle the fit must reach at full travel (issue: beyond 90° at 21 mm, with margin)."""
 STATIC_MAX_DEG_AT_8MM = 12.0
 """Largest free-space angle allowed at 8 mm ("little bending below ~8 mm")."""
-NAMES = ("map_gain_deg", "map_exponent", "play_base_mm", "play_tip_mm", "lag_s", "creep_frac", "creep_s",
+NAMES = ("map_gain_deg", "map_exponent", "slack_mm", "play_base_mm", "play_tip_mm", "lag_s", "creep_frac", "creep_s",
          "tip_lag_s", "shortening", "sheath_play_mm")
-LOG = (True, False, False, False, True, False, True, True, False, False)
-LOWER = (1e-5, 2.0, 0.0, 0.0, 0.01, 0.0, 0.2, 0.01, 0.0, 0.0)
-UPPER = (1.0, 5.0, 4.0, 6.0, 2.0, 0.9, 20.0, 2.0, 0.6, 4.0)
+LOG = (True, False, False, False, False, True, False, True, True, False, False)
+LOWER = (1e-5, 1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.2, 0.01, 0.0, 0.0)
+UPPER = (5.0, 5.0, 10.0, 4.0, 6.0, 2.0, 0.9, 20.0, 2.0, 0.6, 4.0)
 
 
 def table6_1(path: Path | None = None) -> list[dict[str, float]]:
-    """Rows of Table 6.1 as dicts with the DESIGN.md keys."""
-    p = path or REFERENCE
-    data = json.loads(Path(p).read_text())["table6_1_frequency_response"]
-    keys = ("freq_hz", "tip_freq_hz", "loop_width_mm", "path_length_mm", "phi_min_deg", "phi_max_deg", "delay_s")
-    return [dict(zip(keys, map(float, row))) for row in data["rows"]]
+    """Rows of Table 6.1 as dicts with the DESIGN.md keys: from ``path`` (a
+    thesis_figures.json) when given, else the copy in :data:`TABLE6_1`."""
+    rows = TABLE6_1 if path is None else json.loads(Path(path).read_text())["table6_1_frequency_response"]["rows"]
+    return [dict(zip(TABLE_KEYS, map(float, row))) for row in rows]
 
 
 def _to_params(x: np.ndarray) -> dict[str, float]:

@@ -5,8 +5,9 @@
 and samples the force sensor (1 kHz). The rod is quasi-static (its dynamics are much faster
 than the handle's); its static equilibrium against the tissue is solved every
 ``cfg.sim.rod_period_s`` (2 ms) by warm-started Newton and held between solves (zero-order
-hold; the tissue damping term uses that period). When the unloaded shape does not reach the
-wall, the unloaded shape *is* the equilibrium and no Newton iteration is needed.
+hold; the tissue damping term uses that period). Out of contact, when the unloaded shape does
+not reach the wall, the unloaded shape *is* the equilibrium and no Newton iteration is needed.
+Only the distal end of the rigid tip touches the tissue (point contact, as in the thesis).
 
 In-process device twins implement :mod:`slave.devices`:
 
@@ -163,10 +164,14 @@ class World:
         q_free = self.rod.free_angles(alpha, slip0)
         free_tip = self.rod.tip_pose(q_free)
         self.solve_stats["solves"] += 1
-        if self.contact.gap(free_tip[:2]) >= 0.0:
+        was_in_contact = self._contact_state is not None and self._contact_state.in_contact
+        # Out of contact, the rest shape is the equilibrium if its tip is outside the tissue.
+        # In contact, the tip cannot jump through the wall to another equilibrium: Newton from
+        # the previous (warm) solution follows the branch the bench is on.
+        if not was_in_contact and self.contact.gap(free_tip[:2]) >= 0.0:
             self._q = q_free
         else:
-            q0 = self._q if self._contact_state is not None and self._contact_state.in_contact else q_free
+            q0 = self._q if was_in_contact else q_free
             sol = self.rod.solve(alpha, self.contact.load, q0=q0, slip0=slip0, tol=self.cfg.sim.newton_tol,
                                  max_iter=self.cfg.sim.newton_max_iter)
             self.solve_stats["newton_solves"] += 1

@@ -1,0 +1,1 @@
+"""``catheter-sim`` subcommands (each module: ``configure(parser)`` and ``run(args) -> int``)."""

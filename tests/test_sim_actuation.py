@@ -1,0 +1,102 @@
+"""Stage limits, the pull-wire chain and the static free-space map (thesis §6.3.1, eq 3.12 shape)."""
+import numpy as np
+import pytest
+from scipy.optimize import curve_fit
+
+from sim.actuation import WireChain, curvature_profile, free_angle_deg, joint_weights, stage_step
+from sim.config import BenchConfig, load_bench_config
+from sim.experiments import static_sweep
+from sim.world import build_chain, build_rod
+
+
+def test_stage_respects_speed_and_acceleration_limits_and_stops_on_target():
+    dt, vmax, amax = 0.001, 0.02, 0.2
+    pos, vel = np.float64(0.0), np.float64(0.0)
+    trace = []
+    for _ in range(2000):
+        pos, vel = stage_step(pos, vel, np.float64(0.021), np.float64(vmax), amax, dt)
+        trace.append((float(pos), float(vel)))
+    p = np.array(trace)
+    speed = np.diff(np.concatenate([[0.0], p[:, 0]])) / dt
+    assert np.max(speed) <= vmax * (1 + 1e-9)
+    dv = np.abs(np.diff(p[:, 1]))
+    assert np.max(dv[p[1:, 1] != 0]) <= amax * dt * (1 + 1e-9)
+    assert np.max(dv) <= 2 * amax * dt * (1 + 1e-9)      # the final stop on target
+    assert np.max(p[:, 0]) <= 0.021 + 1e-15               # no overshoot
+    assert p[-1, 0] == pytest.approx(0.021) and p[-1, 1] == 0.0
+    t_arrive = np.argmax(p[:, 0] >= 0.021 - 1e-12) * dt
+    assert t_arrive >= 0.021 / vmax                        # cannot beat the speed limit
+
+
+def test_curvature_profile_follows_chapter_5():
+    cath = BenchConfig().catheter
+    s = np.array([0.0, 0.005, 0.01, 0.02, 0.04, 0.06, 0.065])
+    prof = curvature_profile(s, cath)
+    assert prof[0] == 0.0 and prof[-1] == 0.0
+    assert prof[1] < prof[2] < prof[3]
+    assert prof[3] == prof[4] == prof[5] == 1.0
+
+
+def test_free_shape_curvature_is_zero_at_base_constant_in_middle_zero_on_rigid_tip():
+    cfg = BenchConfig()
+    rod = build_rod(cfg)
+    chain = build_chain(cfg, rod, d0=0.018)
+    q = rod.free_angles(chain.alpha())
+    theta = q[2:-1]                                       # flexible segments
+    kappa = np.diff(theta) / rod.h                        # at interior joints
+    s = rod.s_joint[1:-1]
+    plateau = kappa[(s > 0.025) & (s < 0.055)]
+    assert kappa[0] < 0.15 * plateau.mean()
+    assert np.ptp(plateau) < 0.2 * plateau.mean()         # ~constant (distal joints trail by their play)
+    assert abs(q[-1] - q[-2]) < 0.02 * q[-1]              # the rigid tip continues the end tangent
+
+
+def test_chain_settles_to_the_knob_and_shows_backlash():
+    cfg = BenchConfig()
+    rod = build_rod(cfg)
+    w = joint_weights(rod.s_joint, rod.cell, cfg.catheter)
+    chain = WireChain(cfg.actuation, rod.s_joint, w, cfg.catheter.flex_length, d0=0.0)
+    for _ in range(3000):
+        chain.step(0.015, 0.01)
+    assert float(chain.wire) == pytest.approx(0.015, abs=1e-7)
+    assert np.allclose(chain.u, 0.015 - chain.half_play, atol=1e-7)   # pushed: drive trails by the play
+    push_angle = float(chain.free_tip_angle())
+    for _ in range(3000):
+        chain.step(0.021, 0.01)
+    for _ in range(3000):
+        chain.step(0.015, 0.01)
+    assert np.allclose(chain.u, 0.015 + chain.half_play, atol=1e-7)   # pulled back: leads by the play
+    assert float(chain.free_tip_angle()) > push_angle
+
+
+def test_free_angle_map_has_eq_3_12_form():
+    act = BenchConfig().actuation
+    d_mm = np.array([0.0, 4.0, 10.0])
+    expect = act.map_gain_deg * ((d_mm + 1) ** act.map_exponent - 1)
+    assert np.allclose(free_angle_deg(d_mm * 1e-3, act), expect)
+
+
+@pytest.fixture(scope="module")
+def sweep():
+    return static_sweep(load_bench_config())
+
+
+def test_static_sweep_has_the_eq_3_12_shape_with_push_pull_hysteresis(sweep):
+    d = np.array(sweep["handle_mm"])
+    a = np.array(sweep["tip_angle_deg"])
+    push = np.array([s == "push" for s in sweep["direction"]])
+    assert d[push][0] == 0.0 and d[push][-1] == 21.0 and d[~push][-1] == 0.0
+    # little bending below ~8 mm, beyond 90 deg at 21 mm
+    assert np.all(a[push & (d <= 8.0)] < 15.0)
+    assert a[push][-1] > 90.0
+    assert np.all(np.diff(a[push]) >= -1e-9)
+    # a two-term power law of eq 3.12's form fits the push branch, with a convex exponent
+    model = lambda x, k, b, c: k * (x + 1.0) ** b + c
+    popt, _ = curve_fit(model, d[push], a[push], p0=(0.01, 3.5, 0.0), maxfev=20000)
+    resid = a[push] - model(d[push], *popt)
+    r2 = 1 - np.sum(resid ** 2) / np.sum((a[push] - a[push].mean()) ** 2)
+    assert r2 > 0.99 and popt[1] > 2.0
+    # hysteresis: pulling back gives more bending than pushing at the same knob position
+    pull = dict(zip(d[~push], a[~push]))
+    gaps = np.array([pull[x] - y for x, y in zip(d[push], a[push]) if x in pull])
+    assert np.all(gaps >= -1e-9) and np.max(gaps) > 5.0

@@ -1,0 +1,198 @@
+"""The simulated bench: device twins, contact statics, force sensor, tracker timing and truth."""
+import math
+
+import numpy as np
+import pytest
+
+from sim.config import load_bench_config, with_overrides
+from sim.tissue import Sinusoid
+from sim.world import World
+from slave.devices import Actuator, DeviceError, ForceSensor, TipTracker
+
+GF = 9.80665e-3
+
+
+def free_tip(cfg, handle: float) -> np.ndarray:
+    w = World(cfg, seed=0, handle0=handle)     # settled after a slow push to ``handle``
+    return np.array(w.truth().tip)
+
+
+def wall_at(cfg, handle: float, depth: float, tilt: float = 0.0):
+    """Config with a wall across the free tip's path: ``depth`` (m) inside the free tip at
+    ``handle`` (m), its normal against the tip's motion as the knob advances (tilted by ``tilt``)."""
+    p0, p1 = free_tip(cfg, handle), free_tip(cfg, handle + 0.0005)
+    v = (p1[:2] - p0[:2]) / np.linalg.norm(p1[:2] - p0[:2])
+    c, s = math.cos(tilt), math.sin(tilt)
+    n = -np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+    point = p0[:2] + depth * n                       # penetration (c0 - P)·n = depth
+    return with_overrides(cfg, {"tissue.point": list(point), "tissue.normal": list(n)})
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_bench_config()
+
+
+def test_twins_implement_the_slave_device_interfaces(cfg):
+    w = World(cfg, seed=1)
+    assert isinstance(w.actuator, Actuator)
+    assert isinstance(w.force_sensor, ForceSensor)
+    assert isinstance(w.tracker, TipTracker)
+    assert w.camera_calibration == {"mm_per_px": cfg.camera.mm_per_px, "base_px": cfg.camera.base_px}
+
+
+def test_stage_twin_keeps_travel_speed_and_acceleration_limits(cfg):
+    w = World(cfg, seed=0)
+    w.actuator.command(0.05, 1.0)                          # beyond travel, beyond speed limit
+    positions = []
+    for k in range(1, 2001):
+        w.advance(k * 1e-3)
+        positions.append(w.actuator.read().position)
+    p = np.array(positions)
+    v = np.diff(p) / 1e-3
+    assert p.max() == pytest.approx(cfg.actuation.stage_max)
+    assert v.max() <= cfg.actuation.max_speed * (1 + 1e-9)
+    assert np.abs(np.diff(v)).max() <= 2 * cfg.actuation.max_accel * 1e-3 * (1 + 1e-6)
+    assert not w.actuator.read().moving
+    w.actuator.command(0.0, 0.004)
+    w.advance(w.t + 1.0)
+    assert w.actuator.read().position == pytest.approx(0.021 - 0.004 * 1.0, abs=2e-4)
+    w.actuator.stop()
+    at_stop = w.actuator.read().position
+    w.advance(w.t + 0.5)
+    assert abs(w.actuator.read().position - at_stop) <= 0.004 ** 2 / (2 * cfg.actuation.max_accel) + 1e-6
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="position"):
+            w.actuator.command(bad, 0.01)
+    with pytest.raises(ValueError, match="speed"):
+        w.actuator.command(0.01, 0.0)
+    w.actuator.fail("serial port gone")
+    with pytest.raises(DeviceError):
+        w.actuator.read()
+
+
+def test_contact_force_is_tissue_stiffness_times_penetration_and_balances_the_rod(cfg):
+    c = wall_at(cfg, 0.016, 0.004, tilt=0.3)
+    w = World(c, seed=0, handle0=0.016)
+    w.advance(5.0)
+    tr = w.truth()
+    assert tr.in_contact and tr.force_magnitude > 2 * GF
+    n = np.array(c.tissue.normal)
+    t = np.array([-n[1], n[0]])
+    f = np.array(tr.contact_force)
+    pen = float((np.array(c.tissue.point) - np.array(tr.tip[:2])) @ n)
+    fn = float(f @ n)
+    assert fn == pytest.approx(c.tissue.stiffness * pen, rel=1e-3)     # static: damping does no work
+    assert abs(float(f @ t)) <= c.tissue.friction * fn * (1 + 1e-9)
+    # the body in the sheath carries the moment of the tip force about the base point
+    base = np.array([tr.base_slip, 0.0])
+    lever = np.array(tr.tip[:2]) - base
+    moment = lever[0] * f[1] - lever[1] * f[0]
+    assert c.catheter.base_rot_stiffness * tr.base_rotation == pytest.approx(moment, rel=1e-6)
+    # contact makes the tip angle differ from its free-space angle
+    assert abs(tr.tip[2] - tr.free_tip_angle) > math.radians(2)
+
+
+def test_force_grows_with_the_knob_and_vanishes_when_retracted(cfg):
+    c = wall_at(cfg, 0.015, 0.0005)
+    w = World(c, seed=0, handle0=0.015)
+    forces = []
+    for d in (0.015, 0.017, 0.019, 0.021):
+        w.actuator.command(d, 0.02)
+        w.advance(w.t + 8.0)
+        forces.append(w.truth().force_magnitude)
+    assert all(b > a for a, b in zip(forces, forces[1:]))
+    w.actuator.command(0.0, 0.02)
+    w.advance(w.t + 10.0)
+    assert not w.truth().in_contact and w.truth().force_magnitude == 0.0
+
+
+def test_force_sensor_reads_the_force_on_the_tissue_at_1khz_with_0p3gf_resolution(cfg):
+    c = wall_at(cfg, 0.017, 0.003)
+    w = World(c, seed=3, handle0=0.0)
+    w.advance(0.5)
+    w.force_sensor.bias()                                   # unloaded tare
+    w.actuator.command(0.017, 0.02)
+    w.advance(10.0)
+    samples, stamps = [], []
+    for k in range(1, 301):
+        w.advance(10.0 + k * 1e-3)
+        r = w.force_sensor.read()
+        samples.append((r.fx, r.fy))
+        stamps.append(r.stamp)
+    s = np.array(samples)
+    assert np.allclose(np.diff(stamps), 1e-3, atol=1e-9)
+    q = c.force_sensor.resolution_n
+    assert np.allclose(s / q, np.round(s / q), atol=1e-6)
+    f_true = -np.array(w.truth().contact_force)
+    assert np.linalg.norm(s.mean(axis=0) - f_true) < 0.5 * GF
+    assert 0.02 * GF < s[:, 0].std() < 0.5 * GF
+
+
+def test_tracker_delivers_30fps_with_one_to_two_frames_latency_near_truth(cfg):
+    w = World(cfg, seed=5, handle0=0.0)
+    w.actuator.command(0.021, 0.02)
+    truth_at = {0: w.truth()}
+    seen = {}
+    for k in range(1, 1501):
+        w.advance(k * 1e-3)
+        truth_at[k] = w.truth()
+        obs = w.tracker.latest()
+        if obs is not None and round(obs.stamp, 6) not in seen:
+            lag = w.t - obs.stamp                         # delivery latency of a new frame
+            assert 1 / 30 - 1e-9 <= lag <= 2 / 30 + 1.5e-3
+            seen[round(obs.stamp, 6)] = obs
+        if obs is not None:
+            assert w.t - obs.stamp <= 3 / 30 + 1.5e-3      # never older than latency + one period
+    stamps = np.array(sorted(seen))
+    assert len(stamps) >= 30                                # some arrive together with a newer one
+    assert np.allclose(np.diff(stamps) * 30, np.round(np.diff(stamps) * 30), atol=1e-3)
+    for stamp, obs in seen.items():
+        exposed = truth_at[math.ceil(stamp * 1000 - 1e-6)]     # exposed at the first step at/after its stamp
+        assert np.hypot(obs.tip[0] - exposed.tip[0], obs.tip[1] - exposed.tip[1]) < 0.6e-3
+        assert abs(obs.tip[2] - exposed.tip[2]) < math.radians(3.0)   # 5 sigma: 0.3 px on markers 8 mm apart
+    w.tracker.fail()
+    with pytest.raises(DeviceError):
+        w.tracker.latest()
+
+
+def test_moving_tissue_drives_the_contact_force(cfg):
+    c = wall_at(cfg, 0.017, 0.003)
+    motion = Sinusoid(amplitude=0.003, freq_hz=0.5)
+    w = World(c, seed=0, motion=motion, handle0=0.017)
+    forces = []
+    for k in range(1, 401):
+        w.advance(5.0 + k * 0.01)
+        tr = w.truth()
+        assert tr.tissue_position == pytest.approx(float(motion.position(tr.t)))
+        forces.append(tr.force_magnitude)
+    f = np.array(forces)
+    assert f.max() - f.min() > 3 * GF
+    obs = w.tracker.latest()
+    assert obs.tissue == pytest.approx(float(motion.position(obs.stamp)), abs=0.2e-3)
+
+
+def test_truth_is_consistent_and_seeded(cfg):
+    a, b = World(cfg, seed=7, handle0=0.012), World(cfg, seed=7, handle0=0.012)
+    a.advance(0.3)
+    b.advance(0.3)
+    assert a.force_sensor.read() == b.force_sensor.read()
+    tr = a.truth()
+    assert np.allclose(tr.centerline[-1], tr.tip[:2])
+    tip_start = tr.centerline[-2]
+    for name, off in zip(("proximal", "distal"), cfg.catheter.marker_offsets):
+        m = np.array(tr.markers[name])
+        assert np.linalg.norm(m - tip_start) == pytest.approx(off, abs=1e-12)
+    c = World(cfg, seed=8, handle0=0.012)
+    c.advance(0.3)
+    assert c.force_sensor.read() != a.force_sensor.read()
+
+
+def test_vision_tracker_runs_the_slave_marker_tracker_on_rendered_frames(cfg):
+    w = World(cfg, seed=2, vision=True, handle0=0.019)
+    w.advance(0.4)
+    obs = w.tracker.latest()
+    assert obs is not None
+    tr = w.truth()                       # static handle: the pose at the exposure ~ now
+    assert abs(obs.tip[2] - tr.tip[2]) < math.radians(1.0)
+    assert np.hypot(obs.tip[0] - tr.tip[0], obs.tip[1] - tr.tip[1]) < 0.5e-3
