@@ -17,6 +17,7 @@ def test_vertical_force_within_half_percent_of_L_at_20_load_steps(alpha2):
 
 @pytest.mark.parametrize("f, theta, m, k0, lam", [
     (10.0, 0.3, 0.0, 0.0, 0.0), (6.0, -math.pi / 2, 1.5, 0.0, 0.0), (6.0, -math.pi / 2, 0.0, 1.5, 0.0),
+    (10.0, -2.5, 2.0, 0.0, 0.0),                    # curls past 180 deg: moment first, then the force
     (4.0, math.pi, 1.0, 0.0, 0.23), (6.0, -2.0, 1.0, 0.0, 0.23), (0.0, 0.0, 2.0, 0.0, 0.0),
 ])
 def test_general_loads_within_half_percent_of_L(f, theta, m, k0, lam):
@@ -50,7 +51,7 @@ def test_tangent_stiffness_is_the_derivative_of_internal_forces():
 
 def test_unloaded_curved_mesh_is_stress_free_and_bad_input_named():
     sol = fem.solve(0.065, 5.9e-4, kappa0=20.0)
-    assert sol.iterations == 20 and sol.tip[2] == pytest.approx(20.0 * 0.065)
+    assert sol.iterations == 21 and sol.tip[2] == pytest.approx(20.0 * 0.065)   # one Newton step each
     with pytest.raises(ValueError, match="load_steps"):
         fem.solve(1.0, 1.0, fy=-1.0, load_steps=0)
     with pytest.raises(ValueError, match="ei"):

@@ -5,7 +5,8 @@ the catheter's deflections are large, so the element frame rotates with the elem
 (co-rotational formulation) and the global tangent stiffness is rebuilt at every
 equilibrium iteration. The tip loads are applied in ``load_steps`` equal increments, each
 brought to equilibrium by Newton-Raphson (eq 2.23, K·ΔU = F − F_int), with the base node
-clamped (eq 2.24). An initial curvature κ0 gives an initially curved (stress-free) mesh; a
+clamped (eq 2.24). The tip moment (the pull wire's bending, eq 2.20) acts first, as on the
+catheter, and only the force is ramped. An initial curvature κ0 gives an initially curved (stress-free) mesh; a
 rigid tip is a final element far stiffer than the rest.
 
 Units: m, N, N·m, rad; frame of DESIGN.md.
@@ -138,14 +139,21 @@ def solve(length: float, ei: float, fx: float = 0.0, fy: float = 0.0, mz: float 
         EAe[-1] = _RIGID_FACTOR * EA
 
     free = np.arange(3, 3 * n_nodes)              # eq 2.24: node 0 clamped
-    F_tip = np.zeros(3 * n_nodes)
-    F_tip[-3:] = (fx, fy, mz)
-    u = np.zeros((n_nodes, 3))
-    f_ref = max(np.linalg.norm(F_tip), EI / L)
+    F_moment = np.zeros(3 * n_nodes)
+    F_moment[-1] = mz
+    F_force = np.zeros(3 * n_nodes)
+    F_force[-3:-1] = (fx, fy)
+    f_ref = max(math.hypot(fx, fy), abs(mz) / L, EI / L ** 2) * L
+    # the pull wire bends the tip before anything touches it: start from the moment-only
+    # shape (the arc of curvature κ0 + mz/EI, exact for the continuum), bring it to the
+    # mesh's equilibrium, then apply the force in increments
+    X_bent, phi_bent = mesh(L, n_elements, kappa0 + mz / EI, rt)
+    u = np.column_stack([X_bent - X, phi_bent - phi0])
     total = 0
-    for step in range(1, load_steps + 1):
-        F_ext = F_tip * (step / load_steps)
-        for it in range(max_iter):
+
+    def equilibrate(F_ext, label):
+        nonlocal total
+        for _ in range(max_iter):
             fe, Ke = _element_state(X, u, L0, c0, s0, EIe, EAe)
             R = (F_ext - _assemble_vector(fe, n_nodes))[free]
             K = _assemble_matrix(Ke, n_nodes)[np.ix_(free, free)]
@@ -154,10 +162,13 @@ def solve(length: float, ei: float, fx: float = 0.0, fy: float = 0.0, mz: float 
             total += 1
             # equilibrium, or a correction at round-off level (stiff axial terms limit |R|)
             if np.linalg.norm(R) <= tol * f_ref or np.max(np.abs(du)) <= 1e-14 * (1.0 + L):
-                break
-        else:
-            raise ValueError(f"load_steps: increment {step}/{load_steps} did not converge in "
-                             f"{max_iter} iterations (use more steps, or the load buckles the beam)")
+                return
+        raise ValueError(f"load_steps: {label} did not converge in {max_iter} iterations "
+                         "(use more steps, or the load buckles the beam)")
+
+    equilibrate(F_moment, "the moment-only shape")
+    for step in range(1, load_steps + 1):
+        equilibrate(F_moment + F_force * (step / load_steps), f"increment {step}/{load_steps}")
     nodes = X + u[:, :2]
     rot = phi0 + u[:, 2]
     return FemSolution(nodes=nodes, rotations=rot, tip=np.array([nodes[-1, 0], nodes[-1, 1], rot[-1]]),
