@@ -117,6 +117,9 @@ def build_config(opts: TransportOptions) -> dict[str, Any]:
         _set(cfg, "scouting/multicast/enabled", True)
     elif not (opts.config_file and _file_config(opts.config_file).get_json("scouting/multicast/enabled") == "true"):
         _set(cfg, "scouting/multicast/enabled", False)
+        # nor gossip: peers talk over the endpoints they were given (and through a link proxy
+        # between them, never around it)
+        _set(cfg, "scouting/gossip/enabled", False)
     if opts.tls is not None:
         t = opts.tls
         for name, path in (("root_ca", t.root_ca), ("cert", t.cert), ("key", t.key)):

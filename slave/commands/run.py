@@ -145,7 +145,7 @@ def run(args) -> int:
     from slave.loop import RateLoop
     from shared.contract.validation import InboundValidator
 
-    sys.setswitchinterval(0.0005)  # the loop thread must get the GIL back quickly from Zenoh callbacks
+    sys.setswitchinterval(1e-4)  # Zenoh callback threads must get the GIL quickly from the spinning loop thread
     keys = Keys(args.id)
     acl = None
     if args.acl_master_cn or args.acl_master_user:

@@ -1,0 +1,112 @@
+"""Master → slave → master latency over real Zenoh on loopback: ``servo → measured`` round trip.
+
+Starts ``catheter-slave --sim`` as a separate process (fixed tissue, no calibration), streams
+``master/servo`` at ``--rate`` Hz for ``--seconds`` from this process and pairs every servo
+``seq`` the slave echoes in ``slave/measured`` with its send time. The slave reports how long
+it held each target before publishing (it publishes once per loop tick, so a target waits up
+to one period for the next tick): ``p50_us``/``p99_us`` are the round trip without that wait
+(the transport's), ``raw_p50_us``/``raw_p99_us`` include it. ``lost`` counts servo messages
+the slave never received plus measured messages missing from their sequence. ``--tls``
+repeats it over mutual TLS (certificates made with openssl in a temp folder).
+
+    python bench/latency.py --json [--tls] [--seconds 10] [--rate 500]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from shared.contract.keys import Keys
+from shared.contract.transport import TlsOptions, TransportOptions, open_session
+from master.link import MasterLink
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def measure(seconds: float, rate: float, tls: bool) -> dict:
+    sys.setswitchinterval(1e-4)
+    port = _free_port()
+    tmp = tempfile.TemporaryDirectory()
+    proto = "tls/localhost" if tls else "tcp/127.0.0.1"
+    slave_args, master_tls = [], None
+    if tls:
+        from shared.contract.devcerts import make_pki
+        pki = make_pki(tmp.name)
+        slave_args = ["--tls-ca", pki["ca"]["cert"], "--tls-cert", pki["slave"]["cert"], "--tls-key", pki["slave"]["key"]]
+        master_tls = TlsOptions(pki["ca"]["cert"], pki["master"]["cert"], pki["master"]["key"])
+    cmd = [sys.executable, "-m", "slave.cli", "run", "--sim", "--calibration", "none", "--tissue-motion", "fixed",
+           "--listen", f"{proto}:{port}", "--duration", str(seconds + 30), *slave_args]
+    slave = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    try:
+        if not slave.stdout.readline():
+            raise RuntimeError("slave did not start")
+        session = open_session(TransportOptions(connect=(f"{proto}:{port}",), tls=master_tls))
+        link = MasterLink(session, Keys())
+        t0 = time.monotonic()
+        while not link.slave_alive and time.monotonic() - t0 < 10:
+            time.sleep(0.01)
+        link.send_command("enable")
+        time.sleep(0.5)
+        first_seq = None
+        period = 1.0 / rate
+        deadline = time.monotonic()
+        end = deadline + seconds
+        sent_before = link.servo_sent
+        received_before = (link.snapshot().get("measured") or {}).get("servo_received", 0)
+        link.stats.measured_gaps = 0
+        while time.monotonic() < end:
+            msg = link.send_servo("hold", 0.0, False)
+            first_seq = msg["seq"] if first_seq is None else first_seq
+            deadline += period
+            rest = deadline - time.monotonic()
+            if rest > 0:  # sleep, never spin: a spinning thread would hold the GIL from Zenoh's callbacks
+                time.sleep(rest)
+        time.sleep(0.3)
+        sent = link.servo_sent - sent_before
+        received = (link.snapshot().get("measured") or {}).get("servo_received", 0) - received_before
+        rtt = np.array(link.rtt) * 1e6
+        raw = np.array(link.rtt_raw) * 1e6
+        out = {
+            "tls": tls, "rate_hz": rate, "seconds": seconds, "servo_sent": sent, "servo_received": received,
+            "measured_gaps": link.stats.measured_gaps, "lost": int(max(sent - received, 0) + link.stats.measured_gaps),
+            "round_trips": int(rtt.size),
+            "p50_us": float(np.percentile(rtt, 50)), "p99_us": float(np.percentile(rtt, 99)),
+            "raw_p50_us": float(np.percentile(raw, 50)), "raw_p99_us": float(np.percentile(raw, 99)),
+        }
+        link.close()
+        session.close()
+        return out
+    finally:
+        slave.terminate()
+        slave.wait(timeout=10)
+        tmp.cleanup()
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--rate", type=float, default=500.0)
+    p.add_argument("--tls", action="store_true", help="only over mutual TLS")
+    p.add_argument("--both", action="store_true", help="TCP, then TLS")
+    p.add_argument("--json", action="store_true")
+    a = p.parse_args(argv)
+    runs = [False, True] if a.both else [a.tls]
+    results = [measure(a.seconds, a.rate, tls) for tls in runs]
+    out = results[0] if len(results) == 1 else {"tcp": results[0], "tls": results[1]}
+    print(json.dumps(out) if a.json else json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
