@@ -1,0 +1,402 @@
+"""Catheter calibration from a recorded calibration session.
+
+The session (format documented in ``sim/calibration_session.py``; the simulator records one,
+a bench log can be written in the same form) holds a free-space handle sweep and
+force-deflection samples with camera frames. From it:
+
+1. *Vision*: every frame through ``track_markers`` (tip pose: the distal end of the rigid tip,
+   extrapolated from the markers along their direction) and ``extract_centerline`` (mean
+   curvature of the force-index window, and the curvature profile).
+2. *Handle → angle map* (eq 3.12 form, ``HandleAngleMap.fit``), one branch per direction.
+3. *EI*: in a loaded sample the bending moment at arc length s is EI·(κ_c(s) − κ_fs(s))
+   (eq 2.4, κ_fs the free shape at the same handle state), and equals the moment of the tip
+   force about that point, (P − r(s)) × F. EI is the least-squares ratio over the mid-section
+   of every loaded sample.
+4. *PRB 3R* (``prb3r.optimize``, §3.4) on rows (fx, fy, mz, x, y, φ): free-space and loaded
+   tip poses, taken from the catheter's own base: the body slides in the sheath (it retracts
+   as the wire shortens it, thesis §6.2), which the frame shows as a change of the visible
+   length from the base point to the tip end (against the first free-space frame, the relaxed
+   catheter at knob 0); x is corrected by that slip. mz is the actuation moment of the handle state as the slave computes it
+   (``PRB3R.actuation_moment`` of the mapped free angle). As that moment depends on the
+   stiffnesses being fitted, the fit is repeated with the updated moment until it settles.
+5. *Free-space curvature reference*: window-mean curvature of the free frames against handle.
+6. *Force-index Gaussians* (eq 5.10, §5.4): λ of each loaded sample against the reference.
+
+``calibrate_session(path)`` returns the ``shared.calibration.Calibration`` and a report of the
+fit quality (JSON-ready).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from shared.calibration import Calibration, CurvatureReference, Geometry, PRBParams
+from shared.models import prb3r
+from shared.models.maps import HandleAngleMap, HysteresisMap
+from shared.units import GF
+from slave.vision.centerline import Centerline, extract_centerline_detailed
+from slave.vision.force_index import (LABELS, WINDOW_MM, ForceRangeClassifier, confusion_matrix, force_index,
+                                      force_range_of_newtons, window_mean_curvature)
+from slave.vision.markers import track_markers_detailed
+
+SESSION_FORMAT = "catheter-calibration-session"
+SESSION_VERSION = 1
+EI_WINDOW_MM = (22.0, 55.0)
+"""Arc-length range (mm) used for the EI moment balance: the mid-section, away from the base
+(where the body may slip in the sheath) and from the rigid tip."""
+PRB_ITERATIONS = 4
+
+Progress = Callable[[int, int, str], None]
+
+
+# ------------------------------------------------------------------------- session input
+
+@dataclass(frozen=True)
+class Measured:
+    """One session sample after vision. Tip pose in m, rad; curvatures in 1/m."""
+
+    handle: float
+    direction: str
+    tip: np.ndarray
+    window_kappa: float | None
+    force: np.ndarray | None = None
+    free_window_kappa: float | None = None
+    free_tip: np.ndarray | None = None
+    shape: Centerline | None = None
+    free_shape: Centerline | None = None
+    slip: float = 0.0
+    """Axial slip of the catheter in the sheath (m, < 0: retracted): the change of the visible
+    arc length from the base point to the tip end since the session's first frame (the
+    relaxed catheter, knob at rest)."""
+
+
+def _require(d: dict, key: str, where: str):
+    if not isinstance(d, dict) or key not in d:
+        raise ValueError(f"{where}.{key} is missing")
+    return d[key]
+
+
+def _number(v, where: str, positive: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (positive and v <= 0):
+        raise ValueError(f"{where} must be a finite{' positive' if positive else ''} number, got {v!r}")
+    return float(v)
+
+
+def _vector(v, n: int, where: str) -> np.ndarray:
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise ValueError(f"{where} must be a list of {n} numbers, got {v!r}")
+    return np.array([_number(x, f"{where}[{i}]") for i, x in enumerate(v)])
+
+
+def load_session(path: str | Path) -> dict:
+    """Read and check a session file's structure (ValueError naming the offending key)."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{p}: not valid JSON ({exc})") from None
+    where = "session"
+    if not isinstance(data, dict) or data.get("format") != SESSION_FORMAT:
+        raise ValueError(f"{p}: not a calibration session (format must be {SESSION_FORMAT!r})")
+    if data.get("version") != SESSION_VERSION:
+        raise ValueError(f"{p}: unsupported session version {data.get('version')!r} (this code reads {SESSION_VERSION})")
+    geo = _require(data, "geometry", where)
+    for k in ("flex_length", "tip_length", "diameter"):
+        _number(_require(geo, k, f"{where}.geometry"), f"{where}.geometry.{k}", positive=(k != "tip_length"))
+    _vector(_require(geo, "marker_offsets", f"{where}.geometry"), 2, f"{where}.geometry.marker_offsets")
+    cam = _require(data, "camera", where)
+    _number(_require(cam, "mm_per_px", f"{where}.camera"), f"{where}.camera.mm_per_px", positive=True)
+    _vector(_require(cam, "base_px", f"{where}.camera"), 2, f"{where}.camera.base_px")
+    for section in ("free_space", "loaded"):
+        rows = _require(data, section, where)
+        if not isinstance(rows, list):
+            raise ValueError(f"{where}.{section} must be a list")
+        for i, row in enumerate(rows):
+            w = f"{where}.{section}[{i}]"
+            _number(_require(row, "handle", w), f"{w}.handle")
+            if row.get("direction", "push") not in ("push", "pull"):
+                raise ValueError(f"{w}.direction must be 'push' or 'pull', got {row.get('direction')!r}")
+            if "frame" not in row and "tip" not in row:
+                raise ValueError(f"{w} needs a 'frame' or a measured 'tip'")
+            if section == "loaded":
+                _vector(_require(row, "force", w), 2, f"{w}.force")
+                if "frame" in row and "free_frame" not in row:
+                    raise ValueError(f"{w}.free_frame is missing (the free-space frame at the same handle)")
+    if len(data["free_space"]) < 4:
+        raise ValueError(f"{where}.free_space needs at least 4 samples for the handle map, got {len(data['free_space'])}")
+    data["_dir"] = str(p.parent)
+    return data
+
+
+def _read_frame(session: dict, rel: str, where: str) -> np.ndarray:
+    path = Path(session["_dir"]) / rel
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise ValueError(f"{where}: cannot read frame {path}")
+    return img
+
+
+def tip_from_markers(track, tip_length: float, distal_offset: float) -> np.ndarray:
+    """Distal end of the rigid tip [x, y, phi] (m, rad) from a marker track: the distal marker
+    moved along the marker direction by the rest of the rigid tip."""
+    phi = math.radians(track.angle_deg)
+    d = np.asarray(track.distal_mm) * 1e-3
+    return np.array([*(d + (tip_length - distal_offset) * np.array([math.cos(phi), math.sin(phi)])), phi])
+
+
+def _see(session: dict, rel: str, where: str) -> tuple[np.ndarray, Centerline]:
+    img = _read_frame(session, rel, where)
+    cam, geo = session["camera"], session["geometry"]
+    track = track_markers_detailed(img, cam["mm_per_px"], cam["base_px"])
+    if not track.ok:
+        raise ValueError(f"{where}: markers not found in {rel} ({track.reason.value})")
+    shape = extract_centerline_detailed(img, cam["mm_per_px"], cam["base_px"])
+    return tip_from_markers(track, geo["tip_length"], geo["marker_offsets"][1]), shape
+
+
+def _window(shape: Centerline, window_mm) -> float:
+    return window_mean_curvature(shape.s_mm, shape.curvature_per_mm, window_mm) * 1e3     # 1/mm -> 1/m
+
+
+def measure_session(session: dict, window_mm=WINDOW_MM, progress: Progress | None = None) -> tuple[list, list]:
+    """Vision on every sample: (free-space samples, loaded samples) as ``Measured``."""
+    free_rows, loaded_rows = session["free_space"], session["loaded"]
+    total = len(free_rows) + len(loaded_rows)
+    free, loaded = [], []
+    ref_length = None
+    for i, row in enumerate(free_rows):
+        where = f"session.free_space[{i}]"
+        if "frame" in row:
+            tip, shape = _see(session, row["frame"], where)
+            kappa = _window(shape, window_mm)
+        else:
+            tip, shape, kappa = _vector(row["tip"], 3, f"{where}.tip"), None, row.get("curvature_window_mean")
+        if i == 0:
+            ref_length = None if shape is None else shape.length_mm * 1e-3
+        slip = 0.0 if shape is None or ref_length is None else shape.length_mm * 1e-3 - ref_length
+        free.append(Measured(float(row["handle"]), row.get("direction", "push"), tip, kappa, shape=shape, slip=slip))
+        if progress:
+            progress(i + 1, total, "vision")
+    for i, row in enumerate(loaded_rows):
+        where = f"session.loaded[{i}]"
+        if "frame" in row:
+            tip, shape = _see(session, row["frame"], where)
+            free_tip, free_shape = _see(session, row["free_frame"], f"{where}.free_frame")
+            m = Measured(float(row["handle"]), row.get("direction", "push"), tip, _window(shape, window_mm),
+                         np.asarray(row["force"], dtype=float), _window(free_shape, window_mm), free_tip,
+                         shape, free_shape, 0.0 if ref_length is None else shape.length_mm * 1e-3 - ref_length)
+        else:
+            m = Measured(float(row["handle"]), row.get("direction", "push"), _vector(row["tip"], 3, f"{where}.tip"),
+                         row.get("curvature_window_mean"), np.asarray(row["force"], dtype=float),
+                         row.get("free_curvature_window_mean"))
+        loaded.append(m)
+        if progress:
+            progress(len(free_rows) + i + 1, total, "vision")
+    return free, loaded
+
+
+# ------------------------------------------------------------------------- the fits
+
+def fit_handle_map(free: list[Measured]) -> HysteresisMap:
+    """Eq 3.12 map per knob direction from the free-space tip angles."""
+    branches = {}
+    for direction in ("push", "pull"):
+        rows = [m for m in free if m.direction == direction]
+        if len(rows) >= 4:
+            branches[direction] = HandleAngleMap.fit([m.handle for m in rows], [m.tip[2] for m in rows])
+    if not branches:
+        raise ValueError("session.free_space: need at least 4 samples of one direction for the handle map")
+    if len(branches) == 1:
+        return HysteresisMap.single(next(iter(branches.values())))
+    return HysteresisMap(push=branches["push"], pull=branches["pull"])
+
+
+@dataclass(frozen=True)
+class EIFit:
+    ei: float
+    """N·m²."""
+    r2: float
+    n_points: int
+    n_samples: int
+
+
+def fit_ei(loaded: list[Measured], window_mm=EI_WINDOW_MM) -> EIFit:
+    """EI from the moment balance EI·Δκ(s) = ((P − r(s)) × F)_z over the mid-section (eq 2.4)."""
+    m_all, dk_all, used = [], [], 0
+    for m in loaded:
+        if m.shape is None or m.free_shape is None or m.force is None:
+            continue
+        s = m.shape.s_mm
+        sel = (s >= window_mm[0]) & (s <= window_mm[1]) & (s <= m.free_shape.s_mm[-1])
+        if np.count_nonzero(sel) < 5:
+            continue
+        dk = (m.shape.curvature_per_mm[sel] - m.free_shape.curvature_at(s[sel])) * 1e3          # 1/m
+        r = np.stack([m.shape.x_mm[sel], m.shape.y_mm[sel]], axis=1) * 1e-3                        # m
+        arm = m.tip[:2][None, :] - r
+        moment = arm[:, 0] * m.force[1] - arm[:, 1] * m.force[0]                                  # N·m
+        m_all.append(moment)
+        dk_all.append(dk)
+        used += 1
+    if used == 0:
+        raise ValueError("session.loaded: no sample with frames to fit EI from")
+    M, dk = np.concatenate(m_all), np.concatenate(dk_all)
+    if float(dk @ dk) <= 0:
+        raise ValueError("session.loaded: the loads did not change the curvature; EI cannot be fitted")
+    ei = float(M @ dk / (dk @ dk))
+    if not ei > 0:
+        raise ValueError(f"fitted EI is not positive ({ei:.3g} N·m²): check the force sign in the session")
+    res = M - ei * dk
+    r2 = 1.0 - float(res @ res) / float(((M - M.mean()) ** 2).sum())
+    return EIFit(ei, r2, len(M), used)
+
+
+def _prb_rows(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap,
+              model: prb3r.PRB3R) -> np.ndarray:
+    rows = []
+    for m in free + loaded:
+        phi_free = float(hmap.angle(m.handle, m.direction))
+        mz = float(model.actuation_moment(phi_free))
+        f = np.zeros(2) if m.force is None else m.force
+        rows.append([f[0], f[1], mz, m.tip[0] - m.slip, m.tip[1], m.tip[2]])     # pose from the slipped base
+    return np.array(rows)
+
+
+def fit_prb(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap, geometry: Geometry, ei: float,
+            progress: Progress | None = None) -> prb3r.PRB3R:
+    """PRB 3R search (§3.4) with the actuation moment made consistent with the fitted model."""
+    model = prb3r.PRB3R(geometry.flex_length, ei, rigid_tip=geometry.tip_length)
+    for it in range(PRB_ITERATIONS):
+        rows = _prb_rows(free, loaded, hmap, model)
+        model = prb3r.optimize(rows, geometry.flex_length, ei, rigid_tip=geometry.tip_length)
+        if progress:
+            progress(it + 1, PRB_ITERATIONS, "PRB search")
+    return model
+
+
+def prb_pose_errors(model: prb3r.PRB3R, samples: list[Measured], hmap: HysteresisMap,
+                    truth_tips: np.ndarray | None = None) -> dict:
+    """Tip pose error of the PRB model as the slave uses it (actuation moment from the handle
+    map; its base moved by the slip each frame shows) against the measured tip poses, or
+    ``truth_tips`` (N×3, sheath frame) when given."""
+    rows = _prb_rows([m for m in samples if m.force is None], [m for m in samples if m.force is not None],
+                     hmap, model)
+    order = [m for m in samples if m.force is None] + [m for m in samples if m.force is not None]
+    ref = np.array([m.tip for m in order]) if truth_tips is None else np.asarray(truth_tips, dtype=float)
+    pred = model.forward(rows[:, 0], rows[:, 1], rows[:, 2])
+    pred[:, 0] += np.array([m.slip for m in order])
+    d = np.hypot(pred[:, 0] - ref[:, 0], pred[:, 1] - ref[:, 1])
+    return {"tip_rmse_mm": float(np.sqrt(np.mean(d ** 2)) * 1e3), "tip_max_mm": float(d.max() * 1e3),
+            "angle_rmse_deg": float(np.degrees(np.sqrt(np.mean((pred[:, 2] - ref[:, 2]) ** 2)))), "n": len(order)}
+
+
+def fit_curvature_reference(free: list[Measured], loaded: list[Measured]) -> CurvatureReference:
+    """Window-mean free curvature (1/m) against handle (m): the free frames of the loaded
+    samples and the push branch of the sweep, averaged per handle."""
+    pairs = [(m.handle, m.free_window_kappa) for m in loaded if m.free_window_kappa is not None]
+    pairs += [(m.handle, m.window_kappa) for m in free if m.direction == "push" and m.window_kappa is not None]
+    if len(pairs) < 2:
+        raise ValueError("session: need free-space curvature at two or more handle displacements")
+    h = np.round(np.array([p[0] for p in pairs]), 6)           # the same stage position read back
+    k = np.array([p[1] for p in pairs])
+    hs = np.unique(h)
+    ks = np.array([k[h == v].mean() for v in hs])
+    if len(hs) < 2:
+        raise ValueError("session: free-space curvature known at one handle displacement only")
+    return CurvatureReference(tuple(hs.tolist()), tuple(ks.tolist()))
+
+
+def fit_force_index(loaded: list[Measured], ref: CurvatureReference) -> tuple[ForceRangeClassifier, dict]:
+    """Gaussians of λ_F per force range, and their confusion matrix on the session's own samples."""
+    rows = [m for m in loaded if m.window_kappa is not None]
+    lam = force_index(np.array([m.window_kappa for m in rows]), ref.at(np.array([m.handle for m in rows])))
+    ranges = force_range_of_newtons(np.array([np.hypot(*m.force) for m in rows]))
+    clf = ForceRangeClassifier.fit(lam, ranges)
+    P = confusion_matrix(ranges, clf.predict(lam))
+    return clf, {"n_per_range": np.bincount(ranges, minlength=3).tolist(), "confusion_training": P.tolist()}
+
+
+# ------------------------------------------------------------------------- all together
+
+def calibrate_session(path: str | Path, catheter_id: str | None = None,
+                      progress: Progress | None = None) -> tuple[Calibration, dict]:
+    """The calibration and its fit-quality report from the session at ``path``."""
+    session = load_session(path)
+    geo = session["geometry"]
+    geometry = Geometry(float(geo["flex_length"]), float(geo["tip_length"]), float(geo["diameter"]))
+    free, loaded = measure_session(session, progress=progress)
+    hmap = fit_handle_map(free)
+    ei_fit = fit_ei(loaded)
+    model = fit_prb(free, loaded, hmap, geometry, ei_fit.ei, progress)
+    ref = fit_curvature_reference(free, loaded)
+    clf, fi_report = fit_force_index(loaded, ref)
+    cal = Calibration(
+        catheter_id=catheter_id or str(session.get("catheter_id") or "cath0"),
+        geometry=geometry, ei=ei_fit.ei,
+        prb=PRBParams(tuple(model.gamma), tuple(model.k_theta)),
+        handle_map=hmap, free_curvature_ref=ref, force_index=clf.to_model(),
+        source=f"catheter-slave calibrate {Path(path).name}: {session.get('source', '')}".strip(),
+    )
+    report = {
+        "samples": {"free_space": len(free), "loaded": len(loaded)},
+        "handle_map": {d: {"r2": b.report.r2, "rmse_deg": math.degrees(b.report.rmse), "n": b.report.n}
+                       for d, b in (("push", hmap.push), ("pull", hmap.pull)) if b.report is not None},
+        "ei": {"value_n_m2": ei_fit.ei, "r2": ei_fit.r2, "points": ei_fit.n_points, "samples": ei_fit.n_samples},
+        "prb": {"gamma": list(model.gamma), "k_theta": list(model.k_theta),
+                "criterion": model.report.criterion if model.report else None,
+                **prb_pose_errors(cal.model, free + loaded, hmap)},
+        "force_index": {"means": np.asarray(clf.means).tolist(), "stds": np.asarray(clf.stds).tolist(),
+                        "labels": list(LABELS), **fi_report},
+    }
+    return cal, report
+
+
+def format_report(report: dict) -> str:
+    """The fit quality as a few readable lines."""
+    hm = report["handle_map"]
+    lines = [f"samples: {report['samples']['free_space']} free-space, {report['samples']['loaded']} loaded"]
+    for d, r in hm.items():
+        lines.append(f"handle map ({d}): R² {r['r2']:.4f}, RMSE {r['rmse_deg']:.2f}° over {r['n']} samples")
+    e = report["ei"]
+    lines.append(f"EI: {e['value_n_m2']:.4g} N·m² (moment balance R² {e['r2']:.3f}, {e['samples']} samples)")
+    p = report["prb"]
+    lines.append(f"PRB 3R: γ {[round(g, 3) for g in p['gamma']]}, kθ {[round(k, 3) for k in p['k_theta']]}; "
+                 f"tip RMSE {p['tip_rmse_mm']:.2f} mm (max {p['tip_max_mm']:.2f}), angle RMSE {p['angle_rmse_deg']:.2f}°")
+    f = report["force_index"]
+    lines.append("force index λ: " + ", ".join(f"{lab} {m:.3f}±{s:.3f}" for lab, m, s in zip(f["labels"], f["means"], f["stds"]))
+                 + f" (samples per range {f['n_per_range']})")
+    P = np.array(f["confusion_training"])
+    lines.append("  correct-range rate on the session (training) samples: "
+                 + ", ".join(f"{lab} {P[i, i]:.2f}" for i, lab in enumerate(f["labels"])))
+    return "\n".join(lines)
+
+
+class ProgressBar:
+    """A one-line progress bar on a stream (stderr): ``label [#####.....] i/n``."""
+
+    def __init__(self, stream=None, width: int = 30) -> None:
+        self.stream = sys.stderr if stream is None else stream
+        self.width = width
+        self._label: str | None = None
+        self._filled = -1
+
+    def __call__(self, done: int, total: int, label: str) -> None:
+        filled = int(self.width * done / max(total, 1))
+        if label == self._label and filled == self._filled and done < total:
+            return                                    # redraw only when the bar moves
+        if label != self._label and self._label is not None:
+            self.stream.write("\n")
+        self._label, self._filled = label, filled
+        self.stream.write(f"\r{label:<12} [{'#' * filled}{'.' * (self.width - filled)}] {done}/{total}")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self._label is not None:
+            self.stream.write("\n")
+            self.stream.flush()
