@@ -198,7 +198,7 @@ class StepConfig:
 
     step_s: float = 0.001
     """Fixed internal step (stage, wire chain, force sensor), s."""
-    rod_period_s: float = 0.002
+    rod_period_s: float = 0.004
     """Rod static solve period, s (a whole number of steps; held in between)."""
     newton_tol: float = 1e-10
     """Newton stop: max |residual| in N·m."""

@@ -48,6 +48,11 @@ class WallContact:
         self._p_prev = 0.0
         self._anchor: float | None = None
         self._s_prev = 0.0
+        self._nx, self._ny = float(self.n[0]), float(self.n[1])
+        self._c0x, self._c0y = float(self.c0[0]), float(self.c0[1])
+        self._cx, self._cy = self._c0x, self._c0y
+        self._zero2 = np.zeros(2)
+        self._zero22 = np.zeros((2, 2))
         self._nn = np.outer(self.n, self.n)
         self._tt = np.outer(self.t, self.t)
         self._tn = np.outer(self.t, self.n)
@@ -56,6 +61,8 @@ class WallContact:
         """Set the wall's motion offset z (m) for the coming solve spanning ``dt`` (s)."""
         self.offset = float(offset)
         self.dt = float(dt)
+        self._cx = float(self.c0[0] + self.offset * self.n[0])
+        self._cy = float(self.c0[1] + self.offset * self.n[1])
 
     def surface_point(self) -> np.ndarray:
         """A point of the (moved) wall surface, m."""
@@ -66,24 +73,28 @@ class WallContact:
         return float((np.asarray(p) - self.surface_point()) @ self.n)
 
     def _evaluate(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float, bool]:
-        pen = float((self.surface_point() - p) @ self.n)
+        nx, ny = self._nx, self._ny
+        px, py = float(p[0]), float(p[1])
+        pen = (self._cx - px) * nx + (self._cy - py) * ny
         if pen <= 0.0:
-            return np.zeros(2), np.zeros((2, 2)), 0.0, pen, False
-        k_eff = self.cfg.stiffness + self.cfg.damping / self.dt
-        fn = self.cfg.stiffness * pen + self.cfg.damping * (pen - max(self._p_prev, 0.0)) / self.dt
+            return self._zero2, self._zero22, 0.0, pen, False
+        cfg = self.cfg
+        k_eff = cfg.stiffness + cfg.damping / self.dt
+        fn = cfg.stiffness * pen + cfg.damping * (pen - max(self._p_prev, 0.0)) / self.dt
         if fn <= 0.0:                                         # separating faster than the tissue recovers
-            return np.zeros(2), np.zeros((2, 2)), 0.0, pen, False
-        s = float((p - self.c0) @ self.t)
+            return self._zero2, self._zero22, 0.0, pen, False
+        s = (px - self._c0x) * -ny + (py - self._c0y) * nx   # t = (−n_y, n_x)
         anchor = self._anchor if self._anchor is not None else self._s_prev
-        ft = -self.cfg.tangential_stiffness * (s - anchor)
-        limit = self.cfg.friction * fn
+        ft = -cfg.tangential_stiffness * (s - anchor)
+        limit = cfg.friction * fn
         if abs(ft) <= limit:
-            force = fn * self.n + ft * self.t
-            dfdp = -k_eff * self._nn - self.cfg.tangential_stiffness * self._tt
+            force = np.array([fn * nx - ft * ny, fn * ny + ft * nx])
+            dfdp = -k_eff * self._nn - cfg.tangential_stiffness * self._tt
             return force, dfdp, fn, pen, False
         sigma = 1.0 if ft > 0 else -1.0
-        force = fn * self.n + sigma * limit * self.t
-        dfdp = -k_eff * self._nn - sigma * self.cfg.friction * k_eff * self._tn
+        f_t = sigma * limit
+        force = np.array([fn * nx - f_t * ny, fn * ny + f_t * nx])
+        dfdp = -k_eff * self._nn - sigma * cfg.friction * k_eff * self._tn
         return force, dfdp, fn, pen, True
 
     def load(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -94,6 +105,7 @@ class WallContact:
     def commit(self, p: np.ndarray) -> ContactState:
         """Record the converged tip point p: penetration for the damping, stick anchor."""
         force, _, fn, pen, sliding = self._evaluate(p)
+        force = force.copy()
         s = float((np.asarray(p) - self.c0) @ self.t)
         if fn > 0.0:
             if sliding:

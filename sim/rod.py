@@ -148,11 +148,12 @@ class Rod:
 
     def solve(self, alpha: np.ndarray, load: LoadFn | None = None, moment: float = 0.0,
               q0: np.ndarray | None = None, slip0: float = 0.0, tol: float = 1e-10, max_iter: int = 30,
-              max_step: float = 0.3) -> RodSolution:
+              max_step: float = 0.3, step_tol: float = 1e-9) -> RodSolution:
         """Static equilibrium for joint rest angles ``alpha`` (N+1, rad), a tip load (force
         function of the tip point, see :data:`LoadFn`) and a tip moment (N·m), warm-started
         from ``q0`` (default: the unloaded shape). ``slip0``: rest position of the base slip
-        spring, m. ``tol``: max |residual| (N·m or N)."""
+        spring, m. Stops when max |residual| < ``tol`` (N·m or N) or a Newton step is below
+        ``step_tol`` (rad or m)."""
         alpha = np.asarray(alpha, dtype=float)
         b = np.zeros(self.size)
         b[1:] = self._D.T @ (self.k_joint * alpha)
@@ -171,7 +172,7 @@ class Rod:
         for it in range(1, max_iter + 1):
             r, hess, force = self._residual(q, b, load, moment, ell, want_hessian=True)
             rf = r[free]
-            res_norm = float(np.max(np.abs(rf)))
+            res_norm = float(np.abs(rf).max())
             if res_norm < tol:
                 converged = True
                 it -= 1
@@ -184,10 +185,12 @@ class Rod:
                 dq *= 0.5                                     # damped when contact switching oscillates
             q[free] += dq
             res_norm_prev = res_norm
-            if float(np.max(np.abs(dq))) < 1e-13:
-                converged = True
+            if float(np.abs(dq).max()) < step_tol:
+                converged = True                              # quadratic convergence: residual ~ step²
                 break
         tip = self.tip_pose(q)
+        if load is not None:
+            force = load(tip[:2])[0]
         return RodSolution(q=q, tip=tip, force=force, iterations=it, converged=converged)
 
     def _residual(self, q: np.ndarray, b: np.ndarray, load: LoadFn | None, moment: float,

@@ -19,7 +19,9 @@ In-process device twins implement :mod:`slave.devices`:
   latency: tip pose from the ground-truth marker centroids plus pixel noise, or (``vision=True``)
   from rendered frames through ``slave.vision.track_markers``.
 
-Each twin has ``fail(reason)`` to make it raise :class:`slave.devices.DeviceError` (a lost
+The stage and the tracker's camera clock run at the 1 ms step; the wire chain advances with
+the rod (it is smooth on that scale); force-sensor samples are computed when read, on their
+1 kHz grid. Each twin has ``fail(reason)`` to make it raise :class:`slave.devices.DeviceError` (a lost
 device), for safety scenarios. Everything random is drawn from ``seed``.
 """
 from __future__ import annotations
@@ -122,7 +124,6 @@ class World:
         self.solve_stats = {"solves": 0, "newton_solves": 0, "iterations": 0, "not_converged": 0}
         self._sensor_model = ForceSensorModel(cfg.force_sensor, np.random.default_rng(self._rng.integers(2**63)))
         self._sensor_period = 1.0 / cfg.force_sensor.rate_hz
-        self._next_sample = 0.0
         self._camera_rng = np.random.default_rng(self._rng.integers(2**63))
         self._render_rng = np.random.default_rng(self._rng.integers(2**63))
         self._frames: FrameDelay = FrameDelay(cfg.camera, np.random.default_rng(self._rng.integers(2**63)))
@@ -131,7 +132,6 @@ class World:
         self.force_sensor = SimForceSensor(self)
         self.tracker = SimTipTracker(self)
         self._solve_rod()
-        self._sample_sensor()
         self._expose()
 
     # ---- time -------------------------------------------------------------------------
@@ -142,18 +142,19 @@ class World:
         n = int(math.floor((t - self.t) / self._step + 1e-9))
         a = self.cfg.actuation
         amax = a.max_accel
+        every = self._rod_every
+        dt = self._step
+        fps = self.cfg.camera.fps
+        pos, vel = np.float64(self._stage_pos), np.float64(self._stage_vel)
         for _ in range(max(n, 0)):
-            pos, vel = stage_step(np.float64(self._stage_pos), np.float64(self._stage_vel),
-                                  np.float64(self._stage_target), np.float64(self._stage_speed), amax, self._step)
+            pos, vel = stage_step(pos, vel, self._stage_target, self._stage_speed, amax, dt)
             self._stage_pos, self._stage_vel = float(pos), float(vel)
-            self.chain.step(self._stage_pos, self._step)
             self._k += 1
-            self.t = self._k * self._step
-            if self._k % self._rod_every == 0:
+            self.t = self._k * dt
+            if self._k % every == 0:
+                self.chain.step(self._stage_pos, dt * every)
                 self._solve_rod()
-            while self._next_sample <= self.t + 1e-12:
-                self._sample_sensor()
-            if self._next_frame_k / self.cfg.camera.fps <= self.t + 1e-12:
+            if self._next_frame_k / fps <= self.t + 1e-12:
                 self._expose()
 
     def _solve_rod(self) -> None:
@@ -183,10 +184,11 @@ class World:
         self._contact_state = self.contact.commit(tip[:2])
         self._force = self._contact_state.force
 
-    def _sample_sensor(self) -> None:
-        reading = self._sensor_model.sample(-self._force, self._next_sample)
-        self.force_sensor._push(reading, self._next_sample)
-        self._next_sample += self._sensor_period
+    def _sample_sensor(self) -> Wrench:
+        """The sensor's newest sample: on the 1/rate grid, at or before now (computed when
+        asked for; the force is held between rod solves, so it is the current one)."""
+        stamp = math.floor(self.t / self._sensor_period + 1e-9) * self._sensor_period
+        return self.force_sensor._sample(stamp)
 
     def _expose(self) -> None:
         stamp = self._next_frame_k / self.cfg.camera.fps if self._k else 0.0
@@ -294,20 +296,27 @@ class SimForceSensor:
         self._fault: str | None = None
         self._closed = False
 
-    def _push(self, reading: np.ndarray, stamp: float) -> None:
-        self._latest = Wrench(fx=float(reading[0]), fy=float(reading[1]), fz=float(reading[2]), stamp=stamp)
+    def _sample(self, stamp: float) -> Wrench:
+        if self._latest is None or stamp > self._latest.stamp + 1e-12:
+            reading = self._w._sensor_model.sample(-self._w._force, stamp)
+            self._latest = Wrench(fx=float(reading[0]), fy=float(reading[1]), fz=float(reading[2]), stamp=stamp)
+        return self._latest
 
     def read(self) -> Wrench | None:
+        """Newest 1 kHz sample (force the catheter exerts on the tissue, N, base frame)."""
         if self._closed:
             raise DeviceError("force sensor closed")
         if self._fault is not None:
             raise DeviceError(f"force sensor: {self._fault}")
-        return self._latest
+        return self._w._sample_sensor()
 
     def bias(self) -> None:
+        """Tare at the current load (RDT bias)."""
         if self._closed or self._fault is not None:
             raise DeviceError("force sensor unavailable")
+        self._w._sample_sensor()
         self._w._sensor_model.tare()
+        self._latest = None
 
     def close(self) -> None:
         self._closed = True
@@ -371,8 +380,32 @@ class SimTipTracker:
         self._fault = reason
 
 
+def free_tip_pose(cfg: BenchConfig, handle: float) -> np.ndarray:
+    """Free-space pose [x, y, phi] of the tip after a slow push to ``handle`` (m), settled."""
+    rod = build_rod(cfg)
+    chain = build_chain(cfg, rod, d0=handle)
+    return rod.tip_pose(rod.free_angles(chain.alpha(), float(chain.slip0)))
+
+
+def tissue_across_tip_path(cfg: BenchConfig, handle: float, depth: float = 0.0, tilt: float = 0.0) -> BenchConfig:
+    """``cfg`` with the tissue wall placed across the free tip's path: touching (``depth`` = 0)
+    or ``depth`` (m) beyond the free tip after a slow push to ``handle`` (m), its normal facing
+    the tip's motion as the knob advances, rotated by ``tilt`` (rad). Further pushing presses
+    the tip into the tissue, as on the thesis bench (tissue under the tip)."""
+    from sim.config import with_overrides
+    p0 = free_tip_pose(cfg, handle)[:2]
+    p1 = free_tip_pose(cfg, handle + 2e-4)[:2]
+    v = (p1 - p0) / np.linalg.norm(p1 - p0)
+    c, s = math.cos(tilt), math.sin(tilt)
+    n = -np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+    point = p0 + depth * n                                   # penetration (c0 − P)·n = depth
+    return with_overrides(cfg, {"tissue.point": [float(point[0]), float(point[1])],
+                                "tissue.normal": [float(n[0]), float(n[1])]})
+
+
 def _inside(px: np.ndarray, width: int, height: int) -> bool:
     return bool(np.all((px[:, 0] >= 0) & (px[:, 0] <= width - 1) & (px[:, 1] >= 0) & (px[:, 1] <= height - 1)))
 
 
-__all__ = ["World", "Truth", "SimActuator", "SimForceSensor", "SimTipTracker", "build_rod", "build_chain"]
+__all__ = ["World", "Truth", "SimActuator", "SimForceSensor", "SimTipTracker", "build_rod", "build_chain",
+           "free_tip_pose", "tissue_across_tip_path"]

@@ -6,31 +6,25 @@ import pytest
 
 from sim.config import load_bench_config, with_overrides
 from sim.tissue import Sinusoid
-from sim.world import World
+from sim.world import World, free_tip_pose, tissue_across_tip_path
 from slave.devices import Actuator, DeviceError, ForceSensor, TipTracker
 
 GF = 9.80665e-3
 
 
-def free_tip(cfg, handle: float) -> np.ndarray:
-    w = World(cfg, seed=0, handle0=handle)     # settled after a slow push to ``handle``
-    return np.array(w.truth().tip)
-
-
 def wall_at(cfg, handle: float, depth: float, tilt: float = 0.0):
-    """Config with a wall across the free tip's path: ``depth`` (m) inside the free tip at
-    ``handle`` (m), its normal against the tip's motion as the knob advances (tilted by ``tilt``)."""
-    p0, p1 = free_tip(cfg, handle), free_tip(cfg, handle + 0.0005)
-    v = (p1[:2] - p0[:2]) / np.linalg.norm(p1[:2] - p0[:2])
-    c, s = math.cos(tilt), math.sin(tilt)
-    n = -np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
-    point = p0[:2] + depth * n                       # penetration (c0 - P)·n = depth
-    return with_overrides(cfg, {"tissue.point": list(point), "tissue.normal": list(n)})
+    return tissue_across_tip_path(cfg, handle, depth, tilt)
 
 
 @pytest.fixture(scope="module")
 def cfg():
     return load_bench_config()
+
+
+def test_free_tip_pose_is_the_settled_world_state(cfg):
+    w = World(cfg, seed=0, handle0=0.016)
+    w.advance(1.0)
+    assert np.allclose(w.truth().tip, free_tip_pose(cfg, 0.016), atol=1e-9)
 
 
 def test_twins_implement_the_slave_device_interfaces(cfg):
