@@ -8,6 +8,7 @@ from shared.cli import run_cli
 # name -> (module defining configure(parser) and run(args), one-line help); see shared.cli
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("slave.commands.run", "run the slave: Zenoh endpoint + fixed-rate loop, on hardware or --sim"),
+    "calibrate": ("slave.commands.calibrate", "fit a catheter calibration file from a recorded calibration session"),
 }
 
 

@@ -1,0 +1,112 @@
+"""``catheter-slave calibrate`` on a session recorded on the simulated bench: the real path
+(World -> rendered frames on disk -> vision -> fits -> calibration file -> loader), checked
+against the simulator's ground truth."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from shared.calibration import load_calibration
+from slave.calibrate import load_session, measure_session, prb_pose_errors
+
+pytest.importorskip("sim.world")
+from sim.calibration_session import SessionPlan, generate_session  # noqa: E402
+from sim.config import load_bench_config  # noqa: E402
+
+PLAN = SessionPlan(sweep_step_mm=3.0, settle_s=1.5, loaded_handles_mm=(12.0, 15.0, 18.0, 21.0), samples_per_handle=4)
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    return generate_session(tmp_path_factory.mktemp("session"), plan=PLAN, seed=3)
+
+
+@pytest.fixture(scope="module")
+def calibrated(session, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cal") / "cal.json"
+    proc = subprocess.run([sys.executable, "-m", "slave.cli", "calibrate", str(session), "-o", str(out), "--json"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return out, json.loads(proc.stdout.strip().splitlines()[-1]), proc.stderr
+
+
+def test_session_file_is_complete(session):
+    data = json.loads(session.read_text())
+    assert data["format"] == "catheter-calibration-session" and data["version"] == 1
+    assert len(data["free_space"]) == 15 and len(data["loaded"]) == 16
+    assert {r["direction"] for r in data["free_space"]} == {"push", "pull"}
+    assert all((session.parent / r["frame"]).is_file() for r in data["free_space"] + data["loaded"])
+    forces = np.array([np.hypot(*r["force"]) for r in data["loaded"]])
+    truth = np.array([np.hypot(*t["force"]) for t in data["truth"]["loaded"]])
+    np.testing.assert_allclose(forces, truth, atol=0.01)            # the force sensor, biased, reads the truth
+
+
+def test_calibration_file_loads_and_matches_the_bench(calibrated, session):
+    out, report, stderr = calibrated
+    cal = load_calibration(out)
+    bench = load_bench_config()
+    assert cal.geometry.flex_length == pytest.approx(bench.catheter.flex_length)
+    assert cal.ei == pytest.approx(bench.catheter.ei, rel=0.05)             # moment balance vs the rod's EI
+    assert report["ei"]["value_n_m2"] == pytest.approx(cal.ei)
+    data = json.loads(session.read_text())
+    # handle map against the simulator's free-space angle on the push branch
+    push = [(r["handle"], t["free_tip_angle"]) for r, t in zip(data["free_space"], data["truth"]["free_space"])
+            if r["direction"] == "push"]
+    h, phi = np.array(push).T
+    assert np.max(np.abs(cal.free_angle(h, "push") - phi)) < math.radians(1.5)
+    assert cal.free_curvature_ref is not None and len(cal.free_curvature_ref.handle_m) >= 4
+    assert cal.force_index is not None and list(cal.force_index.labels) == ["insufficient", "safe", "excessive"]
+    assert "vision" in stderr and "PRB search" in stderr                     # progress bar on stderr
+
+
+def test_prb_parameters_reproduce_free_space_tip_poses(calibrated, session):
+    # One 3R model is fitted to free-space and head-on loaded poses together. On the default
+    # bench the body also rotates in the sheath under load (soft base), which a 3R chain driven
+    # by an equivalent tip moment cannot follow in both regimes; the free-space poses come out
+    # within a few mm (a free-space-only fit reaches 0.1 mm), see the report of issue 4.
+    out, report, _ = calibrated
+    cal = load_calibration(out)
+    sess = load_session(session)
+    free, loaded = measure_session(sess)
+    data = json.loads(session.read_text())
+    push = [i for i, m in enumerate(free) if m.direction == "push"]
+    truth = np.array([data["truth"]["free_space"][i]["tip"] for i in push])
+    err = prb_pose_errors(cal.model, [free[i] for i in push], cal.handle_map, truth)
+    assert err["tip_rmse_mm"] < 3.0
+    assert report["prb"]["tip_rmse_mm"] > 0.0 and "tip_max_mm" in report["prb"]
+
+
+def test_human_readable_report(session, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "slave.cli", "calibrate", str(session), "-o", str(tmp_path / "c.json"),
+                           "--no-progress"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "handle map (push): R²" in proc.stdout and "EI:" in proc.stdout and "PRB 3R" in proc.stdout
+    assert proc.stderr == ""
+
+
+@pytest.mark.parametrize("content, word", [
+    ("{}", "format"),
+    ('{"format": "catheter-calibration-session", "version": 7}', "version"),
+    ("not json", "JSON"),
+])
+def test_bad_sessions_exit_2_with_one_line(tmp_path, content, word):
+    bad = tmp_path / "s.json"
+    bad.write_text(content)
+    proc = subprocess.run([sys.executable, "-m", "slave.cli", "calibrate", str(bad), "-o", str(tmp_path / "c.json")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1 and word in proc.stderr
+
+
+def test_missing_key_is_named(tmp_path, session):
+    data = json.loads(session.read_text())
+    del data["geometry"]["marker_offsets"]
+    bad = tmp_path / "s.json"
+    bad.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match="session.geometry.marker_offsets"):
+        load_session(bad)
