@@ -36,6 +36,10 @@ CASES = [
     (4.0, -math.pi / 2, 1.5, 0.0, TIP / L),         # the catheter: rigid tip beyond the flex
     (9.0, math.pi, 1.0, 0.0, TIP / L),
     (0.0, 0.0, 2.2, 0.0, TIP / L),
+    (3.0, math.pi, 2.27, 0.0, TIP / L),             # free angle 130 deg, the top of the range
+    (3.0, -math.pi / 2, 2.27, 0.0, TIP / L),        # ... pushed down, the tip curls over
+    (5.0, 2.27 - math.pi / 2, 2.27, 0.0, TIP / L),  # ... pushed back along its normal
+    (2.0, -math.pi / 2, 2.27, 0.0, 0.0),
 ]
 
 

@@ -25,6 +25,10 @@ def non_negative(name: str, value: float) -> float:
 
 def finite_scalar(name: str, value: float) -> float:
     """A finite real scalar (bool is refused: it is almost always a mistake)."""
+    if type(value) is float:                      # the common case, kept cheap for hot paths
+        if math.isfinite(value):
+            return value
+        raise ValueError(f"{name} must be finite, got {value!r}")
     if isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{name} must be a number, got a bool")
     try:

@@ -34,7 +34,7 @@ _STEP_PHI = 0.3        # rad: largest Newton step in tip angle
 _STEP_F = 2.0          # in units of EI/L²: largest Newton step in force magnitude
 _CONTINUATION_STEPS = 24
 _LOAD_STEPS = 2        # proportional-loading steps of the forward model
-_LOAD_STEPS_FINE = 32  # ... when the coarse steps lost the branch
+_LOAD_STEPS_FINE = 8   # ... when the coarse steps lost the branch
 _STEP_PRED = 1.0       # rad: largest predictor step of the load tracking
 
 
@@ -252,16 +252,19 @@ class PRB3R:
         return phi, pred, lost
 
     def _newton_phi(self, fx, fy, mz, phi, cos, sin, absmax, clip):
-        """Newton on the joint-1 residual in φ; returns (phi, converged, Θ1, Θ2, Θ3)."""
-        tol = 1e-13
-        converged = False
-        for _ in range(_MAX_ITER):
-            r, dr, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, cos, sin)
-            step = clip(-r / dr, -_STEP_PHI, _STEP_PHI)
-            phi = phi + step
-            if absmax(step) < tol:
-                converged = True
-                break
+        """Newton on the joint-1 residual in φ; returns (φ, converged, Θ1, Θ2, Θ3, r)."""
+        if isinstance(phi, np.ndarray):
+            shape = np.broadcast(fx, fy, mz, phi).shape
+            fxf, fyf, mzf = (np.broadcast_to(v, shape).ravel() for v in (fx, fy, mz))
+
+            def fn(x, sel):
+                return self._sweep(x, fxf[sel], fyf[sel], mzf[sel], 1.0, 0.0, 0.0, cos, sin)[:2]
+            phi, converged = _newton_1d(fn, np.broadcast_to(phi, shape), _STEP_PHI, 1e-13)
+            phi, converged = phi.reshape(shape), converged.reshape(shape)
+        else:
+            def fn(x, sel):
+                return self._sweep(x, fx, fy, mz, 1.0, 0.0, 0.0, cos, sin)[:2]
+            phi, converged = _newton_1d(fn, phi, _STEP_PHI, 1e-13)
         r, dr, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, cos, sin)
         return phi, converged, th1, th2, th3, r
 
@@ -452,25 +455,28 @@ class PRB3R:
                 f"{math.degrees(direction):.4g} deg (no stable equilibrium)")
 
     def _newton_force(self, phi, mz, cd, sd, cos, sin, absmax, clip, xp_all):
-        tol = 1e-13 * self._f_scale
-        big = _STEP_F * self._f_scale
-        f = 0.0 * phi
-        converged = False
-        for _ in range(_MAX_ITER):
-            r, dr, *_ = self._sweep(phi, f * cd, f * sd, mz, 0.0, cd, sd, cos, sin)
-            step = clip(-r / dr, -big, big)
-            f = f + step
-            if absmax(step) < tol:
-                converged = True
-                break
+        """Newton on the joint-1 residual in the force magnitude, from zero force."""
+        shape = None
+        if isinstance(phi, np.ndarray):
+            shape = phi.shape
+            phi, mz, cd, sd = (np.broadcast_to(v, shape).ravel() for v in (phi, mz, cd, sd))
+
+            def fn(x, sel):
+                c, s_ = cd[sel], sd[sel]
+                return self._sweep(phi[sel], x * c, x * s_, mz[sel], 0.0, c, s_, cos, sin)[:2]
+            f0 = np.zeros(phi.shape)
+        else:
+            def fn(x, sel):
+                return self._sweep(phi, x * cd, x * sd, mz, 0.0, cd, sd, cos, sin)[:2]
+            f0 = 0.0
+        f, converged = _newton_1d(fn, f0, _STEP_F * self._f_scale, 1e-13 * self._f_scale)
         fx, fy = f * cd, f * sd
         r, dr, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 0.0, cd, sd, cos, sin)
         ok = self._stable(th1, th2, phi, fx, fy, cos, sin, xp_all)
-        if isinstance(ok, bool):
-            ok = ok and converged and abs(r) < 1e-9 * self._k1
-        else:
-            ok = ok & (np.abs(r) < 1e-9 * self._k1) & np.isfinite(f)
-        return f, ok
+        if shape is None:
+            return f, bool(ok and converged and abs(r) < 1e-9 * self._k1)
+        ok = ok & converged & (np.abs(r) < 1e-9 * self._k1) & np.isfinite(f)
+        return f.reshape(shape), ok.reshape(shape)
 
     def _force_continuation(self, phi, mz, direction):
         """March the tip angle from the free angle to ``phi``, tracking the force on the
@@ -606,6 +612,39 @@ def _broadcast_loads(fx, fy, mz):
         return tuple(np.array(v) for v in np.broadcast_arrays(fx, fy, mz))
     except ValueError:
         raise ValueError(f"fx, fy, mz: shapes {fx.shape}, {fy.shape}, {mz.shape} do not broadcast") from None
+
+
+def _newton_1d(fn, x0, limit: float, tol: float):
+    """Newton's method with a step limit, on a float or elementwise on an array.
+
+    ``fn(x, sel)`` returns (r, dr/dx) at ``x`` for the flat positions ``sel`` of the batch
+    (ignored for a float). Converged entries leave the iteration, so a few slow ones do not
+    cost a whole batch. Returns (x, converged)."""
+    if not isinstance(x0, np.ndarray):
+        x = x0
+        try:
+            for _ in range(_MAX_ITER):
+                r, dr = fn(x, None)
+                step = _clip_f(-r / dr, -limit, limit)
+                x = x + step
+                if abs(step) < tol:
+                    return x, True
+        except ZeroDivisionError:
+            pass
+        return x, False
+    x = np.array(x0, dtype=float).ravel()
+    active = np.arange(x.size)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(_MAX_ITER):
+            if active.size == 0:
+                break
+            r, dr = fn(x[active], active)
+            step = np.clip(-r / dr, -limit, limit)
+            x[active] += step
+            active = active[~(np.abs(step) < tol)]
+    converged = np.ones(x.size, dtype=bool)
+    converged[active] = False
+    return x, converged
 
 
 def _jumped(correction, predicted):

@@ -120,7 +120,7 @@ def _pose_misfit(model: PRB3R, loads, poses, weights=(1.0, 1.0, 1.0)) -> np.ndar
 
 def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step: float = 0.05,
              gamma_bounds: tuple[float, float] = (0.05, 0.5), n_ratio_bins: int = 8,
-             force_tol: float | None = None, refine: bool = True, top: int = 4,
+             force_tol: float | None = None, refine: bool = True, top: int = 4, screen: int = 40,
              weights: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> PRB3R:
     """PRB 3R parameter search of §3.4 on ``samples`` (N, 6): rows (fx, fy, mz, x, y, φ)
     with tip loads (N, N, N·m) and the measured tip pose (m, m, rad) they produced.
@@ -135,9 +135,10 @@ def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step:
     sets are ranked by tip-pose error instead.
 
     Stage 2 (``refine``, default on): the inverse-kinematics stiffness estimates are biased
-    wherever a 3R chain cannot follow the beam exactly, so every link set is also screened
-    by the pose misfit [(x−x̂)/L, (y−ŷ)/L, φ−φ̂] of its least-squares stiffness; the thesis
-    pick and the ``top`` best-screened sets get their k_θ polished by least squares on that
+    wherever a 3R chain cannot follow the beam exactly, so link sets are also screened by the
+    pose misfit [(x−x̂)/L, (y−ŷ)/L, φ−φ̂] of their least-squares stiffness (the ``screen`` sets
+    whose joint torques are closest to constant springs, to bound the cost); the thesis pick
+    and the ``top`` best-screened sets get their k_θ polished by least squares on that
     misfit, and the set with the least misfit wins. ``weights`` (w_x, w_y, w_φ) weigh the
     misfit terms: an estimator that reads force from the tip angle alone wants w_φ ≫ w_x, w_y. With ``refine=False`` the result is the
     pure thesis pick. ``model.report`` (OptimizeReport) records both.
@@ -155,6 +156,8 @@ def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step:
         raise ValueError(f"n_ratio_bins must be >= 1, got {n_ratio_bins!r}")
     if not (isinstance(top, int) and top >= 1):
         raise ValueError(f"top must be an int >= 1, got {top!r}")
+    if not (isinstance(screen, int) and screen >= 1):
+        raise ValueError(f"screen must be an int >= 1, got {screen!r}")
     f_scale = ei / length ** 2
     ftol = 1e-6 * f_scale if force_tol is None else non_negative("force_tol", force_tol)
     loads, poses = s[:, :3], s[:, 3:]
@@ -214,9 +217,16 @@ def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step:
         raise ValueError("samples: no positive joint stiffness fits the chosen link set")
     if refine:
         k_all = _lsq_stiffness(tau, theta, np.ones(len(s), dtype=bool)) / unit
-        screen = np.full(len(grid), np.inf)
-        for gi in np.flatnonzero(reach_ok & np.all(k_all > 0, axis=1)):
-            screen[gi] = misfit_rms(grid[gi], k_all[gi])
+        # cheap pre-screen over the whole grid: how far the joint torques are from constant
+        # springs (relative τ − kΘ residual); only the best ``screen`` sets get forward solves
+        resid = np.sum((tau - k_all[:, None, :] * unit * theta) ** 2, axis=(1, 2))
+        resid = resid / np.maximum(np.sum(tau ** 2, axis=(1, 2)), 1e-300)
+        ok = reach_ok & np.all(k_all > 0, axis=1) & np.isfinite(resid)
+        order = [int(i) for i in np.argsort(np.where(ok, resid, np.inf))[:screen] if ok[i]]
+        screen_rms = np.full(len(grid), np.inf)
+        for gi in order:
+            screen_rms[gi] = misfit_rms(grid[gi], k_all[gi])
+        screen = screen_rms
         finalists = [thesis_pick] + [int(i) for i in np.argsort(screen)[:top] if np.isfinite(screen[i])]
         best_rms = math.inf
         for gi in dict.fromkeys(finalists):
