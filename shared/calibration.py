@@ -323,7 +323,7 @@ def default_calibration(catheter_id: str = "cath0") -> Calibration:
         catheter_id=catheter_id,
         geometry=Geometry(flex_length=0.065, tip_length=0.015, diameter=7.0 / 3.0 * 1e-3),
         ei=5.9e-4,
-        prb=PRBParams(gamma=(0.1, 0.5, 0.35, 0.05), k_theta=(2.9612, 2.1276, 5.2068)),
+        prb=PRBParams(gamma=(0.05, 0.5, 0.4, 0.05), k_theta=(3.5344, 2.0047, 4.5502)),
         handle_map=HysteresisMap.single(HandleAngleMap.thesis_example()),
         source="thesis geometry (ch. 5) and eq 3.12; PRB fitted to the exact elastica of a uniform beam",
     )
