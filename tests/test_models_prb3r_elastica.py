@@ -100,3 +100,9 @@ def test_default_calibration_prb_is_the_fitted_one():
     m = cal.model
     for name, direction in DIRECTIONS.items():
         assert _force_errors(m, [30, 70, 110], [5, 20, 40], direction) <= 0.03, name
+
+
+def test_default_calibration_records_what_optimize_returns(fitted_catheter):
+    prb = default_calibration().prb
+    assert fitted_catheter.gamma == pytest.approx(prb.gamma, abs=1e-9)
+    assert fitted_catheter.k_theta == pytest.approx(prb.k_theta, abs=1e-4)
