@@ -53,8 +53,8 @@ def test_optimize_beats_su_on_held_out_elastica_samples():
     held_out = _samples(1.0, 1.0, 0.0, np.radians(np.linspace(5, 115, 6)), [0.3, 1.5, 3, 5, 7, 9], dirs)
     m = optimize(train, 1.0, 1.0)
     su = PRB3R(1.0, 1.0)
-    # outcome: the link lengths differ from Su's (0.1, 0.35, 0.4, 0.15) by more than 0.05 in
-    # at least one factor, and the tip error on held-out samples is lower than Su's
+    # outcome: a lower tip error than Su's on held-out samples (at the time of writing
+    # 0.0092·L against 0.0126·L, with link factors one 0.05 grid step from Su's in each)
     assert _tip_rmse(m, held_out) < 0.85 * _tip_rmse(su, held_out)
     assert m.report.criterion == "k_consistency+refined"
     # the pure §3.4 pick is available too, with its own k_init/k_fin
