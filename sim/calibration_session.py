@@ -121,8 +121,9 @@ def free_space_sweep(cfg: BenchConfig, plan: SessionPlan, out_dir: Path, seed: i
 
 
 def loaded_sample(cfg: BenchConfig, handle: float, wall_angle: float, penetration: float, plan: SessionPlan,
-                  seed: int) -> tuple[dict, dict, np.ndarray, np.ndarray]:
-    """Step 2 for one sample: (sample without frame paths, truth, free frame, loaded frame)."""
+                  seed: int, frames: int = 1) -> tuple[dict, dict, np.ndarray | list, np.ndarray | list]:
+    """Step 2 for one sample: (sample without frame paths, truth, free frame, loaded frame);
+    with ``frames`` > 1 the last two are lists of that many exposures of the same state."""
     free = World(cfg, seed=seed, handle0=handle)
     tip0 = np.array(free.truth().tip)
     back = tip0[2] + math.pi + wall_angle                 # wall normal: against the tip, tilted
@@ -134,7 +135,7 @@ def loaded_sample(cfg: BenchConfig, handle: float, wall_angle: float, penetratio
     world = World(wall, seed=seed, handle0=handle, motion=_Approach(retract, t0, t0 + plan.approach_s))
     world.advance(0.1)
     world.force_sensor.bias()                              # no contact yet: zero the sensor
-    free_img, _ = world.render()
+    free_imgs = [world.render()[0] for _ in range(frames)]
     free_tip = world.truth().tip
     world.advance(t0 + plan.approach_s + plan.hold_s)
     readings = []
@@ -143,13 +144,15 @@ def loaded_sample(cfg: BenchConfig, handle: float, wall_angle: float, penetratio
         world.advance(world.t + 0.005)
         r = world.force_sensor.read()
         readings.append((r.fx, r.fy))
-    img, _ = world.render()
+    imgs = [world.render()[0] for _ in range(frames)]
     tr = world.truth()
     force = -np.mean(readings, axis=0)                     # the sensor feels minus the force on the tip
     sample = {"handle": world.actuator.read().position, "direction": "push", "force": force.tolist()}
     truth = {"tip": list(tr.tip), "force": list(tr.contact_force), "free_tip": list(free_tip),
              "in_contact": tr.in_contact}
-    return sample, truth, free_img, img
+    if frames == 1:
+        return sample, truth, free_imgs[0], imgs[0]
+    return sample, truth, free_imgs, imgs
 
 
 def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: SessionPlan = SessionPlan(),
@@ -191,6 +194,72 @@ def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: 
     return path
 
 
+SECOND_CATHETER = {"catheter.ei": 1.4e-3, "catheter.ramp_length": 0.012, "catheter.plateau_end": 0.052}
+"""A differently built catheter for the force-index study: softer (EI 1.4e-3 N·m² against the
+default 2e-3), its curvature ramp shorter and its constant-curvature section ending 8 mm earlier."""
+EXPERIMENT_PLAN = SessionPlan(loaded_handles_mm=(12.0, 13.5, 15.0, 16.5, 18.0, 19.5, 21.0), samples_per_handle=16,
+                              wall_angle_deg=(-25.0, 0.0))
+"""Force-index study: knob 12-21 mm (where the free tip is bent enough for eq 5.10's ratio),
+the tip pressed into the wall head-on to 25° off it."""
+
+
+def _mean_profile(imgs: list[np.ndarray], cam) -> tuple[np.ndarray, np.ndarray]:
+    """Curvature profile (s mm, 1/mm) averaged over exposures of one static state."""
+    from slave.vision.centerline import extract_centerline_detailed
+    cs = [extract_centerline_detailed(im, cam.mm_per_px, cam.base_px) for im in imgs]
+    n = min(len(c.s_mm) for c in cs) - 1                 # common 0.5-mm grid (the last sample is the tip end)
+    return cs[0].s_mm[:n], np.mean([c.curvature_per_mm[:n] for c in cs], axis=0)
+
+
+def force_index_samples(cfg: BenchConfig | None = None, plan: SessionPlan = EXPERIMENT_PLAN, seed: int = 0,
+                        progress: Callable[[str], None] | None = None, frames: int = 4) -> list[dict]:
+    """Force-deflection samples seen through the camera, for the force-index and sensor
+    placement studies: per sample the handle (m), the measured force (N), and the centerline
+    curvature profiles (``slave.vision.extract_centerline``) in contact and free at the same
+    handle state, each averaged over ``frames`` exposures of the static state (camera noise
+    down by √frames; the thesis used one image)."""
+    cfg = load_bench_config() if cfg is None else cfg
+    cfg = with_overrides(cfg, {"sim.step_s": plan.step_s, "sim.rod_period_s": 2 * plan.step_s})
+    cam = cfg.camera
+    rng = np.random.default_rng(seed)
+    out = []
+    total = len(plan.loaded_handles_mm) * plan.samples_per_handle
+    for h_mm in plan.loaded_handles_mm:
+        for _ in range(plan.samples_per_handle):
+            angle = math.radians(rng.uniform(*plan.wall_angle_deg))
+            pen = 1e-3 * rng.uniform(*plan.penetration_mm)
+            sample, truth, free_imgs, imgs = loaded_sample(cfg, h_mm * 1e-3, angle, pen, plan, seed + 1000 + len(out),
+                                                           frames=frames)
+            s_c, k_c = _mean_profile(imgs if frames > 1 else [imgs], cam)
+            s_f, k_f = _mean_profile(free_imgs if frames > 1 else [free_imgs], cam)
+            out.append({"handle": sample["handle"], "force": sample["force"], "truth_force": truth["force"],
+                        "s_mm": s_c, "kappa_per_mm": k_c, "free_s_mm": s_f, "free_kappa_per_mm": k_f})
+            if progress:
+                progress(f"force-index samples {len(out)}/{total}")
+    return out
+
+
+def force_index_study(samples: list[dict]) -> dict:
+    """Eq 5.10 index, per-range Gaussians (2-fold cross-validated), sensor placement."""
+    from shared.units import GF
+    from slave.vision import force_index as fi
+    from slave.vision import placement
+    lam = np.array([fi.window_mean_curvature(s["s_mm"], s["kappa_per_mm"])
+                    / fi.window_mean_curvature(s["free_s_mm"], s["free_kappa_per_mm"]) for s in samples])
+    force_gf = np.array([np.hypot(*s["force"]) for s in samples]) / GF
+    ranges = fi.force_range(force_gf)
+    post = placement.cross_validated_posteriors(lam, ranges)
+    P = fi.confusion_matrix(ranges, post.argmax(axis=1))
+    shapes = [placement.ShapeSample(s["s_mm"], s["kappa_per_mm"], s["free_s_mm"], s["free_kappa_per_mm"], int(r))
+              for s, r in zip(samples, ranges)]
+    single = placement.single_point_study(shapes, np.arange(20.0, 55.1, 2.5))
+    two = placement.two_point_study(shapes, 35.0, 50.0)
+    return {"n": len(samples), "n_per_range": np.bincount(ranges, minlength=3).tolist(),
+            "force_gf_range": [float(force_gf.min()), float(force_gf.max())],
+            "confusion": P.tolist(), "diagonal": np.diag(P).tolist(),
+            "single_point": single, "two_points": two}
+
+
 def render_handle_sweep_frames(n: int, cfg: BenchConfig | None = None,
                                seed: int = 0) -> tuple[list[np.ndarray], float, tuple[float, float]]:
     """``n`` camera frames of the free tip over the knob range (for benchmarks):
@@ -206,19 +275,53 @@ def render_handle_sweep_frames(n: int, cfg: BenchConfig | None = None,
 
 def _main(argv: Sequence[str] | None = None) -> int:
     import argparse
-    ap = argparse.ArgumentParser(description="Record a simulated calibration session.")
-    ap.add_argument("out_dir")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--samples-per-handle", type=int, default=SessionPlan.samples_per_handle)
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="bench parameter override")
+    ap = argparse.ArgumentParser(prog="python -m sim.calibration_session",
+                                 description="Calibration sessions and the force-index study on the simulated bench.")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    rec = sub.add_parser("record", help="record a calibration session into a directory")
+    rec.add_argument("out_dir")
+    rec.add_argument("--samples-per-handle", type=int, default=SessionPlan.samples_per_handle)
+    rec.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="bench parameter override")
+    fis = sub.add_parser("force-index", help="force-index classification and sensor placement, two catheters "
+                                             "(Tables 5.3-5.4, Fig. 5.18)")
+    fis.add_argument("--samples-per-handle", type=int, default=EXPERIMENT_PLAN.samples_per_handle)
+    fis.add_argument("--frames", type=int, default=4, help="exposures averaged per static state")
+    fis.add_argument("--json", action="store_true")
+    for p in (rec, fis):
+        p.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
+
+    def progress(m: str) -> None:
+        print(f"\r{m}   ", end="", file=sys.stderr, flush=True)
+
     from sim.config import parse_overrides
-    cfg = with_overrides(load_bench_config(), parse_overrides(args.set))
-    plan = SessionPlan(samples_per_handle=args.samples_per_handle)
-    path = generate_session(args.out_dir, cfg, plan, args.seed,
-                            progress=lambda m: print(f"\r{m}   ", end="", file=sys.stderr, flush=True))
-    print(file=sys.stderr)
-    print(path)
+    if args.cmd == "record":
+        cfg = with_overrides(load_bench_config(), parse_overrides(args.set))
+        path = generate_session(args.out_dir, cfg, SessionPlan(samples_per_handle=args.samples_per_handle), args.seed,
+                                progress=progress)
+        print(file=sys.stderr)
+        print(path)
+        return 0
+    from dataclasses import replace
+
+    from slave.vision.force_index import TABLE_5_3, TABLE_5_4, format_confusion
+    plan = replace(EXPERIMENT_PLAN, samples_per_handle=args.samples_per_handle)
+    results = {}
+    for name, overrides, table in (("catheter1", {}, TABLE_5_3), ("catheter2", SECOND_CATHETER, TABLE_5_4)):
+        cfg = with_overrides(load_bench_config(), overrides)
+        results[name] = force_index_study(force_index_samples(cfg, plan, args.seed, progress, args.frames))
+        results[name]["overrides"] = overrides
+        print(file=sys.stderr)
+        if not args.json:
+            r = results[name]
+            print(format_confusion(np.array(r["confusion"]), np.array(table), f"{name} (n={r['n']}, {r['n_per_range']})",
+                                   "thesis Table " + ("5.3" if table is TABLE_5_3 else "5.4")))
+            sp, tp = r["single_point"], r["two_points"]
+            print(f"  one sensing point: best at {sp['best_mm']:.1f} mm, correct {sp['best_rate']:.2f} "
+                  f"(thesis: 45 mm, > 0.80); two points at 35 and 50 mm: best alpha {tp['best_alpha']:.2f}, "
+                  f"correct {tp['best_rate']:.2f} (thesis: 0.57, 0.92)")
+    if args.json:
+        print(json.dumps(results, allow_nan=False))
     return 0
 
 

@@ -26,6 +26,10 @@ BOUNDS_GF = (15.0, 35.0)
 """Range limits (gf): insufficient < 15 ≤ safe ≤ 35 < excessive (thesis §5.4.1)."""
 WINDOW_MM = (35.0, 50.0)
 """Arc-length window (mm from the base point) of eq 5.10."""
+TABLE_5_3 = ((0.96, 0.04, 0.0), (0.11, 0.89, 0.0), (0.0, 0.13, 0.87))
+"""Thesis Table 5.3 (first catheter), rows the true range I, S, E, columns the estimate."""
+TABLE_5_4 = ((0.94, 0.06, 0.0), (0.05, 0.92, 0.03), (0.0, 0.19, 0.81))
+"""Thesis Table 5.4 (second catheter), same layout."""
 
 
 def force_range(force_gf: float | np.ndarray) -> np.ndarray:
