@@ -94,8 +94,9 @@ class MasterLink:
         return msg
 
     def send_raw(self, channel: str, payload: bytes) -> None:
-        """Put an arbitrary payload on a master channel (tests and tools; no validation)."""
-        self.session.put(f"{self.keys.prefix}/{channel}", payload)
+        """Put an arbitrary payload on a master channel (tests and tools; no validation), reliably."""
+        import zenoh
+        self.session.put(f"{self.keys.prefix}/{channel}", payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
     # ------------------------------------------------------------------ in
     def _record(self, channel: str, payload: bytes) -> None:

@@ -33,6 +33,8 @@ MAX_INBOX_PER_TICK = 500
 MAX_EVENTS_PER_TICK = 200
 """Events published per tick; the rest wait in a bounded backlog."""
 EVENT_BACKLOG = 50_000
+MAX_REASONS = 16
+"""Distinct reasons tallied in one batched ``rejected`` event."""
 
 
 def _jsonable(obj: Any) -> Any:
@@ -177,6 +179,26 @@ class SlaveEndpoint:
             elif kind == "master_seen":
                 self.master_alive = True
 
+    def _queue_events(self, events) -> None:
+        """Faults and commands go out one by one; the rejections of one tick go out as one
+        ``rejected`` event with their ``count`` and a tally of ``reasons`` (a flood of hostile
+        input must not become a flood of events, yet every rejection is reported)."""
+        batch: dict | None = None
+        for ev in events:
+            if ev.kind != "rejected":
+                self._events.append({"kind": ev.kind, "reason": ev.reason, "slave_time": ev.stamp})
+                continue
+            if batch is None:
+                batch = {"kind": "rejected", "reason": ev.reason, "count": 0, "reasons": {}, "slave_time": ev.stamp}
+                self._events.append(batch)
+            batch["count"] += 1
+            key = ev.reason.split(":", 1)[0][:96]  # the cause ("master/servo stale"), not its numbers
+            tally = batch["reasons"]
+            if key in tally or len(tally) < MAX_REASONS:
+                tally[key] = tally.get(key, 0) + 1
+            else:
+                tally["(other reasons)"] = tally.get("(other reasons)", 0) + 1
+
     def _publish(self, pub, name: str, body: dict) -> None:
         msg = self._seq.stamp(name, _clean(body))
         pub.put(encode(name, msg))
@@ -185,8 +207,7 @@ class SlaveEndpoint:
         """One loop iteration: inputs → core.tick → publish. Returns the core's state."""
         self._drain_inbox(now)
         state = self.core.tick(now)
-        for ev in self.core.drain_events():
-            self._events.append({"kind": ev.kind, "reason": ev.reason, "slave_time": ev.stamp})
+        self._queue_events(self.core.drain_events())
         for _ in range(min(len(self._events), MAX_EVENTS_PER_TICK)):
             self._publish(self._pub_event, "event", self._events.popleft())
         measured = state.measured()

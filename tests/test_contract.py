@@ -128,3 +128,23 @@ def test_keys_live_under_catheter_id():
     assert k.channel(k.measured) == "slave/measured"
     with pytest.raises(ValueError, match="catheter_id"):
         Keys("a/b")
+
+
+def test_fast_servo_and_command_checks_agree_with_the_json_schemas():
+    """The slave's hot-path checks are the schemas as code: same verdict on 4000 messages."""
+    import random
+    from shared.contract.messages import _fast_check, _validator
+    rng = random.Random(7)
+    pool = {"v": [1, 2, 1.0, True, "1"], "seq": [0, 5, -1, 2**53 + 1, 3.0, 3.5, False, None],
+            "stamp": [0, NOW, -1.0, "x", True], "mode": ["hold", "angle", "force", "handle", "warp", 1],
+            "value": [0.0, -0.1, 0.5, 2.5, 3.5, -3.5, 0.04, 0.06, "1", True, None],
+            "motion_compensation": [True, False, 0, "yes"], "clutch": [True, 1],
+            "command": ["enable", "disable", "estop", "reset", "boom", 3], "extra": [1]}
+    agree = 0
+    for name, fields in (("servo", ("v", "seq", "stamp", "mode", "value", "motion_compensation", "clutch", "extra")),
+                         ("command", ("v", "seq", "stamp", "command", "extra"))):
+        for _ in range(2000):
+            msg = {k: rng.choice(pool[k]) for k in fields if rng.random() < (0.15 if k in ("extra", "clutch") else 0.93)}
+            assert (_fast_check(name, msg) is None) == _validator(name).is_valid(msg), msg
+            agree += 1
+    assert agree == 4000

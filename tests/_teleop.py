@@ -1,0 +1,82 @@
+"""Helpers for the teleoperation tests: a ``catheter-slave --sim`` process, master sessions."""
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+from shared.contract.keys import Keys
+from shared.contract.transport import TransportOptions, open_session
+
+
+def free_port(kind=socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(pred, timeout: float, step: float = 0.01):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(step)
+    return pred()
+
+
+class SlaveProc:
+    """``python -m slave.cli run --sim`` with ``args``; ``prefix`` runs it through another
+    command (``ip netns exec NS``)."""
+
+    def __init__(self, listen: str, *args: str, prefix: tuple[str, ...] = (), duration: float = 120.0):
+        cmd = [*prefix, sys.executable, "-m", "slave.cli", "run", "--sim", "--calibration", "none",
+               "--tissue-motion", "fixed", "--listen", listen, "--duration", str(duration), "--stats", *args]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"slave did not start: {self.proc.stderr.read()[-2000:]}")
+        self.ready = json.loads(line)
+        self.stats = None
+
+    def stop(self) -> dict | None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            out, _ = self.proc.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate()
+        lines = [l for l in out.splitlines() if l.startswith("{")]
+        self.stats = json.loads(lines[-1]) if lines else None
+        return self.stats
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+def master(endpoint: str, tls=None, wait: float = 10.0, keys: Keys = Keys(), **link_kw):
+    """(session, MasterLink) connected to ``endpoint``; waits for the slave's liveliness."""
+    from master.link import MasterLink
+    session = open_session(TransportOptions(connect=(endpoint,), tls=tls))
+    link = MasterLink(session, keys, **link_kw)
+    wait_for(lambda: link.slave_alive and "measured" in link.latest, wait)
+    return session, link
+
+
+def stream(link, seconds: float, mode: str = "hold", value=0.0, rate: float = 200.0, comp: bool = False):
+    """Send servo targets for ``seconds``; ``value`` may be a function of elapsed time."""
+    t0 = time.monotonic()
+    while (t := time.monotonic() - t0) < seconds:
+        link.send_servo(mode, value(t) if callable(value) else value, comp)
+        time.sleep(1.0 / rate)
+
+
+def measured(link) -> dict:
+    return link.snapshot().get("measured") or {}
