@@ -109,11 +109,18 @@ class CatheterViewer:
     def url(self) -> str:
         return self.vis.url()
 
+    def close(self) -> None:
+        """Stop the meshcat server this viewer started (if it started one)."""
+        proc = getattr(getattr(self.vis, "window", None), "server_proc", None)
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=5)
+
     def update(self, shape: dict | None, measured: dict | None, force: float | None = None,
                band: str | None = None, now: float | None = None, force_throttle: bool = False) -> bool:
         """Redraw from the newest messages; returns False when throttled."""
         now = time.monotonic() if now is None else now
-        if not force_throttle and now - self._last < self.period:
+        if not force_throttle and now - self._last < self.period - 1e-6:
             return False
         self._last = now
         g, v = self.g, self._v

@@ -90,6 +90,8 @@ def run(args) -> int:
         finally:
             if console is not None:
                 console.close()
+            if viewer is not None:
+                viewer.close()
         time.sleep(0.2)  # let the last measured messages arrive
         rtt = np.array(link.rtt) * 1e6
         summary = {
