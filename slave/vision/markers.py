@@ -28,6 +28,9 @@ MIN_DARK_FRACTION = 0.08
 """Share of dark pixels in the ring around a candidate for it to count as on the catheter."""
 MIN_SEPARATION_PX = 3.0
 """Closer centroids give no usable tip angle."""
+DETECT_STEP = 4
+"""Pixel step of the detection pass: marker discs must be at least ~2 steps (8 px) across
+(a 7-Fr disc is ~12 px at the bench's 0.2 mm/px); they are measured at full resolution."""
 
 
 class LossReason(str, Enum):
@@ -75,18 +78,16 @@ class MarkerTrack:
 
 
 def _candidates(image: np.ndarray, min_area_px: int) -> list[MarkerCandidate]:
-    """Red regions: found on a half-resolution copy (4× fewer pixels to label), then measured
-    at full resolution inside each region's box."""
+    """Red regions: found on a copy sampled every ``DETECT_STEP`` pixels (16× fewer pixels to
+    label), then measured at full resolution inside each region's box."""
     h, w = image.shape[:2]
-    small = cv2.resize(image, (w // 2, h // 2), interpolation=cv2.INTER_NEAREST)
+    k = DETECT_STEP
+    small = cv2.resize(image, (w // k, h // k), interpolation=cv2.INTER_NEAREST)
     _, mask = cv2.threshold(redness(small), RED_THRESHOLD - 1, 255, cv2.THRESH_BINARY)
     n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     found: list[MarkerCandidate] = []
     for i in range(1, n):
-        x, y, bw, bh = (2 * int(c) for c in stats[i][:4])
-        area = int(stats[i][4])
-        if 4 * area < min_area_px:
-            continue
+        x, y, bw, bh = (k * int(c) for c in stats[i][:4])
         pad = max(6, (bw + bh) // 4)
         u0, v0 = max(x - pad, 0), max(y - pad, 0)
         u1, v1 = min(x + bw + pad, w), min(y + bh + pad, h)
