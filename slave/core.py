@@ -21,7 +21,6 @@ with it (the transport checks their age).
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,6 +35,8 @@ from slave.control.compensation import MotionCompensator
 from slave.devices import Actuator, DeviceError, ForceSensor, TipObservation, TipTracker, Wrench
 from slave.estimation.bands import force_band
 from slave.estimation.force import ForceEstimate, ForceEstimator
+from slave.estimation.model import CatheterModel
+from slave.estimation.response import HandleResponse
 from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
 
 
@@ -119,7 +120,8 @@ class SlaveCore:
 
     def __init__(self, actuator: Actuator, tracker: TipTracker | None,
                  force_sensor: ForceSensor | None = None, calibration: Any = None,
-                 config: SlaveConfig | None = None, delay_model: Any = None) -> None:
+                 config: SlaveConfig | None = None, delay_model: Any = None,
+                 response: HandleResponse | None = None) -> None:
         self.config = config or SlaveConfig()
         self.actuator = actuator
         self.tracker = tracker
@@ -142,7 +144,6 @@ class SlaveCore:
         self._setpoint: float | None = None
         self._hold_position: float | None = None
         self._handle: float | None = None
-        self._handle_hist: deque[tuple[float, float]] = deque(maxlen=4096)
         self._actuator_ok = True
         # sensing
         self._obs: TipObservation | None = None
@@ -152,16 +153,18 @@ class SlaveCore:
         self._sensor_ok = True
         self._created: float | None = None
         # estimation
+        self.model: CatheterModel | None = (CatheterModel(calibration, response)
+                                            if calibration is not None else None)
         self.force_estimator: ForceEstimator | None = (
-            ForceEstimator(calibration, self.config.estimation) if calibration is not None else None)
+            ForceEstimator(self.model, self.config.estimation) if self.model is not None else None)
         self.tissue_estimator = TissueMotionEstimator(self.config.estimation)
         self._force_est: ForceEstimate | None = None
         self._tissue_est: TissueEstimate | None = None
         # control
         self.delay_model = delay_model if delay_model is not None else getattr(calibration, "delay", None)
         self._force_ctl = ForceController(self.config.force, lim)
-        self._angle_ctl = AngleController(self.config.angle, lim, calibration, self.delay_model)
-        self._comp = MotionCompensator(self.config.compensation, calibration, self.delay_model,
+        self._angle_ctl = AngleController(self.config.angle, lim, self.model, self.delay_model)
+        self._comp = MotionCompensator(self.config.compensation, self.model, self.delay_model,
                                        self.config.estimation.contact_direction)
         self._last_state: SlaveState | None = None
 
@@ -261,10 +264,11 @@ class SlaveCore:
         self._read_force_sensor(now)
 
         # -- estimate
+        if self.force_estimator is not None and stage_pos is not None:
+            self.force_estimator.advance(now, stage_pos)
         if new_obs is not None:
             if self.force_estimator is not None:
-                self._force_est = self.force_estimator.update(
-                    new_obs, self._handle_at(new_obs.stamp), self._handle_direction(new_obs.stamp))
+                self._force_est = self.force_estimator.update(new_obs)
             if new_obs.tissue is not None and math.isfinite(new_obs.tissue):
                 self._tissue_est = self.tissue_estimator.update(new_obs.tissue, new_obs.stamp)
         if self._tissue_est is not None:
@@ -372,7 +376,7 @@ class SlaveCore:
                 return "force mode: feedback 'measured' needs a force sensor"
             if self.config.feedback == "estimated" and self.force_estimator is None:
                 return "force mode: feedback 'estimated' needs a calibration"
-        if mode is Mode.ANGLE and self.calibration is None:
+        if mode is Mode.ANGLE and self.model is None:
             return "angle mode needs a calibration (handle-to-angle map)"
         return None
 
@@ -463,7 +467,6 @@ class SlaveCore:
             return None
         self._actuator_ok = True
         self._handle = float(st.position)
-        self._handle_hist.append((now, self._handle))
         return self._handle
 
     def _actuator_failed(self, reason: str, now: float) -> None:
@@ -500,33 +503,6 @@ class SlaveCore:
         self._sensor_ok = True
         if w is not None and all(math.isfinite(v) for v in (w.fx, w.fy, w.fz)):
             self._wrench = w
-
-    def _handle_at(self, t: float) -> float | None:
-        """Measured handle position (m) at time ``t``, interpolated from the history."""
-        if not self._handle_hist:
-            return None
-        ts = np.fromiter((h[0] for h in self._handle_hist), float)
-        xs = np.fromiter((h[1] for h in self._handle_hist), float)
-        return float(np.interp(t, ts, xs))
-
-    def _handle_direction(self, t: float) -> int:
-        """+1 while the handle was last moving up (push) before ``t``, -1 down, 0 unknown."""
-        return self._handle_dir_tracker(t)
-
-    def _handle_dir_tracker(self, t: float) -> int:
-        hist = self._handle_hist
-        if len(hist) < 2:
-            return 0
-        ref = None
-        for tt, x in reversed(hist):
-            if tt > t:
-                continue
-            if ref is None:
-                ref = x
-                continue
-            if abs(ref - x) > 2e-5:
-                return 1 if ref > x else -1
-        return 0
 
     def _event(self, kind: str, reason: str, now: float) -> None:
         self._events.append(Event(kind=kind, reason=reason, stamp=float(now)))

@@ -52,14 +52,15 @@ class RateLoop:
     """Run ``tick(now)`` at ``rate_hz`` on ``clock`` (default ``time.monotonic``)."""
 
     def __init__(self, rate_hz: float, tick: Callable[[float], object], *,
-                 clock: Callable[[], float] = time.monotonic, spin: float = 0.0004,
-                 history: int = 100_000) -> None:
+                 clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
+                 spin: float = 0.0004, history: int = 100_000) -> None:
         if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz: expected a positive finite number, got {rate_hz!r}")
         self.rate_hz = float(rate_hz)
         self.period = 1.0 / self.rate_hz
         self._tick = tick
         self._clock = clock
+        self._sleep = sleep
         self._spin = spin
         self._stop = threading.Event()
         self._periods: deque[float] = deque(maxlen=history)
@@ -117,6 +118,6 @@ class RateLoop:
     def _wait_until(self, deadline: float) -> None:
         remaining = deadline - self._clock()
         if remaining > self._spin:
-            time.sleep(remaining - self._spin)
+            self._sleep(remaining - self._spin)
         while self._clock() < deadline:
             pass

@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 
 from slave.config import AngleGains, Estimation, Limits
-from slave.control.delay import DelayModel
 from slave.estimation.model import CatheterModel
 from slave.estimation.tissue import TissueMotionEstimator
 
@@ -33,7 +32,7 @@ class AngleController:
     """Target samples fed to the periodic predictor at most this often, s."""
 
     def __init__(self, gains: AngleGains, limits: Limits, calibration: Any,
-                 delay_model: DelayModel | None) -> None:
+                 delay_model: Any = None) -> None:
         self.gains = gains
         self.limits = limits
         self.model = (calibration if isinstance(calibration, CatheterModel)
@@ -80,38 +79,48 @@ class AngleController:
         vs = np.fromiter((h[1] for h in self._history), float)
         return float(np.interp(t, ts, vs))
 
-    def modified_target(self, now: float) -> float | None:
-        """Φ_m(now) of eq 6.1 (rad)."""
+    def _delay_and_gain(self, freq_hz: float) -> tuple[float, float]:
+        if self.delay_model is not None:
+            tau = float(self.delay_model.delay(freq_hz))
+        else:
+            tau = self.model.response.delay(freq_hz) if self.model is not None else 0.0
+        gain = self.model.response.gain(freq_hz) if self.model is not None else 1.0
+        return tau, max(gain, 0.2)
+
+    def modified_target(self, now: float) -> tuple[float, float, float] | None:
+        """(Φ_m(now) of eq 6.1, trajectory centre, amplitude gain) in rad, rad, 1; the centre
+        is Φ_m and the gain 1 when the trajectory is not (yet) seen as periodic."""
         if not self._history:
             return None
         current = self._history[-1][1]
-        if not self.gains.delay_compensation or self.delay_model is None:
-            return current
+        if not self.gains.delay_compensation:
+            return current, current, 1.0
         est = self._predictor.estimate(now)
         if est.confidence < 0.5 or not math.isfinite(est.frequency_hz):
-            return current
-        tau = self.delay_model.delay(est.frequency_hz)
+            return current, current, 1.0
+        tau, gain = self._delay_and_gain(est.frequency_hz)
         predicted = self._predictor.predict(now + tau)  # eq 6.1
         if not math.isfinite(predicted):
-            return current
-        return predicted
+            return current, current, 1.0
+        return predicted, est.mean, gain
 
-    def step(self, now: float, dt: float, measured: tuple[float, float] | float | None,
+    def step(self, now: float, dt: float, measured: tuple[float, float] | None,
              contact: bool) -> float:
         """Desired handle position (m). ``measured`` is (tip angle rad, frame stamp s) or None."""
         if self.model is None:
             raise ValueError("angle control needs a calibration")
-        phi_m = self.modified_target(now)
-        if phi_m is None:
+        mod = self.modified_target(now)
+        if mod is None:
             raise ValueError("angle control before any target")
+        phi_m, centre, gain = mod
         g = self.gains
         if measured is not None and not contact and g.ki > 0:
             angle, stamp = measured
             if stamp != self._last_obs_angle:
+                frame_dt = 1.0 / 30.0 if self._last_obs_angle is None else min(stamp - self._last_obs_angle, 0.2)
                 self._last_obs_angle = stamp
                 ref = self.target_at(stamp)
                 if ref is not None and math.isfinite(angle):
-                    frame_dt = 1.0 / 30.0
                     self._trim += g.ki * (ref - angle) * frame_dt
                     self._trim = min(max(self._trim, -g.trim_max), g.trim_max)
         cmd_angle = phi_m + self._trim
@@ -121,4 +130,8 @@ class AngleController:
                 self._direction = 1 if d > 0 else -1
         self._prev_cmd_angle = cmd_angle
         self.last_modified = phi_m
-        return self.model.handle_for_angle(cmd_angle, self._direction)
+        w = self.model.handle_for_angle(cmd_angle, self._direction)
+        if gain == 1.0:
+            return w
+        w_c = self.model.handle_for_angle(centre + self._trim, 0)
+        return w_c + (w - w_c) / gain

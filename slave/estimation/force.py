@@ -1,20 +1,24 @@
 """Sensorless contact-force estimation from the tip pose (thesis ch. 3, 4 and 6).
 
-For each camera frame: the handle position at the frame's exposure gives, through the
-calibrated hysteresis map, the angle the tip would have in free space (``phi_free``); the
-PRB model turns that into the actuation moment; the measured tip angle departing from
-``phi_free`` means contact (ch. 4: detected below 1 gf), and PRB ``force_from_angle``
-along the contact direction gives the force magnitude.
+For each camera frame: the handle history gives the *effective* handle at the frame's
+exposure time (the identified lag/creep response, ``HandleResponse``); the calibrated
+hysteresis map, followed as a play operator between its push and pull branches, turns it
+into the angle the tip would have in free space (``phi_free``); the PRB model turns that
+into the actuation moment; the measured tip angle departing from ``phi_free`` means
+contact (ch. 4: detected below 1 gf), and PRB ``force_from_angle`` along the contact
+direction gives the force magnitude.
 
-The tip follows the handle with a lag (ch. 6: a delay that depends on frequency), so the
-free-space reference is the map's angle passed through the calibrated first-order lag and
-dead time of the handle→tip response; with the handle still, this is the static map.
+The handle response runs at loop rate (``advance``), the estimate at frame rate
+(``update``); both are cheap (a few exponentials and one Newton solve per frame).
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from slave.config import Estimation
 from slave.devices import TipObservation
@@ -32,7 +36,7 @@ class ForceEstimate:
     direction: float
     """Direction of the force on the tip, rad (base frame)."""
     free_angle: float
-    """Free-space tip angle expected from the handle, rad."""
+    """Free-space tip angle expected from the handle history, rad."""
     measured_angle: float
     """Tip angle seen by the camera, rad."""
     departure: float
@@ -41,6 +45,8 @@ class ForceEstimate:
     valid: bool
     reason: str = ""
     """Why the estimate is not valid (empty when it is)."""
+    raw_force: float = 0.0
+    """Signed model force before contact gating, N."""
 
 
 class ForceEstimator:
@@ -49,66 +55,78 @@ class ForceEstimator:
     def __init__(self, calibration: Any, config: Estimation | None = None) -> None:
         self.config = config or Estimation()
         self.model = calibration if isinstance(calibration, CatheterModel) else CatheterModel(calibration)
-        lag = self.config.free_angle_lag
-        dead = self.config.free_angle_dead_time
-        response = getattr(calibration, "response", None) or {}
-        self.lag = lag if lag >= 0 else float(response.get("lag_s", 0.0))
-        self.dead_time = dead if dead >= 0 else float(response.get("dead_time_s", 0.0))
+        self.response = self.model.response
+        self._state: tuple[float, float] | None = None
+        self._t: float | None = None
+        self._eff: deque[tuple[float, float]] = deque(maxlen=1024)
         self._phi_free: float | None = None
-        self._stamp: float | None = None
         self._contact = False
         self._above = 0
+        self.last: ForceEstimate | None = None
 
     @property
     def contact(self) -> bool:
         return self._contact
 
     def reset(self) -> None:
+        self._state = None
+        self._t = None
+        self._eff.clear()
         self._phi_free = None
-        self._stamp = None
         self._contact = False
         self._above = 0
+        self.last = None
 
-    def free_angle(self, handle: float, direction: int, stamp: float) -> float:
-        """Lagged free-space reference angle (rad) at ``stamp`` for the handle then (m)."""
-        static = self.model.free_angle(handle, direction)
-        if self._phi_free is None or self._stamp is None or self.lag <= 0:
-            self._phi_free = static
+    def advance(self, t: float, handle: float) -> float:
+        """Feed the measured handle (m) at time t (s); returns the effective handle (m)."""
+        if self._state is None or self._t is None:
+            self._state = self.response.initial(handle)
+            d_eff = handle
         else:
-            dt = max(stamp - self._stamp, 0.0)
-            alpha = 1.0 - math.exp(-dt / self.lag)
-            self._phi_free += alpha * (static - self._phi_free)
-        self._stamp = stamp
-        return self._phi_free
+            self._state, d_eff = self.response.step(self._state, handle, max(t - self._t, 0.0))
+        self._t = t
+        self._eff.append((t, d_eff))
+        return d_eff
 
-    def update(self, obs: TipObservation, handle: float | None, direction: int = 0) -> ForceEstimate:
-        """Estimate for one observation; ``handle`` (m) is the knob position at ``obs.stamp
-        - dead_time`` (the caller interpolates its history), ``direction`` +1 push / -1 pull."""
+    def effective_handle(self, t: float) -> float | None:
+        """Effective handle (m) at time t, interpolated; None before any handle sample."""
+        if not self._eff:
+            return None
+        t = t - self.response.dead_time_s
+        if t >= self._eff[-1][0]:
+            return self._eff[-1][1]
+        ts = np.fromiter((e[0] for e in self._eff), float, len(self._eff))
+        vs = np.fromiter((e[1] for e in self._eff), float, len(self._eff))
+        return float(np.interp(t, ts, vs))
+
+    def update(self, obs: TipObservation) -> ForceEstimate:
+        """Estimate for one camera observation (uses the handle history fed to ``advance``)."""
         cfg = self.config
         phi = float(obs.tip[2])
         dirn = cfg.contact_direction
+        handle = self.effective_handle(obs.stamp)
         if not finite(handle, phi):
-            return ForceEstimate(obs.stamp, 0.0, dirn, math.nan, phi, math.nan, self._contact, False,
-                                 "no handle position" if not finite(handle) else "non-finite tip angle")
-        phi_free = self.free_angle(float(handle), direction, obs.stamp)
+            est = ForceEstimate(obs.stamp, 0.0, dirn, math.nan, phi, math.nan, self._contact, False,
+                                "no handle position" if not finite(handle) else "non-finite tip angle")
+            self.last = est
+            return est
+        self._phi_free = phi_free = self.model.free_angle_play(float(handle), self._phi_free)
         departure = phi - phi_free
-        mag = abs(departure)
-        if mag > cfg.contact_angle_threshold:
+        raw = self.model.force(phi, phi_free, dirn)
+        pushing = math.isfinite(raw) and raw > 0
+        if abs(departure) > cfg.contact_angle_threshold and pushing:
             self._above += 1
             if self._above >= cfg.contact_frames:
                 self._contact = True
         else:
             self._above = 0
-            if mag < cfg.contact_release_ratio * cfg.contact_angle_threshold:
+            if abs(departure) < cfg.contact_release_ratio * cfg.contact_angle_threshold or not pushing:
                 self._contact = False
-        if not self._contact:
-            return ForceEstimate(obs.stamp, 0.0, dirn, phi_free, phi, departure, False, True)
-        try:
-            force = self.model.force(phi, phi_free, dirn)
-        except (ValueError, ArithmeticError) as exc:
-            return ForceEstimate(obs.stamp, 0.0, dirn, phi_free, phi, departure, True, False,
-                                 f"force_from_angle failed: {exc}")
-        if not math.isfinite(force) or force < 0:
-            return ForceEstimate(obs.stamp, 0.0, dirn, phi_free, phi, departure, True, False,
-                                 f"force_from_angle gave {force!r}")
-        return ForceEstimate(obs.stamp, force, dirn, phi_free, phi, departure, True, True)
+        if not math.isfinite(raw):
+            est = ForceEstimate(obs.stamp, 0.0, dirn, phi_free, phi, departure, self._contact, False,
+                                "no stable PRB equilibrium explains the tip angle", raw)
+        else:
+            force = max(raw, 0.0) if self._contact else 0.0
+            est = ForceEstimate(obs.stamp, force, dirn, phi_free, phi, departure, self._contact, True, "", raw)
+        self.last = est
+        return est

@@ -1,14 +1,18 @@
 """The calibrated catheter model as the slave uses it.
 
-One adapter over ``shared.calibration.Calibration`` (PRB 3R parameters + the handle-to-angle
-hysteresis map), so estimators and controllers ask the same questions in the same units:
+One adapter over a calibration (PRB 3R model + handle-to-angle hysteresis map + the
+identified handle→tip response), so estimators and controllers ask the same questions in
+the same units (m, rad, N, N·m, s):
 
-* ``free_angle(handle, direction)`` — free-space tip angle (rad) for a handle displacement (m)
-  while pushing (+1) or pulling (-1) the knob (eq 3.12 / 4.3 form, fitted);
+* ``free_angle(handle, direction)`` — free-space tip angle on the push (+1) / pull (-1)
+  branch (eq 3.12 form, fitted); ``free_angle_play(handle, phi_prev)`` follows the play
+  operator between the branches;
 * ``handle_for_angle(angle, direction)`` — the inverse map, clamped to the handle range;
-* ``actuation_moment(phi_free)`` — PRB tip moment (N·m) that bends the free tip to phi_free;
-* ``force(phi, phi_free, direction)`` — the sensorless force (N) of ch. 3/4/6;
-* ``free_tip(handle, direction)`` — free-space tip pose [x, y, phi] for a handle position.
+* ``actuation_moment(phi_free)`` — PRB tip moment that bends the free tip to phi_free;
+* ``force(phi, phi_free, direction)`` — the sensorless force of ch. 3/4/6 (signed: < 0 when
+  the observed angle would need a pull);
+* ``free_tip(phi_free)`` — free-space tip pose, and ``angle_for_normal_shift`` — the free
+  angle that moves the free tip by a given distance along a direction (motion compensation).
 """
 from __future__ import annotations
 
@@ -17,48 +21,118 @@ from typing import Any
 
 import numpy as np
 
+from slave.estimation.response import HandleResponse
+
 
 class CatheterModel:
-    """Calibrated PRB 3R + handle map (SI units)."""
+    """Calibrated PRB 3R + hysteresis map + handle response."""
 
-    def __init__(self, calibration: Any) -> None:
-        prb = getattr(calibration, "prb", None)
+    def __init__(self, calibration: Any, response: HandleResponse | dict | None = None) -> None:
+        # shared.calibration.Calibration: ``model`` is the PRB3R, ``prb`` its parameters
+        prb = getattr(calibration, "model", None)
+        if not hasattr(prb, "force_from_angle"):
+            prb = getattr(calibration, "prb", None)
         hmap = getattr(calibration, "handle_map", None)
-        if prb is None or hmap is None:
-            raise ValueError("calibration: needs a PRB model ('prb') and a handle map ('handle_map')")
+        if not hasattr(prb, "force_from_angle") or hmap is None:
+            raise ValueError("calibration: needs a PRB model and a handle map ('handle_map')")
         self.calibration = calibration
         self.prb = prb
-        self.handle_map = hmap
+        self.hmap = hmap
+        self.has_branches = hasattr(hmap, "push") and hasattr(hmap, "pull")
+        resp = response if response is not None else getattr(calibration, "response", None)
+        if isinstance(resp, dict):
+            resp = HandleResponse.from_dict(resp)
+        self.response: HandleResponse = resp if isinstance(resp, HandleResponse) else HandleResponse()
+        rng = getattr(hmap, "handle_range", (0.0, 0.021))
+        self.handle_range = (float(rng[0]), float(rng[1]))
+        self._normal_tables: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
+    # -- handle map ----------------------------------------------------------------------
     def free_angle(self, handle: float, direction: int = 0) -> float:
-        """Free-space tip angle (rad) at handle displacement ``handle`` (m)."""
-        return float(self.handle_map.angle(handle, direction))
+        """Free-space tip angle (rad) at handle ``handle`` (m) on the branch of ``direction``
+        (+1 push, -1 pull, 0 = midway between the branches)."""
+        if not self.has_branches:
+            return float(self.hmap.angle(handle))
+        if direction == 0:
+            return 0.5 * (float(self.hmap.angle(handle, 1)) + float(self.hmap.angle(handle, -1)))
+        return float(self.hmap.angle(handle, 1 if direction > 0 else -1))
+
+    def free_angle_play(self, handle: float, phi_prev: float | None) -> float:
+        """Free-space angle (rad) after moving to ``handle`` (m) from angle ``phi_prev``:
+        the play operator between the push and pull branches."""
+        if phi_prev is None or not math.isfinite(phi_prev):
+            return self.free_angle(handle, 0)
+        if not self.has_branches:
+            return float(self.hmap.angle(handle))
+        return float(self.hmap.step(handle, phi_prev))
 
     def handle_for_angle(self, angle: float, direction: int = 0) -> float:
-        """Handle displacement (m) whose free-space tip angle is ``angle`` (rad)."""
-        return float(self.handle_map.inverse(angle, direction))
+        """Handle (m) whose free-space angle is ``angle`` (rad), clamped to the map's range."""
+        if not self.has_branches:
+            return float(self.hmap.inverse(angle, clip=True))
+        if direction == 0:
+            return 0.5 * (float(self.hmap.inverse(angle, 1, clip=True))
+                          + float(self.hmap.inverse(angle, -1, clip=True)))
+        return float(self.hmap.inverse(angle, 1 if direction > 0 else -1, clip=True))
 
+    @property
+    def angle_range(self) -> tuple[float, float]:
+        lo, hi = self.handle_range
+        a = [self.free_angle(lo, s) for s in (1, -1)] + [self.free_angle(hi, s) for s in (1, -1)]
+        return min(a), max(a)
+
+    # -- PRB -----------------------------------------------------------------------------
     def actuation_moment(self, phi_free: float) -> float:
         """Tip moment (N·m) that bends the unloaded tip to ``phi_free`` (rad)."""
         return float(self.prb.actuation_moment(phi_free))
 
     def force(self, phi: float, phi_free: float, direction: float) -> float:
-        """|F| (N) along ``direction`` (rad) that turns the tip bent to ``phi_free`` into ``phi``."""
+        """Signed |F| (N) along ``direction`` (rad) turning the tip bent to ``phi_free`` into
+        ``phi``; NaN when no stable equilibrium explains the angle."""
         mz = self.actuation_moment(phi_free)
-        return float(self.prb.force_from_angle(phi, mz, direction))
+        return float(self.prb.force_from_angle(phi, mz, direction, errors="nan"))
 
-    def free_tip(self, handle: float, direction: int = 0) -> np.ndarray:
-        """Free-space tip pose [x (m), y (m), phi (rad)] at handle displacement ``handle`` (m)."""
-        mz = self.actuation_moment(self.free_angle(handle, direction))
-        return np.asarray(self.prb.forward(0.0, 0.0, mz), dtype=float)
+    def free_tip(self, phi_free: float) -> np.ndarray:
+        """Free-space tip pose [x (m), y (m), phi (rad)] for free angle ``phi_free`` (rad)."""
+        return np.asarray(self.prb.forward(0.0, 0.0, self.actuation_moment(phi_free)), dtype=float)
 
-    def tip_velocity_per_handle(self, handle: float, direction: int = 0, step: float = 2e-4) -> np.ndarray:
-        """d[x, y]/d(handle) of the free tip (dimensionless), central difference over ``step`` m."""
-        lo = max(handle - step, 0.0)
-        hi = handle + step
-        a = self.free_tip(lo, direction)[:2]
-        b = self.free_tip(hi, direction)[:2]
-        return (b - a) / (hi - lo)
+    def _normal_table(self, axis_angle: float) -> tuple[np.ndarray, np.ndarray]:
+        key = round(axis_angle, 6)
+        if key not in self._normal_tables:
+            lo, hi = self.angle_range
+            phis = np.linspace(lo - 0.2, hi + 0.2, 241)
+            mz = np.asarray(self.prb.actuation_moment(phis))
+            poses = np.asarray(self.prb.forward(np.zeros_like(mz), np.zeros_like(mz), mz))
+            n = np.array([math.cos(axis_angle), math.sin(axis_angle)])
+            self._normal_tables[key] = (phis, poses[:, :2] @ n)
+        return self._normal_tables[key]
+
+    def normal_position(self, phi_free: float, axis_angle: float) -> float:
+        """Free tip position (m) along the unit vector at ``axis_angle`` (rad)."""
+        phis, pn = self._normal_table(axis_angle)
+        return float(np.interp(phi_free, phis, pn))
+
+    def angle_for_normal_shift(self, phi_free: float, shift: float, axis_angle: float) -> float:
+        """Free angle (rad) that moves the free tip from its pose at ``phi_free`` by ``shift``
+        (m) along ``axis_angle`` (rad), on the monotonic stretch around ``phi_free``."""
+        phis, pn = self._normal_table(axis_angle)
+        i = int(np.clip(np.searchsorted(phis, phi_free), 1, len(phis) - 1))
+        slope = np.sign(pn[i] - pn[i - 1])
+        if slope == 0:
+            return phi_free
+        # the monotonic run of pn containing i
+        d = np.sign(np.diff(pn))
+        lo = i - 1
+        while lo > 0 and d[lo - 1] == slope:
+            lo -= 1
+        hi = i
+        while hi < len(d) and d[hi - 1] == slope:
+            hi += 1
+        seg_p, seg_n = phis[lo:hi + 1], pn[lo:hi + 1]
+        target = float(np.interp(phi_free, phis, pn)) + shift
+        if slope < 0:
+            seg_p, seg_n = seg_p[::-1], seg_n[::-1]
+        return float(np.interp(target, seg_n, seg_p))
 
 
 def finite(*values: float | None) -> bool:

@@ -1,0 +1,130 @@
+"""Handle→tip dynamics: how the free-space tip follows the knob in time (thesis §6.3.2).
+
+The tip lags the handle (Table 6.1's τ_d) and, for a viscoelastic shaft and pull wire,
+part of the bending only arrives slowly. The slave models the *effective* handle that the
+static hysteresis map sees as a linear, unit-DC-gain response of the knob displacement d:
+
+    y' = (d − y)/T_lag,   z' = (y − z)/T_creep,   d_eff = (1 − β)·y + β·z
+
+(β = 0 gives a plain first-order lag). ``HandleResponse.fit`` identifies (T_lag, β, T_creep)
+from a free-space record (handle and tip angle over time) and the calibrated map, by least
+squares on the predicted tip angle. ``delay(f)`` is its phase delay at f (s) and ``gain(f)``
+its amplitude ratio: τ_d(f) and the amplitude loss for the delay-compensated commands of
+eqs 6.1 and 6.2. The response is pure and stepped explicitly: ``step(state, d, dt)``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+from scipy import optimize
+
+
+@dataclass(frozen=True)
+class HandleResponse:
+    """Unit-gain lag + creep response of the effective handle (seconds, share)."""
+
+    lag_s: float = 0.0
+    creep_frac: float = 0.0
+    creep_s: float = 1.0
+    dead_time_s: float = 0.0
+    fit_rmse: float | None = None
+    """Tip-angle RMSE of the fit, rad."""
+
+    def __post_init__(self) -> None:
+        for name in ("lag_s", "creep_s", "dead_time_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: expected a finite number ≥ 0, got {v!r}")
+        if not 0.0 <= self.creep_frac < 1.0:
+            raise ValueError(f"creep_frac: expected 0 ≤ β < 1, got {self.creep_frac!r}")
+
+    # -- time domain ---------------------------------------------------------------------
+    def initial(self, d: float) -> tuple[float, float]:
+        """Steady state (y, z) for a handle resting at d (m)."""
+        return (d, d)
+
+    def step(self, state: tuple[float, float], d: float, dt: float) -> tuple[tuple[float, float], float]:
+        """Advance (y, z) by dt (s) with the handle at d (m); returns (new state, d_eff)."""
+        y, z = state
+        ay = 1.0 - math.exp(-dt / self.lag_s) if self.lag_s > 0 else 1.0
+        y = y + ay * (d - y)
+        az = 1.0 - math.exp(-dt / self.creep_s) if self.creep_s > 0 else 1.0
+        z = z + az * (y - z)
+        return (y, z), (1.0 - self.creep_frac) * y + self.creep_frac * z
+
+    def simulate(self, t: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """d_eff (m) at times t (s) for handle samples d (m), starting at rest."""
+        t = np.asarray(t, float)
+        d = np.asarray(d, float)
+        if self.dead_time_s > 0:
+            d = np.interp(t - self.dead_time_s, t, d)
+        out = np.empty_like(d)
+        state = self.initial(float(d[0]))
+        prev = float(t[0])
+        for i, (ti, di) in enumerate(zip(t, d)):
+            state, out[i] = self.step(state, float(di), float(ti - prev))
+            prev = float(ti)
+        return out
+
+    # -- frequency domain ----------------------------------------------------------------
+    def transfer(self, freq_hz: float) -> complex:
+        """Complex gain d_eff/d at ``freq_hz``."""
+        s = 2j * math.pi * freq_hz
+        g1 = 1.0 / (1.0 + s * self.lag_s)
+        g2 = g1 / (1.0 + s * self.creep_s)
+        return ((1.0 - self.creep_frac) * g1 + self.creep_frac * g2) * complex(np.exp(-s * self.dead_time_s))
+
+    def delay(self, freq_hz: float) -> float:
+        """Phase delay τ_d(f) = −∠G / (2πf), s (the low-frequency group delay at f → 0)."""
+        if not math.isfinite(freq_hz) or freq_hz <= 1e-6:
+            return (self.dead_time_s + (1 - self.creep_frac) * self.lag_s
+                    + self.creep_frac * (self.lag_s + self.creep_s))
+        phase = -math.atan2(self.transfer(freq_hz).imag, self.transfer(freq_hz).real)
+        if phase < 0:
+            phase += 2 * math.pi
+        return phase / (2 * math.pi * freq_hz)
+
+    def gain(self, freq_hz: float) -> float:
+        """|G(f)| (dimensionless)."""
+        return abs(self.transfer(freq_hz)) if math.isfinite(freq_hz) else 1.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"lag_s": self.lag_s, "creep_frac": self.creep_frac, "creep_s": self.creep_s,
+                "dead_time_s": self.dead_time_s, "fit_rmse": self.fit_rmse}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "HandleResponse":
+        return cls(**{k: d[k] for k in ("lag_s", "creep_frac", "creep_s", "dead_time_s", "fit_rmse") if k in d})
+
+    # -- identification ------------------------------------------------------------------
+    @classmethod
+    def fit(cls, t: np.ndarray, handle: np.ndarray, angle: np.ndarray,
+            free_angle: Callable[[np.ndarray], np.ndarray]) -> "HandleResponse":
+        """Least-squares (lag, creep share, creep time, dead time) from a free-space record.
+
+        ``free_angle(d_eff)`` maps an effective-handle trajectory (m) to free-space angles
+        (rad), e.g. the calibrated hysteresis map run along it; ``angle`` is the measured
+        tip angle (rad) at times ``t`` (s) for the handle samples ``handle`` (m)."""
+        t = np.asarray(t, float)
+        d = np.asarray(handle, float)
+        phi = np.asarray(angle, float)
+        if not (t.shape == d.shape == phi.shape) or t.size < 20:
+            raise ValueError("fit: t, handle and angle must be equal-length with ≥ 20 samples")
+
+        def residual(p: np.ndarray) -> np.ndarray:
+            r = cls(lag_s=float(p[0]), creep_frac=float(p[1]), creep_s=float(p[2]), dead_time_s=float(p[3]))
+            return free_angle(r.simulate(t, d)) - phi
+
+        best = None
+        for x0 in ((0.1, 0.1, 1.0, 0.0), (0.3, 0.3, 3.0, 0.02)):
+            sol = optimize.least_squares(residual, x0, bounds=([0.0, 0.0, 0.05, 0.0], [3.0, 0.9, 30.0, 0.5]),
+                                         x_scale=[0.1, 0.1, 1.0, 0.05])
+            if best is None or sol.cost < best.cost:
+                best = sol
+        rmse = float(np.sqrt(np.mean(best.fun ** 2)))
+        p = best.x
+        return cls(lag_s=float(p[0]), creep_frac=float(p[1]), creep_s=float(p[2]), dead_time_s=float(p[3]),
+                   fit_rmse=rmse)
