@@ -313,17 +313,15 @@ def default_calibration(catheter_id: str = "cath0") -> Calibration:
     """A 7-Fr catheter as described in the thesis: 65 mm flexing section plus a 15 mm rigid
     ablation tip (ch. 5), EI ≈ 5.9e-4 N·m², and eq 3.12 for both handle directions.
 
-    The PRB parameters are what ``prb3r.optimize(..., weights=(0, 0, 1))`` returns on
+    The PRB parameters are what ``prb3r.optimize(..., objective="force")`` returns on
     exact-elastica samples of that uniform beam (free angles 20-115°, forces 0-44 gf along
-    -y, -x and the tip normal; see tests/test_models_prb3r_elastica.py). They are close to
-    the thesis' chapter-6 catheter set (γ 0.05/0.4/0.5/0.05, k_θ 3.3/2.05/4.51), which was
-    fitted to a real catheter. A starting point; a file fitted to the real device (or the
+    -y, -x and the tip normal; see tests/test_models_prb3r_elastica.py). A starting point; a file fitted to the real device (or the
     simulator) should replace it."""
     return Calibration(
         catheter_id=catheter_id,
         geometry=Geometry(flex_length=0.065, tip_length=0.015, diameter=7.0 / 3.0 * 1e-3),
         ei=5.9e-4,
-        prb=PRBParams(gamma=(0.05, 0.5, 0.4, 0.05), k_theta=(3.5344, 2.0047, 4.5502)),
+        prb=PRBParams(gamma=(0.05, 0.4, 0.45, 0.1), k_theta=(4.2770, 2.1872, 3.2364)),
         handle_map=HysteresisMap.single(HandleAngleMap.thesis_example()),
         source="thesis geometry (ch. 5) and eq 3.12; PRB fitted to the exact elastica of a uniform beam",
     )

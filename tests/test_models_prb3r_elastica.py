@@ -82,11 +82,11 @@ DIRECTIONS = {"vertical": lambda pf: -math.pi / 2, "tip normal": lambda pf: pf -
 @pytest.fixture(scope="module")
 def fitted_catheter():
     """PRB parameters of the 7-Fr catheter by prb3r.optimize on exact-elastica samples (free
-    angles 20-115°, forces 0-44 gf, three directions), misfit weighted to the tip angle —
-    the quantity the sensorless estimate reads."""
+    angles 20-115°, forces 0-44 gf, three directions), refined for the sensorless estimate
+    (objective="force": relative error of force_from_angle on the training rows)."""
     train = _samples(L, EI, TIP, np.radians(np.linspace(20, 115, 8)), np.array([0, 3, 7, 12, 20, 28, 36, 44]) * GF,
                      lambda pf: [f(pf) for f in DIRECTIONS.values()])
-    return optimize(train, L, EI, rigid_tip=TIP, weights=(0.0, 0.0, 1.0))
+    return optimize(train, L, EI, rigid_tip=TIP, objective="force")
 
 
 @pytest.mark.parametrize("name", list(DIRECTIONS))

@@ -118,10 +118,20 @@ def _pose_misfit(model: PRB3R, loads, poses, weights=(1.0, 1.0, 1.0)) -> np.ndar
     return ((pred - poses) * scale).ravel()
 
 
+def _force_misfit(model: PRB3R, loads, poses, floor: float) -> np.ndarray:
+    """Relative error of the sensorless estimate on loaded samples: (F̂ − F)/max(F, floor),
+    F̂ = force_from_angle(φ, mz, direction of the sample's force); 1 where it has no answer."""
+    f = np.hypot(loads[:, 0], loads[:, 1])
+    d = np.arctan2(loads[:, 1], loads[:, 0])
+    est = model.force_from_angle(poses[:, 2], loads[:, 2], d, errors="nan")
+    r = (est - f) / np.maximum(f, floor)
+    return np.where(np.isfinite(r), r, 1.0)
+
+
 def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step: float = 0.05,
              gamma_bounds: tuple[float, float] = (0.05, 0.5), n_ratio_bins: int = 8,
              force_tol: float | None = None, refine: bool = True, top: int = 4, screen: int = 40,
-             weights: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> PRB3R:
+             weights: tuple[float, float, float] = (1.0, 1.0, 1.0), objective: str = "pose") -> PRB3R:
     """PRB 3R parameter search of §3.4 on ``samples`` (N, 6): rows (fx, fy, mz, x, y, φ)
     with tip loads (N, N, N·m) and the measured tip pose (m, m, rad) they produced.
 
@@ -140,7 +150,11 @@ def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step:
     whose joint torques are closest to constant springs, to bound the cost); the thesis pick
     and the ``top`` best-screened sets get their k_θ polished by least squares on that
     misfit, and the set with the least misfit wins. ``weights`` (w_x, w_y, w_φ) weigh the
-    misfit terms: an estimator that reads force from the tip angle alone wants w_φ ≫ w_x, w_y. With ``refine=False`` the result is the
+    misfit terms. When the samples hold pure-moment rows, the polish keeps the total
+    compliance Σ1/k_θ they measure, so the model bends the unloaded tip to the measured
+    free-space angles. ``objective="force"`` replaces the pose misfit by the relative error
+    of ``force_from_angle`` on the loaded rows, for a model meant for sensorless force
+    estimation. With ``refine=False`` the result is the
     pure thesis pick. ``model.report`` (OptimizeReport) records both.
     """
     length = positive("length", length)
@@ -189,8 +203,21 @@ def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step:
     if np.any(w < 0) or not np.any(w > 0):
         raise ValueError(f"weights must be >= 0 and not all zero, got {w.tolist()}")
 
+    if objective == "pose":
+        def misfit(model):
+            return _pose_misfit(model, loads, poses, w)
+    elif objective == "force":
+        if loaded.sum() == 0:
+            raise ValueError("objective: 'force' needs samples with a tip force")
+        f_floor = 1e-3 * f_scale
+
+        def misfit(model):
+            return _force_misfit(model, loads[loaded], poses[loaded], f_floor)
+    else:
+        raise ValueError(f"objective must be 'pose' or 'force', got {objective!r}")
+
     def misfit_rms(gamma, k):
-        r = _pose_misfit(PRB3R(length, ei, gamma, k, rigid_tip), loads, poses, w)
+        r = misfit(PRB3R(length, ei, gamma, k, rigid_tip))
         return float(np.sqrt(np.mean(r ** 2)))
 
     k_init = k_fin = None
@@ -227,11 +254,18 @@ def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step:
         for gi in order:
             screen_rms[gi] = misfit_rms(grid[gi], k_all[gi])
         screen = screen_rms
+        # total compliance Σ1/k_θ seen by the pure-moment rows: mz·L/EI·Σ1/k_θ = φ
+        compliance = None
+        if pure.any():
+            m_n = loads[pure, 2] * length / ei
+            if np.sum(m_n ** 2) > 0:
+                compliance = float(np.sum(m_n * poses[pure, 2]) / np.sum(m_n ** 2))
+                compliance = compliance if compliance > 0 else None
         finalists = [thesis_pick] + [int(i) for i in np.argsort(screen)[:top] if np.isfinite(screen[i])]
         best_rms = math.inf
         for gi in dict.fromkeys(finalists):
             start_k = k_best if gi == thesis_pick else k_all[gi]
-            k = _refine_stiffness(length, ei, grid[gi], start_k, rigid_tip, loads, poses, w)
+            k = _refine_stiffness(length, ei, grid[gi], start_k, rigid_tip, misfit, compliance)
             rms = misfit_rms(grid[gi], k)
             if rms < best_rms:
                 gi_best, best_rms = gi, rms
@@ -254,16 +288,31 @@ def optimize(samples, length: float, ei: float, *, rigid_tip: float = 0.0, step:
     return model
 
 
-def _refine_stiffness(length, ei, gamma, k0, rigid_tip, loads, poses, weights) -> np.ndarray:
-    """k_θ minimising the pose misfit for a fixed link set (log-parametrised: stays > 0)."""
-    def res(lk):
-        return np.nan_to_num(_pose_misfit(PRB3R(length, ei, gamma, np.exp(lk), rigid_tip), loads, poses, weights),
-                             posinf=10.0)
-    start = np.log(np.asarray(k0, dtype=float))
+def _refine_stiffness(length, ei, gamma, k0, rigid_tip, misfit, compliance=None) -> np.ndarray:
+    """k_θ minimising ``misfit(model)`` for a fixed link set (log-parametrised: stays > 0).
+
+    With ``compliance`` c (from the pure-moment rows) the search keeps Σ 1/k_θ = c: a tip
+    moment alone bends the PRB to mz·Σ1/k_i, so the free-space angles stay as the unloaded
+    samples measured them and only the split of the compliance among the joints moves."""
+    def stiffness(u):
+        k = np.exp(np.append(u, 0.0))
+        if compliance is not None:
+            k = k * np.sum(1.0 / k) / compliance
+        return k
+
+    def res(u):
+        return np.nan_to_num(misfit(PRB3R(length, ei, gamma, stiffness(u), rigid_tip)), posinf=10.0)
+    k0 = np.asarray(k0, dtype=float)
+    if compliance is not None:
+        k0 = k0 * np.sum(1.0 / k0) / compliance
+    start = np.log(k0[:2] / k0[2])
+    if compliance is None:
+        start = np.log(k0)
+        stiffness = np.exp                                                    # noqa: F811
     sol = _sciopt.least_squares(res, start, method="lm", xtol=1e-10, ftol=1e-10)
     if sol.success and np.all(np.isfinite(sol.x)) and np.sum(res(sol.x) ** 2) <= np.sum(res(start) ** 2):
-        return np.exp(sol.x)
-    return np.asarray(k0, dtype=float)
+        return stiffness(sol.x)
+    return k0
 
 
 def _ratio_averaged_stiffness(tau, theta, loads, pure, ei, unit, n_bins):
