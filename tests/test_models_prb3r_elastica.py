@@ -54,7 +54,7 @@ def test_optimize_beats_su_on_held_out_elastica_samples():
     m = optimize(train, 1.0, 1.0)
     su = PRB3R(1.0, 1.0)
     # outcome: a lower tip error than Su's on held-out samples (at the time of writing
-    # 0.0092·L against 0.0126·L, with link factors one 0.05 grid step from Su's in each)
+    # 0.0101·L against 0.0126·L, with link factors one 0.05 grid step from Su's in each)
     assert _tip_rmse(m, held_out) < 0.85 * _tip_rmse(su, held_out)
     assert m.report.criterion == "k_consistency+refined"
     # the pure §3.4 pick is available too, with its own k_init/k_fin
