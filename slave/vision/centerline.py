@@ -118,7 +118,7 @@ def find_base_point(image: np.ndarray, frame: PixelFrame) -> tuple[float, float]
 
 
 def catheter_weights(image: np.ndarray, base: tuple[float, float]) -> np.ndarray:
-    """Soft catheter mask in [0, 1] (float32): 1 on the dark catheter and its marker discs,
+    """Soft catheter mask in [0, 1] (float32): 1 on the dark catheter and the discs on it,
     0 on the light background, in between on anti-aliased edges (Algorithm 1, lines 10-11).
 
     The background grey level is the image's median (the background fills most of the view);
@@ -139,8 +139,14 @@ def catheter_weights(image: np.ndarray, base: tuple[float, float]) -> np.ndarray
     levels = np.arange(256, dtype=np.float32)
     darkness = np.clip((bg - levels) / (bg - fg), 0.0, 1.0).astype(np.float32)
     wts = cv2.LUT(gray, darkness)
-    colour = colourfulness(image)
-    return cv2.max(wts, cv2.LUT(colour, (levels >= COLOUR_THRESHOLD).astype(np.float32)))
+    # Saturated discs sit on the catheter and count as catheter. The red ones are dark enough
+    # already; the green base disc is not, and lies within BASE_SEARCH_PX of the base point.
+    y0, y1 = max(v0 - BASE_SEARCH_PX, 0), min(v0 + BASE_SEARCH_PX + 1, h)
+    x0, x1 = max(u0 - BASE_SEARCH_PX, 0), min(u0 + BASE_SEARCH_PX + 1, w)
+    if y1 > y0 and x1 > x0:
+        disc = cv2.LUT(colourfulness(image[y0:y1, x0:x1]), (levels >= COLOUR_THRESHOLD).astype(np.float32))
+        wts[y0:y1, x0:x1] = cv2.max(wts[y0:y1, x0:x1], disc)
+    return wts
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -150,12 +156,15 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), ends.tolist()))
 
 
+_ACROSS = np.arange(WINDOW_PX, dtype=np.float32)
+
+
 def _strip_centroid(w: np.ndarray, vertical: bool, centre: int, predicted: float,
                     gate: float) -> tuple[tuple[float, float], float] | None:
     """Centroid (u, v) of the catheter pixels in a WINDOW_PX-wide strip (vertical: columns around
     ``centre``; horizontal: rows), taking the run of catheter pixels nearest ``predicted``
-    (the coordinate along the strip) within ``gate`` px. Also returns the run's catheter mass
-    (sum of weights), which drops where the window only partly covers the catheter."""
+    (the coordinate along the strip) within ``gate`` px. Also returns the run's catheter area
+    (pixels above one half), which drops where the window only partly covers the catheter."""
     h, width = w.shape
     half = WINDOW_PX // 2
     limit = width if vertical else h
@@ -168,20 +177,24 @@ def _strip_centroid(w: np.ndarray, vertical: bool, centre: int, predicted: float
     block = w[lo_p:hi_p, centre - half:centre + half + 1] if vertical else w[centre - half:centre + half + 1, lo_p:hi_p].T
     # block: rows along the strip, columns across its 5-px width
     support = block.max(axis=1) > 0.5
-    runs = _runs(support)
-    if not runs:
+    idx = np.flatnonzero(support)
+    if idx.size == 0:
         return None
-    mids = [lo_p + 0.5 * (a + b - 1) for a, b in runs]
-    k = int(np.argmin([abs(m - predicted) for m in mids]))
-    a, b = runs[k]
+    if idx[-1] - idx[0] + 1 == idx.size:               # one run (the usual case): no run search
+        a, b = int(idx[0]), int(idx[-1]) + 1
+    else:
+        runs = _runs(support)
+        mids = [lo_p + 0.5 * (r0 + r1 - 1) for r0, r1 in runs]
+        a, b = runs[int(np.argmin([abs(m - predicted) for m in mids]))]
     a, b = max(a - 2, 0), min(b + 2, block.shape[0])          # anti-aliased rims
     sub = block[a:b]
-    total = float(sub.sum())
+    rows = sub.sum(axis=1)
+    total = float(rows.sum())
     if total <= 0.0:
         return None
-    along = lo_p + a + float((sub.sum(axis=1) * np.arange(b - a)).sum()) / total
-    across = centre - half + float((sub.sum(axis=0) * np.arange(sub.shape[1])).sum()) / total
-    return ((across, along) if vertical else (along, across)), total
+    along = lo_p + a + float(rows @ np.arange(b - a, dtype=np.float32)) / total
+    across = centre - half + float(sub.sum(axis=0) @ _ACROSS) / total
+    return ((across, along) if vertical else (along, across)), float(np.count_nonzero(sub > 0.5))
 
 
 def _catheter_width_px(w: np.ndarray, base: tuple[float, float]) -> float:
