@@ -106,21 +106,21 @@ class ActuationConfig:
     """Stage speed limit, m/s (Zaber T-LSM, thesis §6.2)."""
     max_accel: float = 0.20
     """Stage acceleration limit, m/s²."""
-    map_gain_deg: float = 2.2e-3
-    map_exponent: float = 3.5
+    map_gain_deg: float = 0.002723
+    map_exponent: float = 3.42
     slack_mm: float = 0.0
     """Dead band of the pull wire: drive taken up before it starts to bend the section, mm."""
-    play_base_mm: float = 0.8
-    play_tip_mm: float = 1.6
-    lag_s: float = 0.15
-    creep_frac: float = 0.3
-    creep_s: float = 2.0
-    tip_lag_s: float = 0.1
+    play_base_mm: float = 0.4905
+    play_tip_mm: float = 0.9878
+    lag_s: float = 0.1131
+    creep_frac: float = 0.4614
+    creep_s: float = 2.233
+    tip_lag_s: float = 0.03518
     """Viscoelastic lag of the section's bending behind its wire drive, s."""
-    shortening: float = 0.5
+    shortening: float = 0.4834
     """Axial retraction of the body into the sheath per unit of wire pull (shaft compression
     under the wire tension), m/m."""
-    sheath_play_mm: float = 1.8
+    sheath_play_mm: float = 1.64
     """Half-width of the play of that retraction (friction of the body in the sheath), mm."""
 
     def __post_init__(self) -> None:
@@ -140,11 +140,16 @@ class ActuationConfig:
 
 @dataclass(frozen=True)
 class TissueConfig:
-    """Flat artificial-tissue wall; moved along its normal by the motion object."""
+    """Flat artificial-tissue wall; moved along its normal by the motion object.
 
-    point: tuple[float, float] = (0.040, 0.060)
+    The default bench places it across the free tip's path so that the tip touches it at a
+    14 mm knob displacement and presses harder as the knob advances (~50 gf at 21 mm), like the
+    thesis' tissue on the force sensor under the tip (``sim.world.tissue_across_tip_path``).
+    """
+
+    point: tuple[float, float] = (0.07181, 0.01825)
     """A point of the wall surface at rest, base frame, m."""
-    normal: tuple[float, float] = (0.0, -1.0)
+    normal: tuple[float, float] = (0.4251, -0.9052)
     """Unit outward normal of the surface (pointing toward the catheter)."""
     stiffness: float = 100.0
     """Normal contact stiffness, N/m (artificial tissue, ~50-200 N/m)."""

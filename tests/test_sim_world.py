@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sim.config import load_bench_config, with_overrides
-from sim.tissue import Sinusoid
+from sim.tissue import Fixed, Sinusoid
 from sim.world import World, free_tip_pose, tissue_across_tip_path
 from slave.devices import Actuator, DeviceError, ForceSensor, TipTracker
 
@@ -22,9 +22,19 @@ def cfg():
 
 
 def test_free_tip_pose_is_the_settled_world_state(cfg):
-    w = World(cfg, seed=0, handle0=0.016)
+    w = World(cfg, seed=0, handle0=0.016, motion=Fixed(-0.1))       # tissue drawn back, out of reach
     w.advance(1.0)
+    assert not w.truth().in_contact
     assert np.allclose(w.truth().tip, free_tip_pose(cfg, 0.016), atol=1e-9)
+
+
+def test_default_bench_tissue_is_touched_beyond_14mm(cfg):
+    w = World(cfg, seed=0, handle0=0.0135)
+    w.advance(2.0)
+    assert not w.truth().in_contact
+    w.actuator.command(0.021, 0.02)
+    w.advance(12.0)
+    assert w.truth().in_contact and 25 * GF < w.truth().force_magnitude < 100 * GF
 
 
 def test_twins_implement_the_slave_device_interfaces(cfg):
