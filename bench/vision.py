@@ -1,6 +1,7 @@
 """Frames per second of the vision functions on 640×480 frames, on one core.
 
     python bench/vision.py --json [--frames N] [--source synthetic|sim]
+    python bench/vision.py --accuracy --json     # accuracy against the simulator's truth
 
 Frames are rendered once (the simulator's renderer when available, else an OpenCV drawing of
 a bent catheter), then each function runs over them repeatedly; the median of several timed
@@ -51,6 +52,81 @@ def _sim_frames(n: int) -> tuple[list[np.ndarray], float, tuple[float, float]]:
     return render_handle_sweep_frames(n)
 
 
+def _accuracy(n_per_handle: int = 3, verbose: bool = False) -> dict:
+    """Vision against the simulator's ground truth on bench frames (knob 6-21 mm; the default
+    wall may touch the tip): marker centroids (px), marker angle (deg), centerline distance
+    (px), mid-section curvature 22-50 mm from the base (pointwise relative RMS, and the relative
+    error of its mean, where the mean |κ| exceeds 2e-3 /mm) against the rod's joint curvatures,
+    and the arc length from the base point to the tip end (relative), per centerline method."""
+    import math
+
+    from sim.config import load_bench_config
+    from sim.world import World
+    from slave.vision.centerline import extract_centerline_detailed
+    from slave.vision.markers import track_markers_detailed
+
+    cfg = load_bench_config()
+    cam = cfg.camera
+    mmpp, base = cam.mm_per_px, tuple(cam.base_px)
+    marker_err, angle_err = [], []
+    per = {m: {"dist": [], "kappa": [], "kappa_mean": [], "length": []} for m in ("algorithm1", "trace")}
+    for seed, d in enumerate(np.repeat(np.linspace(0.006, cfg.actuation.stage_max, 8), n_per_handle)):
+        world = World(cfg, seed=seed, handle0=float(d))
+        img, ft = world.render()
+        tr = track_markers_detailed(img, mmpp, base)
+        if not tr.ok:
+            raise RuntimeError(f"markers lost at handle {d * 1e3:.1f} mm: {tr.reason}")
+        for got, name in ((tr.proximal_px, "proximal"), (tr.distal_px, "distal")):
+            marker_err.append(math.hypot(got[0] - ft.markers_px[name][0], got[1] - ft.markers_px[name][1]))
+        angle_err.append(tr.angle_deg - math.degrees(ft.marker_angle))
+        # truth: arc length from the point of the axis nearest the base point, curvature per segment
+        c_m = world.truth().centerline
+        if c_m[0, 0] > 0.0:          # body slid out of the sheath: it runs from the base point to the rod's base
+            c_m = np.vstack([[0.0, 0.0], c_m])
+        seg = np.diff(c_m, axis=0)
+        arc = np.concatenate(([0.0], np.cumsum(np.hypot(*seg.T))))
+        # arc length at the point of the axis nearest the base point (projection on the segments)
+        t = np.clip(np.einsum("ij,ij->i", -c_m[:-1], seg) / np.einsum("ij,ij->i", seg, seg), 0.0, 1.0)
+        foot = c_m[:-1] + t[:, None] * seg
+        k = int(np.argmin(np.hypot(*foot.T)))
+        s0 = arc[k] + t[k] * float(np.hypot(*seg[k]))
+        truth_px = np.column_stack([cam.base_px[0] + c_m[:, 0] * 1e3 / mmpp, cam.base_px[1] - c_m[:, 1] * 1e3 / mmpp])
+        theta = np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))
+        mid_arc = 0.5 * (arc[1:-1] + arc[:-2]) + 0.5 * np.diff(arc)[:-1]
+        kappa_true = np.diff(theta) / (0.5 * (np.diff(arc)[1:] + np.diff(arc)[:-1]))       # 1/m at nodes
+        s_true_mm = (mid_arc - s0) * 1e3
+        length_true_mm = (arc[-1] - s0) * 1e3
+        fine = np.linspace(0.0, arc[-1], 6000)
+        tu = np.interp(fine, arc, truth_px[:, 0])
+        tv = np.interp(fine, arc, truth_px[:, 1])
+        for method in per:
+            c = extract_centerline_detailed(img, mmpp, base, method=method)
+            u, v = base[0] + c.x_mm / mmpp, base[1] - c.y_mm / mmpp
+            per[method]["dist"].extend(float(np.min(np.hypot(tu - a, tv - b))) for a, b in zip(u, v))
+            mid = (c.s_mm > 22.0) & (c.s_mm < 50.0)         # inside the rod's 20-60 mm plateau for any slip
+            want = np.interp(c.s_mm[mid], s_true_mm, kappa_true) * 1e-3
+            if np.mean(np.abs(want)) > 2e-3:                      # bent enough (tip > ~15°) for a relative figure
+                per[method]["kappa"].append(float(np.sqrt(np.mean((c.curvature_per_mm[mid] - want) ** 2))
+                                                  / np.mean(np.abs(want))))
+                per[method]["kappa_mean"].append(float(abs(np.mean(c.curvature_per_mm[mid]) - np.mean(want))
+                                                       / np.mean(np.abs(want))))
+            per[method]["length"].append(abs(c.length_mm - length_true_mm) / length_true_mm)
+            if verbose:
+                print(method, round(d * 1e3, 2), "rms px", round(float(np.sqrt(np.mean(np.square(per[method]["dist"][-len(u):])))), 3),
+                      "kappa", per[method]["kappa"][-1] if per[method]["kappa"] else None, "len", c.length_mm, length_true_mm,
+                      file=sys.stderr)
+    out = {"frames": len(angle_err), "marker_rms_px": float(np.sqrt(np.mean(np.square(marker_err)))),
+           "angle_rms_deg": float(np.sqrt(np.mean(np.square(angle_err))))}
+    for method, r in per.items():
+        out[method] = {"centerline_rms_px": float(np.sqrt(np.mean(np.square(r["dist"])))),
+                       "curvature_rel_rms_max": float(max(r["kappa"])),
+                       "curvature_mean_rel_err_max": float(max(r["kappa_mean"])),
+                       "arc_length_rel_err_max": float(max(r["length"]))}
+    out["targets"] = {"marker_rms_px": 0.3, "angle_rms_deg": 0.5, "centerline_rms_px": 0.5,
+                      "curvature_rel": 0.10, "arc_length_rel": 0.02}
+    return out
+
+
 def _fps(fn, frames, rounds: int) -> float:
     per_round = []
     for _ in range(rounds):
@@ -67,7 +143,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=12)
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--source", choices=("auto", "synthetic", "sim"), default="auto")
+    ap.add_argument("--accuracy", action="store_true",
+                    help="print accuracy against the simulator's ground truth instead of speed")
     args = ap.parse_args(argv)
+    if args.accuracy:
+        acc = _accuracy()
+        print(json.dumps(acc) if args.json else "\n".join(f"{k}: {v}" for k, v in acc.items()))
+        return 0
     cv2.setNumThreads(1)
     source = args.source
     frames = None

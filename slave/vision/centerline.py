@@ -15,9 +15,13 @@ tangent angle at 0.5 mm spacing and curvature by eq 5.2):
     follows any bend (curls past 180°) and keeps the window square to the catheter, which
     is where Algorithm 1's windows cut it obliquely.
 
-Which is better where (measured in tests/test_vision_centerline.py): both meet the accuracy
-targets on the bench's shapes up to ~100° of tip angle; Algorithm 1 is about 2× faster and
-is the default. Past ~150° (hooked tip) and on curls, use ``"trace"``.
+Which is better where (``python bench/vision.py --accuracy``, tests/test_vision_centerline.py
+and tests/test_vision_simframes.py): on the bench's shapes (tip angle up to ~140°) both follow
+the true axis within 0.1-0.3 px RMS and give the mid-section curvature within a few percent;
+tracing is somewhat more accurate near the marker discs and at steep sections (its profile
+stays square to the catheter, Algorithm 1's windows cut it obliquely before they turn) and is
+the one that follows curls past 180° reliably; Algorithm 1 is the thesis' method, slightly
+faster, and the default.
 
 Centroids are weighted by a soft catheter mask (darkness scaled between the background and
 catheter grey levels) rather than the plain binary image, which makes them sub-pixel.
@@ -336,7 +340,7 @@ def moving_average(points: np.ndarray, window: int = 3) -> np.ndarray:
 
 
 def curve_from_points(points_px: np.ndarray, frame: PixelFrame, method: str, base_found: tuple[float, float],
-                      smoothing_px: float = SMOOTHING_PX) -> Centerline:
+                      smoothing_px: float | None = None) -> Centerline:
     """Smoothing spline through the centroid points (line 32), resampled every 0.5 mm of arc
     length (eq 5.1) with tangent angle and curvature (eq 5.2). ``smoothing_px`` is the expected
     scatter of the centroids about the true line."""
@@ -346,7 +350,7 @@ def curve_from_points(points_px: np.ndarray, frame: PixelFrame, method: str, bas
     if len(x) < 5:
         raise CenterlineNotFound("too few centerline points found")
     chord = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))))
-    sigma = smoothing_px * frame.mm_per_px
+    sigma = (SMOOTHING_PX if smoothing_px is None else smoothing_px) * frame.mm_per_px
     tck, _ = splprep([x, y], u=chord, s=len(x) * sigma ** 2, k=3)
     fine = np.linspace(0.0, chord[-1], max(20 * len(x), 200))
     dx, dy = splev(fine, tck, der=1)

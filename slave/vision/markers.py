@@ -159,6 +159,41 @@ def _pick_pair(cands: list[MarkerCandidate], spacing_px: float | None,
     return pairs[0][1], pairs[0][2]
 
 
+FREE_END_PROBES = (0.6, 0.8, 1.0)
+"""Distances (in marker spacings) beyond each marker at which the catheter is looked for."""
+
+
+def _proximal_first(image: np.ndarray, pair: tuple[MarkerCandidate, MarkerCandidate],
+                    base_px: tuple[float, float]) -> tuple[MarkerCandidate, MarkerCandidate]:
+    """Order the pair (proximal, distal). The catheter goes on beyond the proximal marker (the
+    flexing section) but soon ends beyond the distal one (the free end of the rigid tip), so
+    the side of the marker axis that stays dark is the proximal side. Where that cannot be told
+    (both sides dark or light), the marker nearer the base point is taken as proximal, which
+    holds for bends below 180°."""
+    a, b = pair
+    h, w = image.shape[:2]
+    du, dv = b.u - a.u, b.v - a.v
+    sample = cv2.cvtColor(image[::16, ::16], cv2.COLOR_BGR2GRAY)
+    dark_level = 0.6 * float(np.percentile(sample, 90))
+
+    def dark_beyond(c: MarkerCandidate, sign: float) -> int:
+        hits = 0
+        for t in FREE_END_PROBES:
+            u, v = int(round(c.u + sign * t * du)), int(round(c.v + sign * t * dv))
+            if 0 <= u < w and 0 <= v < h:
+                hits += int(float(image[v, u].mean()) < dark_level)
+        return hits
+
+    beyond_a, beyond_b = dark_beyond(a, -1.0), dark_beyond(b, +1.0)
+    if beyond_a > beyond_b:
+        return a, b
+    if beyond_b > beyond_a:
+        return b, a
+    u0, v0 = base_px
+    near, far = sorted(pair, key=lambda c: math.hypot(c.u - u0, c.v - v0))
+    return near, far
+
+
 def track_markers_detailed(image_bgr: np.ndarray, mm_per_px: float, base_px: tuple[float, float], *,
                            spacing_mm: float | None = None, spacing_tol: float = 0.3,
                            min_area_px: int = 6) -> MarkerTrack:
@@ -180,8 +215,7 @@ def track_markers_detailed(image_bgr: np.ndarray, mm_per_px: float, base_px: tup
     picked = _pick_pair(cands, spacing_px, spacing_tol)
     if isinstance(picked, LossReason):
         return MarkerTrack(picked, tuple(cands))
-    u0, v0 = frame.base_px
-    a, b = sorted(picked, key=lambda c: math.hypot(c.u - u0, c.v - v0))
+    a, b = _proximal_first(image, picked, frame.base_px)
     if math.hypot(a.u - b.u, a.v - b.v) < MIN_SEPARATION_PX:
         return MarkerTrack(LossReason.TOO_CLOSE, tuple(cands))
     xa, ya = frame.to_mm(a.u, a.v)
