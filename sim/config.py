@@ -142,14 +142,15 @@ class ActuationConfig:
 class TissueConfig:
     """Flat artificial-tissue wall; moved along its normal by the motion object.
 
-    The default bench places it across the free tip's path so that the tip touches it at a
-    14 mm knob displacement and presses harder as the knob advances (~50 gf at 21 mm), like the
-    thesis' tissue on the force sensor under the tip (``sim.world.tissue_across_tip_path``).
+    The default bench has a horizontal wall (normal −y) that the free tip touches at a 15 mm
+    knob displacement; pushing further presses the tip into it (~40 gf at 21 mm), like the
+    thesis' tissue on the force sensor that pushes back vertically on the bending tip.
+    ``sim.world.tissue_across_tip_path`` places a wall across the tip's path instead.
     """
 
-    point: tuple[float, float] = (0.07181, 0.01825)
+    point: tuple[float, float] = (0.06955, 0.02273)
     """A point of the wall surface at rest, base frame, m."""
-    normal: tuple[float, float] = (0.4251, -0.9052)
+    normal: tuple[float, float] = (0.0, -1.0)
     """Unit outward normal of the surface (pointing toward the catheter)."""
     stiffness: float = 100.0
     """Normal contact stiffness, N/m (artificial tissue, ~50-200 N/m)."""

@@ -9,8 +9,8 @@
   "from d = 0 to d = 22 mm and back", Φmin "when d = 0", Φmax "for d = 22 mm"), although its
   text also mentions a 6 mm command about 14 mm; ``centre``/``amplitude`` select either. At
   full travel the stage's 20 mm/s limit is reached above ~0.3 Hz, so the knob itself falls
-  behind the command and short of the ends there; after one warm-up cycle (≥ 5 s) the features are averaged over the whole cycles
-  of a ``window_s`` (20 s) window:
+  behind the command and short of the ends there. After one warm-up cycle (≥ 5 s) the
+  features are averaged over the whole cycles of a ``window_s`` (20 s) window:
 
   - ``tip_freq_hz`` F_t: 1 / mean interval between upward crossings of the tip angle's mean,
   - ``loop_width_mm`` LW: widest gap between the two branches (tip angle rising / falling)
@@ -19,7 +19,7 @@
   - ``phi_min_deg`` / ``phi_max_deg``: extreme tip angles per cycle,
   - ``delay_s`` τ_d: from the commanded knob displacement crossing d = 14 mm upward (the
     thesis' definition; :data:`DELAY_REFERENCE`, clipped into the sinusoid's range) to the tip
-    angle crossing its mean upward. The command is the reference, as the thesis' bench
+    angle crossing its mean (time average over the window) upward. The command is the reference, as the thesis' bench
     commanded the stage, so the stage's own lag at its speed limit is part of the delay.
 
   The tip position is the distal red marker's (the thesis tracks the marker closest to the

@@ -96,7 +96,9 @@ def build_chain(cfg: BenchConfig, rod: Rod, shape: tuple[int, ...] = (), d0: flo
 
 class World:
     """The bench; see the module docstring. ``motion``: an object with ``position(t) -> m``
-    (a :mod:`sim.tissue` motion), the tissue's offset along its normal; None = still."""
+    (a :mod:`sim.tissue` motion), the tissue's offset along its normal (positive toward the
+    catheter); None = still. ``handle0``: knob position (m) at t = 0, reached by a slow push
+    and settled (wire chain at rest)."""
 
     def __init__(self, cfg: BenchConfig, seed: int = 0, motion: MotionLike | None = None,
                  vision: bool = False, handle0: float = 0.0) -> None:
@@ -326,7 +328,12 @@ class SimForceSensor:
 
 
 class SimTipTracker:
-    """Camera + marker tracking twin (implements :class:`slave.devices.TipTracker`)."""
+    """Camera + marker tracking twin (implements :class:`slave.devices.TipTracker`).
+
+    Each exposure yields the tip pose from the two marker centroids (distal marker plus the
+    rest of the rigid tip along the marker line), the tissue position with the same pixel
+    noise, and the ground-truth centerline as ``shape`` (the slave extracts its own from
+    frames when it needs one). A marker outside the image gives no observation."""
 
     def __init__(self, world: World) -> None:
         self._w = world

@@ -28,8 +28,8 @@ def test_free_tip_pose_is_the_settled_world_state(cfg):
     assert np.allclose(w.truth().tip, free_tip_pose(cfg, 0.016), atol=1e-9)
 
 
-def test_default_bench_tissue_is_touched_beyond_14mm(cfg):
-    w = World(cfg, seed=0, handle0=0.0135)
+def test_default_bench_tissue_is_touched_beyond_15mm(cfg):
+    w = World(cfg, seed=0, handle0=0.0145)
     w.advance(2.0)
     assert not w.truth().in_contact
     w.actuator.command(0.021, 0.02)
