@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -34,7 +35,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def measure(seconds: float, rate: float, tls: bool) -> dict:
+def measure(seconds: float, rate: float, tls: bool, realtime: bool = False) -> dict:
     sys.setswitchinterval(1e-4)
     port = _free_port()
     tmp = tempfile.TemporaryDirectory()
@@ -47,6 +48,9 @@ def measure(seconds: float, rate: float, tls: bool) -> dict:
         master_tls = TlsOptions(pki["ca"]["cert"], pki["master"]["cert"], pki["master"]["key"])
     cmd = [sys.executable, "-m", "slave.cli", "run", "--sim", "--calibration", "none", "--tissue-motion", "fixed",
            "--listen", f"{proto}:{port}", "--duration", str(seconds + 30), *slave_args]
+    if realtime:  # both ends under SCHED_FIFO, as a control station would run them
+        cmd = ["chrt", "-f", "20", *cmd]
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
     slave = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     try:
         if not slave.stdout.readline():
@@ -99,10 +103,11 @@ def main(argv=None) -> int:
     p.add_argument("--rate", type=float, default=500.0)
     p.add_argument("--tls", action="store_true", help="only over mutual TLS")
     p.add_argument("--both", action="store_true", help="TCP, then TLS")
+    p.add_argument("--realtime", action="store_true", help="run slave and master under SCHED_FIFO (root)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     runs = [False, True] if a.both else [a.tls]
-    results = [measure(a.seconds, a.rate, tls) for tls in runs]
+    results = [measure(a.seconds, a.rate, tls, a.realtime) for tls in runs]
     out = results[0] if len(results) == 1 else {"tcp": results[0], "tls": results[1]}
     print(json.dumps(out) if a.json else json.dumps(out, indent=2))
     return 0

@@ -89,10 +89,12 @@ class SlaveEndpoint:
         self.inputs_rejected = 0
         self._last_servo: tuple[int, float] | None = None  # (seq, receipt time on clock)
         self.master_alive = False
+        self.validate_outgoing = False
+        """Check every published message against its schema (slow: tests and debugging)."""
 
         drop = zenoh.CongestionControl.DROP
         self._pub_measured = session.declare_publisher(keys.measured, priority=zenoh.Priority.DATA_HIGH,
-                                                       congestion_control=drop)
+                                                       express=True, congestion_control=drop)
         self._pub_feedback = session.declare_publisher(keys.feedback, priority=zenoh.Priority.REAL_TIME,
                                                        express=True, congestion_control=drop)
         self._pub_shape = session.declare_publisher(keys.shape, priority=zenoh.Priority.DATA,
@@ -201,7 +203,7 @@ class SlaveEndpoint:
 
     def _publish(self, pub, name: str, body: dict) -> None:
         msg = self._seq.stamp(name, _clean(body))
-        pub.put(encode(name, msg))
+        pub.put(encode(name, msg, validate=self.validate_outgoing))
 
     def tick(self, now: float):
         """One loop iteration: inputs → core.tick → publish. Returns the core's state."""

@@ -39,6 +39,11 @@ def test_targets_move_the_handle_and_queryables_answer(slave):
         cfg = link.query("config")
         assert cfg["rate_hz"] == 500.0 and cfg["limits"]["watchdog_timeout"] == 0.1
         assert link.query("calibration") == {"calibration": None}
+        # what the slave publishes without checking on its hot path conforms to the schemas
+        import jsonschema
+        from shared.contract.messages import SCHEMAS
+        for name in ("measured", "feedback"):
+            jsonschema.validate(link.latest[name], SCHEMAS[name])
         assert link.stats.malformed == 0
         assert link.stats.measured_gaps <= 0.01 * link.stats.measured_received  # drop-under-congestion, rare
     finally:

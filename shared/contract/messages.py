@@ -208,15 +208,22 @@ MAX_NESTING = {"servo": 4, "command": 4}
 """Most ``[``/``{`` a master message may hold: refuse deep nesting before parsing it."""
 
 
-def encode(name: str, msg: dict) -> bytes:
-    """Message dict → JSON bytes; ValueError if it breaks its schema or holds NaN/inf."""
+def encode(name: str, msg: dict, validate: bool = True) -> bytes:
+    """Message dict → JSON bytes; ValueError if it holds NaN/inf or (``validate``) breaks its
+    schema. The slave's loop-rate messages skip the schema check on the hot path (tests check
+    what it publishes against the schemas); JSON's NaN/inf ban always holds."""
     if name not in SCHEMAS:
         raise ValueError(f"name: unknown message {name!r}")
     try:
         text = json.dumps(msg, allow_nan=False, separators=(",", ":"))
     except ValueError as exc:
         raise ValueError(f"msg: {name} holds NaN/inf ({exc})") from None
-    errors = sorted(_validator(name).iter_errors(msg), key=lambda e: e.path)
+    if name in MAX_NESTING:
+        problem = _fast_check(name, msg)
+        if problem is not None:
+            raise ValueError(f"msg: {name} breaks its schema: {problem}")
+        return text.encode()
+    errors = sorted(_validator(name).iter_errors(msg), key=lambda e: e.path) if validate else []
     if errors:
         raise ValueError(f"msg: {name} breaks its schema: {errors[0].message}")
     return text.encode()

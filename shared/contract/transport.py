@@ -19,6 +19,9 @@ from typing import Any
 
 from shared.contract.keys import Keys
 
+DROP_WAIT_US = 5000
+"""How long (µs) a message published with CongestionControl.DROP may wait for queue space."""
+
 
 @dataclass(frozen=True)
 class TlsOptions:
@@ -120,6 +123,9 @@ def build_config(opts: TransportOptions) -> dict[str, Any]:
         # nor gossip: peers talk over the endpoints they were given (and through a link proxy
         # between them, never around it)
         _set(cfg, "scouting/gossip/enabled", False)
+    # a real-time message that cannot be queued within 5 ms is dropped (a newer one follows):
+    # Zenoh's 1 ms default drops targets on a busy machine although the link is fine
+    _set(cfg, "transport/link/tx/queue/congestion_control/drop/wait_before_drop", DROP_WAIT_US)
     if opts.tls is not None:
         t = opts.tls
         for name, path in (("root_ca", t.root_ca), ("cert", t.cert), ("key", t.key)):
