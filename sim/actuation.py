@@ -34,6 +34,8 @@ All functions broadcast over leading batch axes (used to run several sweeps at o
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sim.config import ActuationConfig, CatheterConfig
@@ -54,6 +56,20 @@ def stage_step(pos: np.ndarray, vel: np.ndarray, target: np.ndarray, vmax: np.nd
     arrive = (np.abs(step) >= np.abs(err)) & (np.abs(v_new) <= adt * (1 + 1e-9))
     pos_new = np.where(arrive, target, pos + step)
     return pos_new, np.where(arrive, 0.0, v_new)
+
+
+def stage_step_scalar(pos: float, vel: float, target: float, vmax: float, amax: float,
+                      dt: float) -> tuple[float, float]:
+    """:func:`stage_step` for one stage in plain floats (the World's 1 ms loop); same law."""
+    err = target - pos
+    adt = amax * dt
+    v_stop = adt * (math.sqrt(0.25 + 2.0 * abs(err) / (adt * dt)) - 0.5)
+    v_des = math.copysign(min(vmax, v_stop), err) if err != 0.0 else 0.0
+    v_new = vel + min(max(v_des - vel, -adt), adt)
+    step = v_new * dt
+    if abs(step) >= abs(err) and abs(v_new) <= adt * (1 + 1e-9):
+        return target, 0.0
+    return pos + step, v_new
 
 
 def curvature_profile(s: np.ndarray, cath: CatheterConfig) -> np.ndarray:
@@ -131,4 +147,4 @@ class WireChain:
         return np.sum(self.alpha(), axis=-1)
 
 
-__all__ = ["stage_step", "curvature_profile", "joint_weights", "free_angle_deg", "WireChain"]
+__all__ = ["stage_step", "stage_step_scalar", "curvature_profile", "joint_weights", "free_angle_deg", "WireChain"]

@@ -115,6 +115,9 @@ class Rod:
 
     def tip_pose(self, q: np.ndarray) -> np.ndarray:
         """[x, y, phi] of the distal end of the rigid tip for unknowns q (…, size)."""
+        if q.ndim == 1:
+            c = q[1:]
+            return np.array([q[0] + self._ell @ np.cos(c), self._ell @ np.sin(c), q[-1]])
         c = q[..., 1:]
         x = q[..., 0] + np.sum(self._ell * np.cos(c), axis=-1)
         y = np.sum(self._ell * np.sin(c), axis=-1)

@@ -32,7 +32,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from sim.actuation import WireChain, joint_weights, stage_step
+from sim.actuation import WireChain, joint_weights, stage_step_scalar
 from sim.camera import FrameDelay
 from sim.config import BenchConfig
 from sim.contact import WallContact
@@ -147,10 +147,9 @@ class World:
         every = self._rod_every
         dt = self._step
         fps = self.cfg.camera.fps
-        pos, vel = np.float64(self._stage_pos), np.float64(self._stage_vel)
         for _ in range(max(n, 0)):
-            pos, vel = stage_step(pos, vel, self._stage_target, self._stage_speed, amax, dt)
-            self._stage_pos, self._stage_vel = float(pos), float(vel)
+            self._stage_pos, self._stage_vel = stage_step_scalar(self._stage_pos, self._stage_vel, self._stage_target,
+                                                                 self._stage_speed, amax, dt)
             self._k += 1
             self.t = self._k * dt
             if self._k % every == 0:
@@ -173,6 +172,7 @@ class World:
         # the previous (warm) solution follows the branch the bench is on.
         if not was_in_contact and self.contact.gap(free_tip[:2]) >= 0.0:
             self._q = q_free
+            tip = free_tip
         else:
             q0 = self._q if was_in_contact else q_free
             sol = self.rod.solve(alpha, self.contact.load, q0=q0, slip0=slip0, tol=self.cfg.sim.newton_tol,
@@ -182,7 +182,7 @@ class World:
             if not sol.converged:
                 self.solve_stats["not_converged"] += 1
             self._q = sol.q
-        tip = self.rod.tip_pose(self._q)
+            tip = sol.tip
         self._contact_state = self.contact.commit(tip[:2])
         self._force = self._contact_state.force
 

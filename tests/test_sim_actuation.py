@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 from scipy.optimize import curve_fit
 
-from sim.actuation import WireChain, curvature_profile, free_angle_deg, joint_weights, stage_step
+from sim.actuation import (WireChain, curvature_profile, free_angle_deg, joint_weights, stage_step,
+                            stage_step_scalar)
 from sim.config import BenchConfig, load_bench_config
 from sim.experiments import static_sweep
 from sim.world import build_chain, build_rod
@@ -26,6 +27,18 @@ def test_stage_respects_speed_and_acceleration_limits_and_stops_on_target():
     assert p[-1, 0] == pytest.approx(0.021) and p[-1, 1] == 0.0
     t_arrive = np.argmax(p[:, 0] >= 0.021 - 1e-12) * dt
     assert t_arrive >= 0.021 / vmax                        # cannot beat the speed limit
+
+
+def test_scalar_stage_step_follows_the_same_law_as_the_batched_one():
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        pos, target = rng.uniform(0, 0.021, 2)
+        vel = rng.uniform(-0.02, 0.02)
+        if rng.random() < 0.2:
+            target = pos + rng.uniform(-1e-6, 1e-6)
+        a = stage_step(np.float64(pos), np.float64(vel), np.float64(target), np.float64(0.02), 0.2, 0.001)
+        b = stage_step_scalar(pos, vel, target, 0.02, 0.2, 0.001)
+        assert np.allclose(a, b, rtol=0, atol=1e-15)
 
 
 def test_curvature_profile_follows_chapter_5():
