@@ -104,3 +104,39 @@ def test_access_control_lets_only_the_master_identity_publish_on_master_keys(pki
     finally:
         link.close()
         session.close()
+
+
+def test_user_password_authentication_and_access_control_by_user_name(tmp_path):
+    """Without TLS: Zenoh user/password authentication; only the user ``master`` commands."""
+    from master.link import MasterLink
+    from shared.contract.keys import Keys
+    dictionary = tmp_path / "users.txt"
+    dictionary.write_text("master:m-secret\nrogue:r-secret\nslave:s-secret\n")
+    (tmp_path / "pw").write_text("s-secret\n")
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    with SlaveProc(endpoint, "--user", "slave", "--password-file", str(tmp_path / "pw"), "--auth-dictionary",
+                   str(dictionary), "--acl-master-user", "master"):
+        def connect(user, password):
+            s = open_session(TransportOptions(connect=(endpoint,), user=user, password=password,
+                                              auth_dictionary=str(dictionary)))
+            link = MasterLink(s, Keys())
+            wait_for(lambda: "measured" in link.latest, 3.0)
+            return s, link
+        bad_s, bad = connect("master", "wrong")
+        assert "measured" not in bad.latest  # a wrong password does not connect
+        bad.close()
+        bad_s.close()
+        rogue_s, rogue = connect("rogue", "r-secret")
+        base = measured(rogue)
+        rogue.send_command("enable")
+        stream(rogue, 0.4, "handle", 5.0 * MM)
+        assert measured(rogue)["servo_received"] == base["servo_received"] and not measured(rogue)["enabled"]
+        rogue.close()
+        rogue_s.close()
+        s, link = connect("master", "m-secret")
+        link.send_command("enable")
+        stream(link, 0.8, "handle", 2.0 * MM)
+        assert measured(link)["enabled"] and measured(link)["handle"] == pytest.approx(2.0 * MM, abs=0.2 * MM)
+        link.close()
+        s.close()
