@@ -251,7 +251,7 @@ class PRB3R:
                 lost = lost | _jumped(phi - start, pred)
         return phi, pred, lost
 
-    def _newton_phi(self, fx, fy, mz, phi, cos, sin, absmax, clip):
+    def _newton_phi(self, fx, fy, mz, phi, cos, sin):
         """Newton on the joint-1 residual in φ; returns (φ, converged, Θ1, Θ2, Θ3, r)."""
         if isinstance(phi, np.ndarray):
             shape = np.broadcast(fx, fy, mz, phi).shape
@@ -287,8 +287,7 @@ class PRB3R:
                     guess, pred, lost = self._track_phi(fxs, fys, mzs, math.cos, math.sin, _clip_f)
                 else:
                     guess, pred, lost = float(phi0), 0.0, False
-                phi, conv, th1, th2, th3, r = self._newton_phi(fxs, fys, mzs, guess, math.cos, math.sin,
-                                                               abs, _clip_f)
+                phi, conv, th1, th2, th3, r = self._newton_phi(fxs, fys, mzs, guess, math.cos, math.sin)
                 lost = lost or (phi0 is None and _jumped(phi - guess, pred))
             except ZeroDivisionError:
                 conv = False
@@ -307,7 +306,7 @@ class PRB3R:
             else:
                 guess = np.broadcast_to(np.asarray(phi0, dtype=float), fx.shape).copy()
             guess = np.where(np.isfinite(guess), guess, mz * self._compliance)
-            phi, _, th1, th2, th3, r = self._newton_phi(fx, fy, mz, guess, np.cos, np.sin, _absmax, np.clip)
+            phi, _, th1, th2, th3, r = self._newton_phi(fx, fy, mz, guess, np.cos, np.sin)
             if phi0 is None:
                 # a corrector ran far beyond its predictor: the coarse steps lost the branch
                 # (a fold nearby); track those loads again in fine steps
@@ -316,15 +315,14 @@ class PRB3R:
                     idx = np.flatnonzero(jumped)
                     g2, _, _ = self._track_phi(fx.flat[idx], fy.flat[idx], mz.flat[idx], np.cos, np.sin,
                                                np.clip, steps=_LOAD_STEPS_FINE)
-                    p2, *_ = self._newton_phi(fx.flat[idx], fy.flat[idx], mz.flat[idx], g2, np.cos, np.sin,
-                                              _absmax, np.clip)
+                    p2, *_ = self._newton_phi(fx.flat[idx], fy.flat[idx], mz.flat[idx], g2, np.cos, np.sin)
                     phi = np.array(phi, dtype=float, copy=True)
                     phi.flat[idx] = p2
                     r, _, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, np.cos, np.sin)
         good = (np.abs(r) < 1e-9 * self._k1) & self._stable(th1, th2, phi, fx, fy, np.cos, np.sin, _all_a)
         if not np.all(good):
             bad = ~good
-            phb, okb = self._continuation(fx[bad], fy[bad], mz[bad])
+            phb, okb = self._scan_stable_roots(fx[bad], fy[bad], mz[bad])
             if not np.all(okb):
                 i = np.flatnonzero(bad)[np.flatnonzero(~okb)[0]]
                 raise ValueError(
@@ -335,8 +333,8 @@ class PRB3R:
             _, _, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, np.cos, np.sin)
         return phi, th1, th2, th3
 
-    def _continuation(self, fx, fy, mz):
-        """Fallback for loads where Newton from the small-deflection guess failed: scan the
+    def _scan_stable_roots(self, fx, fy, mz):
+        """Fallback for loads where the tracked solution failed or is unstable: scan the
         joint-1 residual over a window of tip angles, refine every sign change with Brent's
         method, keep the stable roots and return the one of least potential energy. Two
         stable mirror-image roots of equal energy (a straight tip under pure compression)
@@ -405,8 +403,7 @@ class PRB3R:
             p = finite_scalar("phi", phi)
             m = finite_scalar("mz", mz)
             d = finite_scalar("direction", direction)
-            f, ok = self._newton_force(p, m, math.cos(d), math.sin(d), math.cos, math.sin, abs,
-                                       _clip_f, _all_f)
+            f, ok = self._newton_force(p, m, math.cos(d), math.sin(d), math.cos, math.sin, _all_f)
             if ok:
                 return f
             f, ok = self._force_continuation(np.array([p]), np.array([m]), np.array([d]))
@@ -424,7 +421,7 @@ class PRB3R:
             raise ValueError(f"phi, mz, direction: shapes {p.shape}, {m.shape}, {d.shape} "
                              "do not broadcast") from None
         cd, sd = np.cos(d), np.sin(d)
-        f, ok = self._newton_force(p, m, cd, sd, np.cos, np.sin, _absmax, np.clip, _all_a)
+        f, ok = self._newton_force(p, m, cd, sd, np.cos, np.sin, _all_a)
         if not np.all(ok):
             bad = ~ok
             fb, okb = self._force_continuation(p[bad], m[bad], d[bad])
@@ -454,7 +451,7 @@ class PRB3R:
                 f"moment mz={mz:.4g} N·m and a force along direction "
                 f"{math.degrees(direction):.4g} deg (no stable equilibrium)")
 
-    def _newton_force(self, phi, mz, cd, sd, cos, sin, absmax, clip, xp_all):
+    def _newton_force(self, phi, mz, cd, sd, cos, sin, xp_all):
         """Newton on the joint-1 residual in the force magnitude, from zero force."""
         shape = None
         if isinstance(phi, np.ndarray):
@@ -654,10 +651,6 @@ def _jumped(correction, predicted):
 
 def _clip_f(v, lo, hi):
     return lo if v < lo else hi if v > hi else v
-
-
-def _absmax(v):
-    return float(np.max(np.abs(v))) if np.size(v) else 0.0
 
 
 def _all_f(*conds):
