@@ -100,7 +100,9 @@ def free_space_sweep(cfg: BenchConfig, plan: SessionPlan, out_dir: Path, seed: i
                      progress: Callable[[str], None] | None = None) -> tuple[list[dict], list[dict]]:
     """Step 1: samples and truth of the free-space sweep, frames written to ``out_dir/frames``."""
     a = cfg.actuation
-    world = World(cfg, seed=seed, handle0=a.stage_min)
+    # free space: the bench's tissue wall is moved well out of the tip's reach
+    world = World(with_overrides(cfg, {"tissue.point": [0.0, 1.0], "tissue.normal": [0.0, -1.0]}),
+                  seed=seed, handle0=a.stage_min)
     top = a.stage_max * 1e3
     up = np.arange(a.stage_min * 1e3, top + 1e-9, plan.sweep_step_mm)
     if up[-1] < top - 1e-9:

@@ -9,9 +9,10 @@ force-deflection samples with camera frames. From it:
    curvature of the force-index window, and the curvature profile).
 2. *Handle → angle map* (eq 3.12 form, ``HandleAngleMap.fit``), one branch per direction.
 3. *EI*: in a loaded sample the bending moment at arc length s is EI·(κ_c(s) − κ_fs(s))
-   (eq 2.4, κ_fs the free shape at the same handle state), and equals the moment of the tip
-   force about that point, (P − r(s)) × F. EI is the least-squares ratio over the mid-section
-   of every loaded sample.
+   (eq 2.4, κ_fs the free shape at the same handle state, read at the same material point:
+   shifted by the change of visible length when the load slides the body in the sheath), and
+   equals the moment of the tip force about that point, (P − r(s)) × F. EI is the
+   least-squares ratio over the mid-section of every loaded sample.
 4. *PRB 3R* (``prb3r.optimize``, §3.4) on rows (fx, fy, mz, x, y, φ): free-space and loaded
    tip poses, taken from the catheter's own base: the body slides in the sheath (it retracts
    as the wire shortens it, thesis §6.2), which the frame shows as a change of the visible
@@ -30,6 +31,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -237,7 +239,10 @@ def fit_ei(loaded: list[Measured], window_mm=EI_WINDOW_MM) -> EIFit:
         sel = (s >= window_mm[0]) & (s <= window_mm[1]) & (s <= m.free_shape.s_mm[-1])
         if np.count_nonzero(sel) < 5:
             continue
-        dk = (m.shape.curvature_per_mm[sel] - m.free_shape.curvature_at(s[sel])) * 1e3          # 1/m
+        # the same material point: under load the body slides in the sheath by the change of
+        # the visible length, so the free curve is read that much further along
+        shift = m.shape.length_mm - m.free_shape.length_mm
+        dk = (m.shape.curvature_per_mm[sel] - m.free_shape.curvature_at(s[sel] - shift)) * 1e3   # 1/m
         r = np.stack([m.shape.x_mm[sel], m.shape.y_mm[sel]], axis=1) * 1e-3                        # m
         arm = m.tip[:2][None, :] - r
         moment = arm[:, 0] * m.force[1] - arm[:, 1] * m.force[0]                                  # N·m
@@ -269,12 +274,21 @@ def _prb_rows(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap,
 
 
 def fit_prb(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap, geometry: Geometry, ei: float,
-            progress: Progress | None = None) -> prb3r.PRB3R:
-    """PRB 3R search (§3.4) with the actuation moment made consistent with the fitted model."""
+            progress: Progress | None = None, objective: str = "pose") -> prb3r.PRB3R:
+    """PRB 3R search (§3.4) with the actuation moment made consistent with the fitted model.
+    ``objective``: ``"pose"`` (tip poses) or ``"force"`` (the sensorless force estimate), see
+    ``prb3r.optimize``."""
     model = prb3r.PRB3R(geometry.flex_length, ei, rigid_tip=geometry.tip_length)
     for it in range(PRB_ITERATIONS):
         rows = _prb_rows(free, loaded, hmap, model)
-        model = prb3r.optimize(rows, geometry.flex_length, ei, rigid_tip=geometry.tip_length)
+        try:
+            with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
+                warnings.simplefilter("ignore", RuntimeWarning)          # a runaway polish is handled below
+                model = prb3r.optimize(rows, geometry.flex_length, ei, rigid_tip=geometry.tip_length,
+                                       objective=objective)
+        except (ValueError, FloatingPointError):
+            # the stage-2 polish can run away where no 3R chain fits; keep the §3.4 pick then
+            model = prb3r.optimize(rows, geometry.flex_length, ei, rigid_tip=geometry.tip_length, refine=False)
         if progress:
             progress(it + 1, PRB_ITERATIONS, "PRB search")
     return model
@@ -324,8 +338,8 @@ def fit_force_index(loaded: list[Measured], ref: CurvatureReference) -> tuple[Fo
 
 # ------------------------------------------------------------------------- all together
 
-def calibrate_session(path: str | Path, catheter_id: str | None = None,
-                      progress: Progress | None = None) -> tuple[Calibration, dict]:
+def calibrate_session(path: str | Path, catheter_id: str | None = None, progress: Progress | None = None,
+                      prb_objective: str = "pose") -> tuple[Calibration, dict]:
     """The calibration and its fit-quality report from the session at ``path``."""
     session = load_session(path)
     geo = session["geometry"]
@@ -333,7 +347,7 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None,
     free, loaded = measure_session(session, progress=progress)
     hmap = fit_handle_map(free)
     ei_fit = fit_ei(loaded)
-    model = fit_prb(free, loaded, hmap, geometry, ei_fit.ei, progress)
+    model = fit_prb(free, loaded, hmap, geometry, ei_fit.ei, progress, prb_objective)
     ref = fit_curvature_reference(free, loaded)
     clf, fi_report = fit_force_index(loaded, ref)
     cal = Calibration(

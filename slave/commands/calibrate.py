@@ -17,6 +17,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("session", metavar="SESSION", help="calibration session JSON file")
     p.add_argument("-o", "--output", required=True, metavar="CAL.json", help="calibration file to write")
     p.add_argument("--catheter-id", help="catheter id stored in the file (default: the session's)")
+    p.add_argument("--prb-objective", choices=("pose", "force"), default="pose",
+                   help="what the PRB polish fits: tip poses, or the sensorless force estimate")
     p.add_argument("--json", action="store_true", help="print the fit report as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
@@ -25,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
     from slave.calibrate import ProgressBar, calibrate_session, format_report
     bar = None if args.no_progress else ProgressBar()
     try:
-        cal, report = calibrate_session(args.session, args.catheter_id, progress=bar)
+        cal, report = calibrate_session(args.session, args.catheter_id, progress=bar, prb_objective=args.prb_objective)
     finally:
         if bar is not None:
             bar.close()
