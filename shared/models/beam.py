@@ -32,7 +32,7 @@ from numpy.polynomial import chebyshev as C
 
 from shared.models._check import finite_scalar, non_negative, positive
 
-DEFAULT_NODES = 32
+DEFAULT_NODES = 24
 _MAX_ITER = 60
 _MAX_STEP = 0.5              # rad: Newton steps in φ are limited to this
 _TOL = 1e-12
