@@ -205,3 +205,40 @@ def test_session_works_through_30ms_jittery_lossy_link_stale_rejected_limits_hol
         finally:
             link.close()
             session.close()
+
+
+def test_hardware_composition_drives_the_emulated_bench(tmp_path):
+    """``catheter-slave`` with device options: Zaber binary stage on a pty and Net F/T over UDP,
+    both served by ``catheter-sim bench``; the master's target moves the emulated stage."""
+    import signal
+    import subprocess
+    import sys
+    bench = subprocess.Popen([sys.executable, "-m", "sim.cli", "bench", "--json"], stdout=subprocess.PIPE,
+                             stderr=subprocess.DEVNULL, text=True)
+    try:
+        devices = json.loads(bench.stdout.readline())
+    except ValueError:
+        bench.kill()
+        raise
+    port = free_port()
+    cmd = [sys.executable, "-m", "slave.cli", "run", "--zaber-binary", devices["zaber_binary"], "--netft",
+           devices["netft"], "--listen", f"tcp/127.0.0.1:{port}", "--duration", "60"]
+    slave_proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        ready = json.loads(slave_proc.stdout.readline())
+        assert ready["sim"] is False
+        session, link = master(f"tcp/127.0.0.1:{port}")
+        try:
+            link.send_command("enable")
+            stream(link, 2.0, "handle", 4.0 * MM)
+            m = measured(link)
+            assert m["enabled"] and m["faults"] == [] and m["handle"] == pytest.approx(4.0 * MM, abs=0.1 * MM)
+            assert m["force_measured"] is not None  # the Net F/T stream arrives
+        finally:
+            link.close()
+            session.close()
+    finally:
+        slave_proc.terminate()
+        slave_proc.wait(timeout=10)
+        bench.send_signal(signal.SIGTERM)
+        bench.wait(timeout=10)
