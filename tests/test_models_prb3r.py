@@ -126,6 +126,10 @@ def test_full_pose_estimate_recovers_force_and_flags_bad_poses():
     # no force: only the moment explains the pose
     est0 = CATH.estimate_force(CATH.forward(0.0, 0.0, mz), mz)
     assert est0.ok and est0.magnitude < 1e-7
+    # the conditioning is reported; an ill-determined force is flagged, with the reason
+    assert 1.0 <= est0.cond < 1e3
+    strict = CATH.estimate_force(pose, mz, max_cond=1.0)
+    assert not strict.ok and "condition" in strict.reason
 
 
 def test_inverse_kinematics_reproduces_pose():
