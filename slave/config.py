@@ -48,22 +48,28 @@ class Limits:
 
 @dataclass(frozen=True)
 class ForceGains:
-    """Contact-force PID through the handle (ch. 4): handle = h0 + Kp·e + Ki·∫e + Kd·ė (e in N)."""
+    """Contact-force PID (ch. 4) in free-angle space: Δφ* = Kp·Δe + Ki·e·dt + Kd·Δė (e in N, φ* in rad)."""
 
-    kp: float = 0.03 * MM / GF
-    """m/N (0.03 mm per gf)."""
-    ki: float = 0.15 * MM / GF
-    """m/(N·s)."""
+    kp: float = math.radians(0.5) / GF
+    """rad/N (0.5° per gf)."""
+    ki: float = math.radians(4.0) / GF
+    """rad/(N·s) (4°/s per gf of error)."""
     kd: float = 0.0
-    """m·s/N."""
-    rate_max: float = 6.0 * MM
-    """Fastest handle motion the force loop asks for, m/s."""
+    """rad·s/N."""
+    rate_max: float = math.radians(40.0)
+    """Fastest free-angle change the force loop asks for, rad/s."""
     derivative_tau: float = 0.05
     """Low-pass time constant of the derivative term, s."""
     setpoint_rate: float = 20.0 * GF
     """Setpoint ramp, N/s (a step target becomes a ramp: no kick, little overshoot)."""
-    approach_rate: float = 3.0 * MM
-    """Handle speed while seeking contact (no contact yet), m/s."""
+    approach_rate: float = math.radians(8.0)
+    """Free-angle speed while seeking contact (no contact yet), rad/s."""
+    measured_tau: float = 0.03
+    """Low-pass time constant on the measured force before the PID, s (sensor noise at 1 kHz)."""
+    estimated_tau: float = 0.1
+    """Low-pass time constant on the estimated force before the PID, s (camera noise at 30 fps)."""
+    estimated_gain_scale: float = 0.5
+    """Kp and Ki are scaled by this with estimated feedback (more delay and noise in the loop)."""
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ from shared.contract.targets import Command, CommandKind, Mode, ServoTarget
 from slave import safety
 from slave.config import SlaveConfig
 from slave.control.angle import AngleController
+from slave.control.actuation import ActuationInverse
 from slave.control.force import ForceController
 from slave.control.compensation import MotionCompensator
 from slave.devices import Actuator, DeviceError, ForceSensor, TipObservation, TipTracker, Wrench
@@ -162,11 +163,16 @@ class SlaveCore:
         self._tissue_est: TissueEstimate | None = None
         # control
         self.delay_model = delay_model if delay_model is not None else getattr(calibration, "delay", None)
-        self._force_ctl = ForceController(self.config.force, lim)
-        self._angle_ctl = AngleController(self.config.angle, lim, self.model, self.delay_model)
-        self._comp = MotionCompensator(self.config.compensation, self.model, self.delay_model,
-                                       self.config.estimation.contact_direction)
+        self.actuation: ActuationInverse | None = (ActuationInverse(self.model)
+                                                   if self.model is not None else None)
+        angle_range = self.model.angle_range if self.model is not None else (-0.2, 2.6)
+        self._force_ctl = ForceController(self.config.force, (angle_range[0] - 0.05, angle_range[1] + 0.05))
+        self._angle_ctl = AngleController(self.config.angle, lim, self.actuation, self.delay_model)
+        self._comp = MotionCompensator(self.config.compensation, self.model,
+                                       self.actuation.residual if self.actuation is not None else None,
+                                       self.config.estimation.contact_direction, self.delay_model)
         self._last_state: SlaveState | None = None
+        self._fb_filt: float | None = None
 
     # ------------------------------------------------------------------ operator input
     def submit_target(self, target: ServoTarget, now: float) -> bool:
@@ -266,6 +272,8 @@ class SlaveCore:
         # -- estimate
         if self.force_estimator is not None and stage_pos is not None:
             self.force_estimator.advance(now, stage_pos)
+        if self.actuation is not None and stage_pos is not None:
+            self.actuation.observe_handle(now, stage_pos)
         if new_obs is not None:
             if self.force_estimator is not None:
                 self._force_est = self.force_estimator.update(new_obs)
@@ -301,7 +309,11 @@ class SlaveCore:
             desired = min(desired, self._setpoint - backoff * dt)
         cmd = safety.limit_handle(desired, self._setpoint, dt, lim)
         if self._mode is Mode.FORCE and self._enabled and not self._faults.active():
-            self._force_ctl.track_actual(cmd.position)  # anti-windup against every limit
+            # anti-windup against every limit the envelope applied
+            if backoff > 0.0:
+                self._force_ctl.back_calculate(self._free_angle_now(cmd.position))
+            elif abs(cmd.position - desired) > 1e-9:
+                self._force_ctl.reject_last()
         self._setpoint = cmd.position
 
         # -- actuate
@@ -348,17 +360,42 @@ class SlaveCore:
             measured = (float(obs.tip[2]), obs.stamp) if obs is not None else None
             contact = bool(self._force_est is not None and self._force_est.contact)
             return self._angle_ctl.step(now, dt, measured, contact)
-        # FORCE
+        # FORCE: PID in free-angle space (+ motion-compensation feed-forward) → actuation inverse
         contact = self._in_contact(feedback)
+        base = self._force_ctl.base if self._force_ctl.base is not None else self._free_angle_now(self._setpoint)
+        offset, centre, gain = 0.0, None, 1.0
         if tgt.motion_compensation:
-            offset = self._comp.feedforward(self._tissue_est, now, self._setpoint_base(),
-                                            self.tissue_estimator)
-        else:
-            offset = 0.0
-        return self._force_ctl.step(float(tgt.value), feedback, contact, dt, offset)
+            offset = self._comp.feedforward(self._tissue_est, now, base, self.tissue_estimator)
+            if offset != 0.0:
+                centre, gain = base, 1.0  # the compensator already scaled the excursion
+        filtered = self._filter_feedback(feedback, dt)
+        g = self.config.force
+        scale = g.estimated_gain_scale if self._feedback_is_estimate() else 1.0
+        phi_cmd = self._force_ctl.step(float(tgt.value), filtered, contact, dt, offset,
+                                       kp=g.kp * scale, ki=g.ki * scale)
+        return self.actuation.handle_for(phi_cmd, centre, gain)
 
-    def _setpoint_base(self) -> float:
-        return self._force_ctl.base if self._force_ctl.base is not None else (self._setpoint or 0.0)
+    def _filter_feedback(self, force: float | None, dt: float) -> float | None:
+        """First-order low-pass of the fed-back force (N) for the PID."""
+        if force is None or not math.isfinite(force):
+            return None
+        g = self.config.force
+        tau = g.estimated_tau if self._feedback_is_estimate() else g.measured_tau
+        if self._fb_filt is None or tau <= 0:
+            self._fb_filt = force
+        else:
+            self._fb_filt += (1.0 - math.exp(-dt / tau)) * (force - self._fb_filt)
+        return self._fb_filt
+
+    def _feedback_is_estimate(self) -> bool:
+        return not (self.config.feedback == "measured" and self.force_sensor is not None)
+
+    def _free_angle_now(self, handle: float) -> float:
+        """Best guess of the free-space angle (rad) now: the estimator's play state, else the map."""
+        est = self.force_estimator
+        if est is not None and est.phi_free is not None:
+            return est.phi_free
+        return self.model.free_angle(handle, 0) if self.model is not None else 0.0
 
     def _in_contact(self, feedback: float | None) -> bool:
         if self.config.feedback == "estimated" or self.force_sensor is None:
@@ -372,6 +409,8 @@ class SlaveCore:
 
     def _mode_unavailable(self, mode: Mode) -> str | None:
         if mode is Mode.FORCE:
+            if self.model is None:
+                return "force mode needs a calibration (handle map and PRB model)"
             if self.config.feedback == "measured" and self.force_sensor is None:
                 return "force mode: feedback 'measured' needs a force sensor"
             if self.config.feedback == "estimated" and self.force_estimator is None:
@@ -381,11 +420,14 @@ class SlaveCore:
         return None
 
     def _enter_mode(self, mode: Mode, compensation: bool, now: float) -> None:
-        base = self._setpoint
         self._mode = mode
         self._hold_position = None
-        self._force_ctl.reset(base)
-        self._angle_ctl.reset(base)
+        phi = self._free_angle_now(self._setpoint) if self._setpoint is not None and self.model is not None else None
+        self._force_ctl.reset(phi)
+        self._fb_filt = None
+        self._angle_ctl.reset(phi)
+        if self.actuation is not None:
+            self.actuation.reset(phi)
         self._comp.reset()
         self._event("mode", f"{mode.value}{' +compensation' if compensation and mode is Mode.FORCE else ''}", now)
 

@@ -46,7 +46,7 @@ NOMINAL_GEOMETRY = Geometry(flex_length=0.065, tip_length=0.015, diameter=7.0 / 
 """7-Fr ablation catheter: 65 mm flexing section + 15 mm rigid tip (thesis ch. 5)."""
 FAR_WALL = 0.5
 """Tissue height (m) out of reach: free space."""
-CACHE_VERSION = 3
+CACHE_VERSION = 4
 
 
 @dataclass(frozen=True)
@@ -221,7 +221,8 @@ def calibrate(cfg: BenchConfig, seed: int = 0, verbose: bool = False) -> BenchCa
     response = measure_response(cfg, hmap, seed + 1, verbose=verbose)
     _progress(f"response lag {response.lag_s:.3f} s creep {response.creep_frac:.2f}/{response.creep_s:.2f} s", verbose)
     rows = measure_contact_rows(cfg, hmap, response, seed + 2, verbose=verbose)
-    model, ei, prb_rep = fit_prb(np.vstack([rows, free_rows]), NOMINAL_GEOMETRY)
+    normal = math.atan2(cfg.tissue.normal[1], cfg.tissue.normal[0])  # set-up geometry, as the slave knows it
+    model, ei, prb_rep = fit_prb(np.vstack([rows, free_rows]), NOMINAL_GEOMETRY, direction=normal)
     cal = Calibration(catheter_id="cath0", geometry=NOMINAL_GEOMETRY, ei=ei,
                       prb=PRBParams(gamma=model.gamma, k_theta=model.k_theta), handle_map=hmap,
                       source="fitted on the simulated bench (sim.scenarios.calibration)")

@@ -1,11 +1,13 @@
 """Tip-angle control in free space with the delay-compensated trajectory (thesis §6.3.3).
 
-The handle is set through the inverse handle-to-angle map (feed-forward) of the modified
-trajectory of eq 6.1,
+The handle is set through the actuation inverse (inverse hysteresis map + creep
+cancellation, ``slave.control.actuation``) of the modified trajectory of eq 6.1,
 
     Φ_m(t) = Φ_des(t + τ_d)                                     # eq 6.1
 
-where τ_d = τ_d(f) is the handle→tip delay at the trajectory's frequency. The future
+where τ_d = τ_d(f) is the delay at the trajectory's frequency of what the actuation inverse
+leaves (the fast lag and dead time), and the excursion about the trajectory's centre is
+divided by that residual's gain. The future
 desired angle comes from a quasi-periodic Kalman predictor fed with the streamed targets
 (the same model as the tissue motion); for a trajectory that is not periodic (a step, a
 slow drift) the prediction is not trusted and Φ_m = Φ_des. A slow integral trim on the
@@ -21,7 +23,6 @@ from typing import Any
 import numpy as np
 
 from slave.config import AngleGains, Estimation, Limits
-from slave.estimation.model import CatheterModel
 from slave.estimation.tissue import TissueMotionEstimator
 
 
@@ -31,12 +32,13 @@ class AngleController:
     predictor_interval = 0.01
     """Target samples fed to the periodic predictor at most this often, s."""
 
-    def __init__(self, gains: AngleGains, limits: Limits, calibration: Any,
+    def __init__(self, gains: AngleGains, limits: Limits, actuation: Any = None,
                  delay_model: Any = None) -> None:
         self.gains = gains
         self.limits = limits
-        self.model = (calibration if isinstance(calibration, CatheterModel)
-                      else CatheterModel(calibration) if calibration is not None else None)
+        self.actuation = actuation
+        """``ActuationInverse`` (None without a calibration)."""
+        self.model = actuation.model if actuation is not None else None
         self.delay_model = delay_model
         self._history: deque[tuple[float, float]] = deque(maxlen=2000)
         self._predictor = self._new_predictor()
@@ -80,11 +82,12 @@ class AngleController:
         return float(np.interp(t, ts, vs))
 
     def _delay_and_gain(self, freq_hz: float) -> tuple[float, float]:
+        residual = self.actuation.residual if self.actuation is not None else None
         if self.delay_model is not None:
             tau = float(self.delay_model.delay(freq_hz))
         else:
-            tau = self.model.response.delay(freq_hz) if self.model is not None else 0.0
-        gain = self.model.response.gain(freq_hz) if self.model is not None else 1.0
+            tau = residual.delay(freq_hz) if residual is not None else 0.0
+        gain = residual.gain(freq_hz) if residual is not None else 1.0
         return tau, max(gain, 0.2)
 
     def modified_target(self, now: float) -> tuple[float, float, float] | None:
@@ -107,7 +110,7 @@ class AngleController:
     def step(self, now: float, dt: float, measured: tuple[float, float] | None,
              contact: bool) -> float:
         """Desired handle position (m). ``measured`` is (tip angle rad, frame stamp s) or None."""
-        if self.model is None:
+        if self.actuation is None:
             raise ValueError("angle control needs a calibration")
         mod = self.modified_target(now)
         if mod is None:
@@ -124,14 +127,5 @@ class AngleController:
                     self._trim += g.ki * (ref - angle) * frame_dt
                     self._trim = min(max(self._trim, -g.trim_max), g.trim_max)
         cmd_angle = phi_m + self._trim
-        if self._prev_cmd_angle is not None:
-            d = cmd_angle - self._prev_cmd_angle
-            if abs(d) > 1e-6:
-                self._direction = 1 if d > 0 else -1
-        self._prev_cmd_angle = cmd_angle
         self.last_modified = phi_m
-        w = self.model.handle_for_angle(cmd_angle, self._direction)
-        if gain == 1.0:
-            return w
-        w_c = self.model.handle_for_angle(centre + self._trim, 0)
-        return w_c + (w - w_c) / gain
+        return self.actuation.handle_for(cmd_angle, centre + self._trim, gain)

@@ -9,12 +9,12 @@ estimated frequency:
 
     s⁺   = ŝ(t + τ_d(f))                         Kalman prediction over the delay (eq 6.2)
     φ_ff = P_n⁻¹(P_n(φ_base) + g·(s⁺ − s̄))      free angle moving the free tip by s⁺ − s̄ along n
-    w_ff = map⁻¹(φ_ff, direction of motion)      hysteresis (play) branch of the motion
-    Δd   = (w_ff − map⁻¹(φ_base)) / |G(f)|        amplitude lost in the lag/creep response
+    Δφ   = (φ_ff − φ_base) / |G_r(f)|             amplitude lost in the residual lag
 
-with P_n(φ) = n·p_free(φ) from the PRB model, φ_base the free angle at the force loop's
-operating handle and g ``Compensation.feedforward_gain``. The force PID trims on top
-(handle = base + Δd).
+with P_n(φ) = n·p_free(φ) from the PRB model, φ_base the force loop's free-angle base,
+g ``Compensation.feedforward_gain`` and τ_d, G_r the phase delay and gain of what the
+actuation inverse leaves of the handle→tip response (fast lag + dead time: the play and the
+creep it undoes itself). The force PID trims on top (φ*_cmd = φ_base + Δφ).
 """
 from __future__ import annotations
 
@@ -27,59 +27,48 @@ from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
 
 
 class MotionCompensator:
-    """Feed-forward handle offset (m) from the predicted tissue motion."""
+    """Feed-forward free-angle offset (rad) from the predicted tissue motion."""
 
-    def __init__(self, config: Compensation, calibration: Any, delay_model: Any,
-                 contact_direction: float) -> None:
+    def __init__(self, config: Compensation, model: CatheterModel | None, residual: Any,
+                 contact_direction: float, delay_model: Any = None) -> None:
         self.config = config
-        self.model = (calibration if isinstance(calibration, CatheterModel)
-                      else CatheterModel(calibration) if calibration is not None else None)
+        self.model = model
+        self.residual = residual
+        """What is left of the handle→tip response after the actuation inverse (HandleResponse)."""
         self.delay_model = delay_model
-        """Optional τ_d(f) table (``DelayModel``); the handle response's phase delay otherwise."""
+        """Optional measured τ_d(f) table (``DelayModel``) to use instead of the residual's phase delay."""
         self.axis = contact_direction
         """Tissue motion axis (rad): its positive direction is the wall normal, toward the catheter."""
-        self._phi_prev: float | None = None
-        self._direction = 0
         self.last_offset = 0.0
         self.last_delay = 0.0
+        self.last_gain = 1.0
 
     def reset(self) -> None:
-        self._phi_prev = None
-        self._direction = 0
         self.last_offset = 0.0
 
-    def delay(self, freq_hz: float) -> float:
-        """τ_d(f), s."""
+    def delay_and_gain(self, freq_hz: float) -> tuple[float, float]:
+        """τ_d(f) (s) and the residual amplitude ratio at f."""
+        gain = self.residual.gain(freq_hz) if self.residual is not None else 1.0
         if self.delay_model is not None:
-            return float(self.delay_model.delay(freq_hz))
-        if self.model is None:
-            return 0.0
-        return self.model.response.delay(freq_hz)
+            return float(self.delay_model.delay(freq_hz)), gain
+        return (self.residual.delay(freq_hz) if self.residual is not None else 0.0), gain
 
-    def feedforward(self, tissue: TissueEstimate | None, now: float, base: float,
+    def feedforward(self, tissue: TissueEstimate | None, now: float, phi_base: float,
                     predictor: TissueMotionEstimator | None = None) -> float:
-        """Handle offset (m) to add to the force loop's base position at time ``now``."""
+        """Free-angle offset (rad) to add to the force loop's base φ* at time ``now``."""
         m = self.model
         if (m is None or tissue is None or predictor is None or not math.isfinite(tissue.frequency_hz)
                 or tissue.confidence < self.config.min_confidence):
             self.last_offset = 0.0
             return 0.0
-        f = tissue.frequency_hz
-        tau = self.delay(f)
-        self.last_delay = tau
+        tau, gain = self.delay_and_gain(tissue.frequency_hz)
+        self.last_delay, self.last_gain = tau, gain
         ahead = predictor.predict(now + tau)  # eq 6.2: d_m(t) = d_org(t + τ_d)
         if not math.isfinite(ahead):
             self.last_offset = 0.0
             return 0.0
         shift = self.config.feedforward_gain * (ahead - tissue.mean)
-        phi_base = m.free_angle(base, 0)
         phi_ff = m.angle_for_normal_shift(phi_base, shift, self.axis)
-        if self._phi_prev is not None and abs(phi_ff - self._phi_prev) > 1e-5:
-            self._direction = 1 if phi_ff > self._phi_prev else -1
-        self._phi_prev = phi_ff
-        w_ff = m.handle_for_angle(phi_ff, self._direction)
-        w_base = m.handle_for_angle(phi_base, 0)
-        gain = max(m.response.gain(f), 0.2)
-        offset = (w_ff - w_base) / gain
+        offset = (phi_ff - phi_base) / max(gain, 0.2)
         self.last_offset = offset
         return offset

@@ -39,10 +39,14 @@ def play_angles(hmap: HysteresisMap, d_eff: np.ndarray, phi0: float) -> np.ndarr
 
 
 
-def _force_rmse(model: prb3r.PRB3R, rows: np.ndarray) -> tuple[float, int]:
+def _directions(rows: np.ndarray, direction: float | None) -> np.ndarray:
+    return np.arctan2(rows[:, 1], rows[:, 0]) if direction is None else np.full(len(rows), float(direction))
+
+
+def _force_rmse(model: prb3r.PRB3R, rows: np.ndarray, direction: float | None = None) -> tuple[float, int]:
     """RMSE (N) of the sensorless force over loaded rows, and the count of unexplained rows."""
     f_true = np.hypot(rows[:, 0], rows[:, 1])
-    direction = np.arctan2(rows[:, 1], rows[:, 0])
+    direction = _directions(rows, direction)
     f_est = model.force_from_angle(rows[:, 5], model.actuation_moment(rows[:, 2]), direction, errors="nan")
     err = f_est - f_true
     ok = np.isfinite(err)
@@ -50,7 +54,7 @@ def _force_rmse(model: prb3r.PRB3R, rows: np.ndarray) -> tuple[float, int]:
     return rmse, int((~ok).sum())
 
 
-def fit_prb(rows: np.ndarray, geometry: Geometry, ei: float = 1.0e-3,
+def fit_prb(rows: np.ndarray, geometry: Geometry, ei: float = 1.0e-3, direction: float | None = None,
             extra_gammas: tuple[tuple[float, float, float, float], ...] = (
                 prb3r.SU_GAMMA, (0.05, 0.4, 0.5, 0.05))) -> tuple[prb3r.PRB3R, float, dict[str, Any]]:
     """PRB 3R from bench rows (fx, fy, φ_free, x, y, φ) — loaded rows and free rows (f = 0).
@@ -63,6 +67,9 @@ def fit_prb(rows: np.ndarray, geometry: Geometry, ei: float = 1.0e-3,
        rows. A pull wire bends the section unevenly, which a pure tip moment cannot mimic, so
        the §3.4 consistency criterion alone can leave degenerate springs.
 
+    ``direction`` (rad): the force direction the slave will assume (the wall normal); None
+    uses each row's measured direction. Fitting with the slave's assumption lets the model
+    absorb the average effect of tangential (friction) forces it cannot see.
     ``ei`` only sets the scale of the normalised stiffnesses (k_i = k_θi·EI/L). Returns the
     model, EI and a report with the force RMSE (gf) of both steps."""
     from scipy import optimize as sciopt
@@ -80,7 +87,7 @@ def fit_prb(rows: np.ndarray, geometry: Geometry, ei: float = 1.0e-3,
         first = prb3r.optimize(samples, L, ei, rigid_tip=lt)
         report["optimize_gamma"] = list(first.gamma)
         report["optimize_k_theta"] = list(first.k_theta)
-        report["optimize_force_rmse_gf"] = _force_rmse(first, loaded)[0] / 9.80665e-3
+        report["optimize_force_rmse_gf"] = _force_rmse(first, loaded, direction)[0] / 9.80665e-3
         gammas.append(first.gamma)
     except ValueError as exc:
         report["optimize_error"] = str(exc)
@@ -89,11 +96,11 @@ def fit_prb(rows: np.ndarray, geometry: Geometry, ei: float = 1.0e-3,
     def residual(logk: np.ndarray, gamma) -> np.ndarray:
         m = prb3r.PRB3R(L, ei, gamma, np.exp(logk), rigid_tip=lt)
         f_true = np.hypot(loaded[:, 0], loaded[:, 1])
-        direction = np.arctan2(loaded[:, 1], loaded[:, 0])
-        f_est = m.force_from_angle(loaded[:, 5], m.actuation_moment(loaded[:, 2]), direction, errors="nan")
+        f_est = m.force_from_angle(loaded[:, 5], m.actuation_moment(loaded[:, 2]), dirs, errors="nan")
         r = (f_est - f_true) / 9.80665e-3
         return np.where(np.isfinite(r), r, 50.0)
 
+    dirs = _directions(loaded, direction)
     best = None
     for gamma in gammas:
         for k0 in ((3.0, 3.0, 3.0), (1.0, 3.0, 10.0), (10.0, 3.0, 1.0)):
@@ -107,7 +114,7 @@ def fit_prb(rows: np.ndarray, geometry: Geometry, ei: float = 1.0e-3,
         raise ValueError("rows: no PRB parameters explain the loaded rows")
     _, gamma, k = best
     model = prb3r.PRB3R(L, ei, gamma, k, rigid_tip=lt)
-    rmse, bad = _force_rmse(model, loaded)
+    rmse, bad = _force_rmse(model, loaded, direction)
     report.update({"prb_force_rmse_gf": rmse / 9.80665e-3, "prb_unexplained_rows": bad, "ei": ei,
                    "gamma": list(model.gamma), "k_theta": list(model.k_theta), "rows": int(len(rows)),
                    "loaded_rows": int(len(loaded))})

@@ -68,6 +68,11 @@ class ForceEstimator:
     def contact(self) -> bool:
         return self._contact
 
+    @property
+    def phi_free(self) -> float | None:
+        """Current free-space angle of the play state, rad (None before the first frame)."""
+        return self._phi_free
+
     def reset(self) -> None:
         self._state = None
         self._t = None
@@ -110,6 +115,12 @@ class ForceEstimator:
                                 "no handle position" if not finite(handle) else "non-finite tip angle")
             self.last = est
             return est
+        if self._phi_free is None:
+            # start-up assumes free space (as when the force sensor is zeroed): the play state
+            # is the observed angle, within the branches at this handle
+            lo = min(self.model.free_angle(float(handle), 1), self.model.free_angle(float(handle), -1))
+            hi = max(self.model.free_angle(float(handle), 1), self.model.free_angle(float(handle), -1))
+            self._phi_free = min(max(phi, lo), hi)
         self._phi_free = phi_free = self.model.free_angle_play(float(handle), self._phi_free)
         departure = phi - phi_free
         raw = self.model.force(phi, phi_free, dirn)
