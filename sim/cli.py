@@ -11,6 +11,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "frequency-response": ("sim.commands.frequency_response", "Table 6.1 features of a sinusoidal knob sweep"),
     "render": ("sim.commands.render", "one camera frame at a knob position (optionally pressing with a force) and its truth"),
     "demo": ("sim.commands.demo", "the main job: simulated slave + scripted master over Zenoh; log, report, metrics"),
+    "scenario": ("sim.commands.scenario", "closed-loop scenario (static-wall, angle-track, moving-wall, freq-step, cardiac) -> metrics"),
     "bench": ("sim.commands.bench", "device emulators (Zaber binary/ASCII on ptys, Net F/T RDT on UDP) until SIGINT/SIGTERM"),
 }
 

@@ -128,4 +128,7 @@ class AngleController:
                     self._trim = min(max(self._trim, -g.trim_max), g.trim_max)
         cmd_angle = phi_m + self._trim
         self.last_modified = phi_m
+        if not g.delay_compensation:
+            # plain feed-forward through the static map (mid-branch), nothing dynamic undone
+            return self.model.handle_for_angle(cmd_angle, 0)
         return self.actuation.handle_for(cmd_angle, centre + self._trim, gain)
