@@ -1,5 +1,5 @@
 """``catheter-sim demo``: the main job, end to end (slave process + master process over Zenoh),
-short and without the bench calibration so it stays quick."""
+shortened; the slave calibrates the simulated bench first (cached per bench configuration)."""
 import json
 import subprocess
 import sys
@@ -11,8 +11,8 @@ from sim.commands.demo import METRIC_KEYS
 
 def test_demo_runs_the_session_writes_log_and_report_and_prints_metrics(tmp_path):
     log = tmp_path / "demo.mcap"
-    out = subprocess.run([sys.executable, "-m", "sim.cli", "demo", "--duration", "12", "--calibration", "none",
-                          "--log", str(log), "--json"], capture_output=True, text=True, timeout=150, cwd=tmp_path)
+    out = subprocess.run([sys.executable, "-m", "sim.cli", "demo", "--duration", "12",
+                          "--log", str(log), "--json"], capture_output=True, text=True, timeout=400, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert set(METRIC_KEYS) <= set(result)

@@ -92,13 +92,16 @@ def _load_calibration(spec: str, bench_cfg=None):
 
 
 def build_sim(args):
-    """Simulated bench devices: (world, actuator, tracker, force_sensor, scene)."""
+    """Simulated bench devices: (world, actuator, tracker, force_sensor, scene, bench config to calibrate on)."""
     from sim.config import load_bench_config, with_overrides
     from sim.tissue import Cardiac, Fixed, Sinusoid
     from sim.world import World
-    bench = load_bench_config(args.bench_config)
-    if args.bench_set:
-        bench = with_overrides(bench, _overrides(args.bench_set, "--bench-set"))
+    base = load_bench_config(args.bench_config)
+    overrides = _overrides(args.bench_set, "--bench-set")
+    bench = with_overrides(base, overrides) if overrides else base
+    # the calibration is the catheter's: moving the tissue does not call for a new one
+    catheter_only = {k: v for k, v in overrides.items() if not k.startswith("tissue.")}
+    calib_bench = with_overrides(base, catheter_only) if catheter_only else base
     amp = args.tissue_amplitude_mm * MM
     motion = {"fixed": lambda: Fixed(), "sinusoid": lambda: Sinusoid(amp, args.tissue_freq_hz),
               "cardiac": lambda: Cardiac(amplitude=amp, freq_hz=args.tissue_freq_hz)}[args.tissue_motion]()
@@ -106,7 +109,7 @@ def build_sim(args):
     point, normal = world.tissue_surface()
     scene = {"tip_length": bench.catheter.tip_length,
              "tissue": {"point": [float(v) for v in point], "normal": [float(v) for v in normal]}}
-    return world, world.actuator, world.tracker, world.force_sensor, scene
+    return world, world.actuator, world.tracker, world.force_sensor, scene, calib_bench
 
 
 def build_hardware(args, limits):
@@ -155,8 +158,8 @@ def run(args) -> int:
     world = None
     scene = None
     if args.sim:
-        world, actuator, tracker, sensor, scene = build_sim(args)
-        calibration = _load_calibration(args.calibration, world.cfg)
+        world, actuator, tracker, sensor, scene, calib_bench = build_sim(args)
+        calibration = _load_calibration(args.calibration, calib_bench)
     else:
         actuator, tracker, sensor = build_hardware(args, cfg.limits)
         calibration = _load_calibration(args.calibration if args.calibration != "auto" else "none")
