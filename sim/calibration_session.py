@@ -55,9 +55,10 @@ class SessionPlan:
     sweep_step_mm: float = 1.5
     settle_s: float = 2.0
     sweep_speed_mm_s: float = 5.0
-    loaded_handles_mm: tuple[float, ...] = (9.0, 12.0, 15.0, 18.0, 21.0)
-    samples_per_handle: int = 12
-    wall_angle_deg: tuple[float, float] = (-30.0, 30.0)
+    loaded_handles_mm: tuple[float, ...] = (12.0, 15.0, 18.0, 21.0)
+    """Where the free tip is bent enough for eq 5.10's ratio (≥ ~15°)."""
+    samples_per_handle: int = 15
+    wall_angle_deg: tuple[float, float] = (-25.0, 0.0)
     """Range of the wall normal's tilt from the tip axis, drawn uniformly per sample."""
     penetration_mm: tuple[float, float] = (0.3, 10.0)
     """Range of the wall's advance past the free tip, drawn uniformly per sample."""
@@ -199,8 +200,7 @@ def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: 
 SECOND_CATHETER = {"catheter.ei": 1.4e-3, "catheter.ramp_length": 0.012, "catheter.plateau_end": 0.052}
 """A differently built catheter for the force-index study: softer (EI 1.4e-3 N·m² against the
 default 2e-3), its curvature ramp shorter and its constant-curvature section ending 8 mm earlier."""
-EXPERIMENT_PLAN = SessionPlan(loaded_handles_mm=(12.0, 13.5, 15.0, 16.5, 18.0, 19.5, 21.0), samples_per_handle=16,
-                              wall_angle_deg=(-25.0, 0.0))
+EXPERIMENT_PLAN = SessionPlan(loaded_handles_mm=(12.0, 13.5, 15.0, 16.5, 18.0, 19.5, 21.0), samples_per_handle=16)
 """Force-index study: knob 12-21 mm (where the free tip is bent enough for eq 5.10's ratio),
 the tip pressed into the wall head-on to 25° off it."""
 
