@@ -37,6 +37,7 @@ def configure(p: argparse.ArgumentParser) -> None:
                                            "common name may publish on master/*")
     p.add_argument("--acl-master-user", help="access control: only this authenticated user may publish on master/*")
     p.add_argument("--stats", action="store_true", help="print loop statistics as JSON on exit")
+    p.add_argument("--spin-us", type=float, default=100.0, help="busy-wait this long before each tick, µs")
     g = p.add_argument_group("simulated bench (--sim)")
     g.add_argument("--bench-config", metavar="FILE", help="sim bench configuration JSON")
     g.add_argument("--seed", type=int, default=0)
@@ -178,7 +179,9 @@ def run(args) -> int:
         endpoint.clock = lambda: time.monotonic() - t0
     else:
         tick = endpoint.tick
-    loop = RateLoop(cfg.rate_hz, tick)
+    # spin only briefly before each deadline: a spinning loop thread holds the GIL that Zenoh's
+    # callbacks need to hand over incoming targets (latency), and time.sleep is precise enough
+    loop = RateLoop(cfg.rate_hz, tick, spin=args.spin_us * 1e-6)
 
     def _stop(*_):
         loop.stop()
