@@ -1,7 +1,6 @@
 """Slave endpoint over real Zenoh: the slave is a separate process (``catheter-slave --sim``),
 this test process is the master. Targets, queryables, liveliness, hostile input, link cut."""
 import json
-import math
 import random
 import time
 

@@ -1,6 +1,5 @@
 """meshcat viewer: scene geometry, and a headless Chromium screenshot that shows the catheter."""
 import math
-import os
 import shutil
 import subprocess
 import tempfile

@@ -11,7 +11,6 @@ import numpy as np
 
 from shared.contract.keys import Keys
 from shared.contract.transport import add_transport_args, open_session, options_from_args
-from shared.units import GF
 
 
 def configure(p: argparse.ArgumentParser) -> None:
