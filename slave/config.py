@@ -115,8 +115,9 @@ class Estimation:
     """First-order lag (s) of the tip behind the handle map; <0 = take from the calibration."""
     free_angle_dead_time: float = -1.0
     """Dead time (s) of the tip behind the handle; <0 = take from the calibration."""
-    tissue_harmonics: int = 2
-    """Fourier harmonics in the quasi-periodic tissue-motion model."""
+    tissue_harmonics: int = 1
+    """Fourier harmonics in the quasi-periodic tissue-motion model (1 keeps the frequency lock
+    most robust on near-sinusoidal motion; raise for cardiac waveforms)."""
     tissue_freq_init_hz: float = 0.4
     """Initial frequency guess of the tissue motion, Hz."""
     tissue_freq_min_hz: float = 0.05
@@ -127,6 +128,10 @@ class Estimation:
     """Frequency random walk, Hz/√s."""
     tissue_amp_walk: float = 0.5 * MM
     """Fourier-coefficient random walk, m/√s."""
+    tissue_period_sd: float = 0.03
+    """Relative σ of a direction-change full-period frequency measurement."""
+    tissue_half_period_sd: float = 0.06
+    """Relative σ of a half-period (peak to trough) frequency measurement."""
 
 
 @dataclass(frozen=True)

@@ -69,6 +69,10 @@ class DirectionChangeEstimator:
         self._peaks: deque[tuple[float, float]] = deque(maxlen=4)
         self._troughs: deque[tuple[float, float]] = deque(maxlen=4)
         self.frequency_hz: float | None = None
+        self.half_period: float | None = None
+        """Twice the time between the last peak and trough, s (None until both were seen)."""
+        self._n_extrema = 0
+        self._recent: deque[tuple[float, float]] = deque(maxlen=240)
         self.cycles = 0
 
     def _hyst(self) -> float:
@@ -80,6 +84,7 @@ class DirectionChangeEstimator:
     def update(self, z: float, t: float) -> float | None:
         """Feed one position sample (m) at time t (s); returns a new period (s) when a cycle
         just completed, else None."""
+        self._recent.append((t, z))
         if self._ext_val is None:
             self._ext_val, self._ext_t = z, t
             return None
@@ -89,20 +94,49 @@ class DirectionChangeEstimator:
             if z >= self._ext_val:
                 self._ext_val, self._ext_t = z, t
             elif self._ext_val - z > h:
-                new_period = self._record(self._peaks, self._ext_t, self._ext_val)
+                new_period = self._record(self._peaks, self._vertex(self._ext_val, h, +1), self._ext_val)
                 self._seeking_peak = False
                 self._ext_val, self._ext_t = z, t
         else:
             if z <= self._ext_val:
                 self._ext_val, self._ext_t = z, t
             elif z - self._ext_val > h:
-                new_period = self._record(self._troughs, self._ext_t, self._ext_val)
+                new_period = self._record(self._troughs, self._vertex(self._ext_val, h, -1), self._ext_val)
                 self._seeking_peak = True
                 self._ext_val, self._ext_t = z, t
         return new_period
 
+    def _vertex(self, ext: float, h: float, sign: int) -> float:
+        """Time of the extremum refined by a parabola through the samples within h of it
+        (sample timing alone would quantise the period to the frame interval)."""
+        pts = []
+        for t, z in reversed(list(self._recent)[:-1]):  # the contiguous run around the extremum
+            if sign * (z - ext) >= -h:
+                pts.append((t, z))
+            elif t < self._ext_t:
+                break
+        if len(pts) < 5:
+            return self._ext_t
+        ts = np.array([p[0] for p in pts])
+        zs = np.array([p[1] for p in pts])
+        t0 = float(self._ext_t)
+        a, b, _ = np.polyfit(ts - t0, zs, 2)
+        if sign * a >= 0:
+            return t0
+        tv = t0 - b / (2 * a)
+        return float(tv) if ts.min() <= tv <= ts.max() else t0
+
+    @property
+    def extrema(self) -> int:
+        """Peaks and troughs seen so far."""
+        return self._n_extrema
+
     def _record(self, store: deque, t: float, v: float) -> float | None:
+        self._n_extrema += 1
         store.append((t, v))
+        other = self._troughs if store is self._peaks else self._peaks
+        # half period: from the last extremum of the other kind (faster, biased for asymmetric waves)
+        self.half_period = 2.0 * (t - other[-1][0]) if other and t > other[-1][0] else None
         if len(store) < 2:
             return None
         period = store[-1][0] - store[-2][0]
@@ -197,9 +231,12 @@ class TissueMotionEstimator:
         else:
             return self.estimate(t)
         self.ekf.update(np.array([z]), self.HJacobian, self.hx)
+        n_before = self.dc.extrema
         period = self.dc.update(z, t)
+        if self.dc.extrema > n_before and self.dc.half_period:
+            self._fuse_frequency(1.0 / self.dc.half_period, self.config.tissue_half_period_sd)
         if period is not None:
-            self._fuse_frequency(1.0 / period)
+            self._fuse_frequency(1.0 / period, self.config.tissue_period_sd)
         self._clamp()
         self._updates += 1
         return self.estimate(t)
@@ -212,14 +249,14 @@ class TissueMotionEstimator:
         self.ekf.predict()
         self._t = t
 
-    def _fuse_frequency(self, f_hz: float) -> None:
-        """Linear measurement of ω from the direction-change estimator."""
+    def _fuse_frequency(self, f_hz: float, rel_sd: float) -> None:
+        """Linear measurement of ω from the direction-change estimator (σ = rel_sd·ω)."""
         cfg = self.config
         if not cfg.tissue_freq_min_hz <= f_hz <= cfg.tissue_freq_max_hz:
             return
         H = np.zeros((1, self.n))
         H[0, 2] = 1.0
-        R = np.array([[(TWO_PI * 0.03 * f_hz) ** 2]])
+        R = np.array([[(TWO_PI * rel_sd * f_hz) ** 2]])
         x, P = self.ekf.x, self.ekf.P
         y = TWO_PI * f_hz - float(x[2])
         S = H @ P @ H.T + R
