@@ -9,7 +9,8 @@ to one period for the next tick): ``p50_us``/``p99_us`` are the round trip witho
 the slave never received plus measured messages missing from their sequence. ``--tls``
 repeats it over mutual TLS (certificates made with openssl in a temp folder).
 
-    python bench/latency.py --json [--tls] [--seconds 10] [--rate 500]
+    python bench/latency.py --json [--tls | --both] [--seconds 10] [--rate 500] [--realtime]
+    python bench/latency.py --json --cut-trials 5     # link cut -> safe hold, ms
 """
 from __future__ import annotations
 
@@ -24,9 +25,12 @@ import time
 
 import numpy as np
 
-from shared.contract.keys import Keys
-from shared.contract.transport import TlsOptions, TransportOptions, open_session
-from master.link import MasterLink
+# bench/ holds scripts named like the packages (bench/sim.py): import the packages, not them
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
+
+from shared.contract.keys import Keys  # noqa: E402
+from shared.contract.transport import TlsOptions, TransportOptions, open_session  # noqa: E402
+from master.link import MasterLink  # noqa: E402
 
 
 def _free_port() -> int:
@@ -97,6 +101,52 @@ def measure(seconds: float, rate: float, tls: bool, realtime: bool = False) -> d
         tmp.cleanup()
 
 
+def cut_to_hold(trials: int) -> dict:
+    """Cut the link (sim.linkproxy) under a 500 Hz target stream; time from the cut to the first
+    ``slave/measured`` showing the watchdog's safe hold (slave's stamp; same host clock), ms."""
+    import json as _json
+    from sim.linkproxy import LinkProxy
+    out = []
+    for _ in range(trials):
+        port, pport = _free_port(), _free_port()
+        slave = subprocess.Popen([sys.executable, "-m", "slave.cli", "run", "--sim", "--calibration", "none",
+                                  "--tissue-motion", "fixed", "--listen", f"tcp/127.0.0.1:{port}", "--duration", "60"],
+                                 stdout=subprocess.PIPE, text=True)
+        try:
+            slave.stdout.readline()
+            with LinkProxy(f"127.0.0.1:{pport}", f"127.0.0.1:{port}", "tcp") as proxy:
+                s1 = open_session(TransportOptions(connect=(f"tcp/127.0.0.1:{pport}",)))
+                s2 = open_session(TransportOptions(connect=(f"tcp/127.0.0.1:{port}",)))
+                hold = []
+                link = MasterLink(s1, Keys())
+                observer = MasterLink(s2, Keys(), on_message=lambda ch, t, p: hold.append(_json.loads(p))
+                                      if ch == "slave/measured" and not hold and "watchdog" in _json.loads(p)["faults"]
+                                      else None)
+                t0 = time.monotonic()
+                while not (link.slave_alive and observer.slave_alive) and time.monotonic() - t0 < 10:
+                    time.sleep(0.01)
+                link.send_command("enable")
+                end = time.monotonic() + 0.8
+                while time.monotonic() < end:
+                    link.send_servo("handle", 0.003, False)
+                    time.sleep(0.002)
+                t_cut = time.time()
+                proxy.cut()
+                t0 = time.monotonic()
+                while not hold and time.monotonic() - t0 < 2:
+                    time.sleep(0.001)
+                if hold:
+                    out.append((hold[0]["stamp"] - t_cut) * 1e3)
+                for l, s in ((link, s1), (observer, s2)):
+                    l.close()
+                    s.close()
+        finally:
+            slave.terminate()
+            slave.wait(timeout=10)
+    return {"cut_to_safe_hold_ms": [round(v, 1) for v in out], "max_ms": round(max(out), 1) if out else None,
+            "watchdog_timeout_ms": 100.0, "trials": trials}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=10.0)
@@ -104,8 +154,14 @@ def main(argv=None) -> int:
     p.add_argument("--tls", action="store_true", help="only over mutual TLS")
     p.add_argument("--both", action="store_true", help="TCP, then TLS")
     p.add_argument("--realtime", action="store_true", help="run slave and master under SCHED_FIFO (root)")
+    p.add_argument("--cut-trials", type=int, metavar="N",
+                   help="instead: cut the link N times and report the time to the slave's safe hold")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
+    if a.cut_trials:
+        out = cut_to_hold(a.cut_trials)
+        print(json.dumps(out) if a.json else json.dumps(out, indent=2))
+        return 0
     runs = [False, True] if a.both else [a.tls]
     results = [measure(a.seconds, a.rate, tls, a.realtime) for tls in runs]
     out = results[0] if len(results) == 1 else {"tcp": results[0], "tls": results[1]}
