@@ -65,7 +65,12 @@ def measure(seconds: float, rate: float, tls: bool, realtime: bool = False) -> d
         while not link.slave_alive and time.monotonic() - t0 < 10:
             time.sleep(0.01)
         link.send_command("enable")
-        time.sleep(0.5)
+        warm = time.monotonic() + 0.5  # keep the watchdog fed while the link settles
+        while time.monotonic() < warm:
+            link.send_servo("hold", 0.0, False)
+            time.sleep(0.002)
+        link.rtt.clear()
+        link.rtt_raw.clear()
         first_seq = None
         period = 1.0 / rate
         deadline = time.monotonic()
