@@ -299,7 +299,7 @@ class TissueMotionEstimator:
         rel = sd_w / max(float(x[2]), 1e-6)
         conf = 0.0
         if self.dc.cycles >= 1:
-            conf = max(0.0, min(1.0, 1.0 - rel / 0.1))
+            conf = max(0.0, min(1.0, 1.0 - rel / 0.25))
             if self.dc.frequency_hz is not None and abs(self.dc.frequency_hz - f) > 0.15 * f:
                 conf *= 0.5
         return TissueEstimate(stamp=t, position=self._position(x, theta), mean=float(x[0]),

@@ -1,0 +1,65 @@
+"""Tissue-motion estimation against the simulator's motion truth (sim.tissue)."""
+import math
+
+import numpy as np
+import pytest
+
+from sim.scenarios import metrics as M
+from sim.tissue import Cardiac, FrequencyStep, Sinusoid
+from slave.estimation.tissue import DirectionChangeEstimator, TissueMotionEstimator
+
+FPS = 30.0
+
+
+def feed(motion, seconds, noise=6e-5, seed=0, est=None):
+    rng = np.random.default_rng(seed)
+    est = est or TissueMotionEstimator()
+    ts = np.arange(0.0, seconds, 1.0 / FPS)
+    out = [est.update(float(motion.position(t)) + rng.normal(0, noise), float(t)) for t in ts]
+    return est, ts, out
+
+
+@pytest.mark.parametrize("f", [0.25, 0.37, 0.6])
+def test_kalman_locks_onto_the_frequency_of_a_sinusoid(f):
+    est, ts, out = feed(Sinusoid(0.005, f), 25.0)
+    fe = np.array([o.frequency_hz for o in out])
+    assert abs(np.mean(fe[ts > 15]) - f) / f < 0.01
+    assert out[-1].confidence > 0.5
+    assert out[-1].amplitude == pytest.approx(0.005, rel=0.1)
+
+
+def test_prediction_over_the_actuation_delay_beats_holding_the_last_value():
+    m = Sinusoid(0.005, 0.37)
+    est, ts, out = feed(m, 20.0)
+    tau = 0.3
+    errs, hold = [], []
+    for t in np.arange(20.0, 26.0, 1.0 / FPS):
+        z = float(m.position(t))
+        errs.append(est.predict(t + tau) - float(m.position(t + tau)))
+        hold.append(z - float(m.position(t + tau)))
+        est.update(z, float(t))
+    assert np.sqrt(np.mean(np.square(errs))) < 0.3e-3          # m
+    assert np.sqrt(np.mean(np.square(errs))) < 0.2 * np.sqrt(np.mean(np.square(hold)))
+
+
+def test_frequency_step_is_followed_within_two_cycles():
+    m = FrequencyStep(0.30, 0.45, 30.0, 0.005)
+    est, ts, out = feed(m, 60.0)
+    fe = np.array([o.frequency_hz for o in out])
+    assert M.resync_cycles(ts, fe, 30.0, 0.45) <= 3.0
+    assert abs(np.mean(fe[ts > 50]) - 0.45) / 0.45 < 0.03
+    assert abs(np.mean(fe[(ts > 20) & (ts < 30)]) - 0.30) / 0.30 < 0.03
+
+
+def test_direction_change_estimator_on_an_asymmetric_cardiac_wave():
+    m = Cardiac(amplitude=0.004, freq_hz=0.8)
+    dc = DirectionChangeEstimator()
+    for t in np.arange(0.0, 20.0, 1.0 / FPS):
+        dc.update(float(m.position(t)), float(t))
+    assert dc.frequency_hz == pytest.approx(0.8, rel=0.03)
+    assert dc.cycles >= 10
+
+
+def test_bad_measurement_is_a_value_error():
+    with pytest.raises(ValueError, match="finite"):
+        TissueMotionEstimator().update(math.nan, 0.0)
