@@ -80,6 +80,8 @@ class AngleGains:
     """Integral trim gain on the measured angle error, 1/s (rad of feed-forward angle per rad·s)."""
     trim_max: float = math.radians(15.0)
     """Largest integral trim, rad."""
+    trim_window: float = math.radians(3.0)
+    """The trim integrates only while |target − measured| is below this, rad."""
     delay_compensation: bool = True
     """Apply eq 6.1 (command the target predicted τ_d(f) ahead)."""
 

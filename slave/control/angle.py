@@ -123,7 +123,8 @@ class AngleController:
                 frame_dt = 1.0 / 30.0 if self._last_obs_angle is None else min(stamp - self._last_obs_angle, 0.2)
                 self._last_obs_angle = stamp
                 ref = self.target_at(stamp)
-                if ref is not None and math.isfinite(angle):
+                # trim only the static map error: not while the tip is still on its way
+                if ref is not None and math.isfinite(angle) and abs(ref - angle) < g.trim_window:
                     self._trim += g.ki * (ref - angle) * frame_dt
                     self._trim = min(max(self._trim, -g.trim_max), g.trim_max)
         cmd_angle = phi_m + self._trim
