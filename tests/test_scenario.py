@@ -1,0 +1,60 @@
+"""Closed-loop scenarios, shortened to keep the suite fast (the full-length figures are in the
+report); every check is against the simulator's ground truth."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from sim.scenarios import SCENARIOS, run_scenario
+from sim.scenarios.metrics import KEYS
+
+
+def test_static_wall_measured_feedback_regulates_the_true_force():
+    out = run_scenario("static-wall", ["setpoint_gf=15", "duration_s=6", "feedback=measured"])
+    assert set(KEYS) <= set(out)
+    assert out["steady_state_error_gf"] <= 0.5
+    assert out["overshoot_gf"] <= 3.0
+    assert out["settling_s"] is not None and out["settling_s"] <= 3.0
+    assert out["contact_detect_force_gf"] <= 1.0
+    assert out["faults"] == []
+
+
+def test_static_wall_estimated_feedback_through_the_camera_path():
+    out = run_scenario("static-wall", ["setpoint_gf=10", "duration_s=7", "feedback=estimated"])
+    assert out["steady_state_error_gf"] <= 1.5
+
+
+def test_angle_track_compensation_beats_the_plain_map():
+    on = run_scenario("angle-track", ["duration_s=14", "eval_s=6"])
+    off = run_scenario("angle-track", ["duration_s=14", "eval_s=6", "compensation=off"])
+    assert on["rms_angle_error_deg"] <= 3.0
+    assert off["rms_angle_error_deg"] > 2.0 * on["rms_angle_error_deg"]
+
+
+def test_moving_wall_keeps_contact_and_raises_the_fti():
+    out = run_scenario("moving-wall", ["duration_s=16", "eval_s=8"])
+    assert out["in_band_frac"] >= 0.8
+    assert out["contact_loss_frac"] <= 0.05
+    assert out["max_force_gf"] <= 60.0
+    assert out["fti_ratio"] >= 2.0
+    assert out["freq_est_hz"] == pytest.approx(0.37, rel=0.03)
+
+
+def test_unknown_setting_is_a_value_error():
+    with pytest.raises(ValueError, match="unknown setting"):
+        run_scenario("static-wall", ["nonsense=1"])
+    with pytest.raises(ValueError, match="feedback"):
+        run_scenario("static-wall", ["feedback=psychic", "duration_s=1"])
+
+
+def test_cli_prints_one_json_line_and_rejects_bad_input():
+    ok = subprocess.run([sys.executable, "-m", "sim.cli", "scenario", "static-wall", "--set", "duration_s=2",
+                         "--json", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0, ok.stderr
+    lines = ok.stdout.strip().splitlines()
+    assert len(lines) == 1 and set(KEYS) <= set(json.loads(lines[0]))
+    bad = subprocess.run([sys.executable, "-m", "sim.cli", "scenario", "static-wall", "--set", "seed=x", "--json"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    assert set(SCENARIOS) == {"static-wall", "angle-track", "moving-wall", "freq-step", "cardiac"}
