@@ -15,15 +15,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
-import numpy as np
+# bench/ holds a script named sim.py: keep this directory off the import path so that
+# ``sim`` is the package
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
 
-from shared.contract.targets import Command, CommandKind, Mode, ServoTarget
-from shared.units import GF
-from sim.scenarios.setup import build_slave, moving_wall_bench
-from slave.loop import RateLoop
+import numpy as np  # noqa: E402
+
+from shared.contract.targets import Command, CommandKind, Mode, ServoTarget  # noqa: E402
+from shared.units import GF  # noqa: E402
+from sim.scenarios.setup import build_slave, moving_wall_bench  # noqa: E402
+from slave.loop import RateLoop  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -36,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --duration and --rate must be positive", file=sys.stderr)
         return 2
 
-    world, cfg = moving_wall_bench(freq_hz=0.37, amplitude=0.005)
+    world, cfg = moving_wall_bench(freq_hz=0.37, amplitude=0.005, wall_y=0.026)
+    world.force_sensor.bias()
     core = build_slave(world, cfg, feedback="estimated", rate_hz=args.rate)
     seq = {"n": 0}
     core_times: list[float] = []

@@ -362,7 +362,10 @@ class SlaveCore:
             return self._angle_ctl.step(now, dt, measured, contact)
         # FORCE: PID in free-angle space (+ motion-compensation feed-forward) → actuation inverse
         contact = self._in_contact(feedback)
-        base = self._force_ctl.base if self._force_ctl.base is not None else self._free_angle_now(self._setpoint)
+        if self._force_ctl.base is None:  # entered force mode before the first tick
+            self._force_ctl.reset(self._free_angle_now(self._setpoint))
+            self.actuation.reset(self._force_ctl.base)
+        base = self._force_ctl.base
         offset, centre, gain = 0.0, None, 1.0
         if tgt.motion_compensation:
             offset = self._comp.feedforward(self._tissue_est, now, base, self.tissue_estimator)
