@@ -107,8 +107,10 @@ class Estimation:
     contact_direction: float = math.radians(-90.0)
     """Direction (rad, base frame) of the tissue's force on the tip when it presses: the wall's
     outward normal; for a wall on the bending side (+y) this is -90°."""
-    contact_angle_threshold: float = math.radians(1.0)
+    contact_angle_threshold: float = math.radians(0.7)
     """Tip angle departure from the free-space angle that signals contact, rad."""
+    contact_smoothing: float = 0.5
+    """Per-frame weight of the new departure in its running average (1 = no averaging)."""
     contact_release_ratio: float = 0.5
     """Contact clears when the departure falls below this share of the threshold."""
     contact_frames: int = 2

@@ -46,7 +46,7 @@ NOMINAL_GEOMETRY = Geometry(flex_length=0.065, tip_length=0.015, diameter=7.0 / 
 """7-Fr ablation catheter: 65 mm flexing section + 15 mm rigid tip (thesis ch. 5)."""
 FAR_WALL = 0.5
 """Tissue height (m) out of reach: free space."""
-CACHE_VERSION = 4
+CACHE_VERSION = 5
 
 
 @dataclass(frozen=True)

@@ -19,12 +19,32 @@ import numpy as np
 
 from shared.calibration import Geometry
 from shared.models import prb3r
-from shared.models.maps import HysteresisMap
+from shared.models.maps import HandleAngleMap, HysteresisMap
 
 
-def fit_handle_map(handle: np.ndarray, angle: np.ndarray, direction: np.ndarray) -> HysteresisMap:
-    """Hysteresis map from settled samples: handle (m), tip angle (rad), direction ±1."""
-    return HysteresisMap.fit(handle, angle, direction)
+def fit_handle_map(handle: np.ndarray, angle: np.ndarray, direction: np.ndarray,
+                   d0_grid: tuple[float, ...] = (0.5e-3, 1e-3, 1.5e-3, 2e-3, 3e-3, 4e-3, 5e-3)) -> HysteresisMap:
+    """Hysteresis map from settled samples: handle (m), tip angle (rad), direction ±1.
+
+    Each branch gets its own offset d0 of the eq 3.12 form (chosen on ``d0_grid`` by the fit's
+    RMSE): the pull branch is roughly the push branch shifted by the play, which a shared
+    d0 = 1 mm cannot follow."""
+    d = np.asarray(handle, float)
+    a = np.asarray(angle, float)
+    push = np.asarray(direction) > 0
+
+    def best(mask: np.ndarray) -> HandleAngleMap:
+        fits = []
+        for d0 in d0_grid:
+            try:
+                fits.append(HandleAngleMap.fit(d[mask], a[mask], d0))
+            except ValueError:
+                continue
+        if not fits:
+            raise ValueError("handle map: no eq 3.12 fit for a branch")
+        return min(fits, key=lambda m: m.report.rmse if m.report else math.inf)
+
+    return HysteresisMap(push=best(push), pull=best(~push))
 
 
 def play_angles(hmap: HysteresisMap, d_eff: np.ndarray, phi0: float) -> np.ndarray:

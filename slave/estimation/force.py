@@ -62,6 +62,7 @@ class ForceEstimator:
         self._phi_free: float | None = None
         self._contact = False
         self._above = 0
+        self._dep_filt: float | None = None
         self.last: ForceEstimate | None = None
 
     @property
@@ -80,6 +81,7 @@ class ForceEstimator:
         self._phi_free = None
         self._contact = False
         self._above = 0
+        self._dep_filt = None
         self.last = None
 
     def advance(self, t: float, handle: float) -> float:
@@ -123,15 +125,18 @@ class ForceEstimator:
             self._phi_free = min(max(phi, lo), hi)
         self._phi_free = phi_free = self.model.free_angle_play(float(handle), self._phi_free)
         departure = phi - phi_free
+        # contact decision on a short average of the departure (camera angle noise ~0.5°)
+        a = cfg.contact_smoothing
+        self._dep_filt = departure if self._dep_filt is None else self._dep_filt + a * (departure - self._dep_filt)
         raw = self.model.force(phi, phi_free, dirn)
         pushing = math.isfinite(raw) and raw > 0
-        if abs(departure) > cfg.contact_angle_threshold and pushing:
+        if abs(self._dep_filt) > cfg.contact_angle_threshold and pushing:
             self._above += 1
             if self._above >= cfg.contact_frames:
                 self._contact = True
         else:
             self._above = 0
-            if abs(departure) < cfg.contact_release_ratio * cfg.contact_angle_threshold or not pushing:
+            if abs(self._dep_filt) < cfg.contact_release_ratio * cfg.contact_angle_threshold or not pushing:
                 self._contact = False
         if not math.isfinite(raw):
             est = ForceEstimate(obs.stamp, 0.0, dirn, phi_free, phi, departure, self._contact, False,
