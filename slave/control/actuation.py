@@ -76,16 +76,19 @@ class ActuationInverse:
             elif phi - self._extreme > self.reversal:
                 self._direction, self._extreme = 1, phi
 
-    def drive_for(self, phi_star: float) -> float:
-        """Effective drive w* (m) giving φ* on the current branch (updates the direction)."""
-        self._update_direction(phi_star)
+    def drive_for(self, phi_star: float, branch_angle: float | None = None) -> float:
+        """Effective drive w* (m) giving φ* on the current branch; the branch follows the
+        motion of ``branch_angle`` (default φ* itself)."""
+        self._update_direction(phi_star if branch_angle is None else branch_angle)
         return self.model.handle_for_angle(phi_star, self._direction)
 
-    def handle_for(self, phi_star: float, centre: float | None = None, gain: float = 1.0) -> float:
+    def handle_for(self, phi_star: float, centre: float | None = None, gain: float = 1.0,
+                   branch_angle: float | None = None) -> float:
         """Handle (m) for φ* (rad). With ``centre`` (rad) and ``gain`` < 1, the drive's
         excursion about the centre's drive is divided by ``gain`` (amplitude the residual lag
-        loses at the trajectory's frequency)."""
-        w = self.drive_for(phi_star)
+        loses at the trajectory's frequency). ``branch_angle`` (rad): the signal whose
+        reversals switch the play branch (e.g. the trajectory without a slow trim)."""
+        w = self.drive_for(phi_star, branch_angle)
         if centre is not None and gain < 1.0:
             w_c = self.model.handle_for_angle(centre, self._direction)
             w = w_c + (w - w_c) / max(gain, 0.2)

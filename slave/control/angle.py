@@ -132,4 +132,5 @@ class AngleController:
         if not g.delay_compensation:
             # plain feed-forward through the static map (mid-branch), nothing dynamic undone
             return self.model.handle_for_angle(cmd_angle, 0)
-        return self.actuation.handle_for(cmd_angle, centre + self._trim, gain)
+        # the play branch follows the trajectory, not the slow trim (no trim-driven reversals)
+        return self.actuation.handle_for(cmd_angle, centre + self._trim, gain, branch_angle=phi_m)
