@@ -450,17 +450,13 @@ class SlaveCore:
                 w = self._wrench
                 age = now - w.stamp if w is not None else None
                 if age is None or age > lim.force_sensor_timeout:
-                    if self._target_age_ok(now):
-                        self._fault(safety.FORCE_SENSOR, "force sensor stale: "
-                                    + ("no sample" if age is None else f"last sample {age:.3f} s old"), now)
+                    self._fault(safety.FORCE_SENSOR, "force sensor stale: "
+                                + ("no sample" if age is None else f"last sample {age:.3f} s old"), now)
         for value, source in ((force_meas, "measured"), (force_est, "estimated")):
             if safety.over_hard_limit(value, lim):
                 self._fault(safety.HARD_FORCE, f"{source} force {value / 9.80665e-3:.1f} gf over the hard "
                                                f"limit {lim.hard_force / 9.80665e-3:.1f} gf", now)
                 self._enabled = False
-
-    def _target_age_ok(self, now: float) -> bool:
-        return self._last_target_time is not None
 
     def _fault(self, name: str, reason: str, now: float) -> None:
         if self._faults.set(name, reason):

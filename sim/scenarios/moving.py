@@ -12,7 +12,6 @@ up against the still wall. Metrics over the window [duration − eval_s, duratio
 """
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np

@@ -10,7 +10,6 @@ slave first flagged contact), ``mean_force_gf``.
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 

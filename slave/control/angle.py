@@ -45,8 +45,6 @@ class AngleController:
         self._last_fed: float | None = None
         self._trim = 0.0
         self._last_obs_angle: float | None = None
-        self._prev_cmd_angle: float | None = None
-        self._direction = 0
         self.last_modified: float | None = None
         """Φ_m of the last step, rad."""
 
@@ -55,15 +53,15 @@ class AngleController:
         # angles in rad instead of m: noise/walk settings scaled to a trajectory of ~10°
         est = Estimation(tissue_harmonics=2, tissue_meas_noise=math.radians(0.05),
                          tissue_amp_walk=math.radians(0.5), tissue_freq_walk_hz=0.02)
-        return TissueMotionEstimator(est)
+        pred = TissueMotionEstimator(est)
+        pred.dc.min_hysteresis = math.radians(0.5)
+        return pred
 
     def reset(self, base: float | None) -> None:
         self._history.clear()
         self._predictor = self._new_predictor()
-        self._predictor.dc.min_hysteresis = math.radians(0.5)
         self._last_fed = None
         self._trim = 0.0
-        self._prev_cmd_angle = None
         self.last_modified = None
 
     def observe_target(self, angle: float, now: float) -> None:
