@@ -48,7 +48,7 @@ def test_actuator_driver_error_latches(bench):
 
 def test_hard_force_limit_relaxes_the_tip_on_the_true_force(bench):
     # a force target is capped by validation, so drive the knob straight into the wall
-    world, core, loop = loop_on(bench, overrides={"limits.soft_force": 30 * GF, "limits.hard_force": 35 * GF})
+    world, core, loop = loop_on(bench, overrides={"limits.soft_force": 25 * GF, "limits.hard_force": 27 * GF})
     peak = 0.0
     for _ in range(80):
         loop.run(0.05, lambda t: (Mode.HANDLE, 0.021, False))
@@ -59,4 +59,4 @@ def test_hard_force_limit_relaxes_the_tip_on_the_true_force(bench):
     loop.run(1.5, None)
     assert world.truth().handle < 0.005           # relaxed toward 0
     assert world.truth().force_magnitude < 1 * GF  # off the tissue
-    assert peak < 45 * GF                          # the soft limit backed off before the hard one tripped
+    assert peak < 40 * GF                          # tripped promptly
