@@ -115,6 +115,8 @@ class Estimation:
     """Contact clears when the departure falls below this share of the threshold."""
     contact_frames: int = 2
     """Consecutive frames above threshold before contact is declared."""
+    startup_frames: int = 10
+    """Frames averaged at start-up to place the hysteresis (play) state, assuming free space."""
     free_angle_lag: float = -1.0
     """First-order lag (s) of the tip behind the handle map; <0 = take from the calibration."""
     free_angle_dead_time: float = -1.0

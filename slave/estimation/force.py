@@ -63,6 +63,7 @@ class ForceEstimator:
         self._contact = False
         self._above = 0
         self._dep_filt: float | None = None
+        self._init: list[float] = []
         self.last: ForceEstimate | None = None
 
     @property
@@ -82,6 +83,7 @@ class ForceEstimator:
         self._contact = False
         self._above = 0
         self._dep_filt = None
+        self._init = []
         self.last = None
 
     def advance(self, t: float, handle: float) -> float:
@@ -117,12 +119,17 @@ class ForceEstimator:
                                 "no handle position" if not finite(handle) else "non-finite tip angle")
             self.last = est
             return est
-        if self._phi_free is None:
-            # start-up assumes free space (as when the force sensor is zeroed): the play state
-            # is the observed angle, within the branches at this handle
+        if self._phi_free is None or len(self._init) < cfg.startup_frames:
+            # start-up assumes free space (as when the force sensor is zeroed): the play state is
+            # the observed angle, averaged over the first frames (camera noise), within the
+            # branches at this handle; no contact decision until then
+            self._init.append(phi)
             lo = min(self.model.free_angle(float(handle), 1), self.model.free_angle(float(handle), -1))
             hi = max(self.model.free_angle(float(handle), 1), self.model.free_angle(float(handle), -1))
-            self._phi_free = min(max(phi, lo), hi)
+            self._phi_free = min(max(sum(self._init) / len(self._init), lo), hi)
+            est = ForceEstimate(obs.stamp, 0.0, dirn, self._phi_free, phi, phi - self._phi_free, False, True)
+            self.last = est
+            return est
         self._phi_free = phi_free = self.model.free_angle_play(float(handle), self._phi_free)
         departure = phi - phi_free
         # contact decision on a short average of the departure (camera angle noise ~0.5°)
