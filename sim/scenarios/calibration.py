@@ -10,12 +10,11 @@ simulator's parameters:
 2. **Handle response** (§6.3.2): a free-space record of the knob following steps and
    sinusoids identifies the lag/creep response (``HandleResponse.fit``), whose phase delay is
    τ_d(f).
-3. **PRB 3R** (§3.4): the tip is pressed against the (still) tissue placed at several
-   heights with the knob at several positions; rows (fx, fy, mz, x, y, φ) from the force
-   sensor, the camera and the actuation moment of the free-space angle feed
-   ``prb3r.optimize``. The flexural rigidity EI is not assumed: it is chosen among a grid by
-   the force-estimation error on the rows themselves (mz = EI·φ_free/L, the moment that bends
-   a uniform section to φ_free, eq 2.20).
+3. **PRB 3R** (§3.4): the tip is pressed against the still tissue placed at several heights
+   with the knob stepped up through contact; rows (fx, fy, φ_free, x, y, φ) from the force
+   sensor, the camera and the handle map go to ``slave.estimation.calibrate.fit_prb`` (the
+   §3.4 search, then the spring stiffnesses refined on the sensorless force error along the
+   wall normal the slave will assume).
 
 The geometry (flexing length, rigid tip, diameter) is the catheter's nominal one (thesis
 ch. 5). ``bench_calibration(cfg)`` caches the result per bench configuration (in memory and as
