@@ -23,7 +23,15 @@ Pull wire (:class:`WireChain`), in order:
    between pushing and pulling: the tip position loop (width LW, Table 6.1), rate independent.
 4. *Viscoelastic bending* — the polymer section's bending trails its wire drive through a
    first-order lag (``tip_lag_s``): per joint, ``ξ_j' = (u_j − ξ_j)/tip_lag_s``.
-5. *Curvature map* — wire drive → curvature with the power-law shape of eq 3.12 (little
+5. *Capstan friction on the curvature distribution* — the wire rubs on its curved lumen, so
+   its tension falls off along the section while it is being pulled and grows while it is
+   released (capstan law, coefficient ``wire_friction``): joint j's share of the bending is
+   scaled by exp(−μ σ θ_j), θ_j the bend from the base to j, σ ∈ [−1, 1] the friction state,
+   which reverses over ``friction_transition_mm`` of wire travel (a Dahl-like transition).
+   The total (the free tip angle) is kept, only its distribution changes: pulling bends the
+   proximal part more, releasing the distal part, so the tip takes a different path out and
+   back — the position loop of Table 6.1 (LW), rate independent, as is the angle map.
+6. *Curvature map* — wire drive → curvature with the power-law shape of eq 3.12 (little
    bending for small pulls, steep beyond; the first ``slack_mm`` of drive only takes up the
    wire's slack): a joint whose drive is u would, if every joint had it, give the free tip
    angle ``map_gain_deg·((max(u_mm − slack_mm, 0) + 1)^map_exponent − 1)``; that angle is
@@ -118,6 +126,8 @@ class WireChain:
         """Rest position of the base slip (m): retraction into the sheath is negative."""
         self.xi = self.u.copy()
         """Lagged wire drive per joint that sets the curvature, m."""
+        self.sigma = np.ones(shape)
+        """Friction state of the wire in its lumen: +1 pulling, −1 releasing."""
 
     @property
     def wire(self) -> np.ndarray:
@@ -130,9 +140,11 @@ class WireChain:
         d = np.asarray(d, dtype=float)
         a1 = -np.expm1(-dt / self.act.lag_s)
         a2 = -np.expm1(-dt / self.act.creep_s)
+        w_old = self.wire
         self.z = self.z + (self.y - self.z) * a2
         self.y = self.y + (d - self.y) * a1
         w = self.wire[..., None]
+        self.sigma = np.clip(self.sigma + (w[..., 0] - w_old) / (1e-3 * self.act.friction_transition_mm), -1.0, 1.0)
         self.u = np.clip(self.u, w - self.half_play, w + self.half_play)
         self.xi = self.xi + (self.u - self.xi) * (-np.expm1(-dt / self.act.tip_lag_s))
         target = -self.act.shortening * w[..., 0]
@@ -140,11 +152,19 @@ class WireChain:
 
     def alpha(self) -> np.ndarray:
         """Joint rest angles (rad), shape (…, joints)."""
-        return np.deg2rad(free_angle_deg(self.xi, self.act)) * self.weights
+        base = np.deg2rad(free_angle_deg(self.xi, self.act)) * self.weights
+        mu = self.act.wire_friction
+        if mu == 0.0:
+            return base
+        theta = np.cumsum(base, axis=-1) - 0.5 * base            # bend from the base to each joint
+        scaled = base * np.exp(-mu * self.sigma[..., None] * theta)
+        total, new = np.sum(base, axis=-1), np.sum(scaled, axis=-1)
+        return scaled * (total / np.where(new > 0, new, 1.0))[..., None]
 
     def free_tip_angle(self) -> np.ndarray:
-        """Tip angle in free space for the current drive (rad)."""
-        return np.sum(self.alpha(), axis=-1)
+        """Tip angle in free space for the current drive (rad); the friction redistribution
+        leaves it unchanged."""
+        return np.sum(np.deg2rad(free_angle_deg(self.xi, self.act)) * self.weights, axis=-1)
 
 
 __all__ = ["stage_step", "stage_step_scalar", "curvature_profile", "joint_weights", "free_angle_deg", "WireChain"]

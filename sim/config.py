@@ -90,13 +90,17 @@ class CatheterConfig:
 class ActuationConfig:
     """Linear stage on the handle knob and the pull-wire chain to the tip curvature.
 
-    Chain (see :mod:`sim.actuation`): stage position d → wire lag (fast time constant
-    ``lag_s``) and viscoelastic creep (fraction ``creep_frac`` relaxing with ``creep_s``) →
-    distributed wire friction: each rod segment's wire drive follows through a play (backlash)
-    of half-width growing from ``play_base_mm`` at the base to ``play_tip_mm`` at the distal end
-    → curvature from the power map of eq 3.12's form,
+    Chain (see :mod:`sim.actuation`): stage position d → wire lag (``lag_s``) and viscoelastic
+    creep (fraction ``creep_frac`` relaxing with ``creep_s``) → distributed wire friction: each
+    rod joint's wire drive follows through a play (backlash) of half-width growing from
+    ``play_base_mm`` at the base to ``play_tip_mm`` at the distal end; the shaft, compressed by
+    the wire tension, retracts into the sheath by ``shortening``·w through a play of
+    ``sheath_play_mm`` (the rest position of the base slip spring) → the bending trails its
+    drive by ``tip_lag_s`` → capstan friction (``wire_friction``, reversing over
+    ``friction_transition_mm``) redistributes the bending along the section → curvature from
+    the power map of eq 3.12's form,
     ``phi_free_deg(u) = map_gain_deg·((max(u_mm − slack_mm, 0) + 1)^map_exponent − 1)``,
-    distributed over the curvature profile.
+    spread over the curvature profile. The default values are the fit of ``sim/identify.py``.
     """
 
     stage_min: float = 0.0
@@ -106,21 +110,27 @@ class ActuationConfig:
     """Stage speed limit, m/s (Zaber T-LSM, thesis §6.2)."""
     max_accel: float = 0.20
     """Stage acceleration limit, m/s²."""
-    map_gain_deg: float = 0.002723
-    map_exponent: float = 3.42
-    slack_mm: float = 0.0
+    map_gain_deg: float = 0.002744
+    map_exponent: float = 3.418
+    slack_mm: float = 9.991e-10
     """Dead band of the pull wire: drive taken up before it starts to bend the section, mm."""
-    play_base_mm: float = 0.4905
-    play_tip_mm: float = 0.9878
+    play_base_mm: float = 0.49
+    play_tip_mm: float = 0.9869
     lag_s: float = 0.1131
-    creep_frac: float = 0.4614
-    creep_s: float = 2.233
-    tip_lag_s: float = 0.03518
+    creep_frac: float = 0.467
+    creep_s: float = 2.243
+    tip_lag_s: float = 0.03526
     """Viscoelastic lag of the section's bending behind its wire drive, s."""
-    shortening: float = 0.4834
+    shortening: float = 0.4843
     """Axial retraction of the body into the sheath per unit of wire pull (shaft compression
     under the wire tension), m/m."""
-    sheath_play_mm: float = 1.64
+    sheath_play_mm: float = 1.629
+    wire_friction: float = 0.2901
+    """Capstan friction coefficient of the wire in its lumen: pulling, the wire tension (and so
+    the curvature) falls off along the section as exp(−μθ) with θ the bend accumulated from
+    the base; releasing, friction reverses and it grows as exp(+μθ)."""
+    friction_transition_mm: float = 0.3069
+    """Wire travel over which that friction reverses after a change of direction, mm."""
     """Half-width of the play of that retraction (friction of the body in the sheath), mm."""
 
     def __post_init__(self) -> None:
@@ -136,6 +146,8 @@ class ActuationConfig:
         _check("actuation.creep_frac", self.creep_frac, 0.0, 0.99)
         _check("actuation.shortening", self.shortening, 0.0, 2.0)
         _check("actuation.sheath_play_mm", self.sheath_play_mm, 0.0, 10.0)
+        _check("actuation.wire_friction", self.wire_friction, 0.0, 2.0)
+        _check("actuation.friction_transition_mm", self.friction_transition_mm, 0.01, 10.0)
 
 
 @dataclass(frozen=True)

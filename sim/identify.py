@@ -1,8 +1,9 @@
 """Identify the pull-wire chain's parameters against thesis Table 6.1 (scipy least squares).
 
-The free parameters of :class:`sim.config.ActuationConfig` — curvature map gain and exponent
-(eq 3.12's power form), play half-widths at the base and at the distal end, wire lag, creep
-fraction and creep time constant — are fitted so that the simulated sinusoidal sweep
+The free parameters of :class:`sim.config.ActuationConfig` — curvature map gain, exponent and
+slack (eq 3.12's power form), play half-widths at the base and at the distal end, wire lag,
+creep fraction and time constant, bending lag, shaft shortening and its sheath play, the
+wire's capstan friction and its reversal travel — are fitted so that the simulated sinusoidal sweep
 (:func:`sim.experiments.frequency_response`, full travel 0-21 mm) reproduces, for the rows
 0.05-0.63 Hz, the delay τ_d and the angle range Φmax − Φmin, and on average the loop width
 LW, while the static free-space map keeps the shape of §6.3.1 (little bending below ~8 mm,
@@ -50,10 +51,12 @@ STATIC_MIN_DEG_AT_MAX = 95.0
 STATIC_MAX_DEG_AT_8MM = 12.0
 """Largest free-space angle allowed at 8 mm ("little bending below ~8 mm")."""
 NAMES = ("map_gain_deg", "map_exponent", "slack_mm", "play_base_mm", "play_tip_mm", "lag_s", "creep_frac", "creep_s",
-         "tip_lag_s", "shortening", "sheath_play_mm")
-LOG = (True, False, False, False, False, True, False, True, True, False, False)
-LOWER = (1e-5, 1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.2, 0.01, 0.0, 0.0)
-UPPER = (5.0, 5.0, 10.0, 4.0, 6.0, 2.0, 0.9, 20.0, 2.0, 0.6, 4.0)
+         "tip_lag_s", "shortening", "sheath_play_mm", "wire_friction", "friction_transition_mm")
+LOG = (True, False, False, False, False, True, False, True, True, False, False, False, True)
+LOWER = (1e-5, 1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.2, 0.01, 0.0, 0.0, 0.0, 0.05)
+UPPER = (5.0, 5.0, 10.0, 4.0, 1.2, 2.0, 0.9, 20.0, 2.0, 0.6, 4.0, 0.3, 5.0)
+# play_tip_mm and wire_friction are capped so that the free-space curvature stays close to
+# ch. 5's plateau (constant from 2 to 6 cm): both skew the curvature along the section.
 
 
 def table6_1(path: Path | None = None) -> list[dict[str, float]]:

@@ -51,7 +51,7 @@ def test_curvature_profile_follows_chapter_5():
 
 
 def test_free_shape_curvature_is_zero_at_base_constant_in_middle_zero_on_rigid_tip():
-    cfg = BenchConfig()
+    cfg = load_bench_config()
     rod = build_rod(cfg)
     chain = build_chain(cfg, rod, d0=0.018)
     q = rod.free_angles(chain.alpha())
@@ -60,7 +60,9 @@ def test_free_shape_curvature_is_zero_at_base_constant_in_middle_zero_on_rigid_t
     s = rod.s_joint[1:-1]
     plateau = kappa[(s > 0.025) & (s < 0.055)]
     assert kappa[0] < 0.15 * plateau.mean()
-    assert np.ptp(plateau) < 0.2 * plateau.mean()         # ~constant (distal joints trail by their play)
+    # ~constant: the distal joints trail by their larger play and the wire's capstan friction
+    # lowers the distal tension while pulling, so allow a moderate slope
+    assert np.ptp(plateau) < 0.4 * plateau.mean()
     assert abs(q[-1] - q[-2]) < 0.02 * q[-1]              # the rigid tip continues the end tangent
 
 
@@ -85,7 +87,7 @@ def test_chain_settles_to_the_knob_and_shows_backlash():
 def test_free_angle_map_has_eq_3_12_form():
     act = BenchConfig().actuation
     d_mm = np.array([0.0, 4.0, 10.0])
-    expect = act.map_gain_deg * ((d_mm + 1) ** act.map_exponent - 1)
+    expect = act.map_gain_deg * ((np.maximum(d_mm - act.slack_mm, 0) + 1) ** act.map_exponent - 1)
     assert np.allclose(free_angle_deg(d_mm * 1e-3, act), expect)
 
 
@@ -113,3 +115,23 @@ def test_static_sweep_has_the_eq_3_12_shape_with_push_pull_hysteresis(sweep):
     pull = dict(zip(d[~push], a[~push]))
     gaps = np.array([pull[x] - y for x, y in zip(d[push], a[push]) if x in pull])
     assert np.all(gaps >= -1e-9) and np.max(gaps) > 5.0
+
+
+def test_capstan_friction_moves_bending_proximal_when_pulling_and_distal_when_releasing():
+    from dataclasses import replace
+    cfg = BenchConfig()
+    cfg = replace(cfg, actuation=replace(cfg.actuation, wire_friction=0.4, friction_transition_mm=0.3))
+    rod = build_rod(cfg)
+    chain = build_chain(cfg, rod, d0=0.0)
+    for _ in range(2000):                                  # pull to 18 mm and settle
+        chain.step(0.018, 0.01)
+    pulled = chain.alpha().copy()
+    for _ in range(2000):                                  # pull on, then release back to the same angle
+        chain.step(0.021, 0.01)
+    while chain.free_tip_angle() > np.sum(pulled) + 1e-6:
+        chain.step(float(chain.wire) - 1e-5, 0.01)
+    released = chain.alpha()
+    assert np.sum(released) == pytest.approx(np.sum(pulled), abs=2e-5)   # same tip angle
+    half = len(pulled) // 2
+    assert np.sum(pulled[:half]) > np.sum(released[:half]) + 0.02       # pulling: proximal bends more
+    assert float(chain.sigma) == -1.0
