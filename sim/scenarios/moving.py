@@ -61,24 +61,16 @@ def run_moving(s: dict, motion: Any, bench_overrides: dict, slave_overrides: dic
     ev = rec.window(t_eval)
 
     out = M.empty()
-    out["fti_gfs"] = M.fti(ev["t"], ev["force"])
-    out["in_band_frac"] = M.in_band_frac(ev["force"])
-    out["contact_loss_frac"] = M.contact_loss_frac(ev["force"])
+    out.update(M.force_control_metrics(ev["t"], ev["force"], sp, ev["force_est"], ev["force_est_stamp"],
+                                       ev["freq_kf"]))
     out["max_force_gf"] = float(np.max(rec.window(s["hold_s"])["force"])) / GF
-    out["rms_error_gf"] = M.rms_error_gf(ev["force"], sp)
-    out["steady_state_error_gf"] = abs(float(np.mean(ev["force"])) - sp) / GF
-    out["force_est_rmse_gf"] = M.estimate_rmse_gf(ev["t"], ev["force"], ev["force_est"], ev["force_est_stamp"])
-    out["mean_force_gf"] = float(np.mean(ev["force"])) / GF
-    f_kf = ev["freq_kf"]
-    out["freq_est_hz"] = float(np.nanmean(f_kf[-max(1, len(f_kf) // 4):])) if np.isfinite(f_kf).any() else None
-    out["freq_true_hz"] = float(np.mean(np.asarray(motion.frequency(ev["t"]))[-max(1, len(f_kf) // 4):]))
+    out["freq_true_hz"] = M.late_mean(np.asarray(motion.frequency(ev["t"]), float))
     out["faults"] = rec.faults
     if s["baseline"]:
         handle_fixed = touch_handle(cfg, s)
         out["fixed_handle_mm"] = handle_fixed * 1e3
         out["fti_fixed_handle_gfs"] = _baseline(cfg, cal, s, motion, handle_fixed, t_eval, verbose)
-        out["fti_ratio"] = (out["fti_gfs"] / out["fti_fixed_handle_gfs"]
-                            if out["fti_fixed_handle_gfs"] and out["fti_fixed_handle_gfs"] > 0 else None)
+        out["fti_ratio"] = M.fti_ratio(out["fti_gfs"], out["fti_fixed_handle_gfs"])
     return out, rec
 
 
@@ -111,5 +103,4 @@ def _baseline(cfg, cal, s: dict, motion: Any, handle: float, t_eval: float, verb
     return M.fti(ev["t"], ev["force"])
 
 
-def clean(out: dict) -> dict:
-    return {k: (M.finite_or_none(v) if isinstance(v, float) else v) for k, v in out.items()}
+clean = M.clean
