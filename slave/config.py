@@ -107,6 +107,12 @@ class Estimation:
     contact_direction: float = math.radians(-90.0)
     """Direction (rad, base frame) of the tissue's force on the tip when it presses: the wall's
     outward normal; for a wall on the bending side (+y) this is -90°."""
+    wall_friction: float = 0.0
+    """Coulomb friction coefficient μ of the tip on the tissue (from the bench calibration):
+    the force on a sliding tip leans by atan μ from ``contact_direction``, against the sliding."""
+    friction_play: float = 0.3e-3
+    """Tip travel along the wall (m) that turns the friction from one cone edge to the other
+    (a play operator on the camera's tip position: above its noise, ~0.1 mm)."""
     contact_angle_threshold: float = math.radians(0.7)
     """Tip angle departure from the free-space angle that signals contact, rad."""
     contact_smoothing: float = 0.5

@@ -13,8 +13,11 @@ simulator's parameters:
 3. **PRB 3R** (§3.4): the tip is pressed against the still tissue placed at several heights
    with the knob stepped up through contact; rows (fx, fy, φ_free, x, y, φ) from the force
    sensor, the camera and the handle map go to ``slave.estimation.calibrate.fit_prb`` (the
-   §3.4 search, then the spring stiffnesses refined on the sensorless force error along the
-   wall normal the slave will assume).
+   §3.4 search, then the spring stiffnesses refined on the sensorless force error along each
+   row's measured force direction). The knob steps up through contact and back down, so the
+   tip slides both ways along the wall; the lean of the measured force about the wall normal
+   gives the tip-tissue friction coefficient (``fit_wall_friction``), which the slave uses to
+   turn its estimate along the friction cone's edge that the tip's sliding selects.
 
 The geometry (flexing length, rigid tip, diameter) is the catheter's nominal one (thesis
 ch. 5). ``bench_calibration(cfg)`` caches the result per bench configuration (in memory and as
@@ -38,14 +41,14 @@ import numpy as np
 from shared.calibration import Calibration, Geometry, PRBParams, from_json, to_json
 from sim.config import BenchConfig, with_overrides
 from sim.world import World
-from slave.estimation.calibrate import fit_handle_map, fit_prb, play_angles
+from slave.estimation.calibrate import fit_handle_map, fit_prb, fit_wall_friction, play_angles
 from slave.estimation.response import HandleResponse
 
 NOMINAL_GEOMETRY = Geometry(flex_length=0.065, tip_length=0.015, diameter=7.0 / 3.0 * 1e-3)
 """7-Fr ablation catheter: 65 mm flexing section + 15 mm rigid tip (thesis ch. 5)."""
 FAR_WALL = 0.5
 """Tissue height (m) out of reach: free space."""
-CACHE_VERSION = 5
+CACHE_VERSION = 6
 
 
 @dataclass(frozen=True)
@@ -55,14 +58,17 @@ class BenchCalibration:
     calibration: Calibration
     response: HandleResponse
     report: dict[str, Any]
+    wall_friction: float = 0.0
+    """Coulomb friction coefficient μ of the tip on the tissue (measured lean of the force)."""
 
     def to_dict(self) -> dict[str, Any]:
         return {"calibration": json.loads(to_json(self.calibration)), "response": self.response.to_dict(),
-                "report": self.report}
+                "report": self.report, "wall_friction": self.wall_friction}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "BenchCalibration":
-        return cls(from_json(json.dumps(d["calibration"])), HandleResponse.from_dict(d["response"]), d["report"])
+        return cls(from_json(json.dumps(d["calibration"])), HandleResponse.from_dict(d["response"]), d["report"],
+                   float(d["wall_friction"]))
 
 
 class _Bench:
@@ -209,6 +215,18 @@ def measure_contact_rows(cfg: BenchConfig, hmap: Any, response: HandleResponse, 
             phi_free_state = float(hmap.step(float(np.mean(r[:, 1])), phi_free_state))
             rows.append((fx, fy, phi_free_state, float(np.mean(r[:, 2])), float(np.mean(r[:, 3])),
                          float(np.mean(r[:, 4]))))
+        # and back down: the tip slides the other way along the wall, so wall friction turns
+        # the force to the other edge of its cone (rows for both sliding directions)
+        top = float(np.mean(bench.window(0.5)[:, 1]))
+        for dd in np.arange(top - 0.0005, d_contact - 0.003, -0.0005):
+            bench.run(settle_s, float(dd))
+            r = bench.window(0.5)
+            fx, fy = float(np.mean(r[:, 5])), float(np.mean(r[:, 6]))
+            if math.hypot(fx, fy) < 1 * 9.80665e-3:
+                break
+            phi_free_state = float(hmap.step(float(np.mean(r[:, 1])), phi_free_state))
+            rows.append((fx, fy, phi_free_state, float(np.mean(r[:, 2])), float(np.mean(r[:, 3])),
+                         float(np.mean(r[:, 4]))))
         _progress(f"contact rows at wall {y_wall * 1e3:.0f} mm: {len(rows)} so far", verbose)
     return np.asarray(rows, float)
 
@@ -221,12 +239,13 @@ def calibrate(cfg: BenchConfig, seed: int = 0, verbose: bool = False) -> BenchCa
     _progress(f"response lag {response.lag_s:.3f} s creep {response.creep_frac:.2f}/{response.creep_s:.2f} s", verbose)
     rows = measure_contact_rows(cfg, hmap, response, seed + 2, verbose=verbose)
     normal = math.atan2(cfg.tissue.normal[1], cfg.tissue.normal[0])  # set-up geometry, as the slave knows it
-    model, ei, prb_rep = fit_prb(np.vstack([rows, free_rows]), NOMINAL_GEOMETRY, direction=normal)
+    mu = fit_wall_friction(rows, normal)
+    model, ei, prb_rep = fit_prb(np.vstack([rows, free_rows]), NOMINAL_GEOMETRY, direction=None)
     cal = Calibration(catheter_id="cath0", geometry=NOMINAL_GEOMETRY, ei=ei,
                       prb=PRBParams(gamma=model.gamma, k_theta=model.k_theta), handle_map=hmap,
                       source="fitted on the simulated bench (sim.scenarios.calibration)")
-    report = {**rep, **prb_rep, "response": response.to_dict()}
-    return BenchCalibration(cal, response, report)
+    report = {**rep, **prb_rep, "response": response.to_dict(), "wall_friction": mu}
+    return BenchCalibration(cal, response, report, mu)
 
 
 _MEMO: dict[str, BenchCalibration] = {}

@@ -5,6 +5,8 @@ Pure functions of measured data, used by the bench calibration procedure
 
 * ``fit_handle_map`` — push/pull branches of the eq 3.12 handle map;
 * ``play_angles`` — the hysteresis map followed as a play operator along a handle record;
+* ``fit_wall_friction`` — the Coulomb friction coefficient of the tip on the tissue, from the
+  spread of the measured force directions about the wall normal;
 * ``fit_prb`` — PRB 3R parameters *and* the flexural rigidity EI from contact rows
   (fx, fy, φ_free, x, y, φ): ``prb3r.optimize`` per candidate EI, with the actuation moment of
   a uniform section mz = EI·φ_free/L (eq 2.20); the winner has the smallest force-estimation
@@ -57,6 +59,22 @@ def play_angles(hmap: HysteresisMap, d_eff: np.ndarray, phi0: float) -> np.ndarr
         out[i] = phi
     return out
 
+
+
+def fit_wall_friction(rows: np.ndarray, normal: float, min_force: float = 5 * 9.80665e-3) -> float:
+    """Coulomb coefficient μ of the tip on the wall from contact rows (fx, fy, ...) in N.
+
+    While the tip slides along the wall the force on it leans by atan μ from the normal
+    ``normal`` (rad), to one side or the other with the sliding direction; rows taken while
+    it sticks lie inside that cone. μ is the tangent of the median lean of the rows above
+    ``min_force`` (N): most settled rows of a push-then-release record lie on the cone's edges."""
+    rows = np.asarray(rows, float)
+    f = np.hypot(rows[:, 0], rows[:, 1])
+    lean = np.angle(np.exp(1j * (np.arctan2(rows[:, 1], rows[:, 0]) - normal)))
+    lean = np.abs(lean[f > min_force])
+    if len(lean) < 4:
+        raise ValueError("rows: need at least 4 rows above min_force to fit the wall friction")
+    return float(math.tan(float(np.median(lean))))
 
 
 def _directions(rows: np.ndarray, direction: float | None) -> np.ndarray:

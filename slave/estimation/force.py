@@ -8,6 +8,12 @@ into the actuation moment; the measured tip angle departing from ``phi_free`` me
 contact (ch. 4: detected below 1 gf), and PRB ``force_from_angle`` along the contact
 direction gives the force magnitude.
 
+The contact direction is the wall normal leaned by the tip-tissue friction: a sliding tip is
+pushed along the edge of the Coulomb cone (atan μ off the normal, against the sliding), and a
+sticking one keeps the friction it had. A play operator on the camera's tip position along
+the wall (width ``friction_play``) gives that friction state s ∈ [−1, 1]; the force direction
+is normal − atan(μ·s). Without it (μ = 0) the estimate is along the normal.
+
 The handle response runs at loop rate (``advance``), the estimate at frame rate
 (``update``); both are cheap (a few exponentials and one Newton solve per frame).
 """
@@ -64,6 +70,7 @@ class ForceEstimator:
         self._above = 0
         self._dep_filt: float | None = None
         self._init: list[float] = []
+        self._slide_anchor: float | None = None
         self.last: ForceEstimate | None = None
 
     @property
@@ -84,6 +91,7 @@ class ForceEstimator:
         self._above = 0
         self._dep_filt = None
         self._init = []
+        self._slide_anchor = None
         self.last = None
 
     def advance(self, t: float, handle: float) -> float:
@@ -108,11 +116,32 @@ class ForceEstimator:
         vs = np.fromiter((e[1] for e in self._eff), float, len(self._eff))
         return float(np.interp(t, ts, vs))
 
+    def friction_state(self, tip_x: float, tip_y: float) -> float:
+        """Play-operator friction state s ∈ [−1, 1] after the tip reached (tip_x, tip_y) (m):
+        +1 once the tip has slid ``friction_play`` along the wall tangent (the normal turned
+        by +90°), −1 the other way, in between while it sticks."""
+        n = self.config.contact_direction
+        p = -math.sin(n) * tip_x + math.cos(n) * tip_y
+        w = self.config.friction_play
+        if self._slide_anchor is None:
+            self._slide_anchor = p
+        self._slide_anchor = min(max(self._slide_anchor, p - w), p + w)
+        return (p - self._slide_anchor) / w
+
+    def force_direction(self, obs: TipObservation) -> float:
+        """Direction (rad) of the tissue's force on the tip for this frame: the normal leaned
+        along the friction cone by the sliding state."""
+        cfg = self.config
+        if not (cfg.wall_friction > 0 and finite(float(obs.tip[0]), float(obs.tip[1]))):
+            return cfg.contact_direction
+        s = self.friction_state(float(obs.tip[0]), float(obs.tip[1]))
+        return cfg.contact_direction - math.atan(cfg.wall_friction * s)
+
     def update(self, obs: TipObservation) -> ForceEstimate:
         """Estimate for one camera observation (uses the handle history fed to ``advance``)."""
         cfg = self.config
         phi = float(obs.tip[2])
-        dirn = cfg.contact_direction
+        dirn = self.force_direction(obs)
         handle = self.effective_handle(obs.stamp)
         if not finite(handle, phi):
             est = ForceEstimate(obs.stamp, 0.0, dirn, math.nan, phi, math.nan, self._contact, False,
