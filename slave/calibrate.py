@@ -262,25 +262,97 @@ def fit_ei(loaded: list[Measured], window_mm=EI_WINDOW_MM) -> EIFit:
     return EIFit(ei, r2, len(M), used)
 
 
-def _prb_rows(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap,
-              model: prb3r.PRB3R) -> np.ndarray:
-    rows = []
-    for m in free + loaded:
-        phi_free = float(hmap.angle(m.handle, m.direction))
-        mz = float(model.actuation_moment(phi_free))
-        f = np.zeros(2) if m.force is None else m.force
-        rows.append([f[0], f[1], mz, m.tip[0] - m.slip, m.tip[1], m.tip[2]])     # pose from the slipped base
-    return np.array(rows)
+def actuation_angles(samples: list[Measured], hmap: HysteresisMap | None = None) -> np.ndarray:
+    """Free-space tip angle (rad) of each sample's handle state: the actuation input of the PRB
+    model. Measured where the session has it — a loaded sample's own free-space frame (the
+    same knob position *and* the same play/hysteresis state, which a fresh approach need not
+    share with the sweep's branches), a sweep sample's own angle — and read from the handle
+    map (as the slave does on line) only where ``hmap`` is given and nothing was measured."""
+    out = []
+    for m in samples:
+        if m.force is None:
+            out.append(float(m.tip[2]) if hmap is None else float(hmap.angle(m.handle, m.direction)))
+        elif m.free_tip is not None and hmap is None:
+            out.append(float(m.free_tip[2]))
+        elif hmap is not None:
+            out.append(float(hmap.angle(m.handle, m.direction)))
+        else:
+            raise ValueError("session.loaded: a sample without a free-space frame needs the handle map")
+    return np.array(out)
+
+
+def _prb_rows(samples: list[Measured], phi_free: np.ndarray, model: prb3r.PRB3R) -> np.ndarray:
+    """Rows (fx, fy, mz, x, y, φ) for ``prb3r.optimize``: the tip pose from the slipped base."""
+    mz = np.asarray(model.actuation_moment(phi_free), dtype=float)
+    f = np.array([np.zeros(2) if m.force is None else m.force for m in samples])
+    pose = np.array([[m.tip[0] - m.slip, m.tip[1], m.tip[2]] for m in samples])
+    return np.column_stack([f, mz, pose])
+
+
+POLISH_GAMMA_MIN = 0.03
+"""Least link factor the continuous polish allows (a vanishing link turns the 3R chain into a
+2R one, whose stiffness then runs away)."""
+POLISH_K_RANGE = (0.1, 1.0e3)
+"""Bounds of the normalised joint stiffnesses k_θ in the polish (a joint stiffer than 1000·EI/L
+is rigid: the bound keeps the figure readable and the statics well conditioned)."""
+POLISH_SCALE = (1e-3, 1e-3, math.radians(1.0))
+"""Residual scales of the polish: 1 mm of tip position weighs as 1° of tip angle."""
+
+
+def _polish(model: prb3r.PRB3R, samples: list[Measured], phi_free: np.ndarray) -> prb3r.PRB3R:
+    """Continuous least-squares refinement of γ0..γ3 and k_θ1..k_θ3 on the tip poses, the
+    actuation moment recomputed from ``phi_free`` by each candidate model (the slave's use).
+    ``prb3r.optimize`` searches γ on a 0.05 grid and polishes k_θ only; the 1-mm figure needs
+    the link factors in between."""
+    from scipy.optimize import least_squares
+    L, ei, tip = model.length, model.ei, model.rigid_tip
+    f = np.array([np.zeros(2) if m.force is None else m.force for m in samples])
+    pose = np.array([[m.tip[0] - m.slip, m.tip[1], m.tip[2]] for m in samples])
+    scale = np.array(POLISH_SCALE)
+    span = 1.0 - 4 * POLISH_GAMMA_MIN
+
+    def unpack(p):
+        e = np.exp(p[:4] - p[:4].max())
+        return POLISH_GAMMA_MIN + span * e / e.sum(), np.exp(p[4:])
+
+    def residuals(p):
+        gamma, k = unpack(p)
+        cand = prb3r.PRB3R(L, ei, gamma, k, rigid_tip=tip)
+        try:
+            pred = cand.forward(f[:, 0], f[:, 1], cand.actuation_moment(phi_free))
+        except (ValueError, FloatingPointError):
+            return np.full(pose.size, 1e3)
+        r = ((pred - pose) / scale).ravel()
+        return np.where(np.isfinite(r), r, 1e3)
+
+    g0 = np.clip((np.asarray(model.gamma) - POLISH_GAMMA_MIN) / span, 1e-3, None)
+    k_lo, k_hi = np.log(POLISH_K_RANGE)
+    p0 = np.concatenate([np.log(g0 / g0.sum()), np.clip(np.log(model.k_theta), k_lo + 1e-6, k_hi - 1e-6)])
+    bounds = ([-30.0] * 4 + [k_lo] * 3, [30.0] * 4 + [k_hi] * 3)
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        start = float(np.sum(residuals(p0) ** 2))
+        sol = least_squares(residuals, np.clip(p0, -29.0, 29.0), bounds=bounds, diff_step=1e-3, max_nfev=400)
+    if not (np.isfinite(sol.cost) and 2 * sol.cost < start):
+        return model
+    gamma, k = unpack(sol.x)
+    gamma = gamma / gamma.sum()
+    return prb3r.PRB3R(L, ei, tuple(gamma), tuple(k), rigid_tip=tip)
 
 
 def fit_prb(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap, geometry: Geometry, ei: float,
             progress: Progress | None = None, objective: str = "pose") -> prb3r.PRB3R:
-    """PRB 3R search (§3.4) with the actuation moment made consistent with the fitted model.
+    """PRB 3R search (§3.4) with the actuation moment made consistent with the fitted model,
+    then (``objective="pose"``) a continuous polish of γ and k_θ on the tip poses.
+    The actuation input of each sample is its measured free-space angle (``actuation_angles``).
     ``objective``: ``"pose"`` (tip poses) or ``"force"`` (the sensorless force estimate), see
     ``prb3r.optimize``."""
+    samples = free + loaded
+    phi_free = actuation_angles(samples)
     model = prb3r.PRB3R(geometry.flex_length, ei, rigid_tip=geometry.tip_length)
+    steps = PRB_ITERATIONS + (objective == "pose")
     for it in range(PRB_ITERATIONS):
-        rows = _prb_rows(free, loaded, hmap, model)
+        rows = _prb_rows(samples, phi_free, model)
         try:
             with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
                 warnings.simplefilter("ignore", RuntimeWarning)          # a runaway polish is handled below
@@ -290,24 +362,31 @@ def fit_prb(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap, g
             # the stage-2 polish can run away where no 3R chain fits; keep the §3.4 pick then
             model = prb3r.optimize(rows, geometry.flex_length, ei, rigid_tip=geometry.tip_length, refine=False)
         if progress:
-            progress(it + 1, PRB_ITERATIONS, "PRB search")
+            progress(it + 1, steps, "PRB search")
+    if objective == "pose":
+        report = model.report
+        model = _polish(model, samples, phi_free)
+        model.report = report
+        if progress:
+            progress(steps, steps, "PRB search")
     return model
 
 
-def prb_pose_errors(model: prb3r.PRB3R, samples: list[Measured], hmap: HysteresisMap,
+def prb_pose_errors(model: prb3r.PRB3R, samples: list[Measured], hmap: HysteresisMap | None = None,
                     truth_tips: np.ndarray | None = None) -> dict:
-    """Tip pose error of the PRB model as the slave uses it (actuation moment from the handle
-    map; its base moved by the slip each frame shows) against the measured tip poses, or
-    ``truth_tips`` (N×3, sheath frame) when given."""
-    rows = _prb_rows([m for m in samples if m.force is None], [m for m in samples if m.force is not None],
-                     hmap, model)
-    order = [m for m in samples if m.force is None] + [m for m in samples if m.force is not None]
-    ref = np.array([m.tip for m in order]) if truth_tips is None else np.asarray(truth_tips, dtype=float)
+    """Tip pose error of the PRB model (its base moved by the slip each frame shows) against
+    the measured tip poses, or ``truth_tips`` (N×3, sheath frame, in the order of
+    ``samples``) when given. The actuation input is each sample's measured free-space angle,
+    or with ``hmap`` the handle map's angle (the slave's on-line use, which adds the map's
+    error and the hysteresis state it cannot see)."""
+    phi_free = actuation_angles(samples, hmap)
+    rows = _prb_rows(samples, phi_free, model)
+    ref = np.array([m.tip for m in samples]) if truth_tips is None else np.asarray(truth_tips, dtype=float)
     pred = model.forward(rows[:, 0], rows[:, 1], rows[:, 2])
-    pred[:, 0] += np.array([m.slip for m in order])
+    pred[:, 0] += np.array([m.slip for m in samples])
     d = np.hypot(pred[:, 0] - ref[:, 0], pred[:, 1] - ref[:, 1])
     return {"tip_rmse_mm": float(np.sqrt(np.mean(d ** 2)) * 1e3), "tip_max_mm": float(d.max() * 1e3),
-            "angle_rmse_deg": float(np.degrees(np.sqrt(np.mean((pred[:, 2] - ref[:, 2]) ** 2)))), "n": len(order)}
+            "angle_rmse_deg": float(np.degrees(np.sqrt(np.mean((pred[:, 2] - ref[:, 2]) ** 2)))), "n": len(samples)}
 
 
 def fit_curvature_reference(free: list[Measured], loaded: list[Measured]) -> CurvatureReference:
@@ -364,7 +443,8 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
         "ei": {"value_n_m2": ei_fit.ei, "r2": ei_fit.r2, "points": ei_fit.n_points, "samples": ei_fit.n_samples},
         "prb": {"gamma": list(model.gamma), "k_theta": list(model.k_theta),
                 "criterion": model.report.criterion if model.report else None,
-                **prb_pose_errors(cal.model, free + loaded, hmap)},
+                **prb_pose_errors(cal.model, free + loaded),
+                "with_handle_map": prb_pose_errors(cal.model, free + loaded, hmap)},
         "force_index": {"means": np.asarray(clf.means).tolist(), "stds": np.asarray(clf.stds).tolist(),
                         "labels": list(LABELS), **fi_report},
     }
@@ -381,7 +461,12 @@ def format_report(report: dict) -> str:
     lines.append(f"EI: {e['value_n_m2']:.4g} N·m² (moment balance R² {e['r2']:.3f}, {e['samples']} samples)")
     p = report["prb"]
     lines.append(f"PRB 3R: γ {[round(g, 3) for g in p['gamma']]}, kθ {[round(k, 3) for k in p['k_theta']]}; "
-                 f"tip RMSE {p['tip_rmse_mm']:.2f} mm (max {p['tip_max_mm']:.2f}), angle RMSE {p['angle_rmse_deg']:.2f}°")
+                 f"tip RMSE {p['tip_rmse_mm']:.2f} mm (max {p['tip_max_mm']:.2f}), angle RMSE {p['angle_rmse_deg']:.2f}° "
+                 "(actuation from each sample's measured free angle)")
+    if "with_handle_map" in p:
+        h = p["with_handle_map"]
+        lines.append(f"  with the actuation from the handle map (on-line use): tip RMSE {h['tip_rmse_mm']:.2f} mm "
+                     f"(max {h['tip_max_mm']:.2f}), angle RMSE {h['angle_rmse_deg']:.2f}°")
     f = report["force_index"]
     lines.append("force index λ: " + ", ".join(f"{lab} {m:.3f}±{s:.3f}" for lab, m, s in zip(f["labels"], f["means"], f["stds"]))
                  + f" (samples per range {f['n_per_range']})")
