@@ -12,7 +12,7 @@ import sys
 import termios
 import tty
 
-from master.feedback import EXCESSIVE_GF, INSUFFICIENT_GF, band_of
+from shared.bands import EXCESSIVE_GF, INSUFFICIENT_GF, band_of
 from master.operator import OperatorState
 from shared.units import GF
 

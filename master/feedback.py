@@ -10,18 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from shared.units import GF
-
-INSUFFICIENT_GF = 15.0
-EXCESSIVE_GF = 35.0
-
-
-def band_of(force: float | None) -> str | None:
-    """Thesis ch. 5 bands: insufficient < 15 gf ≤ safe ≤ 35 gf < excessive."""
-    if force is None or not math.isfinite(force):
-        return None
-    gf = force / GF
-    return "insufficient" if gf < INSUFFICIENT_GF else ("excessive" if gf > EXCESSIVE_GF else "safe")
+from shared.bands import band_of
 
 
 @dataclass(frozen=True)

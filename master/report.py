@@ -2,10 +2,11 @@
 tissue-frequency estimate) and a JSON summary with the scenario metrics of DESIGN.md.
 
 Phases come from the log's ``session`` metadata (``phases``: JSON list of {"label", "t"}, s
-from the session start, as written by ``catheter-master console --script``); the metrics use
-the ``compensation`` window (motion compensation on, after a settling time) and the
-``fixed`` window (handle held fixed on the same beating tissue) for the FTI ratio.
-Force is the bench sensor's (``force_measured``) when present, else the estimate; gf.
+from the session start, as written by ``catheter-master console --script``); the metrics
+(``shared.metrics``, the scenarios' implementation) use the ``compensation`` phase (motion
+compensation on, after a settling time) and the ``fixed`` phase (handle held fixed on the
+same beating tissue) for the FTI ratio, each up to the next phase. Force is the bench
+sensor's (``force_measured``) when present, else the estimate; gf.
 """
 from __future__ import annotations
 
@@ -16,12 +17,11 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
-from master.feedback import EXCESSIVE_GF, INSUFFICIENT_GF
 from master.session_log import read_session
+from shared import metrics as M
+from shared.bands import EXCESSIVE_GF, INSUFFICIENT_GF
 from shared.units import GF
 
-CLINICAL_LOW_GF, CLINICAL_HIGH_GF = 10.0, 40.0
-CONTACT_GF = 1.0
 SETTLE_S = 2.0
 """Start of a window ignored by the metrics (transient after a mode change), s."""
 
@@ -35,13 +35,17 @@ def session_metadata(path: str | Path) -> dict:
 
 
 def measured_series(msgs: list[dict]) -> dict[str, np.ndarray]:
-    """Columns of ``slave/measured`` (time from the first message, s; SI values; NaN where null)."""
+    """Columns of ``slave/measured`` (time from the first message, s; SI values; NaN where null).
+
+    ``tip_age``: how old the camera frame behind the tip pose and the force estimate was when
+    the message was published, s."""
     def col(key, f=lambda v: v):
         return np.array([np.nan if m.get(key) is None else f(m[key]) for m in msgs], dtype=float)
     t = np.array([m["stamp"] for m in msgs], dtype=float)
     return {
         "t": t, "seq": np.array([m["seq"] for m in msgs], dtype=float),
         "force_measured": col("force_measured"), "force_estimate": col("force_estimate"),
+        "tip_age": col("tip_age"),
         "handle": col("handle"), "handle_setpoint": col("handle_setpoint"),
         "tip_angle": np.array([np.nan if not m.get("tip") else m["tip"][2] for m in msgs], dtype=float),
         "tissue_frequency": col("tissue_frequency"),
@@ -49,56 +53,44 @@ def measured_series(msgs: list[dict]) -> dict[str, np.ndarray]:
     }
 
 
-def _integrate(t: np.ndarray, y: np.ndarray) -> float:
-    ok = np.isfinite(y)
-    if ok.sum() < 2:
-        return 0.0
-    return float(np.trapezoid(y[ok], t[ok]) if hasattr(np, "trapezoid") else np.trapz(y[ok], t[ok]))
-
-
-def _window(t: np.ndarray, phases: dict[str, float], start: str, end: str | None, settle: float) -> np.ndarray:
-    if start not in phases:
+def _window(t: np.ndarray, phases: dict[str, float], label: str, settle: float) -> np.ndarray:
+    """Mask of the phase ``label``: from its start + ``settle`` until the next phase starts."""
+    if label not in phases:
         return np.zeros_like(t, dtype=bool)
-    t1 = phases.get(end, math.inf) if end else math.inf
-    return (t >= phases[start] + settle) & (t < t1)
+    t0 = phases[label]
+    t1 = min((tp for tp in phases.values() if tp > t0), default=math.inf)
+    return (t >= t0 + settle) & (t < t1)
 
 
 def session_metrics(s: dict[str, np.ndarray], phases: dict[str, float], setpoint_gf: float) -> dict:
-    """Scenario metrics (DESIGN.md keys) from measured columns; ``phases``: label → t (s, same origin as s["t"])."""
+    """Scenario metrics (DESIGN.md keys, ``shared.metrics``) from measured columns; ``phases``:
+    label → t (s, same origin as s["t"]).
+
+    The force-holding metrics come from the ``compensation`` window, the baseline from the
+    ``fixed`` window (the handle held where the tip just touches the tissue), its FTI scaled to
+    the compensation window's length. The reference force is the bench sensor's; without one
+    the estimate stands in and ``force_est_rmse_gf`` is not applicable."""
     t = s["t"]
-    f_gf = np.where(np.isfinite(s["force_measured"]), s["force_measured"], s["force_estimate"]) / GF
-    comp = _window(t, phases, "compensation", "fixed", SETTLE_S)
-    fixed = _window(t, phases, "fixed", "release", SETTLE_S)
-    out: dict = {k: None for k in ("fti_gfs", "fti_fixed_handle_gfs", "fti_ratio", "in_band_frac", "rms_error_gf",
-                                   "steady_state_error_gf", "max_force_gf", "contact_loss_frac", "freq_est_hz",
-                                   "resync_cycles", "force_est_rmse_gf")}
-    fin = np.isfinite(f_gf)
-    out["max_force_gf"] = float(np.nanmax(f_gf)) if fin.any() else None
+    has_sensor = np.isfinite(s["force_measured"])
+    force = np.where(has_sensor, s["force_measured"], s["force_estimate"])
+    comp = _window(t, phases, "compensation", SETTLE_S) & np.isfinite(force)
+    fixed = _window(t, phases, "fixed", SETTLE_S) & np.isfinite(force)
+    out = M.empty()
+    if np.isfinite(force).any():
+        out["max_force_gf"] = float(np.nanmax(force)) / GF
     if comp.sum() >= 2:
-        fc = f_gf[comp]
-        dur_c = float(t[comp][-1] - t[comp][0])
-        out["fti_gfs"] = _integrate(t[comp], np.where(fc > CONTACT_GF, fc, 0.0))
-        ok = np.isfinite(fc)
-        out["in_band_frac"] = float(np.mean((fc[ok] >= CLINICAL_LOW_GF) & (fc[ok] <= CLINICAL_HIGH_GF))) if ok.any() else None
-        err = fc[ok] - setpoint_gf
-        out["rms_error_gf"] = float(np.sqrt(np.mean(err ** 2))) if ok.any() else None
-        out["steady_state_error_gf"] = float(abs(np.mean(err))) if ok.any() else None
-        out["contact_loss_frac"] = float(np.mean(~(fc[ok] > CONTACT_GF))) if ok.any() else None
-        fq = s["tissue_frequency"][comp]
-        out["freq_est_hz"] = float(np.nanmedian(fq)) if np.isfinite(fq).any() else None
+        est = s["force_estimate"][comp] if has_sensor[comp].all() else None
+        ref = (t[has_sensor], s["force_measured"][has_sensor])
+        win = M.force_control_metrics(t[comp], force[comp], setpoint_gf * GF, est, (t - s["tip_age"])[comp],
+                                      s["tissue_frequency"][comp], reference=ref)
+        out.update({k: v for k, v in win.items() if k in out})
         if fixed.sum() >= 2:
-            ff = f_gf[fixed]
+            dur_c = float(t[comp][-1] - t[comp][0])
             dur_f = float(t[fixed][-1] - t[fixed][0])
-            fti_f = _integrate(t[fixed], np.where(ff > CONTACT_GF, ff, 0.0))
-            # the fixed-handle window may be shorter: compare at equal duration
-            out["fti_fixed_handle_gfs"] = fti_f * (dur_c / dur_f) if dur_f > 0 else None
-            if out["fti_fixed_handle_gfs"]:
-                out["fti_ratio"] = out["fti_gfs"] / out["fti_fixed_handle_gfs"]
-    both = np.isfinite(s["force_measured"]) & np.isfinite(s["force_estimate"]) & (s["force_measured"] / GF > CONTACT_GF)
-    if both.sum() > 0:
-        d = (s["force_estimate"][both] - s["force_measured"][both]) / GF
-        out["force_est_rmse_gf"] = float(np.sqrt(np.mean(d ** 2)))
-    return out
+            if dur_f > 0:
+                out["fti_fixed_handle_gfs"] = M.fti(t[fixed], force[fixed]) * dur_c / dur_f
+                out["fti_ratio"] = M.fti_ratio(out["fti_gfs"], out["fti_fixed_handle_gfs"])
+    return M.clean(out)
 
 
 def sequence_check(msgs: list[dict]) -> dict:

@@ -216,6 +216,9 @@ class SlaveEndpoint:
         if self._last_servo is not None:
             measured["servo_seq"] = self._last_servo[0]
             measured["servo_dwell"] = self.clock() - self._last_servo[1]
+        # the force estimate and the tip belong to a camera frame taken this long ago (s): lets
+        # a client compare the estimate with a reference at the right time on any clock
+        measured["tip_age"] = now - state.tip_stamp if state.tip_stamp is not None else None
         measured["servo_received"] = self.servo_received
         measured["master_alive"] = self.master_alive
         self._publish(self._pub_measured, "measured", measured)

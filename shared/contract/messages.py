@@ -100,6 +100,7 @@ MEASURED = _schema(
         "servo_seq": {"type": ["integer", "null"]},
         "servo_dwell": _nullable_num,
         "servo_received": {"type": "integer", "minimum": 0},
+        "tip_age": _nullable_num,
     },
     ["mode", "handle", "handle_setpoint", "tip", "force_estimate", "force_measured", "band", "contact",
      "faults", "rejected"], closed=False)

@@ -19,11 +19,48 @@ from pathlib import Path
 
 from shared.cli import print_json
 
-DEMO_BENCH = ["tissue.point=[0.065,0.032]"]
-"""The demo's wall: within reach of the tip as the knob is pushed (the default bench wall is not)."""
-METRIC_KEYS = ("fti_gfs", "fti_fixed_handle_gfs", "fti_ratio", "in_band_frac", "rms_error_gf",
-               "steady_state_error_gf", "max_force_gf", "contact_loss_frac", "freq_est_hz", "resync_cycles",
-               "force_est_rmse_gf")
+from shared.metrics import KEYS as METRIC_KEYS
+
+BASELINE_STEP = "fixed"
+"""The script step whose handle value the demo sets to the measured touching knob position."""
+
+
+def session_script(template: Path, fixed_handle_mm: float, out: Path) -> Path:
+    """The demo script ``template`` with the ``fixed`` step's knob position set, written to ``out``."""
+    import tomllib
+    doc = tomllib.loads(template.read_text())
+    steps = [st for st in doc.get("step", []) if st.get("label") == BASELINE_STEP]
+    if len(steps) != 1:
+        raise ValueError(f"script: {template.name} needs exactly one step labelled {BASELINE_STEP!r}")
+    steps[0]["value_mm"] = round(float(fixed_handle_mm), 3)
+    out.write_text(_toml(doc))
+    return out
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a TOML basic string
+    raise ValueError(f"script: cannot write {type(v).__name__} values")
+
+
+def _toml(doc: dict) -> str:
+    """A session document (top-level scalars + ``[[step]]`` tables of scalars) as TOML."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in doc.items() if k != "step"]
+    for st in doc.get("step", []):
+        lines += ["", "[[step]]", *(f"{k} = {_toml_value(v)}" for k, v in st.items())]
+    return "\n".join(lines) + "\n"
+
+
+def touching_handle_mm(seed: int) -> float:
+    """Knob position (mm) at which the tip touches the still tissue at its rest position,
+    measured on the simulated bench as the scenarios do it (creeping the knob up, force sensor)."""
+    from sim.scenarios.moving import touch_handle
+    from sim.scenarios.setup import default_bench
+    return touch_handle(default_bench(), {"seed": seed, "handle0_mm": 14.0}) * 1e3
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -62,6 +99,10 @@ def run(args) -> int:
     if log.suffix != ".mcap":
         raise ValueError(f"log: must end in .mcap, got {args.log!r}")
     report = Path(args.report) if args.report else log.with_name(log.stem + "_report")
+    report.mkdir(parents=True, exist_ok=True)
+    fixed_mm = touching_handle_mm(args.seed)
+    _log(f"baseline: the tip touches the still tissue at a {fixed_mm:.2f} mm knob position")
+    script = session_script(Path(str(script)), fixed_mm, report / "session.toml")
     port = args.port or _free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     py = sys.executable
@@ -69,8 +110,6 @@ def run(args) -> int:
                  "--tissue-motion", "cardiac", "--tissue-freq-hz", str(args.tissue_freq_hz),
                  "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--seed", str(args.seed),
                  "--duration", str(end * scale + 120.0)]
-    for item in DEMO_BENCH:
-        slave_cmd += ["--bench-set", item]
     _log(f"starting the simulated slave on {endpoint}")
     slave = subprocess.Popen(slave_cmd, stdout=subprocess.PIPE, stderr=None, text=True)
     try:
@@ -98,7 +137,7 @@ def run(args) -> int:
                 slave.wait()
     metrics = summary.get("metrics", {})
     result = {k: metrics.get(k) for k in METRIC_KEYS}
-    result.update(log=str(log), report=str(report), servo_sent=summary["servo_sent"],
+    result.update(log=str(log), report=str(report), fixed_handle_mm=fixed_mm, servo_sent=summary["servo_sent"],
                   measured_received=summary["measured_received"], measured_gaps=summary["measured_gaps"],
                   rtt_p50_us=summary["rtt_p50_us"], rtt_p99_us=summary["rtt_p99_us"],
                   rejected=summary["final"]["rejected"], faults=summary["final"]["faults"])

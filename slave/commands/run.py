@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
@@ -70,9 +71,10 @@ def _overrides(items: list[str], flag: str) -> dict:
     return out
 
 
-def _slave_config(args):
+def _slave_config(args, defaults: dict | None = None):
+    """SlaveConfig: ``defaults`` (dotted keys), then the ``--slave-config`` file, then ``--set``."""
     from slave.config import SlaveConfig, with_overrides
-    cfg = SlaveConfig()
+    cfg = with_overrides(SlaveConfig(), defaults) if defaults else SlaveConfig()
     if args.slave_config:
         with open(args.slave_config) as f:
             cfg = SlaveConfig.from_dict(json.load(f))
@@ -81,15 +83,19 @@ def _slave_config(args):
 
 
 def _load_calibration(spec: str, bench_cfg=None):
+    """(calibration, handle response) from ``--calibration``: ``none``; ``auto`` = measured on
+    the simulated bench ``bench_cfg`` (``sim.scenarios`` calibration, cached; the same one the
+    scenarios use); else a calibration file (no handle response: the core's default)."""
     if spec == "none":
-        return None
+        return None, None
     if spec == "auto":
         if bench_cfg is None:
-            return None
-        from sim.scenarios.calibration import bench_calibration
-        return bench_calibration(bench_cfg, verbose=True).calibration
+            return None, None
+        from sim.scenarios.setup import calibration_for
+        bc = calibration_for(bench_cfg, verbose=True)
+        return bc.calibration, bc.response
     from shared.calibration import load_calibration
-    return load_calibration(spec)
+    return load_calibration(spec), None
 
 
 def build_sim(args):
@@ -160,13 +166,17 @@ def run(args) -> int:
     scene = None
     if args.sim:
         world, actuator, tracker, sensor, scene, calib_bench = build_sim(args)
-        calibration = _load_calibration(args.calibration, calib_bench)
+        calibration, response = _load_calibration(args.calibration, calib_bench)
+        # the set-up geometry, as the operator knows it: the force acts along the wall's normal
+        nx, ny = scene["tissue"]["normal"]
+        cfg = _slave_config(args, {"estimation.contact_direction": math.atan2(ny, nx)})
     else:
         actuator, tracker, sensor = build_hardware(args, cfg.limits)
-        calibration = _load_calibration(args.calibration if args.calibration != "auto" else "none")
+        calibration, response = _load_calibration(args.calibration if args.calibration != "auto" else "none")
     if sensor is not None:
         sensor.bias()  # zero the force sensor with the catheter unloaded, before anything moves
-    core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg)
+    core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
+                     response=response)
     session = open_session(topts)
     validator = InboundValidator(max_age=args.max_age or cfg.limits.watchdog_timeout)
     endpoint = SlaveEndpoint(session, core, keys, validator=validator, scene=scene)
