@@ -14,27 +14,24 @@ the newest sample (p50/p99, ms). Medians of a shared machine: compare within one
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
-from pathlib import Path
 
+import _bench  # first: import path (bench/sim.py must not shadow the sim package)
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from sim.emulators.force_source import ConstantWrench  # noqa: E402
-from sim.emulators.netft import NetFTConfig as EmulatorConfig  # noqa: E402
-from sim.emulators.netft import NetFTEmulator  # noqa: E402
-from sim.emulators.pty_port import SerialEmulator  # noqa: E402
-from sim.emulators.stage import T_SERIES_STAGE, X_SERIES_STAGE, StageModel  # noqa: E402
-from sim.emulators.zaber_ascii import ZaberAsciiDevice  # noqa: E402
-from sim.emulators.zaber_binary import ZaberBinaryDevice  # noqa: E402
-from slave.drivers.netft import NetFTConfig, NetFTSensor  # noqa: E402
-from slave.drivers.stage import StageConfig  # noqa: E402
-from slave.drivers.zaber_ascii import ZaberAsciiStage  # noqa: E402
-from slave.drivers.zaber_binary import ZaberBinaryStage  # noqa: E402
+from sim.emulators.force_source import ConstantWrench
+from sim.emulators.netft import NetFTConfig as EmulatorConfig
+from sim.emulators.netft import NetFTEmulator
+from sim.emulators.pty_port import SerialEmulator
+from sim.emulators.stage import T_SERIES_STAGE, X_SERIES_STAGE, StageModel
+from sim.emulators.zaber_ascii import ZaberAsciiDevice
+from sim.emulators.zaber_binary import ZaberBinaryDevice
+from slave.drivers.netft import NetFTConfig, NetFTSensor
+from slave.drivers.stage import StageConfig
+from slave.drivers.zaber_ascii import ZaberAsciiStage
+from slave.drivers.zaber_binary import ZaberBinaryStage
 
 LOOP_HZ = 500.0
 
@@ -116,11 +113,7 @@ def main() -> int:
         return 2
     result = {"zaber_binary": stage_run("binary", args.seconds), "zaber_ascii": stage_run("ascii", args.seconds),
               "netft": netft_run(args.seconds)}
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for name, figures in result.items():
-            print(name, ", ".join(f"{k}={v:.3g}" for k, v in figures.items()))
+    _bench.emit(result, args.json)
     return 0
 
 

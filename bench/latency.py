@@ -15,7 +15,6 @@ repeats it over mutual TLS (certificates made with openssl in a temp folder).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import socket
 import subprocess
@@ -23,14 +22,12 @@ import sys
 import tempfile
 import time
 
+import _bench  # first: import path (bench/sim.py must not shadow the sim package)
 import numpy as np
 
-# bench/ holds scripts named like the packages (bench/sim.py): import the packages, not them
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
-
-from shared.contract.keys import Keys  # noqa: E402
-from shared.contract.transport import TlsOptions, TransportOptions, open_session  # noqa: E402
-from master.link import MasterLink  # noqa: E402
+from shared.contract.keys import Keys
+from shared.contract.transport import TlsOptions, TransportOptions, open_session
+from master.link import MasterLink
 
 
 def _free_port() -> int:
@@ -165,12 +162,12 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if a.cut_trials:
         out = cut_to_hold(a.cut_trials)
-        print(json.dumps(out) if a.json else json.dumps(out, indent=2))
+        _bench.emit(out, a.json)
         return 0
     runs = [False, True] if a.both else [a.tls]
     results = [measure(a.seconds, a.rate, tls, a.realtime) for tls in runs]
     out = results[0] if len(results) == 1 else {"tcp": results[0], "tls": results[1]}
-    print(json.dumps(out) if a.json else json.dumps(out, indent=2))
+    _bench.emit(out, a.json)
     return 0
 
 

@@ -14,21 +14,16 @@ Run: ``python bench/loop.py --json [--duration 10] [--rate 500]``.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import time
 
-# bench/ holds a script named sim.py: keep this directory off the import path so that
-# ``sim`` is the package
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
+import _bench  # first: import path (bench/sim.py must not shadow the sim package)
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from shared.contract.targets import Command, CommandKind, Mode, ServoTarget  # noqa: E402
-from shared.units import GF  # noqa: E402
-from sim.scenarios.setup import build_slave, moving_wall_bench  # noqa: E402
-from slave.loop import RateLoop  # noqa: E402
+from shared.contract.targets import Command, CommandKind, Mode, ServoTarget
+from shared.units import GF
+from sim.scenarios.setup import build_slave, moving_wall_bench
+from slave.loop import RateLoop
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -70,11 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     out["core_p50_us"] = float(np.percentile(np.asarray(core_times) * 1e6, 50)) if core_times else None
     st = core.state
     out["faults"] = list(st.faults) if st is not None else []
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"{k}: {v}")
+    _bench.emit(out, args.json)
     return 0
 
 

@@ -14,12 +14,10 @@ Usage: python bench/models.py [--json] [--repeats N]
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import statistics
 import sys
-import time
 
+import _bench  # first: import path (bench/sim.py must not shadow the sim package)
 import numpy as np
 
 from shared.calibration import default_calibration
@@ -27,17 +25,6 @@ from shared.models import beam, fem
 from shared.units import GF
 
 L, EI, TIP = 0.065, 5.9e-4, 0.015
-
-
-def _per_call(fn, n: int, repeats: int) -> float:
-    """Median seconds per call of ``fn`` over ``repeats`` runs of ``n`` calls."""
-    runs = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        for _ in range(n):
-            fn()
-        runs.append((time.perf_counter() - t) / n)
-    return statistics.median(runs)
 
 
 def measure(repeats: int = 5) -> dict:
@@ -52,21 +39,21 @@ def measure(repeats: int = 5) -> dict:
     phi = model.forward(force * np.cos(direction), force * np.sin(direction), mz)[:, 2]
 
     print("bench/models: force_from_angle batch", file=sys.stderr)
-    batch_s = _per_call(lambda: model.force_from_angle(phi, mz, direction), 1, repeats)
-    fwd_batch_s = _per_call(lambda: model.forward(force * np.cos(direction), force * np.sin(direction), mz), 1, repeats)
+    batch_s = _bench.median_per_call(lambda: model.force_from_angle(phi, mz, direction), 1, repeats)
+    fwd_batch_s = _bench.median_per_call(lambda: model.forward(force * np.cos(direction), force * np.sin(direction), mz), 1, repeats)
     p0, m0, d0 = float(phi[0]), float(mz[0]), float(direction[0])
     f0 = float(force[0])
     fx0, fy0 = f0 * math.cos(d0), f0 * math.sin(d0)
     print("bench/models: scalar calls", file=sys.stderr)
-    ffa_s = _per_call(lambda: model.force_from_angle(p0, m0, d0), 2000, repeats)
-    fwd_s = _per_call(lambda: model.forward(fx0, fy0, m0), 2000, repeats)
+    ffa_s = _bench.median_per_call(lambda: model.force_from_angle(p0, m0, d0), 2000, repeats)
+    fwd_s = _bench.median_per_call(lambda: model.forward(fx0, fy0, m0), 2000, repeats)
     mz_beam = beam.moment_for_angle(math.radians(80), L, EI)
     print("bench/models: beam and FEM", file=sys.stderr)
-    beam_s = _per_call(lambda: beam.tip_pose(L, EI, 0.0, -0.2, mz_beam, rigid_tip=TIP), 100, repeats)
+    beam_s = _bench.median_per_call(lambda: beam.tip_pose(L, EI, 0.0, -0.2, mz_beam, rigid_tip=TIP), 100, repeats)
     beam_phi = float(beam.tip_pose(L, EI, 0.0, -0.2, mz_beam, rigid_tip=TIP)[2])
-    beam_inv_s = _per_call(lambda: beam.force_from_angle(beam_phi, L, EI, -math.pi / 2, mz=mz_beam, rigid_tip=TIP),
+    beam_inv_s = _bench.median_per_call(lambda: beam.force_from_angle(beam_phi, L, EI, -math.pi / 2, mz=mz_beam, rigid_tip=TIP),
                            30, repeats)
-    fem_s = _per_call(lambda: fem.tip_pose(L, EI, 0.0, -0.2, mz_beam, n_elements=20, load_steps=20), 3, repeats)
+    fem_s = _bench.median_per_call(lambda: fem.tip_pose(L, EI, 0.0, -0.2, mz_beam, n_elements=20, load_steps=20), 3, repeats)
     return {
         "force_from_angle_batch_n": n_batch,
         "force_from_angle_batch_per_s": n_batch / batch_s,
@@ -94,12 +81,7 @@ def main(argv=None) -> int:
     if args.repeats < 1:
         print("error: --repeats must be >= 1", file=sys.stderr)
         return 2
-    result = measure(args.repeats)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for key, value in result.items():
-            print(f"{key:40s} {value:.6g}")
+    _bench.emit(measure(args.repeats), args.json)
     return 0
 
 

@@ -17,19 +17,16 @@ within one run (shared machines).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
-from pathlib import Path
 
+import _bench  # first: import path (this file's name must not shadow the sim package)
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from sim.config import load_bench_config  # noqa: E402
-from sim.tissue import Sinusoid  # noqa: E402
-from sim.world import World, build_chain, build_rod, tissue_across_tip_path  # noqa: E402
+from sim.config import load_bench_config
+from sim.tissue import Sinusoid
+from sim.world import World, build_chain, build_rod, tissue_across_tip_path
 
 
 def _solve_times(cfg, rounds: int) -> dict:
@@ -106,11 +103,7 @@ def main(argv: list[str] | None = None) -> int:
             out["rod_solves_not_converged"] = stats["not_converged"]
     out["rod_period_ms"] = cfg.sim.rod_period_s * 1e3
     out["targets"] = {"static_solve_warm_ms": 0.5, "rtf_no_render": 10.0, "rtf_render_30fps": 3.0}
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"{k:32s} {v}")
+    _bench.emit(out, args.json)
     return 0
 
 

@@ -10,19 +10,14 @@ rounds is reported. OpenCV is held to one thread so the figure is per core.
 from __future__ import annotations
 
 import argparse
-import json
-import statistics
 import sys
-import time
-from pathlib import Path
 
+import _bench  # first: import path (bench/sim.py must not shadow the sim package)
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from slave.vision.centerline import extract_centerline, extract_centerline_detailed  # noqa: E402
-from slave.vision.markers import track_markers  # noqa: E402
+from slave.vision.centerline import extract_centerline, extract_centerline_detailed
+from slave.vision.markers import track_markers
 
 
 def _synthetic_frames(n: int) -> tuple[list[np.ndarray], float, tuple[float, float]]:
@@ -128,13 +123,7 @@ def _accuracy(n_per_handle: int = 3, verbose: bool = False) -> dict:
 
 
 def _fps(fn, frames, rounds: int) -> float:
-    per_round = []
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        for f in frames:
-            fn(f)
-        per_round.append((time.perf_counter() - t0) / len(frames))
-    return 1.0 / statistics.median(per_round)
+    return len(frames) / _bench.median_per_call(lambda: [fn(f) for f in frames], 1, rounds)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -148,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.accuracy:
         acc = _accuracy()
-        print(json.dumps(acc) if args.json else "\n".join(f"{k}: {v}" for k, v in acc.items()))
+        _bench.emit(acc, args.json)
         return 0
     cv2.setNumThreads(1)
     source = args.source
@@ -173,11 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     for k in ("track_markers_fps", "extract_centerline_fps", "extract_centerline_trace_fps"):
         out[k] = round(out[k], 1)
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"{k}: {v}")
+    _bench.emit(out, args.json)
     return 0
 
 
