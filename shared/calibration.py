@@ -11,7 +11,8 @@ Layout (version 1)::
     {"version": 1, "catheter_id": "cath0", "source": "...",
      "geometry": {"flex_length": 0.065, "tip_length": 0.015, "diameter": 0.00233},
      "ei": 5.9e-4,
-     "prb": {"gamma": [g0, g1, g2, g3], "k_theta": [k1, k2, k3]},
+     "prb": {"gamma": [g0, g1, g2, g3], "k_theta": [k1, k2, k3],
+             "pull"?: {"gamma": [...], "k_theta": [...]}},
      "handle_map": {"push": {"a", "b", "c", "d0", "handle_range", "fit"?}, "pull": {...}},
      "strain": null | {"top": {"angle_of_voltage": {...}, "voltage_of_handle": {...} | null}, "bottom": ...},
      "free_curvature_ref": null | {"handle_m": [...], "mean_curvature_per_m": [...]},
@@ -69,24 +70,39 @@ class Geometry:
 
 @dataclass(frozen=True)
 class PRBParams:
-    """PRB 3R link factors γ0..γ3 (sum 1) and normalised stiffnesses k_θ1..k_θ3."""
+    """PRB 3R link factors γ0..γ3 (sum 1) and normalised stiffnesses k_θ1..k_θ3.
+
+    ``pull`` (optional): the free shape on the knob's pull (release) branch as its own link
+    set, where the pull wire's friction distributes the bending differently along the
+    section than on the push branch at the same tip angle; None when one set serves both."""
 
     gamma: tuple[float, float, float, float]
     k_theta: tuple[float, float, float]
+    pull: PRBParams | None = None
 
     def __post_init__(self) -> None:
         # PRB3R's constructor is the one place these are validated
         prb3r.PRB3R(1.0, 1.0, self.gamma, self.k_theta)
         object.__setattr__(self, "gamma", tuple(float(v) for v in self.gamma))
         object.__setattr__(self, "k_theta", tuple(float(v) for v in self.k_theta))
+        if self.pull is not None and (not isinstance(self.pull, PRBParams) or self.pull.pull is not None):
+            raise ValueError("pull must be a PRBParams without a pull set of its own")
 
     def to_dict(self) -> dict:
-        return {"gamma": list(self.gamma), "k_theta": list(self.k_theta)}
+        d = {"gamma": list(self.gamma), "k_theta": list(self.k_theta)}
+        if self.pull is not None:
+            d["pull"] = {"gamma": list(self.pull.gamma), "k_theta": list(self.pull.k_theta)}
+        return d
 
     @classmethod
     def from_dict(cls, d: dict, where: str) -> PRBParams:
-        _keys(d, {"gamma", "k_theta"}, where)
-        return _wrap(where, lambda: cls(tuple(d["gamma"]), tuple(d["k_theta"])))
+        _keys(d, {"gamma", "k_theta"}, where, {"pull"})
+        pull = None
+        if d.get("pull") is not None:
+            p = d["pull"]
+            _keys(p, {"gamma", "k_theta"}, f"{where}.pull")
+            pull = _wrap(f"{where}.pull", lambda: cls(tuple(p["gamma"]), tuple(p["k_theta"])))
+        return _wrap(where, lambda: cls(tuple(d["gamma"]), tuple(d["k_theta"]), pull))
 
 
 @dataclass(frozen=True)
@@ -205,6 +221,16 @@ class Calibration:
         """The PRB 3R model of this catheter (rigid tip included)."""
         return prb3r.PRB3R(self.geometry.flex_length, self.ei, self.prb.gamma, self.prb.k_theta,
                            rigid_tip=self.geometry.tip_length)
+
+    def model_for(self, direction: str = "push") -> prb3r.PRB3R:
+        """The PRB 3R model of the knob's ``direction`` branch ("push" or "pull"): the pull
+        branch's own link set where the file has one (``prb.pull``), else ``model``."""
+        if direction not in ("push", "pull"):
+            raise ValueError(f"direction must be 'push' or 'pull', got {direction!r}")
+        if direction == "push" or self.prb.pull is None:
+            return self.model
+        p = self.prb.pull
+        return prb3r.PRB3R(self.geometry.flex_length, self.ei, p.gamma, p.k_theta, rigid_tip=self.geometry.tip_length)
 
     def free_angle(self, handle, direction="push"):
         """Free-space tip angle (rad) at handle displacement ``handle`` (m)."""

@@ -299,7 +299,13 @@ POLISH_SCALE = (1e-3, 1e-3, math.radians(1.0))
 """Residual scales of the polish: 1 mm of tip position weighs as 1° of tip angle."""
 
 
-def _polish(model: prb3r.PRB3R, samples: list[Measured], phi_free: np.ndarray) -> prb3r.PRB3R:
+POLISH_STARTS = ((0.15, 0.25, 0.25, 0.35), (0.25, 0.25, 0.25, 0.25), (0.1, 0.35, 0.35, 0.2))
+"""Further starting link sets of the polish besides the grid search's pick (the misfit has
+local minima): the thesis' sheath model (Table 3.3), equal links, a centred set."""
+
+
+def _polish(model: prb3r.PRB3R, samples: list[Measured], phi_free: np.ndarray,
+            starts=POLISH_STARTS) -> prb3r.PRB3R:
     """Continuous least-squares refinement of γ0..γ3 and k_θ1..k_θ3 on the tip poses, the
     actuation moment recomputed from ``phi_free`` by each candidate model (the slave's use).
     ``prb3r.optimize`` searches γ on a 0.05 grid and polishes k_θ only; the 1-mm figure needs
@@ -325,29 +331,38 @@ def _polish(model: prb3r.PRB3R, samples: list[Measured], phi_free: np.ndarray) -
         r = ((pred - pose) / scale).ravel()
         return np.where(np.isfinite(r), r, 1e3)
 
-    g0 = np.clip((np.asarray(model.gamma) - POLISH_GAMMA_MIN) / span, 1e-3, None)
     k_lo, k_hi = np.log(POLISH_K_RANGE)
-    p0 = np.concatenate([np.log(g0 / g0.sum()), np.clip(np.log(model.k_theta), k_lo + 1e-6, k_hi - 1e-6)])
     bounds = ([-30.0] * 4 + [k_lo] * 3, [30.0] * 4 + [k_hi] * 3)
+
+    def packed(gamma):
+        g0 = np.clip((np.asarray(gamma) - POLISH_GAMMA_MIN) / span, 1e-3, None)
+        p = np.concatenate([np.log(g0 / g0.sum()), np.clip(np.log(model.k_theta), k_lo + 1e-6, k_hi - 1e-6)])
+        return np.clip(p, -29.0, 29.0)
+
+    best, best_cost = None, np.inf
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
-        start = float(np.sum(residuals(p0) ** 2))
-        sol = least_squares(residuals, np.clip(p0, -29.0, 29.0), bounds=bounds, diff_step=1e-3, max_nfev=400)
-    if not (np.isfinite(sol.cost) and 2 * sol.cost < start):
+        start_cost = 0.5 * float(np.sum(residuals(packed(model.gamma)) ** 2))
+        for gamma0 in (model.gamma, *starts):
+            sol = least_squares(residuals, packed(gamma0), bounds=bounds, diff_step=1e-3, max_nfev=400)
+            if np.isfinite(sol.cost) and sol.cost < best_cost:
+                best, best_cost = sol, sol.cost
+    if best is None or best_cost >= start_cost:
         return model
-    gamma, k = unpack(sol.x)
+    gamma, k = unpack(best.x)
     gamma = gamma / gamma.sum()
     return prb3r.PRB3R(L, ei, tuple(gamma), tuple(k), rigid_tip=tip)
 
 
 def fit_prb(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap, geometry: Geometry, ei: float,
-            progress: Progress | None = None, objective: str = "pose") -> prb3r.PRB3R:
+            progress: Progress | None = None, objective: str = "pose", split_pull: bool = False) -> prb3r.PRB3R:
     """PRB 3R search (§3.4) with the actuation moment made consistent with the fitted model,
     then (``objective="pose"``) a continuous polish of γ and k_θ on the tip poses.
     The actuation input of each sample is its measured free-space angle (``actuation_angles``).
     ``objective``: ``"pose"`` (tip poses) or ``"force"`` (the sensorless force estimate), see
-    ``prb3r.optimize``."""
-    samples = free + loaded
+    ``prb3r.optimize``. With ``split_pull`` the pull branch of the sweep is left to
+    ``fit_prb_pull``."""
+    samples = [m for m in free if m.direction == "push" or not split_pull] + loaded
     phi_free = actuation_angles(samples)
     model = prb3r.PRB3R(geometry.flex_length, ei, rigid_tip=geometry.tip_length)
     steps = PRB_ITERATIONS + (objective == "pose")
@@ -372,17 +387,41 @@ def fit_prb(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap, g
     return model
 
 
+PULL_MIN_SAMPLES = 4
+
+
+def fit_prb_pull(free: list[Measured], model: prb3r.PRB3R) -> prb3r.PRB3R | None:
+    """Link set of the pull (release) branch from its free-space sweep samples, or None with
+    fewer than ``PULL_MIN_SAMPLES``. The pull wire's friction puts the bending elsewhere
+    along the section on release than on push at the same tip angle (the tip position loop
+    of the sweep), which one chain driven by a tip moment cannot follow. Free-space poses fix
+    only the ratios of the k_θ (a pure moment scales with them); the scale is set so the
+    total compliance Σ1/k_θ is the push model's (the same shaft under the same moment)."""
+    rows = [m for m in free if m.direction == "pull" and m.force is None]
+    if len(rows) < PULL_MIN_SAMPLES:
+        return None
+    pull = _polish(model, rows, actuation_angles(rows))
+    k = np.asarray(pull.k_theta) * float(np.sum(1.0 / np.asarray(pull.k_theta)) / np.sum(1.0 / np.asarray(model.k_theta)))
+    return prb3r.PRB3R(model.length, model.ei, pull.gamma, tuple(k), rigid_tip=model.rigid_tip)
+
+
 def prb_pose_errors(model: prb3r.PRB3R, samples: list[Measured], hmap: HysteresisMap | None = None,
-                    truth_tips: np.ndarray | None = None) -> dict:
+                    truth_tips: np.ndarray | None = None, pull_model: prb3r.PRB3R | None = None) -> dict:
     """Tip pose error of the PRB model (its base moved by the slip each frame shows) against
     the measured tip poses, or ``truth_tips`` (N×3, sheath frame, in the order of
     ``samples``) when given. The actuation input is each sample's measured free-space angle,
     or with ``hmap`` the handle map's angle (the slave's on-line use, which adds the map's
-    error and the hysteresis state it cannot see)."""
+    error and the hysteresis state it cannot see). Samples of the pull branch go through
+    ``pull_model`` when given."""
     phi_free = actuation_angles(samples, hmap)
-    rows = _prb_rows(samples, phi_free, model)
     ref = np.array([m.tip for m in samples]) if truth_tips is None else np.asarray(truth_tips, dtype=float)
-    pred = model.forward(rows[:, 0], rows[:, 1], rows[:, 2])
+    pred = np.zeros((len(samples), 3))
+    on_pull = np.array([m.direction == "pull" for m in samples]) & (pull_model is not None)
+    for which, mdl in ((~on_pull, model), (on_pull, pull_model)):
+        if which.any():
+            sel = [m for m, w in zip(samples, which) if w]
+            rows = _prb_rows(sel, phi_free[which], mdl)
+            pred[which] = mdl.forward(rows[:, 0], rows[:, 1], rows[:, 2])
     pred[:, 0] += np.array([m.slip for m in samples])
     d = np.hypot(pred[:, 0] - ref[:, 0], pred[:, 1] - ref[:, 1])
     return {"tip_rmse_mm": float(np.sqrt(np.mean(d ** 2)) * 1e3), "tip_max_mm": float(d.max() * 1e3),
@@ -426,13 +465,19 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
     free, loaded = measure_session(session, progress=progress)
     hmap = fit_handle_map(free)
     ei_fit = fit_ei(loaded)
-    model = fit_prb(free, loaded, hmap, geometry, ei_fit.ei, progress, prb_objective)
+    pull_model = None
+    if sum(m.direction == "pull" for m in free) >= PULL_MIN_SAMPLES:
+        model = fit_prb(free, loaded, hmap, geometry, ei_fit.ei, progress, prb_objective, split_pull=True)
+        pull_model = fit_prb_pull(free, model)
+    else:
+        model = fit_prb(free, loaded, hmap, geometry, ei_fit.ei, progress, prb_objective)
     ref = fit_curvature_reference(free, loaded)
     clf, fi_report = fit_force_index(loaded, ref)
     cal = Calibration(
         catheter_id=catheter_id or str(session.get("catheter_id") or "cath0"),
         geometry=geometry, ei=ei_fit.ei,
-        prb=PRBParams(tuple(model.gamma), tuple(model.k_theta)),
+        prb=PRBParams(tuple(model.gamma), tuple(model.k_theta),
+                      None if pull_model is None else PRBParams(tuple(pull_model.gamma), tuple(pull_model.k_theta))),
         handle_map=hmap, free_curvature_ref=ref, force_index=clf.to_model(),
         source=f"catheter-slave calibrate {Path(path).name}: {session.get('source', '')}".strip(),
     )
@@ -443,8 +488,13 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
         "ei": {"value_n_m2": ei_fit.ei, "r2": ei_fit.r2, "points": ei_fit.n_points, "samples": ei_fit.n_samples},
         "prb": {"gamma": list(model.gamma), "k_theta": list(model.k_theta),
                 "criterion": model.report.criterion if model.report else None,
-                **prb_pose_errors(cal.model, free + loaded),
-                "with_handle_map": prb_pose_errors(cal.model, free + loaded, hmap)},
+                "pull": None if pull_model is None else {"gamma": list(pull_model.gamma),
+                                                         "k_theta": list(pull_model.k_theta)},
+                **prb_pose_errors(cal.model, free + loaded, pull_model=pull_model),
+                "by_set": {name: prb_pose_errors(cal.model, rows, pull_model=pull_model) for name, rows in
+                           (("push", [m for m in free if m.direction == "push"]),
+                            ("pull", [m for m in free if m.direction == "pull"]), ("loaded", loaded)) if rows},
+                "with_handle_map": prb_pose_errors(cal.model, free + loaded, hmap, pull_model=pull_model)},
         "force_index": {"means": np.asarray(clf.means).tolist(), "stds": np.asarray(clf.stds).tolist(),
                         "labels": list(LABELS), **fi_report},
     }
@@ -463,6 +513,12 @@ def format_report(report: dict) -> str:
     lines.append(f"PRB 3R: γ {[round(g, 3) for g in p['gamma']]}, kθ {[round(k, 3) for k in p['k_theta']]}; "
                  f"tip RMSE {p['tip_rmse_mm']:.2f} mm (max {p['tip_max_mm']:.2f}), angle RMSE {p['angle_rmse_deg']:.2f}° "
                  "(actuation from each sample's measured free angle)")
+    if p.get("pull"):
+        lines.append(f"  pull branch: γ {[round(g, 3) for g in p['pull']['gamma']]}, "
+                     f"kθ {[round(k, 3) for k in p['pull']['k_theta']]}")
+    if p.get("by_set"):
+        lines.append("  tip RMSE by set: " + ", ".join(f"{k} {v['tip_rmse_mm']:.2f} mm (n={v['n']})"
+                                                      for k, v in p["by_set"].items()))
     if "with_handle_map" in p:
         h = p["with_handle_map"]
         lines.append(f"  with the actuation from the handle map (on-line use): tip RMSE {h['tip_rmse_mm']:.2f} mm "

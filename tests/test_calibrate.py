@@ -80,14 +80,42 @@ def test_prb_search_reproduces_free_space_tip_poses_within_1mm(session):
     assert prb_pose_errors(model, [free[i] for i in push], hmap, truth)["tip_rmse_mm"] < 1.0
 
 
-def test_report_states_the_prb_error_on_all_samples(calibrated, session):
-    # One model for free-space and loaded poses: on the default bench the loaded (head-on)
-    # poses are not followed to 1 mm (the body also rotates and slides in the sheath under
-    # load); the report says how far off it is.
+def test_calibration_file_prb_reproduces_all_simulated_tip_poses_within_1mm(calibrated, session):
+    # The must-hold: the PRB parameters in the written file (push set and the pull branch's
+    # set), driven by each sample's measured free angle and its measured force, against the
+    # simulator's tip poses of every sample (free sweep both ways and the loaded samples).
     out, report, _ = calibrated
-    p = report["prb"]
-    assert 0.0 < p["tip_rmse_mm"] <= p["tip_max_mm"] and p["n"] == 31
-    assert np.isfinite(p["angle_rmse_deg"])
+    cal = load_calibration(out)
+    assert cal.prb.pull is not None
+    sess = load_session(session)
+    free, loaded = measure_session(sess)
+    data = json.loads(session.read_text())
+    truth = np.array([t["tip"] for t in data["truth"]["free_space"]] + [t["tip"] for t in data["truth"]["loaded"]])
+    err = prb_pose_errors(cal.model, free + loaded, truth_tips=truth, pull_model=cal.model_for("pull"))
+    assert err["n"] == 31 and err["tip_rmse_mm"] < 1.0 and err["angle_rmse_deg"] < 1.0
+    assert report["prb"]["tip_rmse_mm"] == pytest.approx(err["tip_rmse_mm"], abs=0.1)    # vision vs truth poses
+    # on line the slave reads the actuation from the handle map: the report states that too
+    h = report["prb"]["with_handle_map"]
+    assert h["n"] == 31 and h["tip_rmse_mm"] >= 0.0
+
+
+def test_pull_branch_set_round_trips_and_is_validated(calibrated):
+    from shared.calibration import Calibration, from_json, to_json
+    out, _, _ = calibrated
+    cal = load_calibration(out)
+    again = from_json(to_json(cal))
+    assert again.prb == cal.prb and again.model_for("pull").gamma == cal.prb.pull.gamma
+    d = cal.to_dict()
+    d["prb"]["pull"]["gamma"] = [0.5, 0.5, 0.5, 0.5]
+    with pytest.raises(ValueError, match="calibration.prb.pull"):
+        Calibration.from_dict(d)
+    d["prb"]["pull"] = {"gamma": [0.25] * 4}
+    with pytest.raises(ValueError, match="calibration.prb.pull: missing k_theta"):
+        Calibration.from_dict(d)
+    with pytest.raises(ValueError, match="direction"):
+        cal.model_for("sideways")
+    del d["prb"]["pull"]
+    assert Calibration.from_dict(d).model_for("pull").gamma == cal.model.gamma     # optional: one set for both
 
 
 def test_human_readable_report(session, tmp_path):
