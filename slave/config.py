@@ -113,6 +113,23 @@ class Estimation:
     friction_play: float = 0.3e-3
     """Tip travel along the wall (m) that turns the friction from one cone edge to the other
     (a play operator on the camera's tip position: above its noise, ~0.1 mm)."""
+    free_tip_curve: tuple[float, ...] = ()
+    """Free-space tip position along ``contact_direction`` (m) against the tip angle (rad) on
+    the push branch: polynomial coefficients, highest power first (bench calibration); empty
+    turns the position channel of contact detection off."""
+    position_contact_threshold: float = 0.5e-3
+    """Tip displacement along ``contact_direction`` off the free-space curve, beyond its
+    free-space baseline, that signals contact (m): the camera's position noise is ~0.1 mm."""
+    position_gate_rate: float = math.radians(12.0)
+    """The position channel listens only while the free angle rises slower than this (rad/s):
+    a quasi-static push, where the settled push-branch curve holds."""
+    position_gate_frames: int = 15
+    """Consecutive quasi-static push frames before the position channel listens."""
+    position_warmup_frames: int = 10
+    """Frames averaged into the position baseline before the channel may flag contact."""
+    position_baseline_s: float = 1.0
+    """Time constant (s) of the free-space baseline of the position residual (absorbs the slow
+    error of the predicted free angle)."""
     contact_angle_threshold: float = math.radians(0.7)
     """Tip angle departure from the free-space angle that signals contact, rad."""
     contact_smoothing: float = 0.5
@@ -250,6 +267,14 @@ def _coerce(name: str, default: Any, value: Any) -> Any:
             raise ValueError(f"{name}: expected a number, got {value!r}") from None
         if not math.isfinite(out):
             raise ValueError(f"{name}: expected a finite number, got {value!r}")
+        return out
+    if isinstance(default, tuple):
+        try:
+            out = tuple(float(v) for v in value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}: expected a list of numbers, got {value!r}") from None
+        if not all(math.isfinite(v) for v in out):
+            raise ValueError(f"{name}: expected finite numbers, got {value!r}")
         return out
     if isinstance(default, str):
         if not isinstance(value, str):

@@ -26,11 +26,14 @@ def test_calibration_is_fitted_from_bench_data(bench):
     cfg, bc = bench
     rep = bc.report
     assert rep["prb_force_rmse_gf"] < 1.0
+    # tip-tissue friction from the lean of the measured force, against the simulator's truth
+    assert bc.wall_friction == pytest.approx(cfg.tissue.friction, rel=0.15)
+    assert len(bc.free_tip_curve) == 4
     assert max(rep["handle_map_rmse_deg"].values()) < 2.5  # the pull branch of the eq 3.12 form is the rougher one
     assert bc.response.lag_s > 0 and bc.calibration.source.startswith("fitted")
 
 
-@pytest.mark.parametrize("seed", [3, 7])
+@pytest.mark.parametrize("seed", [3, 4, 7])
 def test_contact_is_detected_early_and_never_in_free_space(bench, seed):
     cfg, bc = bench
     world = World(cfg, seed=seed, handle0=0.014)
@@ -49,9 +52,7 @@ def test_contact_is_detected_early_and_never_in_free_space(bench, seed):
             flagged_force = world.truth().force_magnitude
             break
     assert flagged_force is not None
-    # the issue asks ≤ 1 gf (thesis ch. 4); this bench's free-angle prediction error (~0.5-1°)
-    # puts the reliable threshold at 1.1-1.8 gf (see the report): hold that line here
-    assert flagged_force <= 2.0 * GF
+    assert flagged_force <= 1.0 * GF  # thesis ch. 4: contact detected below 1 gf
 
 
 @pytest.mark.parametrize("handle_mm", [17.5, 18.5])
@@ -70,3 +71,39 @@ def test_static_estimate_matches_the_true_force(bench, handle_mm):
         trues.append(world.truth().force_magnitude)
     assert np.mean(trues) > 5 * GF  # really pressing
     assert abs(np.mean(ests) - np.mean(trues)) < 1.5 * GF
+
+
+def test_position_channel_stays_quiet_on_a_free_space_push(bench):
+    """Slow push in free space (wall out of reach): the position channel listens (quasi-static
+    push) but never flags; its residual stays near the baseline."""
+    cfg, bc = bench
+    free = bench_with_wall(cfg, 0.5)
+    for seed in (0, 5):
+        world = World(free, seed=seed, handle0=0.014)
+        core = build_slave(world, free, calibration=bc)
+        loop = ClosedLoop(world, core)
+        loop.command(CommandKind.ENABLE)
+        loop.run(1.0, lambda t: (Mode.HOLD, 0.0, False))
+        listened = 0
+        for k in range(500):
+            loop.run(0.01, lambda t, k=k: (Mode.HANDLE, 0.014 + 0.0005 * k * 0.01, False))
+            ch = core.force_estimator._pos
+            listened += ch.baseline is not None and ch.count >= core.config.estimation.position_warmup_frames
+            assert not ch.contact
+        assert listened > 100
+
+
+def test_friction_cone_direction_follows_the_sliding(bench):
+    """The estimate's force direction leans by atan μ against the tip's travel along the wall."""
+    from slave.devices import TipObservation
+    from slave.estimation.force import ForceEstimator
+    from slave.config import Estimation
+    cfg, bc = bench
+    est = ForceEstimator(bc.calibration, Estimation(wall_friction=0.3, friction_play=0.3e-3))
+    lean = math.atan(0.3)
+    obs = lambda x: TipObservation(stamp=0.0, tip=(x, 0.03, 0.7))  # noqa: E731
+    assert est.force_direction(obs(0.060)) == pytest.approx(math.radians(-90.0))
+    # tip slides +x (the wall tangent for the -90° normal): friction pushes it back, -x
+    assert est.force_direction(obs(0.0605)) == pytest.approx(math.radians(-90.0) - lean)
+    assert est.force_direction(obs(0.0603)) == pytest.approx(math.radians(-90.0) - math.atan(0.3 / 3))  # sticking: inside the cone
+    assert est.force_direction(obs(0.0590)) == pytest.approx(math.radians(-90.0) + lean)

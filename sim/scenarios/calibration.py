@@ -17,7 +17,10 @@ simulator's parameters:
    row's measured force direction). The knob steps up through contact and back down, so the
    tip slides both ways along the wall; the lean of the measured force about the wall normal
    gives the tip-tissue friction coefficient (``fit_wall_friction``), which the slave uses to
-   turn its estimate along the friction cone's edge that the tip's sliding selects.
+   turn its estimate along the friction cone's edge that the tip's sliding selects. The
+   settled free-space push steps of (1) also give where the free tip sits along the wall
+   normal for each tip angle (``fit_free_tip_curve``): the slave's position channel of
+   contact detection.
 
 The geometry (flexing length, rigid tip, diameter) is the catheter's nominal one (thesis
 ch. 5). ``bench_calibration(cfg)`` caches the result per bench configuration (in memory and as
@@ -41,14 +44,14 @@ import numpy as np
 from shared.calibration import Calibration, Geometry, PRBParams, from_json, to_json
 from sim.config import BenchConfig, with_overrides
 from sim.world import World
-from slave.estimation.calibrate import fit_handle_map, fit_prb, fit_wall_friction, play_angles
+from slave.estimation.calibrate import fit_free_tip_curve, fit_handle_map, fit_prb, fit_wall_friction, play_angles
 from slave.estimation.response import HandleResponse
 
 NOMINAL_GEOMETRY = Geometry(flex_length=0.065, tip_length=0.015, diameter=7.0 / 3.0 * 1e-3)
 """7-Fr ablation catheter: 65 mm flexing section + 15 mm rigid tip (thesis ch. 5)."""
 FAR_WALL = 0.5
 """Tissue height (m) out of reach: free space."""
-CACHE_VERSION = 6
+CACHE_VERSION = 7
 
 
 @dataclass(frozen=True)
@@ -60,15 +63,18 @@ class BenchCalibration:
     report: dict[str, Any]
     wall_friction: float = 0.0
     """Coulomb friction coefficient μ of the tip on the tissue (measured lean of the force)."""
+    free_tip_curve: tuple[float, ...] = ()
+    """Push-branch free tip position along the wall normal vs tip angle (polynomial, m/rad)."""
 
     def to_dict(self) -> dict[str, Any]:
         return {"calibration": json.loads(to_json(self.calibration)), "response": self.response.to_dict(),
-                "report": self.report, "wall_friction": self.wall_friction}
+                "report": self.report, "wall_friction": self.wall_friction,
+                "free_tip_curve": list(self.free_tip_curve)}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "BenchCalibration":
         return cls(from_json(json.dumps(d["calibration"])), HandleResponse.from_dict(d["response"]), d["report"],
-                   float(d["wall_friction"]))
+                   float(d["wall_friction"]), tuple(float(c) for c in d["free_tip_curve"]))
 
 
 class _Bench:
@@ -240,12 +246,14 @@ def calibrate(cfg: BenchConfig, seed: int = 0, verbose: bool = False) -> BenchCa
     rows = measure_contact_rows(cfg, hmap, response, seed + 2, verbose=verbose)
     normal = math.atan2(cfg.tissue.normal[1], cfg.tissue.normal[0])  # set-up geometry, as the slave knows it
     mu = fit_wall_friction(rows, normal)
+    # the free rows run up the push branch to the largest angle, then down the pull branch
+    curve = fit_free_tip_curve(free_rows[:int(np.argmax(free_rows[:, 5])) + 1], normal)
     model, ei, prb_rep = fit_prb(np.vstack([rows, free_rows]), NOMINAL_GEOMETRY, direction=None)
     cal = Calibration(catheter_id="cath0", geometry=NOMINAL_GEOMETRY, ei=ei,
                       prb=PRBParams(gamma=model.gamma, k_theta=model.k_theta), handle_map=hmap,
                       source="fitted on the simulated bench (sim.scenarios.calibration)")
     report = {**rep, **prb_rep, "response": response.to_dict(), "wall_friction": mu}
-    return BenchCalibration(cal, response, report, mu)
+    return BenchCalibration(cal, response, report, mu, curve)
 
 
 _MEMO: dict[str, BenchCalibration] = {}

@@ -56,7 +56,8 @@ def build_slave(world: World, cfg: BenchConfig, feedback: str = "measured", rate
                 verbose: bool = True) -> SlaveCore:
     """A SlaveCore on the world's device twins with the bench calibration."""
     bc = calibration or calibration_for(cfg, verbose=verbose)
-    overrides = {"estimation.wall_friction": bc.wall_friction, **(overrides or {})}
+    overrides = {"estimation.wall_friction": bc.wall_friction, "estimation.free_tip_curve": bc.free_tip_curve,
+                 **(overrides or {})}
     return SlaveCore(world.actuator, world.tracker, force_sensor=world.force_sensor,
                      calibration=bc.calibration, config=slave_config(cfg, feedback, rate_hz, overrides),
                      response=bc.response)

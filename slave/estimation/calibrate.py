@@ -7,6 +7,8 @@ Pure functions of measured data, used by the bench calibration procedure
 * ``play_angles`` — the hysteresis map followed as a play operator along a handle record;
 * ``fit_wall_friction`` — the Coulomb friction coefficient of the tip on the tissue, from the
   spread of the measured force directions about the wall normal;
+* ``fit_free_tip_curve`` — where the free tip sits along the contact direction for a tip
+  angle (push branch), for the position channel of contact detection;
 * ``fit_prb`` — PRB 3R parameters *and* the flexural rigidity EI from contact rows
   (fx, fy, φ_free, x, y, φ): ``prb3r.optimize`` per candidate EI, with the actuation moment of
   a uniform section mz = EI·φ_free/L (eq 2.20); the winner has the smallest force-estimation
@@ -75,6 +77,17 @@ def fit_wall_friction(rows: np.ndarray, normal: float, min_force: float = 5 * 9.
     if len(lean) < 4:
         raise ValueError("rows: need at least 4 rows above min_force to fit the wall friction")
     return float(math.tan(float(np.median(lean))))
+
+
+def fit_free_tip_curve(rows: np.ndarray, direction: float, degree: int = 3) -> tuple[float, ...]:
+    """Free-space tip position along ``direction`` (rad) against the tip angle, from settled
+    free-space rows (…, φ, x, y, φ) of one branch (m, rad): polynomial coefficients of
+    ``degree``, highest power first (``numpy.polyval``)."""
+    rows = np.asarray(rows, float)
+    if len(rows) < degree + 2:
+        raise ValueError(f"rows: need at least {degree + 2} free-space rows for the tip curve")
+    p = rows[:, 3] * math.cos(direction) + rows[:, 4] * math.sin(direction)
+    return tuple(float(c) for c in np.polyfit(rows[:, 5], p, degree))
 
 
 def _directions(rows: np.ndarray, direction: float | None) -> np.ndarray:

@@ -14,6 +14,14 @@ sticking one keeps the friction it had. A play operator on the camera's tip posi
 the wall (width ``friction_play``) gives that friction state s ∈ [−1, 1]; the force direction
 is normal − atan(μ·s). Without it (μ = 0) the estimate is along the normal.
 
+Contact detection has two channels. The angle channel: the departure, averaged over a few
+frames, beyond ``contact_angle_threshold`` in the pushing sense. The position channel (when
+the calibration gives the push-branch free tip curve): during a quasi-static push the wall
+holds the tip back from where the free tip would be, by ~1 mm per gf along the normal — ten
+times the camera's position noise, where the angle departure (~1° per gf) is about one noise
+σ — so the tip's displacement off the free curve, beyond a free-space baseline that absorbs
+the slowly varying error of the predicted free angle, flags contact below 1 gf.
+
 The handle response runs at loop rate (``advance``), the estimate at frame rate
 (``update``); both are cheap (a few exponentials and one Newton solve per frame).
 """
@@ -71,6 +79,7 @@ class ForceEstimator:
         self._dep_filt: float | None = None
         self._init: list[float] = []
         self._slide_anchor: float | None = None
+        self._pos = _PositionChannel()
         self.last: ForceEstimate | None = None
 
     @property
@@ -92,6 +101,7 @@ class ForceEstimator:
         self._dep_filt = None
         self._init = []
         self._slide_anchor = None
+        self._pos = _PositionChannel()
         self.last = None
 
     def advance(self, t: float, handle: float) -> float:
@@ -137,6 +147,46 @@ class ForceEstimator:
         s = self.friction_state(float(obs.tip[0]), float(obs.tip[1]))
         return cfg.contact_direction - math.atan(cfg.wall_friction * s)
 
+    def _position_contact(self, obs: TipObservation, phi_free: float, phi_free_prev: float) -> bool:
+        """Position channel: True while the tip sits beyond the free curve by more than the
+        threshold (gated to a quasi-static push; False when it is not listening)."""
+        cfg = self.config
+        ch = self._pos
+        if not cfg.free_tip_curve or not finite(float(obs.tip[0]), float(obs.tip[1])):
+            return False
+        dt = obs.stamp - ch.stamp if ch.stamp is not None else 0.0
+        ch.stamp = obs.stamp
+        rate = (phi_free - phi_free_prev) / dt if dt > 0 else 0.0
+        n = cfg.contact_direction
+        # displacement along the contact direction off the free tip at phi_free (m)
+        resid = (math.cos(n) * float(obs.tip[0]) + math.sin(n) * float(obs.tip[1])
+                 - float(np.polyval(cfg.free_tip_curve, phi_free)))
+        if 0.0 < rate < cfg.position_gate_rate:
+            ch.run += 1
+        else:
+            ch.run = 0
+        if ch.run < cfg.position_gate_frames:
+            ch.restart()
+            return False
+        if ch.baseline is None:
+            ch.baseline, ch.count = resid, 1
+            return False
+        rel = resid - ch.baseline
+        thr = cfg.position_contact_threshold
+        armed = ch.count >= cfg.position_warmup_frames
+        if armed and rel > thr:
+            ch.above += 1
+            ch.contact = ch.contact or ch.above >= cfg.contact_frames
+            return ch.contact
+        ch.above = 0
+        if rel < cfg.contact_release_ratio * thr:
+            ch.contact = False
+            # free space: the baseline follows the slow error of the free-angle prediction
+            a = min(1.0, dt / cfg.position_baseline_s) if armed else 1.0 / (ch.count + 1)
+            ch.baseline += a * (resid - ch.baseline)
+            ch.count += 1
+        return ch.contact
+
     def update(self, obs: TipObservation) -> ForceEstimate:
         """Estimate for one camera observation (uses the handle history fed to ``advance``)."""
         cfg = self.config
@@ -159,8 +209,10 @@ class ForceEstimator:
             est = ForceEstimate(obs.stamp, 0.0, dirn, self._phi_free, phi, phi - self._phi_free, False, True)
             self.last = est
             return est
+        phi_free_prev = self._phi_free
         self._phi_free = phi_free = self.model.free_angle_play(float(handle), self._phi_free)
         departure = phi - phi_free
+        pos_contact = self._position_contact(obs, phi_free, phi_free_prev)
         # contact decision on a short average of the departure (camera angle noise ~0.5°)
         a = cfg.contact_smoothing
         self._dep_filt = departure if self._dep_filt is None else self._dep_filt + a * (departure - self._dep_filt)
@@ -172,7 +224,9 @@ class ForceEstimator:
                 self._contact = True
         else:
             self._above = 0
-            if abs(self._dep_filt) < cfg.contact_release_ratio * cfg.contact_angle_threshold or not pushing:
+            if pos_contact:
+                self._contact = True
+            elif abs(self._dep_filt) < cfg.contact_release_ratio * cfg.contact_angle_threshold or not pushing:
                 self._contact = False
         if not math.isfinite(raw):
             est = ForceEstimate(obs.stamp, 0.0, dirn, phi_free, phi, departure, self._contact, False,
@@ -182,3 +236,19 @@ class ForceEstimator:
             est = ForceEstimate(obs.stamp, force, dirn, phi_free, phi, departure, self._contact, True, "", raw)
         self.last = est
         return est
+
+
+class _PositionChannel:
+    """State of the position channel of contact detection (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self.stamp: float | None = None
+        self.run = 0
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget the baseline (the gate closed)."""
+        self.baseline: float | None = None
+        self.count = 0
+        self.above = 0
+        self.contact = False
