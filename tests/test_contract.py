@@ -148,3 +148,44 @@ def test_fast_servo_and_command_checks_agree_with_the_json_schemas():
             assert (_fast_check(name, msg) is None) == _validator(name).is_valid(msg), msg
             agree += 1
     assert agree == 4000
+
+
+def test_compiled_checks_of_the_slave_messages_agree_with_the_json_schemas():
+    """Every slave → master message is checked on receipt by its compiled schema
+    (shared.contract.fastschema): same verdict as jsonschema on valid and mutated messages."""
+    import random
+    from shared.contract.messages import _fast_check, _validator
+    rng = random.Random(11)
+    good = {
+        "measured": {"v": 1, "seq": 3, "stamp": NOW, "mode": "force", "enabled": True, "handle": 0.015,
+                     "handle_setpoint": 0.0151, "tip": [0.05, 0.02, 0.7], "force_estimate": 0.19,
+                     "force_measured": None, "band": "safe", "contact": True, "faults": ["watchdog"],
+                     "rejected": 0, "servo_seq": 7, "servo_dwell": 0.001, "servo_received": 9, "tip_age": 0.04},
+        "feedback": {"v": 1, "seq": 3, "stamp": NOW, "force": 0.2, "band": "insufficient", "contact": False},
+        "shape": {"v": 1, "seq": 3, "stamp": NOW, "points": [[0.0, 0.0], [0.01, 0.001]], "free_points": None,
+                  "tip_length": 0.015, "tissue": {"point": [0.07, 0.02]}},
+        "event": {"v": 1, "seq": 3, "stamp": NOW, "kind": "fault", "reason": "watchdog"},
+    }
+    odd = [None, True, 0, -1, 2.5, 2**53 + 1, "x", "safe", [], [1.0, 2.0], [[0.0, 1.0]], [[0.0]], [0.1, 0.2, 0.3],
+           {}, ["a"], [1, "b"], 1.0]
+    n = 0
+    for name, msg in good.items():
+        assert _fast_check(name, msg) is None and _validator(name).is_valid(msg)
+        for _ in range(1500):
+            m = dict(msg)
+            for key in rng.sample(sorted(m), rng.randint(1, 3)):
+                if rng.random() < 0.15:
+                    del m[key]
+                else:
+                    m[key] = rng.choice(odd)
+            if rng.random() < 0.1:
+                m["extra"] = 1
+            assert (_fast_check(name, m) is None) == _validator(name).is_valid(m), (name, m)
+            n += 1
+    assert n == 6000
+
+
+def test_schema_compiler_refuses_keywords_it_does_not_implement():
+    from shared.contract.fastschema import compile_schema
+    with pytest.raises(ValueError, match="pattern"):
+        compile_schema({"type": "object", "properties": {"a": {"type": "string", "pattern": "^x"}}})

@@ -16,6 +16,8 @@ from typing import Any
 
 import jsonschema
 
+from shared.contract.fastschema import compile_schema
+
 SCHEMA_VERSION = 1
 MAX_PAYLOAD_BYTES = 65536
 """Bigger payloads are rejected before parsing (a hostile sender cannot make us parse megabytes)."""
@@ -168,13 +170,13 @@ def _is_num(v: Any) -> bool:
 
 _SERVO_KEYS = frozenset(SERVO["properties"])
 _COMMAND_KEYS = frozenset(COMMAND["properties"])
+_HAND_CHECKED = frozenset({"servo", "command"})
 _SERVO_RANGE = {"angle": (-MAX_ANGLE, MAX_ANGLE), "force": (0.0, MAX_FORCE), "handle": (-MAX_HANDLE, MAX_HANDLE)}
 
 
-def _fast_check(name: str, msg: dict) -> str | None:
-    """The servo/command schemas as plain code (≈ 50× faster than the generic validator: the
-    slave checks every incoming message, hostile floods included). Returns the first problem or
-    None; tests assert it agrees with the JSON Schema on valid and invalid messages."""
+def _hand_check(name: str, msg: dict) -> str | None:
+    """The servo/command schemas as hand-written code (≈ 5 µs a message: the slave checks every
+    incoming one at loop rate, hostile floods included; the compiled check takes ≈ 15 µs)."""
     keys = _SERVO_KEYS if name == "servo" else _COMMAND_KEYS
     extra = msg.keys() - keys
     if extra:
@@ -205,6 +207,17 @@ def _fast_check(name: str, msg: dict) -> str | None:
     return None
 
 
+_COMPILED = {name: compile_schema(schema) for name, schema in SCHEMAS.items()}
+
+
+def _fast_check(name: str, msg: dict) -> str | None:
+    """The message's JSON Schema as plain code: hand-written for the master's messages, compiled
+    (``shared.contract.fastschema``) for the slave's — 5-15× faster than the generic validator,
+    as every message is checked on receipt at loop rate. Returns the first problem or None;
+    tests assert both agree with ``jsonschema`` on valid and invalid messages."""
+    return _hand_check(name, msg) if name in _HAND_CHECKED else _COMPILED[name](msg)
+
+
 MAX_NESTING = {"servo": 4, "command": 4}
 """Most ``[``/``{`` a master message may hold: refuse deep nesting before parsing it."""
 
@@ -219,14 +232,10 @@ def encode(name: str, msg: dict, validate: bool = True) -> bytes:
         text = json.dumps(msg, allow_nan=False, separators=(",", ":"))
     except ValueError as exc:
         raise ValueError(f"msg: {name} holds NaN/inf ({exc})") from None
-    if name in MAX_NESTING:
+    if validate or name in MAX_NESTING:  # what the master sends is always checked
         problem = _fast_check(name, msg)
         if problem is not None:
             raise ValueError(f"msg: {name} breaks its schema: {problem}")
-        return text.encode()
-    errors = sorted(_validator(name).iter_errors(msg), key=lambda e: e.path) if validate else []
-    if errors:
-        raise ValueError(f"msg: {name} breaks its schema: {errors[0].message}")
     return text.encode()
 
 
@@ -260,15 +269,9 @@ def decode(name: str, payload: bytes | bytearray | memoryview | str) -> dict:
         raise Rejected("malformed", "nesting too deep") from None
     if isinstance(msg.get("v"), int) and not isinstance(msg.get("v"), bool) and msg["v"] != SCHEMA_VERSION:
         raise Rejected("version", f"v={msg['v']}, expected {SCHEMA_VERSION}")
-    if name in MAX_NESTING:
-        problem = _fast_check(name, msg)
-        if problem is not None:
-            raise Rejected("schema", problem)
-        return msg
-    error = jsonschema.exceptions.best_match(_validator(name).iter_errors(msg))
-    if error is not None:
-        where = "/".join(str(p) for p in error.absolute_path) or "message"
-        raise Rejected("schema", f"{where}: {error.message[:100]}")
+    problem = _fast_check(name, msg)
+    if problem is not None:
+        raise Rejected("schema", problem[:120])
     return msg
 
 
