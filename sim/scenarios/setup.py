@@ -51,13 +51,19 @@ def slave_config(cfg: BenchConfig, feedback: str = "measured", rate_hz: float = 
     return slave_overrides(SlaveConfig(), base)
 
 
+def calibration_overrides(bc: BenchCalibration) -> dict[str, Any]:
+    """Slave-config settings (dotted keys) that come from the bench calibration rather than
+    the set-up: the tip-tissue friction and the push-branch free-tip curve of the force
+    estimator. Any slave built on ``bc`` should take them (``build_slave`` does)."""
+    return {"estimation.wall_friction": bc.wall_friction, "estimation.free_tip_curve": list(bc.free_tip_curve)}
+
+
 def build_slave(world: World, cfg: BenchConfig, feedback: str = "measured", rate_hz: float = 500.0,
                 overrides: Mapping[str, Any] | None = None, calibration: BenchCalibration | None = None,
                 verbose: bool = True) -> SlaveCore:
     """A SlaveCore on the world's device twins with the bench calibration."""
     bc = calibration or calibration_for(cfg, verbose=verbose)
-    overrides = {"estimation.wall_friction": bc.wall_friction, "estimation.free_tip_curve": bc.free_tip_curve,
-                 **(overrides or {})}
+    overrides = {**calibration_overrides(bc), **(overrides or {})}
     return SlaveCore(world.actuator, world.tracker, force_sensor=world.force_sensor,
                      calibration=bc.calibration, config=slave_config(cfg, feedback, rate_hz, overrides),
                      response=bc.response)
