@@ -5,15 +5,25 @@
 
 Frames are rendered once (the simulator's renderer when available, else an OpenCV drawing of
 a bent catheter), then each function runs over them repeatedly; the median of several timed
-rounds is reported. OpenCV is held to one thread so the figure is per core.
+rounds is reported. OpenCV and the BLAS under numpy are held to one thread, and the primary
+figures (``*_fps``) count the CPU time of that thread, so they are frames per second of one
+core whatever else the shared machine runs; ``*_wall_fps`` beside them is the wall-clock
+rate this run got (lower when other processes share the core).
 """
 from __future__ import annotations
 
 import argparse
+import os
+import statistics
 import sys
+import time
 
 import _bench  # first: import path (bench/sim.py must not shadow the sim package)
-import cv2
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")          # before numpy loads its BLAS: one thread
+
+import cv2  # noqa: E402
 import numpy as np
 
 from slave.vision.centerline import extract_centerline, extract_centerline_detailed
@@ -122,8 +132,16 @@ def _accuracy(n_per_handle: int = 3, verbose: bool = False) -> dict:
     return out
 
 
-def _fps(fn, frames, rounds: int) -> float:
-    return len(frames) / _bench.median_per_call(lambda: [fn(f) for f in frames], 1, rounds)
+def _fps(fn, frames, rounds: int) -> tuple[float, float]:
+    """(fps by the CPU time of the calling thread, wall-clock fps): medians over ``rounds``."""
+    cpu, wall = [], []
+    for _ in range(rounds):
+        c0, t0 = time.thread_time(), time.perf_counter()
+        for f in frames:
+            fn(f)
+        cpu.append((time.thread_time() - c0) / len(frames))
+        wall.append((time.perf_counter() - t0) / len(frames))
+    return 1.0 / statistics.median(cpu), 1.0 / statistics.median(wall)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -152,16 +170,14 @@ def main(argv: list[str] | None = None) -> int:
     if frames is None:
         frames, mm_per_px, base = _synthetic_frames(args.frames)
         source = "synthetic"
-    out = {
-        "source": source, "frames": len(frames), "shape": list(frames[0].shape), "threads": 1,
-        "track_markers_fps": _fps(lambda f: track_markers(f, mm_per_px, base), frames, args.rounds),
-        "extract_centerline_fps": _fps(lambda f: extract_centerline(f, mm_per_px, base), frames, args.rounds),
-        "extract_centerline_trace_fps": _fps(
-            lambda f: extract_centerline_detailed(f, mm_per_px, base, method="trace"), frames, args.rounds),
-        "targets": {"track_markers_fps": 500, "extract_centerline_fps": 100},
-    }
-    for k in ("track_markers_fps", "extract_centerline_fps", "extract_centerline_trace_fps"):
-        out[k] = round(out[k], 1)
+    out = {"source": source, "frames": len(frames), "shape": list(frames[0].shape), "threads": 1}
+    for key, fn in (("track_markers", lambda f: track_markers(f, mm_per_px, base)),
+                    ("extract_centerline", lambda f: extract_centerline(f, mm_per_px, base)),
+                    ("extract_centerline_trace",
+                     lambda f: extract_centerline_detailed(f, mm_per_px, base, method="trace"))):
+        cpu, wall = _fps(fn, frames, args.rounds)
+        out[f"{key}_fps"], out[f"{key}_wall_fps"] = round(cpu, 1), round(wall, 1)
+    out["targets"] = {"track_markers_fps": 500, "extract_centerline_fps": 100}
     _bench.emit(out, args.json)
     return 0
 

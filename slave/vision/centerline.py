@@ -52,6 +52,10 @@ counted as part of the catheter's silhouette."""
 BASE_SEARCH_PX = 40
 """The green base disc is looked for this far around the calibrated base pixel."""
 METHODS = ("algorithm1", "trace")
+ROI_STRIDE_PX = 4
+"""Subsampling of the view that finds the region of dark pixels (the catheter's bounding box)."""
+ROI_MARGIN_PX = 32
+"""Margin around that box within which the weights are computed (beyond the windows' reach)."""
 SMOOTHING_PX = 0.15
 """Expected scatter of centroids about the true line (px): sets the spline's smoothing."""
 
@@ -122,6 +126,11 @@ def find_base_point(image: np.ndarray, frame: PixelFrame) -> tuple[float, float]
 
 
 def catheter_weights(image: np.ndarray, base: tuple[float, float]) -> np.ndarray:
+    """Soft catheter mask in [0, 1] (float32), see ``catheter_weights_roi``."""
+    return catheter_weights_roi(image, base)[0]
+
+
+def catheter_weights_roi(image: np.ndarray, base: tuple[float, float]) -> tuple[np.ndarray, tuple[int, int, int, int]]:
     """Soft catheter mask in [0, 1] (float32): 1 on the dark catheter and the discs on it,
     0 on the light background, in between on anti-aliased edges (Algorithm 1, lines 10-11).
 
@@ -129,6 +138,9 @@ def catheter_weights(image: np.ndarray, base: tuple[float, float]) -> np.ndarray
     the catheter's is read where it leaves the base point (darkest tenth of a patch there),
     which stays right when the catheter is a thin sliver of the image and the background is
     uneven, where a global threshold (Otsu) splits the background instead.
+
+    Also returns the region (x0, y0, x1, y1), half-open pixel bounds, outside which the
+    weights are 0.
     """
     gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     h, w = gray.shape
@@ -137,12 +149,22 @@ def catheter_weights(image: np.ndarray, base: tuple[float, float]) -> np.ndarray
     if patch.size < 20:
         raise CenterlineNotFound("base point too close to the image edge")
     fg = float(np.percentile(patch, 10))
-    bg = float(np.median(gray[::4, ::4]))
+    small = gray[::ROI_STRIDE_PX, ::ROI_STRIDE_PX]
+    bg = float(np.median(small))
     if bg - fg < 40.0:
         raise CenterlineNotFound(f"no dark catheter at the base point (grey {fg:.0f} vs background {bg:.0f})")
+    # Only the region around the dark pixels is converted (a subsampled view finds it):
+    # beyond it the weights are 0, as the background is there anyway.
+    rows, cols = np.nonzero(small < 0.5 * (bg + fg))
+    y0 = max(min(int(rows.min()) * ROI_STRIDE_PX if rows.size else v0, v0 - BASE_SEARCH_PX) - ROI_MARGIN_PX, 0)
+    y1 = min(max(int(rows.max()) * ROI_STRIDE_PX if rows.size else v0, v0 + BASE_SEARCH_PX) + ROI_MARGIN_PX + 1, h)
+    x0 = max(min(int(cols.min()) * ROI_STRIDE_PX if cols.size else u0, u0 - BASE_SEARCH_PX) - ROI_MARGIN_PX, 0)
+    x1 = min(max(int(cols.max()) * ROI_STRIDE_PX if cols.size else u0, u0 + BASE_SEARCH_PX) + ROI_MARGIN_PX + 1, w)
     levels = np.arange(256, dtype=np.float32)
     darkness = np.clip((bg - levels) / (bg - fg), 0.0, 1.0).astype(np.float32)
-    wts = cv2.LUT(gray, darkness)
+    wts = np.zeros((h, w), np.float32)
+    wts[y0:y1, x0:x1] = cv2.LUT(gray[y0:y1, x0:x1], darkness)
+    roi = (x0, y0, x1, y1)
     # Saturated discs sit on the catheter and count as catheter. The red ones are dark enough
     # already; the green base disc is not, and lies within BASE_SEARCH_PX of the base point.
     y0, y1 = max(v0 - BASE_SEARCH_PX, 0), min(v0 + BASE_SEARCH_PX + 1, h)
@@ -150,7 +172,7 @@ def catheter_weights(image: np.ndarray, base: tuple[float, float]) -> np.ndarray
     if y1 > y0 and x1 > x0:
         disc = cv2.LUT(colourfulness(image[y0:y1, x0:x1]), (levels >= COLOUR_THRESHOLD).astype(np.float32))
         wts[y0:y1, x0:x1] = cv2.max(wts[y0:y1, x0:x1], disc)
-    return wts
+    return wts, roi
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -163,42 +185,98 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 _ACROSS = np.arange(WINDOW_PX, dtype=np.float32)
 
 
-def _strip_centroid(w: np.ndarray, vertical: bool, centre: int, predicted: float,
-                    gate: float) -> tuple[tuple[float, float], float] | None:
-    """Centroid (u, v) of the catheter pixels in a WINDOW_PX-wide strip (vertical: columns around
-    ``centre``; horizontal: rows), taking the run of catheter pixels nearest ``predicted``
-    (the coordinate along the strip) within ``gate`` px. Also returns the run's catheter area
-    (pixels above one half), which drops where the window only partly covers the catheter."""
-    h, width = w.shape
-    half = WINDOW_PX // 2
-    limit = width if vertical else h
-    if centre - half < 0 or centre + half >= limit:
-        return None
-    lo_p = int(max(math.floor(predicted - gate), 0))
-    hi_p = int(min(math.ceil(predicted + gate) + 1, h if vertical else width))
-    if hi_p - lo_p < 2:
-        return None
-    block = w[lo_p:hi_p, centre - half:centre + half + 1] if vertical else w[centre - half:centre + half + 1, lo_p:hi_p].T
-    # block: rows along the strip, columns across its 5-px width
-    support = block.max(axis=1) > 0.5
-    idx = np.flatnonzero(support)
-    if idx.size == 0:
-        return None
-    if idx[-1] - idx[0] + 1 == idx.size:               # one run (the usual case): no run search
-        a, b = int(idx[0]), int(idx[-1]) + 1
-    else:
-        runs = _runs(support)
-        mids = [lo_p + 0.5 * (r0 + r1 - 1) for r0, r1 in runs]
-        a, b = runs[int(np.argmin([abs(m - predicted) for m in mids]))]
-    a, b = max(a - 2, 0), min(b + 2, block.shape[0])          # anti-aliased rims
-    sub = block[a:b]
-    rows = sub.sum(axis=1)
-    total = float(rows.sum())
-    if total <= 0.0:
-        return None
-    along = lo_p + a + float(rows @ np.arange(b - a, dtype=np.float32)) / total
-    across = centre - half + float(sub.sum(axis=0) @ _ACROSS) / total
-    return ((across, along) if vertical else (along, across)), float(np.count_nonzero(sub > 0.5))
+class StripProfiles:
+    """Algorithm 1's window sums for a whole frame at once, so that each window costs a few
+    look-ups instead of a few small array operations.
+
+    Over the region where the weights are not 0, the strips of one grid (centres one window
+    apart; vertical strips are WINDOW_PX columns, horizontal ones WINDOW_PX rows) are
+    reduced across in a few whole-array operations — the catheter weight summed across the strip,
+    its first moment about the centre, the count of pixels above one half — and turned into
+    prefix sums along the strip, from which any run's total, centroid and area follow by
+    differences."""
+
+    def __init__(self, w: np.ndarray, roi: tuple[int, int, int, int] | None = None) -> None:
+        self.w = w
+        self.roi = (0, 0, w.shape[1], w.shape[0]) if roi is None else roi
+        """(x0, y0, x1, y1): the weights are 0 outside."""
+        x0, y0, x1, y1 = self.roi
+        self._region = w[y0:y1, x0:x1]
+        self._grids: dict[tuple[bool, int], tuple[np.ndarray, ...]] = {}
+
+    def _grid(self, vertical: bool, phase: int) -> tuple[np.ndarray, ...]:
+        grid = self._grids.get((vertical, phase))
+        if grid is None:
+            r = self._region if vertical else self._region.T          # rows: along the strips
+            n = (r.shape[1] - phase) // WINDOW_PX
+            slab = np.ascontiguousarray(r[:, phase:phase + n * WINDOW_PX]).reshape(r.shape[0] * n, WINDOW_PX)
+            # column by column (no BLAS call: its threads cost more than they save here)
+            cols = [slab[:, j] for j in range(WINDOW_PX)]
+            above = slab > 0.5
+            total = np.add.reduce(cols, dtype=np.float64).reshape(r.shape[0], n)
+            moment = sum((j - WINDOW_PX // 2) * c for j, c in enumerate(cols) if j != WINDOW_PX // 2)
+            count = np.add.reduce([above[:, j] for j in range(WINDOW_PX)], dtype=np.int16).reshape(r.shape[0], n)
+            along = np.arange(r.shape[0], dtype=np.float64)[:, None]
+
+            def prefix(a):
+                out = np.zeros((n, r.shape[0] + 1))
+                np.cumsum(a.T, axis=1, out=out[:, 1:])
+                return out
+
+            grid = (np.ascontiguousarray((count > 0).T), prefix(total), prefix(total * along),
+                    prefix(moment.reshape(r.shape[0], n).astype(np.float64)), prefix(count.astype(np.float64)))
+            self._grids[(vertical, phase)] = grid
+        return grid
+
+    def centroid(self, vertical: bool, centre: int, predicted: float,
+                 gate: float) -> tuple[tuple[float, float], float] | None:
+        """Centroid (u, v) of the catheter pixels in the strip at ``centre`` (vertical: columns
+        around it; horizontal: rows), taking the run of catheter pixels nearest ``predicted``
+        (the coordinate along the strip) within ``gate`` px. Also returns the run's catheter
+        area (pixels above one half), which drops where the window only partly covers the
+        catheter."""
+        h, width = self.w.shape
+        half = WINDOW_PX // 2
+        limit, along_size = (width, h) if vertical else (h, width)
+        if centre - half < 0 or centre + half >= limit:
+            return None
+        lo_p = int(max(math.floor(predicted - gate), 0))
+        hi_p = int(min(math.ceil(predicted + gate) + 1, along_size))
+        if hi_p - lo_p < 2:
+            return None
+        x0, y0, x1, y1 = self.roi
+        across0, across1, offset, end = (x0, x1, y0, y1) if vertical else (y0, y1, x0, x1)
+        if not across0 <= centre < across1:
+            return None                                    # outside the region: no catheter there
+        c = centre - half - across0                        # the strip's first column (row) in the region
+        if c < 0:
+            return None
+        support_all, p_total, p_along, p_moment, p_count = self._grid(vertical, c % WINDOW_PX)
+        k = c // WINDOW_PX
+        if k >= support_all.shape[0]:
+            return None
+        lo, hi = max(lo_p, offset) - offset, min(hi_p, end) - offset    # region coordinates
+        if hi - lo < 1:
+            return None
+        support = support_all[k, lo:hi]
+        idx = np.flatnonzero(support)
+        if idx.size == 0:
+            return None
+        if idx[-1] - idx[0] + 1 == idx.size:               # one run (the usual case): no run search
+            a, b = int(idx[0]), int(idx[-1]) + 1
+        else:
+            runs = _runs(support)
+            mids = [lo + offset + 0.5 * (r0 + r1 - 1) for r0, r1 in runs]
+            a, b = runs[int(np.argmin([abs(m - predicted) for m in mids]))]
+        # anti-aliased rims, within the gate (the weights are 0 beyond the region)
+        a, b = lo + max(a - 2, lo_p - offset - lo), lo + min(b + 2, hi_p - offset - lo)
+        a, b = max(a, 0), min(b, p_total.shape[1] - 1)
+        total = p_total[k, b] - p_total[k, a]
+        if total <= 0.0:
+            return None
+        along = offset + (p_along[k, b] - p_along[k, a]) / total
+        across = centre + (p_moment[k, b] - p_moment[k, a]) / total
+        return ((across, along) if vertical else (along, across)), float(p_count[k, b] - p_count[k, a])
 
 
 def _catheter_width_px(w: np.ndarray, base: tuple[float, float]) -> float:
@@ -221,46 +299,50 @@ def _catheter_width_px(w: np.ndarray, base: tuple[float, float]) -> float:
 
 # ---------------------------------------------------------------- method 1: Algorithm 1
 
-def algorithm1_points(w: np.ndarray, base: tuple[float, float], width_px: float) -> np.ndarray:
-    """Centroid points (u, v) from the base to the tip end by Algorithm 1's moving window."""
-    pts = [np.asarray(base, dtype=float)]
+def algorithm1_points(w: np.ndarray, base: tuple[float, float], width_px: float,
+                      roi: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """Centroid points (u, v) from the base to the tip end by Algorithm 1's moving window;
+    ``roi`` (x0, y0, x1, y1): where ``w`` is not 0 (default: everywhere)."""
+    # plain floats in the loop: it runs once per window, where numpy's per-call cost dominates
+    pts: list[tuple[float, float]] = [(float(base[0]), float(base[1]))]
     vertical, direction = True, 1          # start: vertical window moving toward +u (+x)
     gate = max(1.5 * width_px, 8.0)
     centre = int(round(base[0])) + WINDOW_PX
     turned = False
     masses: list[float] = []
+    strips = StripProfiles(w, roi)
     for _ in range(4 * (w.shape[0] + w.shape[1])):          # a path cannot be longer than this
-        prev = pts[-1]
-        slope_prev = pts[-1] - pts[-2] if len(pts) > 1 else np.array([1.0, 0.0])
+        pu, pv = pts[-1]
+        su, sv = (pu - pts[-2][0], pv - pts[-2][1]) if len(pts) > 1 else (1.0, 0.0)
         if vertical:
-            du = centre - prev[0]
-            predicted = prev[1] + (slope_prev[1] / slope_prev[0] * du if abs(slope_prev[0]) > 1e-9 else 0.0)
+            predicted = pv + (sv / su * (centre - pu) if abs(su) > 1e-9 else 0.0)
         else:
-            dv = centre - prev[1]
-            predicted = prev[0] + (slope_prev[0] / slope_prev[1] * dv if abs(slope_prev[1]) > 1e-9 else 0.0)
-        found = _strip_centroid(w, vertical, centre, predicted, gate + WINDOW_PX)
+            predicted = pu + (su / sv * (centre - pv) if abs(sv) > 1e-9 else 0.0)
+        found = strips.centroid(vertical, centre, predicted, gate + WINDOW_PX)
         if found is None:
             break
-        new, mass = np.asarray(found[0]), found[1]
-        step = new - prev
-        if len(masses) >= 3 and mass < END_MASS_FRACTION * sorted(masses[-8:])[len(masses[-8:]) // 4] \
-                and np.hypot(*step) <= SWITCH_DISTANCE_PX:
-            break                         # the window only partly covers the catheter: its end
-        if np.hypot(*step) > SWITCH_DISTANCE_PX and len(pts) > 1:
+        (nu, nv), mass = found
+        du, dv = nu - pu, nv - pv
+        jump = math.hypot(du, dv)
+        if len(masses) >= 3 and jump <= SWITCH_DISTANCE_PX:
+            recent = sorted(masses[-8:])
+            if mass < END_MASS_FRACTION * recent[len(recent) // 4]:
+                break                     # the window only partly covers the catheter: its end
+        if jump > SWITCH_DISTANCE_PX and len(pts) > 1:
             masses.clear()                # a turned window cuts the catheter differently
             if turned:                    # turning again without a point found: the catheter ends
                 break
             turned = True
             # window cuts the catheter too obliquely: turn it (line 22), heading where the catheter goes
             vertical = not vertical
-            direction = 1 if (step[0] if vertical else step[1]) > 0 else -1
-            centre = int(round(prev[0] if vertical else prev[1])) + direction * WINDOW_PX
+            direction = 1 if (du if vertical else dv) > 0 else -1
+            centre = int(round(pu if vertical else pv)) + direction * WINDOW_PX
             continue
-        pts.append(new)
+        pts.append((nu, nv))
         masses.append(mass)
         turned = False
         centre += direction * WINDOW_PX
-    return np.asarray(pts)
+    return np.asarray(pts, dtype=float)
 
 
 # ---------------------------------------------------------------- method 2: tube tracing
@@ -383,10 +465,9 @@ def extract_centerline_detailed(image_bgr: np.ndarray, mm_per_px: float, base_px
     if not (0 <= u0 < width and 0 <= v0 < h):
         raise ValueError(f"base_px {base_px!r} lies outside the {width}×{h} image")
     base = find_base_point(image, frame)
-    w = catheter_weights(image, base)
+    w, roi = catheter_weights_roi(image, base)
     width_px = _catheter_width_px(w, base)
-    march = algorithm1_points if method == "algorithm1" else trace_points
-    pts = march(w, base, width_px)
+    pts = algorithm1_points(w, base, width_px, roi) if method == "algorithm1" else trace_points(w, base, width_px)
     if len(pts) < 4:
         raise CenterlineNotFound("the catheter could not be followed from the base point")
     last, tangent = _end_line(pts)
