@@ -21,6 +21,12 @@ def test_demo_runs_the_session_writes_log_and_report_and_prints_metrics(tmp_path
     assert result["max_force_gf"] is not None and 10.0 < result["max_force_gf"] < 60.0
     assert result["in_band_frac"] > 0.5
     assert result["fti_gfs"] > 0 and result["fti_fixed_handle_gfs"] > 0
+    # force control on the beating tissue gives more FTI than the handle held where the tip
+    # touches (even with the shortened timeline, whose baseline has little time to relax)
+    assert result["fti_ratio"] > 1.2
+    assert 13.0 < result["fixed_handle_mm"] < 18.0
+    # the sensorless estimate against the bench sensor at the camera frame's time
+    assert result["force_est_rmse_gf"] is not None and result["force_est_rmse_gf"] < 6.0
     assert result["faults"] == []
     assert result["freq_est_hz"] is None or abs(result["freq_est_hz"] - 1.0) < 0.2
     # the log holds every channel with its schema and no measured message the master did not log

@@ -161,3 +161,32 @@ def test_console_cli_rejects_bad_input_with_one_line(tmp_path):
     out = subprocess.run([sys.executable, "-m", "master.cli", "report", str(tmp_path / "none.mcap")],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "no such file" in out.stderr
+
+
+def test_session_metrics_compare_the_estimate_at_its_frame_time_and_scale_the_baseline():
+    """Report metrics from measured columns against analytic values: a sinusoidal contact
+    force held around 20 gf, an estimate that is the true force of a frame 50 ms old (tip_age),
+    and a fixed-handle phase half as long with a known force-time integral."""
+    import numpy as np
+    from master.report import SETTLE_S, session_metrics
+    t = np.arange(0.0, 30.0, 0.002)
+    phases = {"contact": 3.0, "compensation": 9.0, "fixed": 19.0, "release": 24.0}
+    truth = lambda tt: np.where(tt < 19.0, (20.0 + 4.0 * np.sin(2 * np.pi * tt)) * GF,  # noqa: E731
+                                np.where(tt < 24.0, 5.0 * GF, 0.0))
+    age = np.full_like(t, 0.05)
+    s = {"t": t, "force_measured": truth(t), "force_estimate": truth(t - age), "tip_age": age,
+         "tissue_frequency": np.full_like(t, 1.02)}
+    m = session_metrics(s, phases, 20.0)
+    win = (t >= 9.0 + SETTLE_S) & (t < 19.0)
+    assert m["in_band_frac"] == 1.0 and m["contact_loss_frac"] == 0.0
+    assert m["fti_gfs"] == pytest.approx(20.0 * (t[win][-1] - t[win][0]), rel=2e-3)
+    assert m["rms_error_gf"] == pytest.approx(4.0 / math.sqrt(2), rel=1e-2)
+    assert m["steady_state_error_gf"] < 0.05
+    # compared at the frame time the estimate is exact (at the publishing time it would be ~0.9 gf off)
+    assert m["force_est_rmse_gf"] < 0.02
+    # the fixed phase (5 gf for 5 s less the settling) scaled to the compensation window's length
+    fixed = (t >= 19.0 + SETTLE_S) & (t < 24.0)
+    dur_c, dur_f = t[win][-1] - t[win][0], t[fixed][-1] - t[fixed][0]
+    assert m["fti_fixed_handle_gfs"] == pytest.approx(5.0 * dur_c, rel=2e-3)
+    assert m["fti_ratio"] == pytest.approx(4.0, rel=3e-3) and dur_f < dur_c
+    assert m["freq_est_hz"] == pytest.approx(1.02) and m["max_force_gf"] == pytest.approx(24.0, abs=0.01)
