@@ -14,7 +14,7 @@ Supported: ``type`` (one or a list), ``enum``, ``const``, ``minimum``, ``maximum
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 Check = Callable[[Any], "str | None"]
@@ -48,6 +48,14 @@ def _json_equal(a: Any, b: Any) -> bool:
     if _is_number(a) and _is_number(b):
         return a == b
     return type(a) is type(b) and a == b
+
+
+def _first(problems: Iterable[str | None]) -> str | None:
+    """The first problem found, or None."""
+    for problem in problems:
+        if problem is not None:
+            return problem
+    return None
 
 
 def compile_schema(schema: dict, path: str = "") -> Check:
@@ -84,14 +92,7 @@ def compile_schema(schema: dict, path: str = "") -> Check:
     if "items" in schema:
         item = compile_schema(schema["items"], f"{path}[]")
 
-        def items(v: Any) -> str | None:
-            if isinstance(v, list):
-                for x in v:
-                    problem = item(x)
-                    if problem is not None:
-                        return problem
-            return None
-        checks.append(items)
+        checks.append(lambda v: _first(map(item, v)) if isinstance(v, list) else None)
     if "required" in schema:
         required = tuple(schema["required"])
 
@@ -104,16 +105,7 @@ def compile_schema(schema: dict, path: str = "") -> Check:
         checks.append(has_required)
     props = {k: compile_schema(s, f"{path}/{k}" if path else k) for k, s in schema.get("properties", {}).items()}
     if props:
-        def properties(v: Any) -> str | None:
-            if isinstance(v, dict):
-                for k, x in v.items():
-                    check = props.get(k)
-                    if check is not None:
-                        problem = check(x)
-                        if problem is not None:
-                            return problem
-            return None
-        checks.append(properties)
+        checks.append(lambda v: _first(props[k](x) for k, x in v.items() if k in props) if isinstance(v, dict) else None)
     if "additionalProperties" in schema:
         if not isinstance(schema["additionalProperties"], bool):
             raise ValueError(f"schema at {where}: additionalProperties must be a boolean here")
@@ -141,11 +133,4 @@ def compile_schema(schema: dict, path: str = "") -> Check:
     if len(checks) == 1:
         return checks[0]
     checks_t = tuple(checks)
-
-    def check(v: Any) -> str | None:
-        for c in checks_t:
-            problem = c(v)
-            if problem is not None:
-                return problem
-        return None
-    return check
+    return lambda v: _first(c(v) for c in checks_t)
