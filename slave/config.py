@@ -130,6 +130,10 @@ class Estimation:
     position_baseline_s: float = 1.0
     """Time constant (s) of the free-space baseline of the position residual (absorbs the slow
     error of the predicted free angle)."""
+    friction_smoothing: float = 0.3
+    """Per-frame weight of the new tip position along the wall in its running average before
+    the friction play operator (camera noise would otherwise kick a slowly sliding tip off
+    its cone edge)."""
     contact_angle_threshold: float = math.radians(0.7)
     """Tip angle departure from the free-space angle that signals contact, rad."""
     contact_smoothing: float = 0.5

@@ -99,7 +99,7 @@ def test_friction_cone_direction_follows_the_sliding(bench):
     from slave.estimation.force import ForceEstimator
     from slave.config import Estimation
     cfg, bc = bench
-    est = ForceEstimator(bc.calibration, Estimation(wall_friction=0.3, friction_play=0.3e-3))
+    est = ForceEstimator(bc.calibration, Estimation(wall_friction=0.3, friction_play=0.3e-3, friction_smoothing=1.0))
     lean = math.atan(0.3)
     obs = lambda x: TipObservation(stamp=0.0, tip=(x, 0.03, 0.7))  # noqa: E731
     assert est.force_direction(obs(0.060)) == pytest.approx(math.radians(-90.0))

@@ -79,6 +79,7 @@ class ForceEstimator:
         self._dep_filt: float | None = None
         self._init: list[float] = []
         self._slide_anchor: float | None = None
+        self._slide_pos = 0.0
         self._pos = _PositionChannel()
         self.last: ForceEstimate | None = None
 
@@ -129,12 +130,14 @@ class ForceEstimator:
     def friction_state(self, tip_x: float, tip_y: float) -> float:
         """Play-operator friction state s ∈ [−1, 1] after the tip reached (tip_x, tip_y) (m):
         +1 once the tip has slid ``friction_play`` along the wall tangent (the normal turned
-        by +90°), −1 the other way, in between while it sticks."""
+        by +90°), −1 the other way, in between while it sticks. The position is averaged
+        over a few frames first (``friction_smoothing``)."""
         n = self.config.contact_direction
         p = -math.sin(n) * tip_x + math.cos(n) * tip_y
         w = self.config.friction_play
         if self._slide_anchor is None:
-            self._slide_anchor = p
+            self._slide_anchor = self._slide_pos = p
+        self._slide_pos = p = self._slide_pos + self.config.friction_smoothing * (p - self._slide_pos)
         self._slide_anchor = min(max(self._slide_anchor, p - w), p + w)
         return (p - self._slide_anchor) / w
 
