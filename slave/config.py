@@ -125,6 +125,9 @@ class Estimation:
     a quasi-static push, where the settled push-branch curve holds."""
     position_gate_frames: int = 15
     """Consecutive quasi-static push frames before the position channel listens."""
+    position_contact_frames: int = 1
+    """Consecutive frames beyond the position threshold before contact is declared (the
+    threshold is ~5 σ of the camera's position noise: one frame suffices)."""
     position_warmup_frames: int = 10
     """Frames averaged into the position baseline before the channel may flag contact."""
     position_baseline_s: float = 1.0

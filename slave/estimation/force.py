@@ -179,7 +179,7 @@ class ForceEstimator:
         armed = ch.count >= cfg.position_warmup_frames
         if armed and rel > thr:
             ch.above += 1
-            ch.contact = ch.contact or ch.above >= cfg.contact_frames
+            ch.contact = ch.contact or ch.above >= cfg.position_contact_frames
             return ch.contact
         ch.above = 0
         if rel < cfg.contact_release_ratio * thr:
