@@ -53,7 +53,10 @@ class SessionPlan:
     """What the session records (lengths in mm, times in s, angles in degrees)."""
 
     sweep_step_mm: float = 1.5
-    settle_s: float = 2.0
+    settle_s: float = 12.0
+    """Wait at every sweep step: the bench's creep (a fraction relaxing with a 2.2-s time
+    constant) settles within ~5 time constants, so the sweep's states are the static ones the
+    force-deflection samples start from."""
     sweep_speed_mm_s: float = 5.0
     loaded_handles_mm: tuple[float, ...] = (12.0, 15.0, 18.0, 21.0)
     """Where the free tip is bent enough for eq 5.10's ratio (≥ ~15°)."""
@@ -102,8 +105,7 @@ def free_space_sweep(cfg: BenchConfig, plan: SessionPlan, out_dir: Path, seed: i
     """Step 1: samples and truth of the free-space sweep, frames written to ``out_dir/frames``."""
     a = cfg.actuation
     # free space: the bench's tissue wall is moved well out of the tip's reach
-    world = World(with_overrides(cfg, {"tissue.point": [0.0, 1.0], "tissue.normal": [0.0, -1.0]}),
-                  seed=seed, handle0=a.stage_min)
+    world = World(with_overrides(cfg, FAR_WALL), seed=seed, handle0=a.stage_min)
     top = a.stage_max * 1e3
     up = np.arange(a.stage_min * 1e3, top + 1e-9, plan.sweep_step_mm)
     if up[-1] < top - 1e-9:
@@ -123,11 +125,15 @@ def free_space_sweep(cfg: BenchConfig, plan: SessionPlan, out_dir: Path, seed: i
     return samples, truth
 
 
+FAR_WALL = {"tissue.point": [0.0, 1.0], "tissue.normal": [0.0, -1.0]}
+"""The bench's tissue wall moved well out of the tip's reach (free space)."""
+
+
 def loaded_sample(cfg: BenchConfig, handle: float, wall_angle: float, penetration: float, plan: SessionPlan,
                   seed: int, frames: int = 1) -> tuple[dict, dict, np.ndarray | list, np.ndarray | list]:
     """Step 2 for one sample: (sample without frame paths, truth, free frame, loaded frame);
     with ``frames`` > 1 the last two are lists of that many exposures of the same state."""
-    free = World(cfg, seed=seed, handle0=handle)
+    free = World(with_overrides(cfg, FAR_WALL), seed=seed, handle0=handle)     # the bench's own wall out of reach
     tip0 = np.array(free.truth().tip)
     back = tip0[2] + math.pi + wall_angle                 # wall normal: against the tip, tilted
     n = np.array([math.cos(back), math.sin(back)])
@@ -205,21 +211,22 @@ EXPERIMENT_PLAN = SessionPlan(loaded_handles_mm=(12.0, 13.5, 15.0, 16.5, 18.0, 1
 the tip pressed into the wall head-on to 25° off it."""
 
 
-def _mean_profile(imgs: list[np.ndarray], cam) -> tuple[np.ndarray, np.ndarray]:
+def _mean_profile(imgs: list[np.ndarray], cam, method: str = "algorithm1") -> tuple[np.ndarray, np.ndarray]:
     """Curvature profile (s mm, 1/mm) averaged over exposures of one static state."""
     from slave.vision.centerline import extract_centerline_detailed
-    cs = [extract_centerline_detailed(im, cam.mm_per_px, cam.base_px) for im in imgs]
+    cs = [extract_centerline_detailed(im, cam.mm_per_px, cam.base_px, method=method) for im in imgs]
     n = min(len(c.s_mm) for c in cs) - 1                 # common 0.5-mm grid (the last sample is the tip end)
     return cs[0].s_mm[:n], np.mean([c.curvature_per_mm[:n] for c in cs], axis=0)
 
 
 def force_index_samples(cfg: BenchConfig | None = None, plan: SessionPlan = EXPERIMENT_PLAN, seed: int = 0,
-                        progress: Callable[[str], None] | None = None, frames: int = 4) -> list[dict]:
+                        progress: Callable[[str], None] | None = None, frames: int = 4,
+                        method: str = "algorithm1") -> list[dict]:
     """Force-deflection samples seen through the camera, for the force-index and sensor
     placement studies: per sample the handle (m), the measured force (N), and the centerline
     curvature profiles (``slave.vision.extract_centerline``) in contact and free at the same
     handle state, each averaged over ``frames`` exposures of the static state (camera noise
-    down by √frames; the thesis used one image)."""
+    down by √frames; the thesis used one image); ``method``: the centerline method."""
     cfg = load_bench_config() if cfg is None else cfg
     cfg = with_overrides(cfg, {"sim.step_s": plan.step_s, "sim.rod_period_s": 2 * plan.step_s})
     cam = cfg.camera
@@ -232,8 +239,8 @@ def force_index_samples(cfg: BenchConfig | None = None, plan: SessionPlan = EXPE
             pen = 1e-3 * rng.uniform(*plan.penetration_mm)
             sample, truth, free_imgs, imgs = loaded_sample(cfg, h_mm * 1e-3, angle, pen, plan, seed + 1000 + len(out),
                                                            frames=frames)
-            s_c, k_c = _mean_profile(imgs if frames > 1 else [imgs], cam)
-            s_f, k_f = _mean_profile(free_imgs if frames > 1 else [free_imgs], cam)
+            s_c, k_c = _mean_profile(imgs if frames > 1 else [imgs], cam, method)
+            s_f, k_f = _mean_profile(free_imgs if frames > 1 else [free_imgs], cam, method)
             out.append({"handle": sample["handle"], "force": sample["force"], "truth_force": truth["force"],
                         "s_mm": s_c, "kappa_per_mm": k_c, "free_s_mm": s_f, "free_kappa_per_mm": k_f})
             if progress:
@@ -288,6 +295,9 @@ def _main(argv: Sequence[str] | None = None) -> int:
                                              "(Tables 5.3-5.4, Fig. 5.18)")
     fis.add_argument("--samples-per-handle", type=int, default=EXPERIMENT_PLAN.samples_per_handle)
     fis.add_argument("--frames", type=int, default=4, help="exposures averaged per static state")
+    fis.add_argument("--method", choices=("trace", "algorithm1"), default="trace",
+                     help="centerline method for the curvature profiles (tube tracing: the more accurate "
+                          "curvature at the steep sections of the bent tips, tests/test_vision_simframes.py)")
     fis.add_argument("--json", action="store_true")
     for p in (rec, fis):
         p.add_argument("--seed", type=int, default=0)
@@ -311,12 +321,15 @@ def _main(argv: Sequence[str] | None = None) -> int:
     results = {}
     for name, overrides, table in (("catheter1", {}, TABLE_5_3), ("catheter2", SECOND_CATHETER, TABLE_5_4)):
         cfg = with_overrides(load_bench_config(), overrides)
-        results[name] = force_index_study(force_index_samples(cfg, plan, args.seed, progress, args.frames))
+        results[name] = force_index_study(force_index_samples(cfg, plan, args.seed, progress, args.frames,
+                                                              args.method))
         results[name]["overrides"] = overrides
+        results[name]["method"] = args.method
         print(file=sys.stderr)
         if not args.json:
             r = results[name]
-            print(format_confusion(np.array(r["confusion"]), np.array(table), f"{name} (n={r['n']}, {r['n_per_range']})",
+            print(format_confusion(np.array(r["confusion"]), np.array(table),
+                                   f"{name} {args.method} (n={r['n']}, {r['n_per_range']})",
                                    "thesis Table " + ("5.3" if table is TABLE_5_3 else "5.4")))
             sp, tp = r["single_point"], r["two_points"]
             print(f"  one sensing point: best at {sp['best_mm']:.1f} mm, correct {sp['best_rate']:.2f} "

@@ -19,7 +19,7 @@ pytest.importorskip("sim.world")
 from sim.calibration_session import SessionPlan, generate_session  # noqa: E402
 from sim.config import load_bench_config  # noqa: E402
 
-PLAN = SessionPlan(sweep_step_mm=3.0, settle_s=1.5, loaded_handles_mm=(12.0, 15.0, 18.0, 21.0), samples_per_handle=4)
+PLAN = SessionPlan(sweep_step_mm=3.0, settle_s=12.0, loaded_handles_mm=(12.0, 15.0, 18.0, 21.0), samples_per_handle=4)
 
 
 @pytest.fixture(scope="module")
