@@ -202,8 +202,12 @@ class SlaveEndpoint:
                 tally["(other reasons)"] = tally.get("(other reasons)", 0) + 1
 
     def _publish(self, pub, name: str, body: dict) -> None:
-        msg = self._seq.stamp(name, _clean(body))
-        pub.put(encode(name, msg, validate=self.validate_outgoing))
+        msg = self._seq.stamp(name, body)
+        try:
+            payload = encode(name, msg, validate=self.validate_outgoing)
+        except ValueError:  # a NaN/inf somewhere: walk the message only then (hot path)
+            payload = encode(name, _clean(msg), validate=self.validate_outgoing)
+        pub.put(payload)
 
     def tick(self, now: float):
         """One loop iteration: inputs → core.tick → publish. Returns the core's state."""
