@@ -20,7 +20,8 @@ the calibration gives the push-branch free tip curve): during a quasi-static pus
 holds the tip back from where the free tip would be, by ~1 mm per gf along the normal — ten
 times the camera's position noise, where the angle departure (~1° per gf) is about one noise
 σ — so the tip's displacement off the free curve, beyond a free-space baseline that absorbs
-the slowly varying error of the predicted free angle, flags contact below 1 gf.
+the slowly varying error of the predicted free angle, flags contact below 1 gf. While it
+listens its verdict stands, either way; otherwise the angle channel decides.
 
 The handle response runs at loop rate (``advance``), the estimate at frame rate
 (``update``); both are cheap (a few exponentials and one Newton solve per frame).
@@ -150,13 +151,14 @@ class ForceEstimator:
         s = self.friction_state(float(obs.tip[0]), float(obs.tip[1]))
         return cfg.contact_direction - math.atan(cfg.wall_friction * s)
 
-    def _position_contact(self, obs: TipObservation, phi_free: float, phi_free_prev: float) -> bool:
+    def _position_contact(self, obs: TipObservation, phi_free: float, phi_free_prev: float) -> bool | None:
         """Position channel: True while the tip sits beyond the free curve by more than the
-        threshold (gated to a quasi-static push; False when it is not listening)."""
+        threshold; False while it listens (a quasi-static push, baseline taken in free space)
+        and the tip is on its free curve; None when it has no say."""
         cfg = self.config
         ch = self._pos
         if not cfg.free_tip_curve or not finite(float(obs.tip[0]), float(obs.tip[1])):
-            return False
+            return None
         dt = obs.stamp - ch.stamp if ch.stamp is not None else 0.0
         ch.stamp = obs.stamp
         rate = (phi_free - phi_free_prev) / dt if dt > 0 else 0.0
@@ -170,17 +172,19 @@ class ForceEstimator:
             ch.run = 0
         if ch.run < cfg.position_gate_frames:
             ch.restart()
-            return False
+            return None
         if ch.baseline is None:
+            if self._contact:
+                return None  # a baseline is a free-space one: not taken while pressing
             ch.baseline, ch.count = resid, 1
-            return False
+            return None
         rel = resid - ch.baseline
         thr = cfg.position_contact_threshold
         armed = ch.count >= cfg.position_warmup_frames
         if armed and rel > thr:
             ch.above += 1
             ch.contact = ch.contact or ch.above >= cfg.position_contact_frames
-            return ch.contact
+            return True if ch.contact else None
         ch.above = 0
         if rel < cfg.contact_release_ratio * thr:
             ch.contact = False
@@ -188,7 +192,8 @@ class ForceEstimator:
             a = min(1.0, dt / cfg.position_baseline_s) if armed else 1.0 / (ch.count + 1)
             ch.baseline += a * (resid - ch.baseline)
             ch.count += 1
-        return ch.contact
+            return False if armed else None
+        return True if ch.contact else None
 
     def update(self, obs: TipObservation) -> ForceEstimate:
         """Estimate for one camera observation (uses the handle history fed to ``advance``)."""
@@ -221,15 +226,17 @@ class ForceEstimator:
         self._dep_filt = departure if self._dep_filt is None else self._dep_filt + a * (departure - self._dep_filt)
         raw = self.model.force(phi, phi_free, dirn)
         pushing = math.isfinite(raw) and raw > 0
-        if abs(self._dep_filt) > cfg.contact_angle_threshold and pushing:
+        if pos_contact is not None:
+            # the position channel listens: its verdict stands (ten times the angle's SNR)
+            self._above = 0
+            self._contact = pos_contact
+        elif abs(self._dep_filt) > cfg.contact_angle_threshold and pushing:
             self._above += 1
             if self._above >= cfg.contact_frames:
                 self._contact = True
         else:
             self._above = 0
-            if pos_contact:
-                self._contact = True
-            elif abs(self._dep_filt) < cfg.contact_release_ratio * cfg.contact_angle_threshold or not pushing:
+            if abs(self._dep_filt) < cfg.contact_release_ratio * cfg.contact_angle_threshold or not pushing:
                 self._contact = False
         if not math.isfinite(raw):
             est = ForceEstimate(obs.stamp, 0.0, dirn, phi_free, phi, departure, self._contact, False,
