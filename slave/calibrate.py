@@ -17,9 +17,13 @@ force-deflection samples with camera frames. From it:
    tip poses, taken from the catheter's own base: the body slides in the sheath (it retracts
    as the wire shortens it, thesis §6.2), which the frame shows as a change of the visible
    length from the base point to the tip end (against the first free-space frame, the relaxed
-   catheter at knob 0); x is corrected by that slip. mz is the actuation moment of the handle state as the slave computes it
-   (``PRB3R.actuation_moment`` of the mapped free angle). As that moment depends on the
-   stiffnesses being fitted, the fit is repeated with the updated moment until it settles.
+   catheter at knob 0); x is corrected by that slip. mz is the actuation moment of the
+   sample's handle state (``PRB3R.actuation_moment`` of its *measured* free angle: a loaded
+   sample's own free frame, a sweep sample's own angle; ``actuation_angles``). As that
+   moment depends on the stiffnesses being fitted, the fit is repeated with the updated
+   moment until it settles; then γ and k_θ are polished continuously on the tip poses. The
+   pull (release) branch of the sweep gets its own link set (``prb.pull``): the pull wire's
+   friction bends the section elsewhere on release than on push at the same tip angle.
 5. *Free-space curvature reference*: window-mean curvature of the free frames against handle.
 6. *Force-index Gaussians* (eq 5.10, §5.4): λ of each loaded sample against the reference.
 
