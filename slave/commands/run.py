@@ -83,19 +83,20 @@ def _slave_config(args, defaults: dict | None = None):
 
 
 def _load_calibration(spec: str, bench_cfg=None):
-    """(calibration, handle response) from ``--calibration``: ``none``; ``auto`` = measured on
-    the simulated bench ``bench_cfg`` (``sim.scenarios`` calibration, cached; the same one the
-    scenarios use); else a calibration file (no handle response: the core's default)."""
+    """(calibration, handle response, slave-config defaults) from ``--calibration``: ``none``;
+    ``auto`` = measured on the simulated bench ``bench_cfg`` (``sim.scenarios`` calibration,
+    cached; the same one the scenarios use, with the slave settings that come from it); else a
+    calibration file (no handle response: the core's default)."""
     if spec == "none":
-        return None, None
+        return None, None, {}
     if spec == "auto":
         if bench_cfg is None:
-            return None, None
-        from sim.scenarios.setup import calibration_for
+            return None, None, {}
+        from sim.scenarios.setup import calibration_for, calibration_overrides
         bc = calibration_for(bench_cfg, verbose=True)
-        return bc.calibration, bc.response
+        return bc.calibration, bc.response, calibration_overrides(bc)
     from shared.calibration import load_calibration
-    return load_calibration(spec), None
+    return load_calibration(spec), None, {}
 
 
 def build_sim(args):
@@ -166,13 +167,13 @@ def run(args) -> int:
     scene = None
     if args.sim:
         world, actuator, tracker, sensor, scene, calib_bench = build_sim(args)
-        calibration, response = _load_calibration(args.calibration, calib_bench)
+        calibration, response, from_calibration = _load_calibration(args.calibration, calib_bench)
         # the set-up geometry, as the operator knows it: the force acts along the wall's normal
         nx, ny = scene["tissue"]["normal"]
-        cfg = _slave_config(args, {"estimation.contact_direction": math.atan2(ny, nx)})
+        cfg = _slave_config(args, {"estimation.contact_direction": math.atan2(ny, nx), **from_calibration})
     else:
         actuator, tracker, sensor = build_hardware(args, cfg.limits)
-        calibration, response = _load_calibration(args.calibration if args.calibration != "auto" else "none")
+        calibration, response, _ = _load_calibration(args.calibration if args.calibration != "auto" else "none")
     if sensor is not None:
         sensor.bias()  # zero the force sensor with the catheter unloaded, before anything moves
     core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
