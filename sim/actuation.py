@@ -31,7 +31,20 @@ Pull wire (:class:`WireChain`), in order:
    The total (the free tip angle) is kept, only its distribution changes: pulling bends the
    proximal part more, releasing the distal part, so the tip takes a different path out and
    back — the position loop of Table 6.1 (LW), rate independent, as is the angle map.
-6. *Curvature map* — wire drive → curvature with the power-law shape of eq 3.12 (little
+6. *Viscous drag on the curvature distribution* — the wire slides through its lubricated
+   lumen against a drag proportional to its sliding speed (rate dependent, unlike 5). The
+   wire is anchored at the distal end, so at arc length s it slides at r·Φ̇·(1 − C(s)), with
+   r its offset from the neutral axis, Φ̇ the rate of the free tip angle and C(s) the share of
+   the bend proximal of s; integrating the drag from the base, the tension falls by
+   c·r·Φ̇·G(s), G(s) = ∫₀ˢ (1 − C) ds′, while the wire shortening r·Φ still fixes the total
+   bend. Joint j's rest angle therefore moves by ``Δα_j = −wire_drag_s · Φ̇ · w_j (g_j − ḡ)``
+   (g = G/L, ḡ its weight-average; the total is unchanged): pulling fast bends the proximal
+   part more, releasing fast the distal part. ``wire_drag_s`` = c·r²·P₀·L/EI (s), P₀ the
+   integrated curvature profile. The wire cannot push, so no joint's rest angle goes below
+   0 (clipped and the total restored). This keeps the position loop open when the travel
+   shrinks at high actuation frequency, where the rate-independent loops of 2-5 close
+   (Table 6.1: LW ≈ 4 mm at every frequency).
+7. *Curvature map* — wire drive → curvature with the power-law shape of eq 3.12 (little
    bending for small pulls, steep beyond; the first ``slack_mm`` of drive only takes up the
    wire's slack): a joint whose drive is u would, if every joint had it, give the free tip
    angle ``map_gain_deg·((max(u_mm − slack_mm, 0) + 1)^map_exponent − 1)``; that angle is
@@ -106,6 +119,14 @@ def free_angle_deg(u: np.ndarray, act: ActuationConfig) -> np.ndarray:
     return act.map_gain_deg * ((u_mm + 1.0) ** act.map_exponent - 1.0)
 
 
+def _drag_shape(s_joint: np.ndarray, weights: np.ndarray, length: float) -> np.ndarray:
+    """w_j (g_j − ḡ): g = G/L with G(s) = ∫₀ˢ (1 − C) ds′, C the cumulative bend share of
+    the rest profile (see the module docstring, step 6)."""
+    c = np.cumsum(weights) - 0.5 * weights                  # bend share proximal of each joint
+    g = np.concatenate([[0.0], np.cumsum(0.5 * ((1 - c[1:]) + (1 - c[:-1])) * np.diff(s_joint))]) / length
+    return weights * (g - np.sum(weights * g))
+
+
 class WireChain:
     """State of the pull-wire chain for one catheter (or a batch: ``shape`` leading axes)."""
 
@@ -128,6 +149,13 @@ class WireChain:
         """Lagged wire drive per joint that sets the curvature, m."""
         self.sigma = np.ones(shape)
         """Friction state of the wire in its lumen: +1 pulling, −1 releasing."""
+        self.phi = self.free_tip_angle()
+        """Free tip angle of the current drive, rad."""
+        self.phi_rate = np.zeros(shape)
+        """Its rate Φ̇ over the last step, rad/s (sets the wire's sliding speed, the drag)."""
+        self.drag_shape = _drag_shape(np.asarray(s_joint, dtype=float), self.weights, length)
+        """w_j (g_j − ḡ) per joint: the viscous drag's redistribution of the bend per unit of
+        ``wire_drag_s``·Φ̇ (sums to 0)."""
 
     @property
     def wire(self) -> np.ndarray:
@@ -149,17 +177,25 @@ class WireChain:
         self.xi = self.xi + (self.u - self.xi) * (-np.expm1(-dt / self.act.tip_lag_s))
         target = -self.act.shortening * w[..., 0]
         self.slip0 = np.clip(self.slip0, target - self.sheath_play, target + self.sheath_play)
+        phi = self.free_tip_angle()
+        self.phi_rate = (phi - self.phi) / dt
+        self.phi = phi
 
     def alpha(self) -> np.ndarray:
         """Joint rest angles (rad), shape (…, joints)."""
         base = np.deg2rad(free_angle_deg(self.xi, self.act)) * self.weights
-        mu = self.act.wire_friction
-        if mu == 0.0:
+        mu, drag = self.act.wire_friction, self.act.wire_drag_s
+        if mu == 0.0 and drag == 0.0:
             return base
-        theta = np.cumsum(base, axis=-1) - 0.5 * base            # bend from the base to each joint
-        scaled = base * np.exp(-mu * self.sigma[..., None] * theta)
-        total, new = np.sum(base, axis=-1), np.sum(scaled, axis=-1)
-        return scaled * (total / np.where(new > 0, new, 1.0))[..., None]
+        total = np.sum(base, axis=-1)
+        alpha = base
+        if mu != 0.0:
+            theta = np.cumsum(base, axis=-1) - 0.5 * base        # bend from the base to each joint
+            alpha = base * np.exp(-mu * self.sigma[..., None] * theta)
+        if drag != 0.0:
+            alpha = np.maximum(alpha - drag * self.phi_rate[..., None] * self.drag_shape, 0.0)
+        new = np.sum(alpha, axis=-1)
+        return alpha * (total / np.where(new > 0, new, 1.0))[..., None]
 
     def free_tip_angle(self) -> np.ndarray:
         """Tip angle in free space for the current drive (rad); the friction redistribution

@@ -125,13 +125,19 @@ class ActuationConfig:
     """Axial retraction of the body into the sheath per unit of wire pull (shaft compression
     under the wire tension), m/m."""
     sheath_play_mm: float = 1.629
+    """Half-width of the play of that retraction (friction of the body in the sheath), mm."""
     wire_friction: float = 0.2901
     """Capstan friction coefficient of the wire in its lumen: pulling, the wire tension (and so
     the curvature) falls off along the section as exp(−μθ) with θ the bend accumulated from
     the base; releasing, friction reverses and it grows as exp(+μθ)."""
     friction_transition_mm: float = 0.3069
     """Wire travel over which that friction reverses after a change of direction, mm."""
-    """Half-width of the play of that retraction (friction of the body in the sheath), mm."""
+    wire_drag_s: float = 0.0
+    """Viscous drag of the wire sliding in its lumen, as the time constant c·r²·P₀·L/EI, s
+    (c drag per length per speed, r wire offset, P₀ integrated curvature profile): a tip-angle
+    rate Φ̇ moves bending toward the base by ``wire_drag_s``·Φ̇ (rad, per joint weighted by
+    the drag's tension gradient) while pulling and toward the tip while releasing; the free
+    tip angle is unchanged."""
 
     def __post_init__(self) -> None:
         _check("actuation.stage_min", self.stage_min, 0.0)
@@ -148,6 +154,7 @@ class ActuationConfig:
         _check("actuation.sheath_play_mm", self.sheath_play_mm, 0.0, 10.0)
         _check("actuation.wire_friction", self.wire_friction, 0.0, 2.0)
         _check("actuation.friction_transition_mm", self.friction_transition_mm, 0.01, 10.0)
+        _check("actuation.wire_drag_s", self.wire_drag_s, 0.0, 100.0)
 
 
 @dataclass(frozen=True)

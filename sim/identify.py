@@ -3,12 +3,12 @@
 The free parameters of :class:`sim.config.ActuationConfig` — curvature map gain, exponent and
 slack (eq 3.12's power form), play half-widths at the base and at the distal end, wire lag,
 creep fraction and time constant, bending lag, shaft shortening and its sheath play, the
-wire's capstan friction and its reversal travel — are fitted so that the simulated sinusoidal sweep
-(:func:`sim.experiments.frequency_response`, full travel 0-21 mm) reproduces, for the rows
-0.05-0.63 Hz, the delay τ_d and the angle range Φmax − Φmin, and on average the loop width
-LW, while the static free-space map keeps the shape of §6.3.1 (little bending below ~8 mm,
-beyond 90° at 21 mm). Each residual is divided by its tolerance (35 % delay, 25 % range,
-50 % loop width: a soft target), so a fit with all |r| < 1 meets the issue's tolerances.
+wire's capstan friction and its reversal travel, the wire's viscous drag — are fitted so that
+the simulated sinusoidal sweep (:func:`sim.experiments.frequency_response`, full travel
+0-21 mm) reproduces, for each row 0.05-0.63 Hz, the delay τ_d, the angle range Φmax − Φmin
+and the loop width LW, while the static free-space map keeps the shape of §6.3.1 (little
+bending below ~8 mm, beyond 90° at 21 mm). Each residual is divided by its tolerance (35 %
+delay, 25 % range, 25 % loop width), so a fit with all |r| < 1 meets those tolerances.
 
 Run ``python -m sim.identify [--write]``; ``--write`` stores the result in
 ``sim/bench_default.json`` (the other sections are kept). Progress goes to stderr, the
@@ -45,16 +45,16 @@ TABLE6_1 = (
 )
 TABLE_KEYS = ("freq_hz", "tip_freq_hz", "loop_width_mm", "path_length_mm", "phi_min_deg", "phi_max_deg", "delay_s")
 FIT_FREQS = (0.05, 0.13, 0.25, 0.36, 0.46, 0.52, 0.63)
-TOL_DELAY, TOL_RANGE, TOL_LW = 0.35, 0.25, 0.5
+TOL_DELAY, TOL_RANGE, TOL_LW = 0.35, 0.25, 0.25
 STATIC_MIN_DEG_AT_MAX = 95.0
 """Free-space angle the fit must reach at full travel (issue: beyond 90° at 21 mm, with margin)."""
 STATIC_MAX_DEG_AT_8MM = 12.0
 """Largest free-space angle allowed at 8 mm ("little bending below ~8 mm")."""
 NAMES = ("map_gain_deg", "map_exponent", "slack_mm", "play_base_mm", "play_tip_mm", "lag_s", "creep_frac", "creep_s",
-         "tip_lag_s", "shortening", "sheath_play_mm", "wire_friction", "friction_transition_mm")
-LOG = (True, False, False, False, False, True, False, True, True, False, False, False, True)
-LOWER = (1e-5, 1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.2, 0.01, 0.0, 0.0, 0.0, 0.05)
-UPPER = (5.0, 5.0, 10.0, 4.0, 1.2, 2.0, 0.9, 20.0, 2.0, 0.6, 4.0, 0.3, 5.0)
+         "tip_lag_s", "shortening", "sheath_play_mm", "wire_friction", "friction_transition_mm", "wire_drag_s")
+LOG = (True, False, False, False, False, True, False, True, True, False, False, False, True, False)
+LOWER = (1e-5, 1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.2, 0.01, 0.0, 0.0, 0.0, 0.05, 0.0)
+UPPER = (5.0, 5.0, 10.0, 4.0, 1.2, 2.0, 0.9, 20.0, 2.0, 0.6, 4.0, 0.3, 5.0, 10.0)
 # play_tip_mm and wire_friction are capped so that the free-space curvature stays close to
 # ch. 5's plateau (constant from 2 to 6 cm): both skew the curvature along the section.
 
@@ -94,9 +94,8 @@ def residuals(x: np.ndarray, base: BenchConfig, ref: list[dict[str, float]], dt:
         rng_sim = sim["phi_max_deg"] - sim["phi_min_deg"]
         rng_tab = tab["phi_max_deg"] - tab["phi_min_deg"]
         r.append((rng_sim / rng_tab - 1.0) / TOL_RANGE)
-    lw_sim = np.mean([s["loop_width_mm"] for s in rows])
-    lw_tab = np.mean([t["loop_width_mm"] for t in ref])
-    r.append((lw_sim / lw_tab - 1.0) / TOL_LW)
+    for sim, tab in zip(rows, ref):
+        r.append((sim["loop_width_mm"] / tab["loop_width_mm"] - 1.0) / TOL_LW)
     a21, a8 = static_angles(cfg, np.array([cfg.actuation.stage_max, 0.008]))
     r.append(max(0.0, STATIC_MIN_DEG_AT_MAX - a21) / 2.0)
     r.append(max(0.0, a8 - STATIC_MAX_DEG_AT_8MM) / 2.0)
@@ -184,8 +183,8 @@ def main(argv: list[str] | None = None) -> int:
         r = np.abs(report["residuals_over_tolerance"])
         notes["actuation"] = (f"fitted by sim/identify.py against Table 6.1 (rows {FIT_FREQS[0]}-{FIT_FREQS[-1]} Hz): "
                               f"cost {report['cost']:.4f}; delay and range rows max |error/tolerance| "
-                              f"{float(np.max(r[:2 * len(FIT_FREQS)])):.3f}; mean loop width |error/tolerance| "
-                              f"{float(r[2 * len(FIT_FREQS)]):.3f}")
+                              f"{float(np.max(r[:2 * len(FIT_FREQS)])):.3f}; loop width rows max |error/tolerance| "
+                              f"{float(np.max(r[2 * len(FIT_FREQS):3 * len(FIT_FREQS)])):.3f}")
         DEFAULT_PATH.write_text(json.dumps(data, indent=2) + "\n")
         print(f"wrote {DEFAULT_PATH}", file=sys.stderr)
     return 0

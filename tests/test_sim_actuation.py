@@ -135,3 +135,54 @@ def test_capstan_friction_moves_bending_proximal_when_pulling_and_distal_when_re
     half = len(pulled) // 2
     assert np.sum(pulled[:half]) > np.sum(released[:half]) + 0.02       # pulling: proximal bends more
     assert float(chain.sigma) == -1.0
+
+
+def _drag_chain(drag_s: float):
+    from dataclasses import replace
+    cfg = BenchConfig()
+    cfg = replace(cfg, actuation=replace(cfg.actuation, wire_friction=0.0, wire_drag_s=drag_s))
+    rod = build_rod(cfg)
+    return build_chain(cfg, rod, d0=0.015)
+
+
+def _sweep_to(chain, d_end: float, speed: float, dt: float = 0.002) -> None:
+    d = float(chain.wire)
+    step = np.sign(d_end - d) * speed * dt
+    while abs(d_end - d) > abs(step):
+        d += step
+        chain.step(d, dt)
+
+
+def _proximal_bend(chain, drag: bool = True) -> float:
+    """Bend of the proximal half, rad; ``drag=False``: same state, drag switched off."""
+    from dataclasses import replace
+    act = chain.act
+    if not drag:
+        chain.act = replace(act, wire_drag_s=0.0)
+    try:
+        a = chain.alpha()
+    finally:
+        chain.act = act
+    return float(np.sum(a[: len(a) // 2]))
+
+
+def test_viscous_wire_drag_is_rate_dependent_and_keeps_the_tip_angle():
+    # the drag moves bending toward the base while the tip angle rises, toward the tip while
+    # it falls, in proportion to the rate; the free tip angle and the settled shape are kept
+    slow, fast = _drag_chain(4.0), _drag_chain(4.0)
+    _sweep_to(slow, 0.018, 0.002)
+    _sweep_to(fast, 0.018, 0.016)
+    assert fast.phi_rate > 2 * slow.phi_rate > 0
+    assert np.sum(fast.alpha()) == pytest.approx(float(fast.free_tip_angle()), rel=1e-12)
+    shift_fast = _proximal_bend(fast) - _proximal_bend(fast, drag=False)
+    shift_slow = _proximal_bend(slow) - _proximal_bend(slow, drag=False)
+    assert shift_fast > 0.02 and shift_slow > 0                          # pulling: proximal bends more
+    assert shift_fast / fast.phi_rate == pytest.approx(shift_slow / slow.phi_rate, rel=0.1)   # linear in the rate
+    for _ in range(3000):                                  # settle (creep included): the drag vanishes
+        fast.step(0.018, 0.01)
+    assert abs(fast.phi_rate) < 1e-6
+    assert _proximal_bend(fast) == pytest.approx(_proximal_bend(fast, drag=False), abs=1e-6)
+    _sweep_to(fast, 0.012, 0.016)                          # releasing fast: distal bends more
+    assert fast.phi_rate < 0
+    assert _proximal_bend(fast) < _proximal_bend(fast, drag=False) - 0.01
+    assert np.all(fast.alpha() >= 0.0)                     # the wire cannot push

@@ -61,6 +61,8 @@ def test_frequency_response_meets_table_6_1_tolerances(response):
         rng_sim = sim["phi_max_deg"] - sim["phi_min_deg"]
         rng_tab = tab["phi_max_deg"] - tab["phi_min_deg"]
         assert abs(rng_sim / rng_tab - 1) <= 0.25, (tab["freq_hz"], rng_sim)
+        # LW does not depend on F_a (thesis §6.3.2): the loop stays ~4 mm wide on every row
+        assert abs(sim["loop_width_mm"] / tab["loop_width_mm"] - 1) <= 0.25, (tab["freq_hz"], sim["loop_width_mm"])
 
 
 def test_frequency_response_trends_follow_the_thesis(response):
@@ -69,6 +71,7 @@ def test_frequency_response_trends_follow_the_thesis(response):
     assert ranges[0] > ranges[-1] and paths[0] > paths[-1]   # faster: shorter path, smaller range
     lw = np.array([r["loop_width_mm"] for r in response])
     assert np.all(lw >= 0.0) and 1.0 <= lw[:4].mean() <= 6.0   # a position loop of millimetres
+    assert np.ptp(lw) < 0.4 * lw.mean()                        # ... whose width hardly depends on F_a
 
 
 @pytest.mark.parametrize("args,needle", [
