@@ -66,12 +66,12 @@ def table6_1(path: Path | None = None) -> list[dict[str, float]]:
     return [dict(zip(TABLE_KEYS, map(float, row))) for row in rows]
 
 
-def _to_params(x: np.ndarray) -> dict[str, float]:
-    return {n: float(np.exp(v) if lg else v) for n, v, lg in zip(NAMES, x, LOG)}
+def _to_params(x: np.ndarray, names: tuple[str, ...] = NAMES) -> dict[str, float]:
+    return {n: float(np.exp(v) if LOG[NAMES.index(n)] else v) for n, v in zip(names, x)}
 
 
-def _to_x(act: ActuationConfig) -> np.ndarray:
-    return np.array([np.log(getattr(act, n)) if lg else getattr(act, n) for n, lg in zip(NAMES, LOG)])
+def _to_x(act: ActuationConfig, names: tuple[str, ...] = NAMES) -> np.ndarray:
+    return np.array([np.log(getattr(act, n)) if LOG[NAMES.index(n)] else getattr(act, n) for n in names])
 
 
 def static_angles(cfg: BenchConfig, handle: np.ndarray) -> np.ndarray:
@@ -85,8 +85,9 @@ def static_angles(cfg: BenchConfig, handle: np.ndarray) -> np.ndarray:
     return np.sum(free_angle_deg(u, a) * w, axis=-1)
 
 
-def residuals(x: np.ndarray, base: BenchConfig, ref: list[dict[str, float]], dt: float) -> np.ndarray:
-    cfg = replace(base, actuation=replace(base.actuation, **_to_params(x)))
+def residuals(x: np.ndarray, base: BenchConfig, ref: list[dict[str, float]], dt: float,
+              names: tuple[str, ...] = NAMES) -> np.ndarray:
+    cfg = replace(base, actuation=replace(base.actuation, **_to_params(x, names)))
     rows = frequency_response(cfg, [r["freq_hz"] for r in ref], dt=dt)
     r = []
     for sim, tab in zip(rows, ref):
@@ -107,13 +108,18 @@ class _Budget(Exception):
 
 
 def identify(base: BenchConfig, dt: float = 0.002, max_nfev: int = 200, max_seconds: float | None = None,
-             verbose: bool = True) -> tuple[ActuationConfig, dict]:
-    """Fit the chain's parameters, starting from ``base``; returns the fitted config section
-    and a report. ``max_seconds`` bounds the search (the best point so far is kept)."""
+             verbose: bool = True, names: tuple[str, ...] = NAMES) -> tuple[ActuationConfig, dict]:
+    """Fit the chain's parameters ``names`` (default all of :data:`NAMES`; the others are held
+    at ``base``), starting from ``base``; returns the fitted config section and a report.
+    ``max_seconds`` bounds the search (the best point so far is kept)."""
+    unknown = [n for n in names if n not in NAMES]
+    if unknown or not names:
+        raise ValueError(f"names must be a non-empty subset of {NAMES}, got {unknown or names}")
     ref = [r for r in table6_1() if r["freq_hz"] in FIT_FREQS]
-    x0 = _to_x(base.actuation)
-    lo = np.array([np.log(v) if lg else v for v, lg in zip(LOWER, LOG)])
-    hi = np.array([np.log(v) if lg else v for v, lg in zip(UPPER, LOG)])
+    x0 = _to_x(base.actuation, names)
+    idx = [NAMES.index(n) for n in names]
+    lo = np.array([np.log(LOWER[i]) if LOG[i] else LOWER[i] for i in idx])
+    hi = np.array([np.log(UPPER[i]) if LOG[i] else UPPER[i] for i in idx])
     x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
     calls = [0]
     best: dict = {"cost": np.inf, "x": x0, "r": None}
@@ -123,13 +129,13 @@ def identify(base: BenchConfig, dt: float = 0.002, max_nfev: int = 200, max_seco
         if max_seconds is not None and time.monotonic() - t_start > max_seconds:
             raise _Budget
         calls[0] += 1
-        r = residuals(x, base, ref, dt)
+        r = residuals(x, base, ref, dt, names)
         cost = 0.5 * float(r @ r)
         if cost < best["cost"]:
             best.update(cost=cost, x=np.array(x), r=r)
         if verbose:
             print(f"[{calls[0]}] cost {0.5 * float(r @ r):.4f} max|r| {float(np.max(np.abs(r))):.3f} "
-                  f"{_to_params(x)}", file=sys.stderr, flush=True)
+                  f"{_to_params(x, names)}", file=sys.stderr, flush=True)
         return r
 
     try:
@@ -137,9 +143,9 @@ def identify(base: BenchConfig, dt: float = 0.002, max_nfev: int = 200, max_seco
         status = int(sol.status)
     except _Budget:
         status = -2                                            # time budget reached: best point so far
-    act = replace(base.actuation, **_to_params(best["x"]))
+    act = replace(base.actuation, **_to_params(best["x"], names))
     report = {"cost": float(best["cost"]), "max_abs_residual": float(np.max(np.abs(best["r"]))),
-              "evaluations": calls[0], "status": status, "params": _to_params(best["x"]),
+              "evaluations": calls[0], "status": status, "params": _to_params(best["x"], names),
               "residuals_over_tolerance": [float(v) for v in best["r"]]}
     return act, report
 
@@ -167,12 +173,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-nfev", type=int, default=200)
     p.add_argument("--max-seconds", type=float, default=None, help="stop the search after this long, keep the best")
     p.add_argument("--compare-only", action="store_true", help="no fit: print the comparison for the config")
+    p.add_argument("--only", nargs="+", choices=NAMES, metavar="NAME",
+                   help="fit only these parameters, hold the others at the starting config")
     args = p.parse_args(argv)
     base = load_bench_config(args.config) if (args.config or DEFAULT_PATH.exists()) else BenchConfig()
     if args.compare_only:
         print(json.dumps({"comparison": compare(base)}, indent=1))
         return 0
-    act, report = identify(base, max_nfev=args.max_nfev, max_seconds=args.max_seconds)
+    act, report = identify(base, max_nfev=args.max_nfev, max_seconds=args.max_seconds,
+                           names=tuple(args.only) if args.only else NAMES)
     cfg = replace(base, actuation=act)
     report["comparison"] = compare(cfg)
     print(json.dumps(report, indent=1))
@@ -181,7 +190,8 @@ def main(argv: list[str] | None = None) -> int:
         data["actuation"] = {k: v for k, v in cfg.to_dict()["actuation"].items()}
         notes = data.setdefault("_notes", {})
         r = np.abs(report["residuals_over_tolerance"])
-        notes["actuation"] = (f"fitted by sim/identify.py against Table 6.1 (rows {FIT_FREQS[0]}-{FIT_FREQS[-1]} Hz): "
+        which = f"only {', '.join(args.only)}, the others held from the previous fit" if args.only else "all parameters"
+        notes["actuation"] = (f"fitted by sim/identify.py against Table 6.1 (rows {FIT_FREQS[0]}-{FIT_FREQS[-1]} Hz; {which}): "
                               f"cost {report['cost']:.4f}; delay and range rows max |error/tolerance| "
                               f"{float(np.max(r[:2 * len(FIT_FREQS)])):.3f}; loop width rows max |error/tolerance| "
                               f"{float(np.max(r[2 * len(FIT_FREQS):3 * len(FIT_FREQS)])):.3f}")

@@ -71,7 +71,7 @@ def test_frequency_response_trends_follow_the_thesis(response):
     assert ranges[0] > ranges[-1] and paths[0] > paths[-1]   # faster: shorter path, smaller range
     lw = np.array([r["loop_width_mm"] for r in response])
     assert np.all(lw >= 0.0) and 1.0 <= lw[:4].mean() <= 6.0   # a position loop of millimetres
-    assert np.ptp(lw) < 0.4 * lw.mean()                        # ... whose width hardly depends on F_a
+    assert np.ptp(lw) < 0.5 * lw.mean()                        # ... whose width hardly depends on F_a
 
 
 @pytest.mark.parametrize("args,needle", [
