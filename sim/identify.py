@@ -3,12 +3,12 @@
 The free parameters of :class:`sim.config.ActuationConfig` — curvature map gain, exponent and
 slack (eq 3.12's power form), play half-widths at the base and at the distal end, wire lag,
 creep fraction and time constant, bending lag, shaft shortening and its sheath play, the
-wire's capstan friction and its reversal travel — are fitted so that the simulated sinusoidal sweep
-(:func:`sim.experiments.frequency_response`, full travel 0-21 mm) reproduces, for the rows
-0.05-0.63 Hz, the delay τ_d and the angle range Φmax − Φmin, and on average the loop width
-LW, while the static free-space map keeps the shape of §6.3.1 (little bending below ~8 mm,
-beyond 90° at 21 mm). Each residual is divided by its tolerance (35 % delay, 25 % range,
-50 % loop width: a soft target), so a fit with all |r| < 1 meets the issue's tolerances.
+wire's capstan friction and its reversal travel, the wire's viscous drag — are fitted so that
+the simulated sinusoidal sweep (:func:`sim.experiments.frequency_response`, full travel
+0-21 mm) reproduces, for each row 0.05-0.63 Hz, the delay τ_d, the angle range Φmax − Φmin
+and the loop width LW, while the static free-space map keeps the shape of §6.3.1 (little
+bending below ~8 mm, beyond 90° at 21 mm). Each residual is divided by its tolerance (35 %
+delay, 25 % range, 25 % loop width), so a fit with all |r| < 1 meets those tolerances.
 
 Run ``python -m sim.identify [--write]``; ``--write`` stores the result in
 ``sim/bench_default.json`` (the other sections are kept). Progress goes to stderr, the
@@ -45,16 +45,16 @@ TABLE6_1 = (
 )
 TABLE_KEYS = ("freq_hz", "tip_freq_hz", "loop_width_mm", "path_length_mm", "phi_min_deg", "phi_max_deg", "delay_s")
 FIT_FREQS = (0.05, 0.13, 0.25, 0.36, 0.46, 0.52, 0.63)
-TOL_DELAY, TOL_RANGE, TOL_LW = 0.35, 0.25, 0.5
+TOL_DELAY, TOL_RANGE, TOL_LW = 0.35, 0.25, 0.25
 STATIC_MIN_DEG_AT_MAX = 95.0
 """Free-space angle the fit must reach at full travel (issue: beyond 90° at 21 mm, with margin)."""
 STATIC_MAX_DEG_AT_8MM = 12.0
 """Largest free-space angle allowed at 8 mm ("little bending below ~8 mm")."""
 NAMES = ("map_gain_deg", "map_exponent", "slack_mm", "play_base_mm", "play_tip_mm", "lag_s", "creep_frac", "creep_s",
-         "tip_lag_s", "shortening", "sheath_play_mm", "wire_friction", "friction_transition_mm")
-LOG = (True, False, False, False, False, True, False, True, True, False, False, False, True)
-LOWER = (1e-5, 1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.2, 0.01, 0.0, 0.0, 0.0, 0.05)
-UPPER = (5.0, 5.0, 10.0, 4.0, 1.2, 2.0, 0.9, 20.0, 2.0, 0.6, 4.0, 0.3, 5.0)
+         "tip_lag_s", "shortening", "sheath_play_mm", "wire_friction", "friction_transition_mm", "wire_drag_s")
+LOG = (True, False, False, False, False, True, False, True, True, False, False, False, True, False)
+LOWER = (1e-5, 1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.2, 0.01, 0.0, 0.0, 0.0, 0.05, 0.0)
+UPPER = (5.0, 5.0, 10.0, 4.0, 1.2, 2.0, 0.9, 20.0, 2.0, 0.6, 4.0, 0.3, 5.0, 10.0)
 # play_tip_mm and wire_friction are capped so that the free-space curvature stays close to
 # ch. 5's plateau (constant from 2 to 6 cm): both skew the curvature along the section.
 
@@ -66,12 +66,12 @@ def table6_1(path: Path | None = None) -> list[dict[str, float]]:
     return [dict(zip(TABLE_KEYS, map(float, row))) for row in rows]
 
 
-def _to_params(x: np.ndarray) -> dict[str, float]:
-    return {n: float(np.exp(v) if lg else v) for n, v, lg in zip(NAMES, x, LOG)}
+def _to_params(x: np.ndarray, names: tuple[str, ...] = NAMES) -> dict[str, float]:
+    return {n: float(np.exp(v) if LOG[NAMES.index(n)] else v) for n, v in zip(names, x)}
 
 
-def _to_x(act: ActuationConfig) -> np.ndarray:
-    return np.array([np.log(getattr(act, n)) if lg else getattr(act, n) for n, lg in zip(NAMES, LOG)])
+def _to_x(act: ActuationConfig, names: tuple[str, ...] = NAMES) -> np.ndarray:
+    return np.array([np.log(getattr(act, n)) if LOG[NAMES.index(n)] else getattr(act, n) for n in names])
 
 
 def static_angles(cfg: BenchConfig, handle: np.ndarray) -> np.ndarray:
@@ -85,8 +85,9 @@ def static_angles(cfg: BenchConfig, handle: np.ndarray) -> np.ndarray:
     return np.sum(free_angle_deg(u, a) * w, axis=-1)
 
 
-def residuals(x: np.ndarray, base: BenchConfig, ref: list[dict[str, float]], dt: float) -> np.ndarray:
-    cfg = replace(base, actuation=replace(base.actuation, **_to_params(x)))
+def residuals(x: np.ndarray, base: BenchConfig, ref: list[dict[str, float]], dt: float,
+              names: tuple[str, ...] = NAMES) -> np.ndarray:
+    cfg = replace(base, actuation=replace(base.actuation, **_to_params(x, names)))
     rows = frequency_response(cfg, [r["freq_hz"] for r in ref], dt=dt)
     r = []
     for sim, tab in zip(rows, ref):
@@ -94,9 +95,8 @@ def residuals(x: np.ndarray, base: BenchConfig, ref: list[dict[str, float]], dt:
         rng_sim = sim["phi_max_deg"] - sim["phi_min_deg"]
         rng_tab = tab["phi_max_deg"] - tab["phi_min_deg"]
         r.append((rng_sim / rng_tab - 1.0) / TOL_RANGE)
-    lw_sim = np.mean([s["loop_width_mm"] for s in rows])
-    lw_tab = np.mean([t["loop_width_mm"] for t in ref])
-    r.append((lw_sim / lw_tab - 1.0) / TOL_LW)
+    for sim, tab in zip(rows, ref):
+        r.append((sim["loop_width_mm"] / tab["loop_width_mm"] - 1.0) / TOL_LW)
     a21, a8 = static_angles(cfg, np.array([cfg.actuation.stage_max, 0.008]))
     r.append(max(0.0, STATIC_MIN_DEG_AT_MAX - a21) / 2.0)
     r.append(max(0.0, a8 - STATIC_MAX_DEG_AT_8MM) / 2.0)
@@ -108,13 +108,18 @@ class _Budget(Exception):
 
 
 def identify(base: BenchConfig, dt: float = 0.002, max_nfev: int = 200, max_seconds: float | None = None,
-             verbose: bool = True) -> tuple[ActuationConfig, dict]:
-    """Fit the chain's parameters, starting from ``base``; returns the fitted config section
-    and a report. ``max_seconds`` bounds the search (the best point so far is kept)."""
+             verbose: bool = True, names: tuple[str, ...] = NAMES) -> tuple[ActuationConfig, dict]:
+    """Fit the chain's parameters ``names`` (default all of :data:`NAMES`; the others are held
+    at ``base``), starting from ``base``; returns the fitted config section and a report.
+    ``max_seconds`` bounds the search (the best point so far is kept)."""
+    unknown = [n for n in names if n not in NAMES]
+    if unknown or not names:
+        raise ValueError(f"names must be a non-empty subset of {NAMES}, got {unknown or names}")
     ref = [r for r in table6_1() if r["freq_hz"] in FIT_FREQS]
-    x0 = _to_x(base.actuation)
-    lo = np.array([np.log(v) if lg else v for v, lg in zip(LOWER, LOG)])
-    hi = np.array([np.log(v) if lg else v for v, lg in zip(UPPER, LOG)])
+    x0 = _to_x(base.actuation, names)
+    idx = [NAMES.index(n) for n in names]
+    lo = np.array([np.log(LOWER[i]) if LOG[i] else LOWER[i] for i in idx])
+    hi = np.array([np.log(UPPER[i]) if LOG[i] else UPPER[i] for i in idx])
     x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
     calls = [0]
     best: dict = {"cost": np.inf, "x": x0, "r": None}
@@ -124,13 +129,13 @@ def identify(base: BenchConfig, dt: float = 0.002, max_nfev: int = 200, max_seco
         if max_seconds is not None and time.monotonic() - t_start > max_seconds:
             raise _Budget
         calls[0] += 1
-        r = residuals(x, base, ref, dt)
+        r = residuals(x, base, ref, dt, names)
         cost = 0.5 * float(r @ r)
         if cost < best["cost"]:
             best.update(cost=cost, x=np.array(x), r=r)
         if verbose:
             print(f"[{calls[0]}] cost {0.5 * float(r @ r):.4f} max|r| {float(np.max(np.abs(r))):.3f} "
-                  f"{_to_params(x)}", file=sys.stderr, flush=True)
+                  f"{_to_params(x, names)}", file=sys.stderr, flush=True)
         return r
 
     try:
@@ -138,9 +143,9 @@ def identify(base: BenchConfig, dt: float = 0.002, max_nfev: int = 200, max_seco
         status = int(sol.status)
     except _Budget:
         status = -2                                            # time budget reached: best point so far
-    act = replace(base.actuation, **_to_params(best["x"]))
+    act = replace(base.actuation, **_to_params(best["x"], names))
     report = {"cost": float(best["cost"]), "max_abs_residual": float(np.max(np.abs(best["r"]))),
-              "evaluations": calls[0], "status": status, "params": _to_params(best["x"]),
+              "evaluations": calls[0], "status": status, "params": _to_params(best["x"], names),
               "residuals_over_tolerance": [float(v) for v in best["r"]]}
     return act, report
 
@@ -168,12 +173,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-nfev", type=int, default=200)
     p.add_argument("--max-seconds", type=float, default=None, help="stop the search after this long, keep the best")
     p.add_argument("--compare-only", action="store_true", help="no fit: print the comparison for the config")
+    p.add_argument("--only", nargs="+", choices=NAMES, metavar="NAME",
+                   help="fit only these parameters, hold the others at the starting config")
     args = p.parse_args(argv)
     base = load_bench_config(args.config) if (args.config or DEFAULT_PATH.exists()) else BenchConfig()
     if args.compare_only:
         print(json.dumps({"comparison": compare(base)}, indent=1))
         return 0
-    act, report = identify(base, max_nfev=args.max_nfev, max_seconds=args.max_seconds)
+    act, report = identify(base, max_nfev=args.max_nfev, max_seconds=args.max_seconds,
+                           names=tuple(args.only) if args.only else NAMES)
     cfg = replace(base, actuation=act)
     report["comparison"] = compare(cfg)
     print(json.dumps(report, indent=1))
@@ -182,10 +190,11 @@ def main(argv: list[str] | None = None) -> int:
         data["actuation"] = {k: v for k, v in cfg.to_dict()["actuation"].items()}
         notes = data.setdefault("_notes", {})
         r = np.abs(report["residuals_over_tolerance"])
-        notes["actuation"] = (f"fitted by sim/identify.py against Table 6.1 (rows {FIT_FREQS[0]}-{FIT_FREQS[-1]} Hz): "
+        which = f"only {', '.join(args.only)}, the others held from the previous fit" if args.only else "all parameters"
+        notes["actuation"] = (f"fitted by sim/identify.py against Table 6.1 (rows {FIT_FREQS[0]}-{FIT_FREQS[-1]} Hz; {which}): "
                               f"cost {report['cost']:.4f}; delay and range rows max |error/tolerance| "
-                              f"{float(np.max(r[:2 * len(FIT_FREQS)])):.3f}; mean loop width |error/tolerance| "
-                              f"{float(r[2 * len(FIT_FREQS)]):.3f}")
+                              f"{float(np.max(r[:2 * len(FIT_FREQS)])):.3f}; loop width rows max |error/tolerance| "
+                              f"{float(np.max(r[2 * len(FIT_FREQS):3 * len(FIT_FREQS)])):.3f}")
         DEFAULT_PATH.write_text(json.dumps(data, indent=2) + "\n")
         print(f"wrote {DEFAULT_PATH}", file=sys.stderr)
     return 0
