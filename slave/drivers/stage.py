@@ -23,6 +23,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields, replace
 from typing import Any, Mapping
 
+import serial
+
 from slave.devices import DeviceError, StageState
 
 
@@ -110,14 +112,15 @@ class DeviceTimeout(DeviceError):
 class StreamingStage(ABC):
     """Actuator over a serial Zaber stage; protocol specifics live in the subclasses.
 
-    Subclass hooks run on the I/O thread only: :meth:`_connect` (open the port and
-    initialise the device; raise on failure), :meth:`_disconnect`, :meth:`_send_speed`,
+    Subclass hooks run on the I/O thread only: :meth:`_connect` (open the port with
+    :meth:`_open_port` and initialise the device; raise on failure), :meth:`_send_speed`,
     :meth:`_send_move`, :meth:`_send_stop`, :meth:`_send_home` and :meth:`_poll` (returns position in
     microsteps and whether the stage is moving; raises :class:`DeviceTimeout`).
     """
 
     DEFAULT_BAUD = 9600
     DEFAULT_COMMAND_HZ = 25.0
+    _serial: "serial.Serial | None" = None
 
     def __init__(self, config: StageConfig, connect_timeout: float | None = None) -> None:
         config = replace(config, baud=config.baud or self.DEFAULT_BAUD,
@@ -217,8 +220,20 @@ class StreamingStage(ABC):
     @abstractmethod
     def _connect(self) -> None: ...
 
-    @abstractmethod
-    def _disconnect(self) -> None: ...
+    def _open_port(self, read_timeout: float) -> "serial.Serial":
+        """Open the configured port (8N1) and drop whatever was already buffered."""
+        cfg = self.config
+        self._serial = serial.Serial(cfg.port, cfg.baud, bytesize=8, parity="N", stopbits=1,
+                                     timeout=read_timeout, write_timeout=cfg.timeout)
+        self._serial.reset_input_buffer()
+        return self._serial
+
+    def _disconnect(self) -> None:
+        if self._serial is not None:
+            try:
+                self._serial.close()
+            finally:
+                self._serial = None
 
     @abstractmethod
     def _send_speed(self, speed_microsteps: float) -> None: ...

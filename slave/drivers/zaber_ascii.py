@@ -126,9 +126,7 @@ class ZaberAsciiStage(StreamingStage):
     # -- StreamingStage hooks -----------------------------------------------------------
     def _connect(self) -> None:
         cfg = self.config
-        self._serial = serial.Serial(cfg.port, cfg.baud, bytesize=8, parity="N", stopbits=1,
-                                     timeout=0.002, write_timeout=cfg.timeout)
-        self._serial.reset_input_buffer()
+        self._open_port(read_timeout=0.002)
         self._buf = b""
         reply = self._transact("get pos")
         if reply.flag != "OK":
@@ -137,13 +135,6 @@ class ZaberAsciiStage(StreamingStage):
         reply = self._transact(f"set accel {accel}")
         if reply.flag != "OK":
             raise DeviceError(f"device refused 'set accel {accel}': {reply.data}")
-
-    def _disconnect(self) -> None:
-        if self._serial is not None:
-            try:
-                self._serial.close()
-            finally:
-                self._serial = None
 
     def _send_speed(self, speed_microsteps: float) -> None:
         self._transact(f"set maxspeed {max(1, round(speed_microsteps * VELOCITY_UNIT))}")

@@ -102,9 +102,7 @@ class ZaberBinaryStage(StreamingStage):
     # -- StreamingStage hooks -----------------------------------------------------------
     def _connect(self) -> None:
         cfg = self.config
-        self._serial = serial.Serial(cfg.port, cfg.baud, bytesize=8, parity="N", stopbits=1,
-                                     timeout=0.005, write_timeout=cfg.timeout)
-        self._serial.reset_input_buffer()
+        self._open_port(read_timeout=0.005)
         self._buf = b""
         if self._request(ECHO_DATA, 0x5A17) != 0x5A17:
             raise DeviceError("echo check failed: another protocol on this port?")
@@ -113,13 +111,6 @@ class ZaberBinaryStage(StreamingStage):
             raise DeviceError(f"device refused acceleration data {accel}")
         self._moving = False
         self._last_move_target = None
-
-    def _disconnect(self) -> None:
-        if self._serial is not None:
-            try:
-                self._serial.close()
-            finally:
-                self._serial = None
 
     def _send_speed(self, speed_microsteps: float) -> None:
         self._write(SET_TARGET_SPEED, max(1, min(DATA_MAX, round(speed_microsteps / SPEED_UNIT))))
