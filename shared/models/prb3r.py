@@ -7,6 +7,14 @@ ablation tip of length ``rigid_tip`` continues the last link; tip loads act at i
 Frame (DESIGN.md): origin at the base point, x along the sheath, angles counter-clockwise.
 Loads: tip force (fx, fy) in N, tip moment mz in N·m. Joint angles Θ1..Θ3 in rad.
 
+The actuation can be given two ways. As a tip moment ``mz`` (the pull wire's tension bends
+every joint alike, Θ_i = Mz/k_i: eq 2.20's form), or as *rest angles* ``rest`` = Θ⁰ (..., 3):
+the free configuration the actuated section takes, with the springs acting about it,
+k_i·(Θ_i − Θ⁰_i) = τ_i. The second is the PRB counterpart of an intrinsic curvature: it
+follows a free shape whose bend moves along the section as the wire is pulled, which no
+single tip moment reproduces. A tip moment is the special case Θ⁰_i = Mz/k_i
+(``moment_rest_angles``); both may be combined.
+
 Every solver here uses one observation: given the tip angle φ and the loads, the joint
 equilibria k_i·Θ_i = τ_i (eqs 3.3, 3.4) can be swept from the tip towards the base in closed
 form (Θ3 first, then Θ2, then Θ1 = φ − Θ2 − Θ3), leaving one scalar residual: the
@@ -181,30 +189,39 @@ class PRB3R:
             return finite_scalar("mz", mz) * self._compliance
         return finite_array("mz", mz) * self._compliance
 
+    def moment_rest_angles(self, phi_free) -> np.ndarray:
+        """Rest angles Θ⁰ (..., 3) in rad equivalent to the tip moment that bends the free
+        tip to ``phi_free`` (rad): Θ⁰_i = Mz/k_i, so ``forward(fx, fy, rest=...)`` equals
+        ``forward(fx, fy, actuation_moment(phi_free))``."""
+        mz = np.asarray(self.actuation_moment(phi_free), dtype=float)
+        return mz[..., None] / self.stiffness
+
     # --------------------------------------------------------------- the tip-to-base sweep
-    def _sweep(self, phi, fx, fy, mz, dphi, dfx, dfy, cos, sin):
+    def _sweep(self, phi, fx, fy, mz, dphi, dfx, dfy, cos, sin, rest=(0.0, 0.0, 0.0)):
         """Joint equilibria 3 and 2 solved from the tip; returns the joint-1 residual
-        r = k1·Θ1 − τ1, its directional derivative along (dphi, dfx, dfy), and Θ1..Θ3."""
+        r = k1·(Θ1 − Θ⁰1) − τ1, its directional derivative along (dphi, dfx, dfy), and
+        Θ1..Θ3. ``rest`` = (Θ⁰1, Θ⁰2, Θ⁰3), floats or arrays broadcasting with the loads."""
         l1, l2, l3 = self._l1, self._l2, self._l3
         k1, k2, k3 = self._k1, self._k2, self._k3
+        r1, r2, r3 = rest
         c, s = cos(phi), sin(phi)
         tau3 = l3 * (fy * c - fx * s) + mz
         dtau3 = l3 * (-(fy * s + fx * c) * dphi + c * dfy - s * dfx)
-        th3 = tau3 / k3
+        th3 = tau3 / k3 + r3
         dth3 = dtau3 / k3
         c2 = phi - th3
         dc2 = dphi - dth3
         c, s = cos(c2), sin(c2)
         tau2 = tau3 + l2 * (fy * c - fx * s)
         dtau2 = dtau3 + l2 * (-(fy * s + fx * c) * dc2 + c * dfy - s * dfx)
-        th2 = tau2 / k2
+        th2 = tau2 / k2 + r2
         dth2 = dtau2 / k2
         th1 = c2 - th2
         dth1 = dc2 - dth2
         c, s = cos(th1), sin(th1)
         tau1 = tau2 + l1 * (fy * c - fx * s)
         dtau1 = dtau2 + l1 * (-(fy * s + fx * c) * dth1 + c * dfy - s * dfx)
-        return k1 * th1 - tau1, k1 * dth1 - dtau1, th1, th2, th3
+        return k1 * (th1 - r1) - tau1, k1 * dth1 - dtau1, th1, th2, th3
 
     def _stable(self, th1, th2, phi, fx, fy, cos, sin, xp_all):
         l1, l2, l3 = self._l1, self._l2, self._l3
@@ -223,7 +240,7 @@ class PRB3R:
         return x, y
 
     # ---------------------------------------------------------------------------- statics
-    def _track_phi(self, fx, fy, mz, cos, sin, clip, steps: int = 0):
+    def _track_phi(self, fx, fy, mz, cos, sin, clip, steps: int = 0, rest=(0.0, 0.0, 0.0)):
         """Proportional loading from the unloaded tip (load factor λ: 0 → 1 in
         ``_LOAD_STEPS`` steps), Euler predictor dφ/dλ = −(∂r/∂λ)/(∂r/∂φ) and a few Newton
         corrections per step: the branch a tip follows as the load builds up, not whichever
@@ -232,97 +249,102 @@ class PRB3R:
         Returns (φ guess at λ = 1, last predictor step, lost) where ``lost`` flags a corrector
         that travelled much further than its predictor (the coarse steps jumped branches)."""
         steps = steps or _LOAD_STEPS
-        phi = mz * self._compliance
+        phi = mz * self._compliance + rest[0] + rest[1] + rest[2]
         dlam = 1.0 / steps
         lost = False
         pred = 0.0
         for k in range(steps):
             lam = k * dlam
-            _, dr_dlam, *_ = self._sweep(phi, lam * fx, lam * fy, mz, 0.0, fx, fy, cos, sin)
-            _, dr_dphi, *_ = self._sweep(phi, lam * fx, lam * fy, mz, 1.0, 0.0, 0.0, cos, sin)
+            _, dr_dlam, *_ = self._sweep(phi, lam * fx, lam * fy, mz, 0.0, fx, fy, cos, sin, rest)
+            _, dr_dphi, *_ = self._sweep(phi, lam * fx, lam * fy, mz, 1.0, 0.0, 0.0, cos, sin, rest)
             pred = clip(-dr_dlam / dr_dphi * dlam, -_STEP_PRED, _STEP_PRED)
             phi = phi + pred
             if k < steps - 1:
                 lam1 = lam + dlam
                 start = phi
                 for _ in range(3):
-                    r, dr, *_ = self._sweep(phi, lam1 * fx, lam1 * fy, mz, 1.0, 0.0, 0.0, cos, sin)
+                    r, dr, *_ = self._sweep(phi, lam1 * fx, lam1 * fy, mz, 1.0, 0.0, 0.0, cos, sin, rest)
                     phi = phi + clip(-r / dr, -_STEP_PHI, _STEP_PHI)
                 lost = lost | _jumped(phi - start, pred)
         return phi, pred, lost
 
-    def _newton_phi(self, fx, fy, mz, phi, cos, sin):
+    def _newton_phi(self, fx, fy, mz, phi, cos, sin, rest=(0.0, 0.0, 0.0)):
         """Newton on the joint-1 residual in φ; returns (φ, converged, Θ1, Θ2, Θ3, r)."""
         if isinstance(phi, np.ndarray):
-            shape = np.broadcast(fx, fy, mz, phi).shape
-            fxf, fyf, mzf = (np.broadcast_to(v, shape).ravel() for v in (fx, fy, mz))
+            shape = np.broadcast(fx, fy, mz, phi, *rest).shape
+            fxf, fyf, mzf, *rf = (np.broadcast_to(v, shape).ravel() for v in (fx, fy, mz, *rest))
 
             def fn(x, sel):
-                return self._sweep(x, fxf[sel], fyf[sel], mzf[sel], 1.0, 0.0, 0.0, cos, sin)[:2]
+                return self._sweep(x, fxf[sel], fyf[sel], mzf[sel], 1.0, 0.0, 0.0, cos, sin,
+                                   tuple(v[sel] for v in rf))[:2]
             phi, converged = _newton_1d(fn, np.broadcast_to(phi, shape), _STEP_PHI, 1e-13)
             phi, converged = phi.reshape(shape), converged.reshape(shape)
         else:
             def fn(x, sel):
-                return self._sweep(x, fx, fy, mz, 1.0, 0.0, 0.0, cos, sin)[:2]
+                return self._sweep(x, fx, fy, mz, 1.0, 0.0, 0.0, cos, sin, rest)[:2]
             phi, converged = _newton_1d(fn, phi, _STEP_PHI, 1e-13)
-        r, dr, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, cos, sin)
+        r, dr, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, cos, sin, rest)
         return phi, converged, th1, th2, th3, r
 
-    def statics(self, fx, fy=0.0, mz=0.0, theta0=None) -> np.ndarray:
+    def statics(self, fx, fy=0.0, mz=0.0, theta0=None, rest=None) -> np.ndarray:
         """Joint angles Θ (..., 3) in rad at the stable equilibrium under tip loads
-        (fx, fy, mz); ``theta0`` (..., 3) warm-starts the Newton iteration.
+        (fx, fy, mz) about the rest angles ``rest`` (..., 3) (rad, None: straight);
+        ``theta0`` (..., 3) warm-starts the Newton iteration.
 
         Raises ValueError when the loads admit no stable equilibrium reachable from the
         unloaded shape (e.g. an axial compression beyond buckling on the straight tip)."""
-        fx, fy, mz = _broadcast_loads(fx, fy, mz)
+        fx, fy, mz, rest = _broadcast_loads(fx, fy, mz, rest)
         phi0 = None if theta0 is None else finite_array("theta0", theta0, (3,)).sum(axis=-1)
-        phi, th1, th2, th3 = self._solve_statics(fx, fy, mz, phi0)
+        phi, th1, th2, th3 = self._solve_statics(fx, fy, mz, phi0, rest)
         return np.stack(np.broadcast_arrays(th1, th2, th3), axis=-1)
 
-    def _solve_statics(self, fx, fy, mz, phi0=None):
+    def _solve_statics(self, fx, fy, mz, phi0=None, rest=(0.0, 0.0, 0.0)):
         if fx.ndim == 0 and (phi0 is None or np.ndim(phi0) == 0):
             fxs, fys, mzs = float(fx), float(fy), float(mz)
+            rs = tuple(float(v) for v in rest)
             try:
                 if phi0 is None:
-                    guess, pred, lost = self._track_phi(fxs, fys, mzs, math.cos, math.sin, _clip_f)
+                    guess, pred, lost = self._track_phi(fxs, fys, mzs, math.cos, math.sin, _clip_f, rest=rs)
                 else:
                     guess, pred, lost = float(phi0), 0.0, False
-                phi, conv, th1, th2, th3, r = self._newton_phi(fxs, fys, mzs, guess, math.cos, math.sin)
+                phi, conv, th1, th2, th3, r = self._newton_phi(fxs, fys, mzs, guess, math.cos, math.sin, rs)
                 lost = lost or (phi0 is None and _jumped(phi - guess, pred))
             except ZeroDivisionError:
                 conv = False
             if conv and not lost and self._stable(th1, th2, phi, fxs, fys, math.cos, math.sin, _all_f):
                 return phi, th1, th2, th3
-            fx, fy, mz = (np.atleast_1d(v) for v in (fx, fy, mz))
-            phi, th1, th2, th3 = self._solve_statics_array(fx, fy, mz, None)
+            fx, fy, mz, *ra = (np.atleast_1d(v) for v in (fx, fy, mz, *rest))
+            phi, th1, th2, th3 = self._solve_statics_array(fx, fy, mz, None, tuple(ra))
             return phi[0], th1[0], th2[0], th3[0]
-        return self._solve_statics_array(fx, fy, mz, phi0)
+        return self._solve_statics_array(fx, fy, mz, phi0, rest)
 
-    def _solve_statics_array(self, fx, fy, mz, phi0):
-        fx, fy, mz = np.broadcast_arrays(fx, fy, mz)
+    def _solve_statics_array(self, fx, fy, mz, phi0, rest=(0.0, 0.0, 0.0)):
+        fx, fy, mz, *ra = np.broadcast_arrays(fx, fy, mz, *(np.asarray(v, dtype=float) for v in rest))
+        rest = tuple(ra)
         with np.errstate(divide="ignore", invalid="ignore"):
             if phi0 is None:
-                guess, pred, lost = self._track_phi(fx, fy, mz, np.cos, np.sin, np.clip)
+                guess, pred, lost = self._track_phi(fx, fy, mz, np.cos, np.sin, np.clip, rest=rest)
             else:
                 guess = np.broadcast_to(np.asarray(phi0, dtype=float), fx.shape).copy()
-            guess = np.where(np.isfinite(guess), guess, mz * self._compliance)
-            phi, _, th1, th2, th3, r = self._newton_phi(fx, fy, mz, guess, np.cos, np.sin)
+            guess = np.where(np.isfinite(guess), guess, mz * self._compliance + sum(rest))
+            phi, _, th1, th2, th3, r = self._newton_phi(fx, fy, mz, guess, np.cos, np.sin, rest)
             if phi0 is None:
                 # a corrector ran far beyond its predictor: the coarse steps lost the branch
                 # (a fold nearby); track those loads again in fine steps
                 jumped = np.broadcast_to(lost | _jumped(phi - guess, pred), fx.shape)
                 if np.any(jumped):
                     idx = np.flatnonzero(jumped)
+                    r_idx = tuple(v.flat[idx] for v in rest)
                     g2, _, _ = self._track_phi(fx.flat[idx], fy.flat[idx], mz.flat[idx], np.cos, np.sin,
-                                               np.clip, steps=_LOAD_STEPS_FINE)
-                    p2, *_ = self._newton_phi(fx.flat[idx], fy.flat[idx], mz.flat[idx], g2, np.cos, np.sin)
+                                               np.clip, steps=_LOAD_STEPS_FINE, rest=r_idx)
+                    p2, *_ = self._newton_phi(fx.flat[idx], fy.flat[idx], mz.flat[idx], g2, np.cos, np.sin, r_idx)
                     phi = np.array(phi, dtype=float, copy=True)
                     phi.flat[idx] = p2
-                    r, _, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, np.cos, np.sin)
+                    r, _, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, np.cos, np.sin, rest)
         good = (np.abs(r) < 1e-9 * self._k1) & self._stable(th1, th2, phi, fx, fy, np.cos, np.sin, _all_a)
         if not np.all(good):
             bad = ~good
-            phb, okb = self._scan_stable_roots(fx[bad], fy[bad], mz[bad])
+            phb, okb = self._scan_stable_roots(fx[bad], fy[bad], mz[bad], tuple(v[bad] for v in rest))
             if not np.all(okb):
                 i = np.flatnonzero(bad)[np.flatnonzero(~okb)[0]]
                 raise ValueError(
@@ -330,10 +352,10 @@ class PRB3R:
                     f"fy={fy.flat[i]:.6g} N, mz={mz.flat[i]:.6g} N·m (buckling branch)")
             phi = phi.copy()
             phi[bad] = phb
-            _, _, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, np.cos, np.sin)
+            _, _, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 1.0, 0.0, 0.0, np.cos, np.sin, rest)
         return phi, th1, th2, th3
 
-    def _scan_stable_roots(self, fx, fy, mz):
+    def _scan_stable_roots(self, fx, fy, mz, rest):
         """Fallback for loads where the tracked solution failed or is unstable: scan the
         joint-1 residual over a window of tip angles, refine every sign change with Brent's
         method, keep the stable roots and return the one of least potential energy. Two
@@ -344,12 +366,13 @@ class PRB3R:
         grid_n = 1441
         for i in range(fx.size):
             f_x, f_y, m_z = float(fx.flat[i]), float(fy.flat[i]), float(mz.flat[i])
-            centre = m_z * self._compliance
+            r_i = tuple(float(v.flat[i]) for v in rest)
+            centre = m_z * self._compliance + sum(r_i)
             grid = centre + np.linspace(-2.0 * math.pi, 2.0 * math.pi, grid_n)
-            r = self._sweep(grid, f_x, f_y, m_z, 1.0, 0.0, 0.0, np.cos, np.sin)[0]
+            r = self._sweep(grid, f_x, f_y, m_z, 1.0, 0.0, 0.0, np.cos, np.sin, r_i)[0]
 
             def res(p):
-                return self._sweep(p, f_x, f_y, m_z, 1.0, 0.0, 0.0, math.cos, math.sin)[0]
+                return self._sweep(p, f_x, f_y, m_z, 1.0, 0.0, 0.0, math.cos, math.sin, r_i)[0]
 
             cands = []
             for j in np.flatnonzero(np.sign(r[:-1]) * np.sign(r[1:]) <= 0):
@@ -357,10 +380,11 @@ class PRB3R:
                     p = _sciopt.brentq(res, grid[j], grid[j + 1], xtol=1e-15, rtol=1e-15)
                 except ValueError:
                     continue
-                _, _, th1, th2, th3 = self._sweep(p, f_x, f_y, m_z, 1.0, 0.0, 0.0, math.cos, math.sin)
+                _, _, th1, th2, th3 = self._sweep(p, f_x, f_y, m_z, 1.0, 0.0, 0.0, math.cos, math.sin, r_i)
                 if self._stable(th1, th2, p, f_x, f_y, math.cos, math.sin, _all_f):
                     x, y = self._tip_xy(th1, th2, p, math.cos, math.sin)
-                    energy = 0.5 * (self._k1 * th1 ** 2 + self._k2 * th2 ** 2 + self._k3 * th3 ** 2) \
+                    e1, e2, e3 = th1 - r_i[0], th2 - r_i[1], th3 - r_i[2]
+                    energy = 0.5 * (self._k1 * e1 ** 2 + self._k2 * e2 ** 2 + self._k3 * e3 ** 2) \
                         - f_x * x - f_y * y - m_z * p
                     cands.append((energy, p))
             if not cands:
@@ -373,11 +397,12 @@ class PRB3R:
             ok.flat[i] = True
         return phi_out, ok
 
-    def forward(self, fx, fy=0.0, mz=0.0) -> np.ndarray:
+    def forward(self, fx, fy=0.0, mz=0.0, rest=None) -> np.ndarray:
         """Tip pose [x, y, φ] (..., 3) in m, m, rad under tip loads fx, fy (N) and mz (N·m)
-        at the distal end of the rigid tip; broadcasts over arrays."""
-        fx, fy, mz = _broadcast_loads(fx, fy, mz)
-        phi, th1, th2, th3 = self._solve_statics(fx, fy, mz)
+        at the distal end of the rigid tip, about the rest angles ``rest`` (..., 3) (rad,
+        None: straight); broadcasts over arrays."""
+        fx, fy, mz, rest = _broadcast_loads(fx, fy, mz, rest)
+        phi, th1, th2, th3 = self._solve_statics(fx, fy, mz, None, rest)
         if np.ndim(phi) == 0:
             x, y = self._tip_xy(float(th1), float(th2), float(phi), math.cos, math.sin)
             return np.array([x, y, float(phi)])
@@ -385,9 +410,10 @@ class PRB3R:
         return np.stack([x, y, phi], axis=-1)
 
     # ----------------------------------------------------------------- sensorless inverse
-    def force_from_angle(self, phi, mz, direction, errors: str = "raise"):
+    def force_from_angle(self, phi, mz, direction, errors: str = "raise", rest=None):
         """Force magnitude (N) of a tip force along ``direction`` (rad, base frame) that turns
-        the tip, bent by the actuation moment ``mz`` (N·m), to the tip angle ``phi`` (rad).
+        the tip, bent by the actuation moment ``mz`` (N·m) about the rest angles ``rest``
+        (..., 3) (rad, None: straight), to the tip angle ``phi`` (rad).
 
         This is the sensorless estimate of chapters 3, 4 and 6 (the PRB counterpart of
         eq 4.4). The result is signed: negative when the observed angle needs the force to
@@ -399,14 +425,18 @@ class PRB3R:
         """
         if errors not in ("raise", "nan"):
             raise ValueError(f"errors must be 'raise' or 'nan', got {errors!r}")
-        if np.ndim(phi) == 0 and np.ndim(mz) == 0 and np.ndim(direction) == 0:
+        rest_arr = None if rest is None else finite_array("rest", rest, (3,))
+        if np.ndim(phi) == 0 and np.ndim(mz) == 0 and np.ndim(direction) == 0 and \
+                (rest_arr is None or rest_arr.ndim == 1):
             p = finite_scalar("phi", phi)
             m = finite_scalar("mz", mz)
             d = finite_scalar("direction", direction)
-            f, ok = self._newton_force(p, m, math.cos(d), math.sin(d), math.cos, math.sin, _all_f)
+            rs = (0.0, 0.0, 0.0) if rest_arr is None else tuple(float(v) for v in rest_arr)
+            f, ok = self._newton_force(p, m, math.cos(d), math.sin(d), math.cos, math.sin, _all_f, rs)
             if ok:
                 return f
-            f, ok = self._force_continuation(np.array([p]), np.array([m]), np.array([d]))
+            f, ok = self._force_continuation(np.array([p]), np.array([m]), np.array([d]),
+                                             tuple(np.array([v]) for v in rs))
             if ok[0]:
                 return float(f[0])
             if errors == "nan":
@@ -415,16 +445,17 @@ class PRB3R:
         p = finite_array("phi", phi)
         m = finite_array("mz", mz)
         d = finite_array("direction", direction)
+        r = np.zeros(3) if rest_arr is None else rest_arr
         try:
-            p, m, d = np.broadcast_arrays(p, m, d)
+            p, m, d, *rest = np.broadcast_arrays(p, m, d, r[..., 0], r[..., 1], r[..., 2])
         except ValueError:
-            raise ValueError(f"phi, mz, direction: shapes {p.shape}, {m.shape}, {d.shape} "
+            raise ValueError(f"phi, mz, direction, rest: shapes {p.shape}, {m.shape}, {d.shape}, {r.shape} "
                              "do not broadcast") from None
         cd, sd = np.cos(d), np.sin(d)
-        f, ok = self._newton_force(p, m, cd, sd, np.cos, np.sin, _all_a)
+        f, ok = self._newton_force(p, m, cd, sd, np.cos, np.sin, _all_a, tuple(rest))
         if not np.all(ok):
             bad = ~ok
-            fb, okb = self._force_continuation(p[bad], m[bad], d[bad])
+            fb, okb = self._force_continuation(p[bad], m[bad], d[bad], tuple(v[bad] for v in rest))
             f = np.array(f, dtype=float, copy=True)
             f[bad] = np.where(okb, fb, np.nan)
             if errors == "raise" and not np.all(okb):
@@ -432,17 +463,19 @@ class PRB3R:
                 raise ValueError(self._unreachable_message(p.flat[i], m.flat[i], d.flat[i]))
         return f
 
-    def angle_sensitivity(self, phi, mz, direction):
+    def angle_sensitivity(self, phi, mz, direction, rest=None):
         """dφ/d|F| (rad/N) at the equilibrium ``force_from_angle`` finds: how strongly the tip
         angle witnesses a force along ``direction``. Near zero (a force almost along the
         tip) the angle cannot tell the force magnitude and estimates are unreliable."""
-        f = self.force_from_angle(phi, mz, direction)
+        f = self.force_from_angle(phi, mz, direction, rest=rest)
         d = np.asarray(direction, dtype=float)
         cd, sd = np.cos(d), np.sin(d)
+        r = np.zeros(3) if rest is None else np.asarray(rest, dtype=float)
+        rs = (r[..., 0], r[..., 1], r[..., 2])
         _, dr_df, *_ = self._sweep(np.asarray(phi, dtype=float), f * cd, f * sd, np.asarray(mz, dtype=float),
-                                   0.0, cd, sd, np.cos, np.sin)
+                                   0.0, cd, sd, np.cos, np.sin, rs)
         _, dr_dphi, *_ = self._sweep(np.asarray(phi, dtype=float), f * cd, f * sd, np.asarray(mz, dtype=float),
-                                     1.0, 0.0, 0.0, np.cos, np.sin)
+                                     1.0, 0.0, 0.0, np.cos, np.sin, rs)
         out = -dr_df / dr_dphi
         return float(out) if np.ndim(out) == 0 else out
 
@@ -451,48 +484,49 @@ class PRB3R:
                 f"moment mz={mz:.4g} N·m and a force along direction "
                 f"{math.degrees(direction):.4g} deg (no stable equilibrium)")
 
-    def _newton_force(self, phi, mz, cd, sd, cos, sin, xp_all):
+    def _newton_force(self, phi, mz, cd, sd, cos, sin, xp_all, rest=(0.0, 0.0, 0.0)):
         """Newton on the joint-1 residual in the force magnitude, from zero force."""
         shape = None
         if isinstance(phi, np.ndarray):
             shape = phi.shape
-            phi, mz, cd, sd = (np.broadcast_to(v, shape).ravel() for v in (phi, mz, cd, sd))
+            phi, mz, cd, sd, *rest = (np.broadcast_to(v, shape).ravel() for v in (phi, mz, cd, sd, *rest))
 
             def fn(x, sel):
                 c, s_ = cd[sel], sd[sel]
-                return self._sweep(phi[sel], x * c, x * s_, mz[sel], 0.0, c, s_, cos, sin)[:2]
+                return self._sweep(phi[sel], x * c, x * s_, mz[sel], 0.0, c, s_, cos, sin,
+                                   tuple(v[sel] for v in rest))[:2]
             f0 = np.zeros(phi.shape)
         else:
             def fn(x, sel):
-                return self._sweep(phi, x * cd, x * sd, mz, 0.0, cd, sd, cos, sin)[:2]
+                return self._sweep(phi, x * cd, x * sd, mz, 0.0, cd, sd, cos, sin, rest)[:2]
             f0 = 0.0
         f, converged = _newton_1d(fn, f0, _STEP_F * self._f_scale, 1e-13 * self._f_scale)
         fx, fy = f * cd, f * sd
-        r, dr, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 0.0, cd, sd, cos, sin)
+        r, dr, th1, th2, th3 = self._sweep(phi, fx, fy, mz, 0.0, cd, sd, cos, sin, tuple(rest))
         ok = self._stable(th1, th2, phi, fx, fy, cos, sin, xp_all)
         if shape is None:
             return f, bool(ok and converged and abs(r) < 1e-9 * self._k1)
         ok = ok & converged & (np.abs(r) < 1e-9 * self._k1) & np.isfinite(f)
         return f.reshape(shape), ok.reshape(shape)
 
-    def _force_continuation(self, phi, mz, direction):
+    def _force_continuation(self, phi, mz, direction, rest):
         """March the tip angle from the free angle to ``phi``, tracking the force on the
         stable branch; fails at a fold (the angle is then unreachable)."""
         cd, sd = np.cos(direction), np.sin(direction)
-        phi_free = mz * self._compliance
+        phi_free = mz * self._compliance + rest[0] + rest[1] + rest[2]
         f = np.zeros_like(phi)
         big = _STEP_F * self._f_scale
         with np.errstate(all="ignore"):
             for lam in np.linspace(0.0, 1.0, _CONTINUATION_STEPS + 1)[1:]:
                 target = phi_free + lam * (phi - phi_free)
                 for _ in range(_MAX_ITER):
-                    r, dr, *_ = self._sweep(target, f * cd, f * sd, mz, 0.0, cd, sd, np.cos, np.sin)
+                    r, dr, *_ = self._sweep(target, f * cd, f * sd, mz, 0.0, cd, sd, np.cos, np.sin, rest)
                     step = np.clip(-r / dr, -big, big)
                     f = f + step
                     if np.nanmax(np.abs(step), initial=0.0) < 1e-13 * self._f_scale:
                         break
             fx, fy = f * cd, f * sd
-            r, _, th1, th2, _ = self._sweep(phi, fx, fy, mz, 0.0, cd, sd, np.cos, np.sin)
+            r, _, th1, th2, _ = self._sweep(phi, fx, fy, mz, 0.0, cd, sd, np.cos, np.sin, rest)
             ok = (np.abs(r) < 1e-9 * self._k1) & self._stable(th1, th2, phi, fx, fy, np.cos, np.sin,
                                                              _all_a) & np.isfinite(f)
         return f, ok
@@ -505,9 +539,10 @@ class PRB3R:
         return jac @ np.linalg.solve(hess, np.swapaxes(jac, -1, -2))
 
     def estimate_force(self, pose, mz: float, *, max_residual: float = 0.02,
-                       max_cond: float = 1e3, max_force: float | None = None) -> ForceEstimate:
+                       max_cond: float = 1e3, max_force: float | None = None, rest=None) -> ForceEstimate:
         """Least-squares tip force (fx, fy) that best explains a measured tip ``pose``
-        [x, y, φ] (m, m, rad) given the actuation moment ``mz`` (N·m).
+        [x, y, φ] (m, m, rad) given the actuation moment ``mz`` (N·m) and rest angles
+        ``rest`` (3,) (rad, None: straight).
 
         The misfit is ‖[(x−x̂)/L, (y−ŷ)/L, φ−φ̂]‖. The estimate is flagged (``ok=False``) when
         that misfit exceeds ``max_residual`` (the model cannot explain the pose), the
@@ -516,6 +551,7 @@ class PRB3R:
         """
         meas = vector("pose", pose, 3)
         mz = finite_scalar("mz", mz)
+        rest = np.zeros(3) if rest is None else vector("rest", rest, 3)
         positive("max_residual", max_residual)
         positive("max_cond", max_cond)
         fmax = 50.0 * self._f_scale if max_force is None else positive("max_force", max_force)
@@ -527,7 +563,7 @@ class PRB3R:
             key = (float(u[0]), float(u[1]))
             if key not in cache:
                 try:
-                    th = self.statics(u[0] * fs, u[1] * fs, mz)
+                    th = self.statics(u[0] * fs, u[1] * fs, mz, rest=rest)
                     cache[key] = (self.pose(th), th)
                 except ValueError:
                     cache[key] = (None, None)
@@ -548,8 +584,9 @@ class PRB3R:
 
         # start from the force along the local normal that explains the angle alone
         u0 = np.zeros(2)
-        normal = meas[2] - math.pi / 2 if meas[2] >= self.free_angle(mz) else meas[2] + math.pi / 2
-        f0 = self.force_from_angle(meas[2], mz, normal, errors="nan")
+        free = self.free_angle(mz) + float(rest.sum())
+        normal = meas[2] - math.pi / 2 if meas[2] >= free else meas[2] + math.pi / 2
+        f0 = self.force_from_angle(meas[2], mz, normal, errors="nan", rest=rest)
         if math.isfinite(f0) and abs(f0) < fmax:
             u0 = np.array([f0 * math.cos(normal), f0 * math.sin(normal)]) / fs
         bound = fmax / fs
@@ -598,17 +635,24 @@ def _leading_minors(k1, k2, k3, b1, b2, b3):
     return h11, m2, m3
 
 
-def _broadcast_loads(fx, fy, mz):
-    if np.ndim(fx) == 0 and np.ndim(fy) == 0 and np.ndim(mz) == 0:
+def _broadcast_loads(fx, fy, mz, rest=None):
+    """(fx, fy, mz, (Θ⁰1, Θ⁰2, Θ⁰3)) broadcast to one shape: 0-d arrays and floats when
+    everything is a scalar (and ``rest`` one (3,) vector), arrays otherwise."""
+    r = None if rest is None else finite_array("rest", rest, (3,))
+    if np.ndim(fx) == 0 and np.ndim(fy) == 0 and np.ndim(mz) == 0 and (r is None or r.ndim == 1):
         return (np.asarray(finite_scalar("fx", fx)), np.asarray(finite_scalar("fy", fy)),
-                np.asarray(finite_scalar("mz", mz)))
+                np.asarray(finite_scalar("mz", mz)),
+                (0.0, 0.0, 0.0) if r is None else tuple(float(v) for v in r))
     fx = finite_array("fx", fx)
     fy = finite_array("fy", fy)
     mz = finite_array("mz", mz)
+    r = np.zeros(3) if r is None else r
     try:
-        return tuple(np.array(v) for v in np.broadcast_arrays(fx, fy, mz))
+        fx, fy, mz, *rs = (np.array(v) for v in np.broadcast_arrays(fx, fy, mz, r[..., 0], r[..., 1], r[..., 2]))
     except ValueError:
-        raise ValueError(f"fx, fy, mz: shapes {fx.shape}, {fy.shape}, {mz.shape} do not broadcast") from None
+        raise ValueError(f"fx, fy, mz, rest: shapes {fx.shape}, {fy.shape}, {mz.shape}, {r.shape} "
+                         "do not broadcast") from None
+    return fx, fy, mz, tuple(rs)
 
 
 def _newton_1d(fn, x0, limit: float, tol: float):
