@@ -12,7 +12,7 @@ Layout (version 1)::
      "geometry": {"flex_length": 0.065, "tip_length": 0.015, "diameter": 0.00233},
      "ei": 5.9e-4,
      "prb": {"gamma": [g0, g1, g2, g3], "k_theta": [k1, k2, k3],
-             "pull"?: {"gamma": [...], "k_theta": [...]}},
+             "rest"?: {"push": {"phi_free": [...], "theta": [[t1, t2, t3], ...]}, "pull"?: {...}}},
      "handle_map": {"push": {"a", "b", "c", "d0", "handle_range", "fit"?}, "pull": {...}},
      "strain": null | {"top": {"angle_of_voltage": {...}, "voltage_of_handle": {...} | null}, "bottom": ...},
      "free_curvature_ref": null | {"handle_m": [...], "mean_curvature_per_m": [...]},
@@ -69,40 +69,116 @@ class Geometry:
 
 
 @dataclass(frozen=True)
+class RestTable:
+    """The free configuration of the actuated section along one knob branch: PRB rest angles
+    Θ⁰1..Θ⁰3 (rad) against the free tip angle φ (rad), measured in the free-space sweep.
+
+    Rows are strictly increasing in φ and each sums to its φ (Θ⁰1 + Θ⁰2 + Θ⁰3 = φ, the tip
+    angle of a 3R chain). Between rows the angles are interpolated linearly, which keeps that
+    sum; beyond the ends the end row is extended by the remainder spread as a tip moment
+    would spread it (∝ 1/k_i, ``spread``)."""
+
+    phi_free: tuple[float, ...]
+    theta: tuple[tuple[float, float, float], ...]
+
+    def __post_init__(self) -> None:
+        phi = finite_array("phi_free", self.phi_free)
+        th = finite_array("theta", self.theta)
+        if phi.ndim != 1 or phi.size < 2:
+            raise ValueError("phi_free must be a list of >= 2 angles")
+        if th.shape != (phi.size, 3):
+            raise ValueError(f"theta must hold one [t1, t2, t3] row per phi_free entry, got shape {th.shape}")
+        if np.any(np.diff(phi) <= 0):
+            raise ValueError("phi_free must be strictly increasing")
+        if np.any(np.abs(th.sum(axis=1) - phi) > 1e-6):
+            raise ValueError("theta: every row must sum to its phi_free (the chain's tip angle)")
+        object.__setattr__(self, "phi_free", tuple(float(v) for v in phi))
+        object.__setattr__(self, "theta", tuple(tuple(float(v) for v in row) for row in th))
+
+    @cached_property
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.array(self.phi_free), np.array(self.theta)
+
+    def at(self, phi_free, spread) -> np.ndarray:
+        """Rest angles (..., 3) in rad at free tip angle(s) ``phi_free`` (rad); ``spread`` (3,)
+        sums to 1 and shares out the angle beyond the table's ends."""
+        phi = finite_array("phi_free", phi_free)
+        knots, th = self._arrays
+        clamped = np.clip(phi, knots[0], knots[-1])
+        out = np.stack([np.interp(clamped, knots, th[:, i]) for i in range(3)], axis=-1)
+        return out + (phi - clamped)[..., None] * np.asarray(spread, dtype=float)
+
+    def to_dict(self) -> dict:
+        return {"phi_free": list(self.phi_free), "theta": [list(r) for r in self.theta]}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str) -> RestTable:
+        _keys(d, {"phi_free", "theta"}, where)
+        return _wrap(where, lambda: cls(tuple(d["phi_free"]), tuple(tuple(r) for r in d["theta"])))
+
+
+BRANCHES = ("push", "pull")
+
+
+@dataclass(frozen=True)
 class PRBParams:
     """PRB 3R link factors γ0..γ3 (sum 1) and normalised stiffnesses k_θ1..k_θ3.
 
-    ``pull`` (optional): the free shape on the knob's pull (release) branch as its own link
-    set, where the pull wire's friction distributes the bending differently along the
-    section than on the push branch at the same tip angle; None when one set serves both."""
+    ``rest`` (optional): the free configuration per knob branch ("push", "pull"), a
+    ``RestTable`` each. With it the actuation is the measured free shape, with the springs
+    acting about it (``prb3r`` rest angles): the wire's friction moves the bend along the
+    section as it is pulled, and puts it elsewhere on release than on push at the same tip
+    angle, neither of which one tip moment reproduces. Without it (or for a branch it lacks)
+    the actuation is a tip moment: Θ⁰_i = φ·(1/k_i)/Σ(1/k_j)."""
 
     gamma: tuple[float, float, float, float]
     k_theta: tuple[float, float, float]
-    pull: PRBParams | None = None
+    rest: dict[str, RestTable] | None = None
 
     def __post_init__(self) -> None:
         # PRB3R's constructor is the one place these are validated
         prb3r.PRB3R(1.0, 1.0, self.gamma, self.k_theta)
         object.__setattr__(self, "gamma", tuple(float(v) for v in self.gamma))
         object.__setattr__(self, "k_theta", tuple(float(v) for v in self.k_theta))
-        if self.pull is not None and (not isinstance(self.pull, PRBParams) or self.pull.pull is not None):
-            raise ValueError("pull must be a PRBParams without a pull set of its own")
+        if self.rest is not None:
+            if (not isinstance(self.rest, dict) or not self.rest
+                    or not all(k in BRANCHES and isinstance(v, RestTable) for k, v in self.rest.items())):
+                raise ValueError("rest must map 'push' and/or 'pull' to a RestTable")
+            object.__setattr__(self, "rest", dict(self.rest))
+
+    @property
+    def spread(self) -> np.ndarray:
+        """Share of each joint in a tip moment's bend, (1/k_i)/Σ(1/k_j)."""
+        c = 1.0 / np.asarray(self.k_theta)
+        return c / c.sum()
+
+    def rest_angles(self, phi_free, direction: str = "push") -> np.ndarray:
+        """Rest angles Θ⁰ (..., 3) in rad of the free configuration with tip angle ``phi_free``
+        (rad) on the knob's ``direction`` branch ("push" or "pull"): that branch's table, else
+        the push table, else the tip-moment distribution."""
+        if direction not in BRANCHES:
+            raise ValueError(f"direction must be 'push' or 'pull', got {direction!r}")
+        table = None if self.rest is None else self.rest.get(direction, self.rest.get("push"))
+        if table is None:
+            return finite_array("phi_free", phi_free)[..., None] * self.spread
+        return table.at(phi_free, self.spread)
 
     def to_dict(self) -> dict:
         d = {"gamma": list(self.gamma), "k_theta": list(self.k_theta)}
-        if self.pull is not None:
-            d["pull"] = {"gamma": list(self.pull.gamma), "k_theta": list(self.pull.k_theta)}
+        if self.rest is not None:
+            d["rest"] = {k: v.to_dict() for k, v in self.rest.items()}
         return d
 
     @classmethod
     def from_dict(cls, d: dict, where: str) -> PRBParams:
-        _keys(d, {"gamma", "k_theta"}, where, {"pull"})
-        pull = None
-        if d.get("pull") is not None:
-            p = d["pull"]
-            _keys(p, {"gamma", "k_theta"}, f"{where}.pull")
-            pull = _wrap(f"{where}.pull", lambda: cls(tuple(p["gamma"]), tuple(p["k_theta"])))
-        return _wrap(where, lambda: cls(tuple(d["gamma"]), tuple(d["k_theta"]), pull))
+        _keys(d, {"gamma", "k_theta"}, where, {"rest"})
+        rest = d.get("rest")
+        if rest is not None:
+            _keys(rest, set(), f"{where}.rest", set(BRANCHES))
+            if not rest:
+                raise ValueError(f"{where}.rest must name at least one branch or be null")
+            rest = {k: RestTable.from_dict(v, f"{where}.rest.{k}") for k, v in rest.items()}
+        return _wrap(where, lambda: cls(tuple(d["gamma"]), tuple(d["k_theta"]), rest))
 
 
 @dataclass(frozen=True)
@@ -222,24 +298,15 @@ class Calibration:
         return prb3r.PRB3R(self.geometry.flex_length, self.ei, self.prb.gamma, self.prb.k_theta,
                            rigid_tip=self.geometry.tip_length)
 
-    def model_for(self, direction: str = "push") -> prb3r.PRB3R:
-        """The PRB 3R model of the knob's ``direction`` branch ("push" or "pull"): the pull
-        branch's own link set where the file has one (``prb.pull``), else ``model``."""
-        if direction not in ("push", "pull"):
-            raise ValueError(f"direction must be 'push' or 'pull', got {direction!r}")
-        if direction == "push" or self.prb.pull is None:
-            return self.model
-        p = self.prb.pull
-        return prb3r.PRB3R(self.geometry.flex_length, self.ei, p.gamma, p.k_theta, rigid_tip=self.geometry.tip_length)
+    def rest_angles(self, phi_free, direction: str = "push") -> np.ndarray:
+        """PRB rest angles (..., 3) in rad of the free shape with tip angle ``phi_free`` (rad)
+        on the knob's ``direction`` branch (``PRBParams.rest_angles``): the actuation input
+        of ``model`` (``forward(fx, fy, rest=...)``)."""
+        return self.prb.rest_angles(phi_free, direction)
 
     def free_angle(self, handle, direction="push"):
         """Free-space tip angle (rad) at handle displacement ``handle`` (m)."""
         return self.handle_map.angle(handle, direction)
-
-    def actuation_moment(self, handle, direction="push"):
-        """Tip moment (N·m) the handle state puts on the tip: the PRB moment bending the free
-        tip to the mapped angle (eqs 2.20, 3.12)."""
-        return self.model.actuation_moment(self.free_angle(handle, direction))
 
     def to_dict(self) -> dict:
         return {
@@ -353,6 +420,6 @@ def default_calibration(catheter_id: str = "cath0") -> Calibration:
     )
 
 
-__all__ = ["SCHEMA_VERSION", "Geometry", "PRBParams", "CurvatureReference", "ForceIndexModel",
+__all__ = ["SCHEMA_VERSION", "Geometry", "RestTable", "PRBParams", "CurvatureReference", "ForceIndexModel",
            "Calibration", "load_calibration", "save_calibration", "default_calibration",
            "to_json", "from_json"]

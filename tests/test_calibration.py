@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from shared.calibration import (Calibration, CurvatureReference, ForceIndexModel, default_calibration,
-                                load_calibration, save_calibration)
+                                from_json, load_calibration, save_calibration, to_json)
 from shared.models.maps import HandleVoltageMap, StrainFiber, VoltageAngleMap
 
 
@@ -38,7 +38,49 @@ def test_model_from_calibration_uses_geometry():
     m = cal.model
     assert m.length == 0.065 and m.rigid_tip == 0.015 and m.ei == cal.ei
     phi = cal.free_angle(0.012)
-    assert m.forward(0.0, 0.0, cal.actuation_moment(0.012))[2] == pytest.approx(phi, abs=1e-12)
+    assert m.forward(0.0, 0.0, rest=cal.rest_angles(phi))[2] == pytest.approx(phi, abs=1e-12)
+    # without a measured free configuration the actuation is a tip moment
+    assert np.allclose(m.forward(0.03, -0.1, rest=cal.rest_angles(phi)),
+                       m.forward(0.03, -0.1, m.actuation_moment(phi)), atol=1e-12)
+
+
+def _with_rest(cal, rest):
+    d = cal.to_dict()
+    d["prb"]["rest"] = rest
+    return Calibration.from_dict(d)
+
+
+PUSH = {"phi_free": [0.0, 0.5, 1.5], "theta": [[0.0, 0.0, 0.0], [0.1, 0.2, 0.2], [0.2, 0.8, 0.5]]}
+
+
+def test_measured_free_configuration_round_trips_and_interpolates():
+    cal = _with_rest(default_calibration(), {"push": PUSH})
+    again = from_json(to_json(cal))
+    assert again.prb == cal.prb and again.prb.rest["push"].phi_free == (0.0, 0.5, 1.5)
+    # between rows: linear in each joint, and the angles still add up to the tip angle
+    assert np.allclose(cal.rest_angles(1.0), [0.15, 0.5, 0.35])
+    phis = np.array([0.25, 1.2, 1.5])
+    assert np.allclose(cal.rest_angles(phis).sum(axis=-1), phis)
+    # beyond the end: the last row plus the remainder spread like a tip moment
+    spread = (1 / np.array(cal.prb.k_theta)) / np.sum(1 / np.array(cal.prb.k_theta))
+    assert np.allclose(cal.rest_angles(1.7), np.array([0.2, 0.8, 0.5]) + 0.2 * spread)
+    # the pull branch falls back to the push table when the file has none of its own
+    assert np.allclose(cal.rest_angles(1.0, "pull"), cal.rest_angles(1.0, "push"))
+    with pytest.raises(ValueError, match="direction"):
+        cal.rest_angles(1.0, "sideways")
+
+
+@pytest.mark.parametrize("rest, where", [
+    ({"push": {**PUSH, "phi_free": [0.0, 0.5, 0.4]}}, "calibration.prb.rest.push.*increasing"),
+    ({"push": {**PUSH, "theta": [[0.0, 0.0, 0.0], [0.1, 0.2, 0.3], [0.2, 0.8, 0.5]]}}, "calibration.prb.rest.push.*sum"),
+    ({"push": {**PUSH, "theta": [[0.0, 0.0], [0.1, 0.2], [0.2, 0.8]]}}, "calibration.prb.rest.push.*theta"),
+    ({"push": {"phi_free": [0.0, 0.5]}}, "calibration.prb.rest.push: missing theta"),
+    ({"sideways": PUSH}, "calibration.prb.rest: unknown sideways"),
+    ({}, "calibration.prb.rest must name"),
+])
+def test_bad_free_configuration_is_named(rest, where):
+    with pytest.raises(ValueError, match=where):
+        _with_rest(default_calibration(), rest)
 
 
 def test_force_index_vector_means():
