@@ -8,7 +8,9 @@ the same units (m, rad, N, N·m, s):
   branch (eq 3.12 form, fitted); ``free_angle_play(handle, phi_prev)`` follows the play
   operator between the branches;
 * ``handle_for_angle(angle, direction)`` — the inverse map, clamped to the handle range;
-* ``actuation_moment(phi_free)`` — PRB tip moment that bends the free tip to phi_free;
+* ``free_configuration(phi_free)`` — PRB rest angles of the free shape with tip angle
+  phi_free: the calibration's measured free configuration (push branch) where it has one,
+  else the tip-moment distribution;
 * ``force(phi, phi_free, direction)`` — the sensorless force of ch. 3/4/6 (signed: < 0 when
   the observed angle would need a pull);
 * ``free_tip(phi_free)`` — free-space tip pose, and ``angle_for_normal_shift`` — the free
@@ -37,6 +39,8 @@ class CatheterModel:
             raise ValueError("calibration: needs a PRB model and a handle map ('handle_map')")
         self.calibration = calibration
         self.prb = prb
+        rest = getattr(calibration, "rest_angles", None)
+        self._rest_angles = rest if callable(rest) else prb.moment_rest_angles
         self.hmap = hmap
         self.has_branches = hasattr(hmap, "push") and hasattr(hmap, "pull")
         resp = response if response is not None else getattr(calibration, "response", None)
@@ -82,27 +86,26 @@ class CatheterModel:
         return min(a), max(a)
 
     # -- PRB -----------------------------------------------------------------------------
-    def actuation_moment(self, phi_free: float) -> float:
-        """Tip moment (N·m) that bends the unloaded tip to ``phi_free`` (rad)."""
-        return float(self.prb.actuation_moment(phi_free))
+    def free_configuration(self, phi_free):
+        """PRB rest angles (..., 3) in rad of the unloaded tip bent to ``phi_free`` (rad)."""
+        return np.asarray(self._rest_angles(phi_free), dtype=float)
 
     def force(self, phi: float, phi_free: float, direction: float) -> float:
         """Signed |F| (N) along ``direction`` (rad) turning the tip bent to ``phi_free`` into
         ``phi``; NaN when no stable equilibrium explains the angle."""
-        mz = self.actuation_moment(phi_free)
-        return float(self.prb.force_from_angle(phi, mz, direction, errors="nan"))
+        rest = self.free_configuration(phi_free)
+        return float(self.prb.force_from_angle(phi, 0.0, direction, errors="nan", rest=rest))
 
     def free_tip(self, phi_free: float) -> np.ndarray:
         """Free-space tip pose [x (m), y (m), phi (rad)] for free angle ``phi_free`` (rad)."""
-        return np.asarray(self.prb.forward(0.0, 0.0, self.actuation_moment(phi_free)), dtype=float)
+        return np.asarray(self.prb.pose(self.free_configuration(phi_free)), dtype=float)
 
     def _normal_table(self, axis_angle: float) -> tuple[np.ndarray, np.ndarray]:
         key = round(axis_angle, 6)
         if key not in self._normal_tables:
             lo, hi = self.angle_range
             phis = np.linspace(lo - 0.2, hi + 0.2, 241)
-            mz = np.asarray(self.prb.actuation_moment(phis))
-            poses = np.asarray(self.prb.forward(np.zeros_like(mz), np.zeros_like(mz), mz))
+            poses = np.asarray(self.prb.pose(self.free_configuration(phis)))
             n = np.array([math.cos(axis_angle), math.sin(axis_angle)])
             self._normal_tables[key] = (phis, poses[:, :2] @ n)
         return self._normal_tables[key]
