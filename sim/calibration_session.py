@@ -9,7 +9,8 @@ The procedure follows the bench of thesis ch. 5-6 and is run on :class:`sim.worl
    with the tissue wall retracted; the force sensor is biased and a free-space frame taken
    (the reference at exactly that handle state); then the wall moves in along its normal
    (tilted by ``wall_angle_deg`` from the tip axis) until it would reach ``penetration_mm``
-   past the free tip; once settled the force sensor is averaged and a frame taken.
+   past the free tip; once settled the force sensor is averaged and a frame taken. A press
+   above ``max_force_gf`` is done again less deep.
 
 Session file (JSON, ``"format": "catheter-calibration-session"``, ``"version": 1``; SI units)::
 
@@ -41,6 +42,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from shared.units import GF
 from sim.config import BenchConfig, load_bench_config, with_overrides
 from sim.world import World
 
@@ -65,6 +67,11 @@ class SessionPlan:
     """Range of the wall normal's tilt from the tip axis, drawn uniformly per sample."""
     penetration_mm: tuple[float, float] = (0.3, 10.0)
     """Range of the wall's advance past the free tip, drawn uniformly per sample."""
+    max_force_gf: float = 50.0
+    """Calibration sessions press no harder than this: a sample whose sensor reads more is
+    done again with the wall advanced ``backoff`` times as far (the slave itself backs off
+    at 40 gf and faults at 60 gf, so harder presses lie outside what the model serves)."""
+    backoff: float = 0.7
     approach_s: float = 0.25
     hold_s: float = 0.3
     force_average_s: float = 0.1
@@ -181,7 +188,11 @@ def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: 
             k = len(loaded)
             angle = math.radians(rng.uniform(*plan.wall_angle_deg))
             pen = 1e-3 * rng.uniform(*plan.penetration_mm)
-            sample, truth, free_img, img = loaded_sample(cfg, h_mm * 1e-3, angle, pen, plan, seed + 1000 + k)
+            for _ in range(8):
+                sample, truth, free_img, img = loaded_sample(cfg, h_mm * 1e-3, angle, pen, plan, seed + 1000 + k)
+                if math.hypot(*sample["force"]) <= plan.max_force_gf * GF:
+                    break
+                pen *= plan.backoff
             sample["free_frame"] = _save(free_img, out, f"loaded_{k:03d}_free.png")
             sample["frame"] = _save(img, out, f"loaded_{k:03d}.png")
             loaded.append(sample)

@@ -13,17 +13,23 @@ force-deflection samples with camera frames. From it:
    shifted by the change of visible length when the load slides the body in the sheath), and
    equals the moment of the tip force about that point, (P − r(s)) × F. EI is the
    least-squares ratio over the mid-section of every loaded sample.
-4. *PRB 3R* (``prb3r.optimize``, §3.4) on rows (fx, fy, mz, x, y, φ): free-space and loaded
-   tip poses, taken from the catheter's own base: the body slides in the sheath (it retracts
-   as the wire shortens it, thesis §6.2), which the frame shows as a change of the visible
-   length from the base point to the tip end (against the first free-space frame, the relaxed
-   catheter at knob 0); x is corrected by that slip. mz is the actuation moment of the
-   sample's handle state (``PRB3R.actuation_moment`` of its *measured* free angle: a loaded
-   sample's own free frame, a sweep sample's own angle; ``actuation_angles``). As that
-   moment depends on the stiffnesses being fitted, the fit is repeated with the updated
-   moment until it settles; then γ and k_θ are polished continuously on the tip poses. The
-   pull (release) branch of the sweep gets its own link set (``prb.pull``): the pull wire's
-   friction bends the section elsewhere on release than on push at the same tip angle.
+4. *PRB 3R* (``fit_prb``). Tip poses are taken from the catheter's own base: the body slides
+   in the sheath (it retracts as the wire shortens it, thesis §6.2), which the frame shows as a
+   change of the visible length from the base point to the tip end (against the first
+   free-space frame, the relaxed catheter at knob 0); x is corrected by that slip.
+   a. The §3.4 search (``prb3r.optimize``) on rows (fx, fy, mz, x, y, φ) with the actuation as
+      a tip moment (``PRB3R.actuation_moment`` of each sample's measured free angle, the fit
+      repeated until moment and stiffnesses agree): the starting point.
+   b. The actuation as *rest angles*: each loaded sample's chain is bent about the inverse
+      kinematics of its own free frame, and γ, k_θ are fitted to the loaded tip poses. A tip
+      moment bends every joint in fixed ratios, so its free shapes are scaled copies of one
+      another; the catheter's are not (the pull wire's friction changes how the bend is shared
+      along the section as the knob goes in, and shares it otherwise on release than on
+      push), and one chain fitted to free and loaded poses with a tip moment misses the
+      simulated tips by ~1.5 mm RMS, 3.4 mm at 94° of bend.
+   c. The free configuration of each knob branch (``fit_rest_table``): the rest angles of the
+      sweep's free shapes against their tip angles, stored in the file (``prb.rest``); on line
+      the handle map's free angle reads the rest angles from it.
 5. *Free-space curvature reference*: window-mean curvature of the free frames against handle.
 6. *Force-index Gaussians* (eq 5.10, §5.4): λ of each loaded sample against the reference.
 
@@ -43,7 +49,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from shared.calibration import Calibration, CurvatureReference, Geometry, PRBParams
+from shared.calibration import Calibration, CurvatureReference, Geometry, PRBParams, RestTable
 from shared.models import prb3r
 from shared.models.maps import HandleAngleMap, HysteresisMap
 from shared.units import GF
@@ -81,6 +87,8 @@ class Measured:
     """Axial slip of the catheter in the sheath (m, < 0: retracted): the change of the visible
     arc length from the base point to the tip end since the session's first frame (the
     relaxed catheter, knob at rest)."""
+    free_slip: float = 0.0
+    """The same for the loaded sample's free-space frame, m."""
 
 
 def _require(d: dict, key: str, where: str):
@@ -195,9 +203,10 @@ def measure_session(session: dict, window_mm=WINDOW_MM, progress: Progress | Non
         if "frame" in row:
             tip, shape = _see(session, row["frame"], where)
             free_tip, free_shape = _see(session, row["free_frame"], f"{where}.free_frame")
+            ref = shape.length_mm * 1e-3 if ref_length is None else ref_length
             m = Measured(float(row["handle"]), row.get("direction", "push"), tip, _window(shape, window_mm),
                          np.asarray(row["force"], dtype=float), _window(free_shape, window_mm), free_tip,
-                         shape, free_shape, 0.0 if ref_length is None else shape.length_mm * 1e-3 - ref_length)
+                         shape, free_shape, shape.length_mm * 1e-3 - ref, free_shape.length_mm * 1e-3 - ref)
         else:
             m = Measured(float(row["handle"]), row.get("direction", "push"), _vector(row["tip"], 3, f"{where}.tip"),
                          row.get("curvature_window_mean"), np.asarray(row["force"], dtype=float),
@@ -266,31 +275,51 @@ def fit_ei(loaded: list[Measured], window_mm=EI_WINDOW_MM) -> EIFit:
     return EIFit(ei, r2, len(M), used)
 
 
-def actuation_angles(samples: list[Measured], hmap: HysteresisMap | None = None) -> np.ndarray:
-    """Free-space tip angle (rad) of each sample's handle state: the actuation input of the PRB
-    model. Measured where the session has it — a loaded sample's own free-space frame (the
-    same knob position *and* the same play/hysteresis state, which a fresh approach need not
-    share with the sweep's branches), a sweep sample's own angle — and read from the handle
-    map (as the slave does on line) only where ``hmap`` is given and nothing was measured."""
-    out = []
-    for m in samples:
+def free_poses(samples: list[Measured]) -> np.ndarray:
+    """The free-space tip pose of each sample's handle state, from the catheter's slipped base
+    (N×3; m, m, rad): a sweep sample's own pose, a loaded sample's own free frame (the same
+    knob position *and* play/hysteresis state, which a fresh approach need not share with the
+    sweep's branches); NaN rows where the session has no free frame."""
+    out = np.full((len(samples), 3), np.nan)
+    for i, m in enumerate(samples):
         if m.force is None:
-            out.append(float(m.tip[2]) if hmap is None else float(hmap.angle(m.handle, m.direction)))
-        elif m.free_tip is not None and hmap is None:
-            out.append(float(m.free_tip[2]))
-        elif hmap is not None:
-            out.append(float(hmap.angle(m.handle, m.direction)))
-        else:
+            out[i] = (m.tip[0] - m.slip, m.tip[1], m.tip[2])
+        elif m.free_tip is not None:
+            out[i] = (m.free_tip[0] - m.free_slip, m.free_tip[1], m.free_tip[2])
+    return out
+
+
+def tip_poses(samples: list[Measured]) -> np.ndarray:
+    """Each sample's tip pose from the catheter's slipped base (N×3; m, m, rad)."""
+    return np.array([[m.tip[0] - m.slip, m.tip[1], m.tip[2]] for m in samples])
+
+
+def measured_rest(model: prb3r.PRB3R, samples: list[Measured], hmap: HysteresisMap | None = None) -> np.ndarray:
+    """PRB rest angles (N×3, rad) of each sample's *measured* free pose (``free_poses``): the
+    3R chain placed on it by inverse kinematics. A loaded sample without a free frame (a bench
+    log) falls back to the tip-moment distribution of the handle map's angle."""
+    poses = free_poses(samples)
+    missing = ~np.isfinite(poses).all(axis=1)
+    rest = np.zeros((len(samples), 3))
+    if (~missing).any():
+        rest[~missing], _ = prb3r.inverse_kinematics(model.gamma, model.length, poses[~missing], model.rigid_tip)
+    if missing.any():
+        if hmap is None:
             raise ValueError("session.loaded: a sample without a free-space frame needs the handle map")
-    return np.array(out)
+        phi = np.array([float(hmap.angle(m.handle, m.direction)) for m, miss in zip(samples, missing) if miss])
+        rest[missing] = model.moment_rest_angles(phi)
+    return rest
 
 
-def _prb_rows(samples: list[Measured], phi_free: np.ndarray, model: prb3r.PRB3R) -> np.ndarray:
-    """Rows (fx, fy, mz, x, y, φ) for ``prb3r.optimize``: the tip pose from the slipped base."""
-    mz = np.asarray(model.actuation_moment(phi_free), dtype=float)
-    f = np.array([np.zeros(2) if m.force is None else m.force for m in samples])
-    pose = np.array([[m.tip[0] - m.slip, m.tip[1], m.tip[2]] for m in samples])
-    return np.column_stack([f, mz, pose])
+def online_rest(cal: Calibration, samples: list[Measured]) -> np.ndarray:
+    """PRB rest angles (N×3, rad) as the slave gets them on line: the handle map's free angle
+    of each sample's knob position and direction, through the file's free configuration."""
+    return np.array([cal.rest_angles(float(cal.handle_map.angle(m.handle, m.direction)), m.direction)
+                     for m in samples])
+
+
+def _loads(samples: list[Measured]) -> np.ndarray:
+    return np.array([np.zeros(2) if m.force is None else m.force for m in samples])
 
 
 POLISH_GAMMA_MIN = 0.03
@@ -301,23 +330,23 @@ POLISH_K_RANGE = (0.1, 1.0e3)
 is rigid: the bound keeps the figure readable and the statics well conditioned)."""
 POLISH_SCALE = (1e-3, 1e-3, math.radians(1.0))
 """Residual scales of the polish: 1 mm of tip position weighs as 1° of tip angle."""
-
-
 POLISH_STARTS = ((0.15, 0.25, 0.25, 0.35), (0.25, 0.25, 0.25, 0.25), (0.1, 0.35, 0.35, 0.2))
-"""Further starting link sets of the polish besides the grid search's pick (the misfit has
+"""Further starting link sets of the polish besides the §3.4 search's pick (the misfit has
 local minima): the thesis' sheath model (Table 3.3), equal links, a centred set."""
 
 
-def _polish(model: prb3r.PRB3R, samples: list[Measured], phi_free: np.ndarray,
+def _polish(model: prb3r.PRB3R, free: list[Measured], loaded: list[Measured],
             starts=POLISH_STARTS) -> prb3r.PRB3R:
-    """Continuous least-squares refinement of γ0..γ3 and k_θ1..k_θ3 on the tip poses, the
-    actuation moment recomputed from ``phi_free`` by each candidate model (the slave's use).
-    ``prb3r.optimize`` searches γ on a 0.05 grid and polishes k_θ only; the 1-mm figure needs
-    the link factors in between."""
+    """Continuous least-squares fit of γ0..γ3 and k_θ1..k_θ3 with the actuation as rest
+    angles: every loaded sample's chain bends about the inverse kinematics of its own free
+    frame, and its predicted tip pose under the measured force is compared with the frame's.
+    The free poses enter through how far the chain falls short of reaching them."""
     from scipy.optimize import least_squares
     L, ei, tip = model.length, model.ei, model.rigid_tip
-    f = np.array([np.zeros(2) if m.force is None else m.force for m in samples])
-    pose = np.array([[m.tip[0] - m.slip, m.tip[1], m.tip[2]] for m in samples])
+    f = _loads(loaded)
+    pose = tip_poses(loaded)
+    free_pose = np.concatenate([free_poses(free), free_poses(loaded)])
+    free_pose = free_pose[np.isfinite(free_pose).all(axis=1)]
     scale = np.array(POLISH_SCALE)
     span = 1.0 - 4 * POLISH_GAMMA_MIN
 
@@ -328,50 +357,81 @@ def _polish(model: prb3r.PRB3R, samples: list[Measured], phi_free: np.ndarray,
     def residuals(p):
         gamma, k = unpack(p)
         cand = prb3r.PRB3R(L, ei, gamma, k, rigid_tip=tip)
+        _, reach = prb3r.inverse_kinematics(gamma, L, free_pose, tip)
         try:
-            pred = cand.forward(f[:, 0], f[:, 1], cand.actuation_moment(phi_free))
+            pred = cand.forward(f[:, 0], f[:, 1], rest=measured_rest(cand, loaded))
         except (ValueError, FloatingPointError):
-            return np.full(pose.size, 1e3)
-        r = ((pred - pose) / scale).ravel()
+            return np.full(pose.size + len(free_pose), 1e3)
+        r = np.concatenate([((pred - pose) / scale).ravel(), reach / scale[0]])
         return np.where(np.isfinite(r), r, 1e3)
 
     k_lo, k_hi = np.log(POLISH_K_RANGE)
     bounds = ([-30.0] * 4 + [k_lo] * 3, [30.0] * 4 + [k_hi] * 3)
 
-    def packed(gamma):
+    def packed(gamma, k_theta):
         g0 = np.clip((np.asarray(gamma) - POLISH_GAMMA_MIN) / span, 1e-3, None)
-        p = np.concatenate([np.log(g0 / g0.sum()), np.clip(np.log(model.k_theta), k_lo + 1e-6, k_hi - 1e-6)])
+        p = np.concatenate([np.log(g0 / g0.sum()), np.clip(np.log(k_theta), k_lo + 1e-6, k_hi - 1e-6)])
         return np.clip(p, -29.0, 29.0)
 
     best, best_cost = None, np.inf
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
-        start_cost = 0.5 * float(np.sum(residuals(packed(model.gamma)) ** 2))
         for gamma0 in (model.gamma, *starts):
-            sol = least_squares(residuals, packed(gamma0), bounds=bounds, diff_step=1e-3, max_nfev=400)
+            sol = least_squares(residuals, packed(gamma0, model.k_theta), bounds=bounds, diff_step=1e-3,
+                                max_nfev=200)
             if np.isfinite(sol.cost) and sol.cost < best_cost:
                 best, best_cost = sol, sol.cost
-    if best is None or best_cost >= start_cost:
-        return model
     gamma, k = unpack(best.x)
-    gamma = gamma / gamma.sum()
-    return prb3r.PRB3R(L, ei, tuple(gamma), tuple(k), rigid_tip=tip)
+    return prb3r.PRB3R(L, ei, tuple(gamma / gamma.sum()), tuple(k), rigid_tip=tip)
+
+
+REST_MERGE_RAD = math.radians(0.5)
+"""Sweep samples whose free tip angles lie closer than this are averaged into one row of the
+free-configuration table (the knob's dead zone leaves several near 0°)."""
+
+
+def fit_rest_table(model: prb3r.PRB3R, free: list[Measured], direction: str) -> RestTable | None:
+    """Free configuration of one knob branch: the rest angles (inverse kinematics) of its sweep
+    samples against their tip angles, or None with fewer than two distinct angles."""
+    rows = [m for m in free if m.direction == direction and m.force is None]
+    if not rows:
+        return None
+    rest = measured_rest(model, rows)
+    order = np.argsort(rest.sum(axis=1))
+    rest = rest[order]
+    groups: list[list[np.ndarray]] = [[rest[0]]]
+    for r in rest[1:]:
+        if r.sum() - np.mean(groups[-1], axis=0).sum() < REST_MERGE_RAD:
+            groups[-1].append(r)
+        else:
+            groups.append([r])
+    if len(groups) < 2:
+        return None
+    theta = np.array([np.mean(g, axis=0) for g in groups])
+    return RestTable(tuple(theta.sum(axis=1)), tuple(map(tuple, theta)))
 
 
 def fit_prb(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap, geometry: Geometry, ei: float,
-            progress: Progress | None = None, objective: str = "pose", split_pull: bool = False) -> prb3r.PRB3R:
-    """PRB 3R search (§3.4) with the actuation moment made consistent with the fitted model,
-    then (``objective="pose"``) a continuous polish of γ and k_θ on the tip poses.
-    The actuation input of each sample is its measured free-space angle (``actuation_angles``).
-    ``objective``: ``"pose"`` (tip poses) or ``"force"`` (the sensorless force estimate), see
-    ``prb3r.optimize``. With ``split_pull`` the pull branch of the sweep is left to
-    ``fit_prb_pull``."""
-    samples = [m for m in free if m.direction == "push" or not split_pull] + loaded
-    phi_free = actuation_angles(samples)
+            progress: Progress | None = None,
+            objective: str = "pose") -> tuple[prb3r.PRB3R, dict[str, RestTable] | None]:
+    """PRB 3R parameters and the free configuration of each knob branch.
+
+    1. The §3.4 search (``prb3r.optimize``) on rows (fx, fy, mz, x, y, φ) with the actuation as
+       a tip moment (mz from each sample's measured free angle, made consistent with the
+       fitted stiffnesses by repeating the search) — the starting point.
+    2. ``_polish`` (``objective="pose"``): γ and k_θ on the loaded tip poses with the
+       actuation as rest angles. With ``objective="force"`` the search picks the model of
+       least sensorless force error instead (``prb3r.optimize``) and is kept as it is.
+    3. ``fit_rest_table`` for the push and pull branches of the sweep."""
+    samples = [m for m in free if m.direction == "push"] + loaded
+    phi_free = free_poses(samples)[:, 2]
+    known = np.isfinite(phi_free)
+    phi_free[~known] = [float(hmap.angle(m.handle, m.direction)) for m, k in zip(samples, known) if not k]
     model = prb3r.PRB3R(geometry.flex_length, ei, rigid_tip=geometry.tip_length)
-    steps = PRB_ITERATIONS + (objective == "pose")
+    steps = PRB_ITERATIONS + 1
+    f = _loads(samples)
     for it in range(PRB_ITERATIONS):
-        rows = _prb_rows(samples, phi_free, model)
+        rows = np.column_stack([f, model.actuation_moment(phi_free), tip_poses(samples)])
         try:
             with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
                 warnings.simplefilter("ignore", RuntimeWarning)          # a runaway polish is handled below
@@ -382,50 +442,25 @@ def fit_prb(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap, g
             model = prb3r.optimize(rows, geometry.flex_length, ei, rigid_tip=geometry.tip_length, refine=False)
         if progress:
             progress(it + 1, steps, "PRB search")
-    if objective == "pose":
-        report = model.report
-        model = _polish(model, samples, phi_free)
-        model.report = report
-        if progress:
-            progress(steps, steps, "PRB search")
-    return model
+    report = model.report
+    if loaded and objective == "pose":
+        model = _polish(model, free, loaded)
+    model.report = report
+    tables = {d: t for d in ("push", "pull") if (t := fit_rest_table(model, free, d)) is not None}
+    if progress:
+        progress(steps, steps, "PRB search")
+    return model, tables or None
 
 
-PULL_MIN_SAMPLES = 4
-
-
-def fit_prb_pull(free: list[Measured], model: prb3r.PRB3R) -> prb3r.PRB3R | None:
-    """Link set of the pull (release) branch from its free-space sweep samples, or None with
-    fewer than ``PULL_MIN_SAMPLES``. The pull wire's friction puts the bending elsewhere
-    along the section on release than on push at the same tip angle (the tip position loop
-    of the sweep), which one chain driven by a tip moment cannot follow. Free-space poses fix
-    only the ratios of the k_θ (a pure moment scales with them); the scale is set so the
-    total compliance Σ1/k_θ is the push model's (the same shaft under the same moment)."""
-    rows = [m for m in free if m.direction == "pull" and m.force is None]
-    if len(rows) < PULL_MIN_SAMPLES:
-        return None
-    pull = _polish(model, rows, actuation_angles(rows))
-    k = np.asarray(pull.k_theta) * float(np.sum(1.0 / np.asarray(pull.k_theta)) / np.sum(1.0 / np.asarray(model.k_theta)))
-    return prb3r.PRB3R(model.length, model.ei, pull.gamma, tuple(k), rigid_tip=model.rigid_tip)
-
-
-def prb_pose_errors(model: prb3r.PRB3R, samples: list[Measured], hmap: HysteresisMap | None = None,
-                    truth_tips: np.ndarray | None = None, pull_model: prb3r.PRB3R | None = None) -> dict:
-    """Tip pose error of the PRB model (its base moved by the slip each frame shows) against
-    the measured tip poses, or ``truth_tips`` (N×3, sheath frame, in the order of
-    ``samples``) when given. The actuation input is each sample's measured free-space angle,
-    or with ``hmap`` the handle map's angle (the slave's on-line use, which adds the map's
-    error and the hysteresis state it cannot see). Samples of the pull branch go through
-    ``pull_model`` when given."""
-    phi_free = actuation_angles(samples, hmap)
+def prb_pose_errors(model: prb3r.PRB3R, samples: list[Measured], rest: np.ndarray,
+                    truth_tips: np.ndarray | None = None) -> dict:
+    """Tip pose error of the PRB model bent about ``rest`` (N×3, rad; ``measured_rest`` or
+    ``online_rest``) under each sample's measured force, its base moved by the slip the frame
+    shows, against the measured tip poses or ``truth_tips`` (N×3, sheath frame, in the order
+    of ``samples``) when given."""
     ref = np.array([m.tip for m in samples]) if truth_tips is None else np.asarray(truth_tips, dtype=float)
-    pred = np.zeros((len(samples), 3))
-    on_pull = np.array([m.direction == "pull" for m in samples]) & (pull_model is not None)
-    for which, mdl in ((~on_pull, model), (on_pull, pull_model)):
-        if which.any():
-            sel = [m for m, w in zip(samples, which) if w]
-            rows = _prb_rows(sel, phi_free[which], mdl)
-            pred[which] = mdl.forward(rows[:, 0], rows[:, 1], rows[:, 2])
+    f = _loads(samples)
+    pred = np.asarray(model.forward(f[:, 0], f[:, 1], rest=rest), dtype=float).reshape(-1, 3)
     pred[:, 0] += np.array([m.slip for m in samples])
     d = np.hypot(pred[:, 0] - ref[:, 0], pred[:, 1] - ref[:, 1])
     return {"tip_rmse_mm": float(np.sqrt(np.mean(d ** 2)) * 1e3), "tip_max_mm": float(d.max() * 1e3),
@@ -469,19 +504,13 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
     free, loaded = measure_session(session, progress=progress)
     hmap = fit_handle_map(free)
     ei_fit = fit_ei(loaded)
-    pull_model = None
-    if sum(m.direction == "pull" for m in free) >= PULL_MIN_SAMPLES:
-        model = fit_prb(free, loaded, hmap, geometry, ei_fit.ei, progress, prb_objective, split_pull=True)
-        pull_model = fit_prb_pull(free, model)
-    else:
-        model = fit_prb(free, loaded, hmap, geometry, ei_fit.ei, progress, prb_objective)
+    model, tables = fit_prb(free, loaded, hmap, geometry, ei_fit.ei, progress, prb_objective)
     ref = fit_curvature_reference(free, loaded)
     clf, fi_report = fit_force_index(loaded, ref)
     cal = Calibration(
         catheter_id=catheter_id or str(session.get("catheter_id") or "cath0"),
         geometry=geometry, ei=ei_fit.ei,
-        prb=PRBParams(tuple(model.gamma), tuple(model.k_theta),
-                      None if pull_model is None else PRBParams(tuple(pull_model.gamma), tuple(pull_model.k_theta))),
+        prb=PRBParams(tuple(model.gamma), tuple(model.k_theta), tables),
         handle_map=hmap, free_curvature_ref=ref, force_index=clf.to_model(),
         source=f"catheter-slave calibrate {Path(path).name}: {session.get('source', '')}".strip(),
     )
@@ -492,13 +521,13 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
         "ei": {"value_n_m2": ei_fit.ei, "r2": ei_fit.r2, "points": ei_fit.n_points, "samples": ei_fit.n_samples},
         "prb": {"gamma": list(model.gamma), "k_theta": list(model.k_theta),
                 "criterion": model.report.criterion if model.report else None,
-                "pull": None if pull_model is None else {"gamma": list(pull_model.gamma),
-                                                         "k_theta": list(pull_model.k_theta)},
-                **prb_pose_errors(cal.model, free + loaded, pull_model=pull_model),
-                "by_set": {name: prb_pose_errors(cal.model, rows, pull_model=pull_model) for name, rows in
+                "rest_rows": {d: len(t.phi_free) for d, t in (tables or {}).items()},
+                **prb_pose_errors(cal.model, free + loaded, online_rest(cal, free + loaded)),
+                "by_set": {name: prb_pose_errors(cal.model, rows, online_rest(cal, rows)) for name, rows in
                            (("push", [m for m in free if m.direction == "push"]),
                             ("pull", [m for m in free if m.direction == "pull"]), ("loaded", loaded)) if rows},
-                "with_handle_map": prb_pose_errors(cal.model, free + loaded, hmap, pull_model=pull_model)},
+                **({"loaded_own_free_frame": prb_pose_errors(cal.model, loaded, measured_rest(cal.model, loaded, hmap))}
+                   if loaded else {})},
         "force_index": {"means": np.asarray(clf.means).tolist(), "stds": np.asarray(clf.stds).tolist(),
                         "labels": list(LABELS), **fi_report},
     }
@@ -515,17 +544,15 @@ def format_report(report: dict) -> str:
     lines.append(f"EI: {e['value_n_m2']:.4g} N·m² (moment balance R² {e['r2']:.3f}, {e['samples']} samples)")
     p = report["prb"]
     lines.append(f"PRB 3R: γ {[round(g, 3) for g in p['gamma']]}, kθ {[round(k, 3) for k in p['k_theta']]}; "
-                 f"tip RMSE {p['tip_rmse_mm']:.2f} mm (max {p['tip_max_mm']:.2f}), angle RMSE {p['angle_rmse_deg']:.2f}° "
-                 "(actuation from each sample's measured free angle)")
-    if p.get("pull"):
-        lines.append(f"  pull branch: γ {[round(g, 3) for g in p['pull']['gamma']]}, "
-                     f"kθ {[round(k, 3) for k in p['pull']['k_theta']]}")
+                 f"free configuration {p['rest_rows'] or 'none (tip moment)'} rows")
+    lines.append(f"  tip RMSE {p['tip_rmse_mm']:.2f} mm (max {p['tip_max_mm']:.2f}), angle RMSE {p['angle_rmse_deg']:.2f}° "
+                 "(actuation as on line: handle map → free configuration)")
     if p.get("by_set"):
         lines.append("  tip RMSE by set: " + ", ".join(f"{k} {v['tip_rmse_mm']:.2f} mm (n={v['n']})"
                                                       for k, v in p["by_set"].items()))
-    if "with_handle_map" in p:
-        h = p["with_handle_map"]
-        lines.append(f"  with the actuation from the handle map (on-line use): tip RMSE {h['tip_rmse_mm']:.2f} mm "
+    if "loaded_own_free_frame" in p:
+        h = p["loaded_own_free_frame"]
+        lines.append(f"  loaded samples bent about their own free frame: tip RMSE {h['tip_rmse_mm']:.2f} mm "
                      f"(max {h['tip_max_mm']:.2f}), angle RMSE {h['angle_rmse_deg']:.2f}°")
     f = report["force_index"]
     lines.append("force index λ: " + ", ".join(f"{lab} {m:.3f}±{s:.3f}" for lab, m, s in zip(f["labels"], f["means"], f["stds"]))

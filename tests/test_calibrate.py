@@ -11,9 +11,8 @@ import sys
 import numpy as np
 import pytest
 
-from shared.calibration import load_calibration
-from shared.calibration import Geometry
-from slave.calibrate import fit_handle_map, fit_prb, load_session, measure_session, prb_pose_errors
+from shared.calibration import Calibration, Geometry, PRBParams, from_json, load_calibration, to_json
+from slave.calibrate import fit_handle_map, fit_prb, load_session, measure_session, online_rest, prb_pose_errors
 
 pytest.importorskip("sim.world")
 from sim.calibration_session import SessionPlan, generate_session  # noqa: E402
@@ -65,57 +64,66 @@ def test_calibration_file_loads_and_matches_the_bench(calibrated, session):
     assert "vision" in stderr and "PRB search" in stderr                     # progress bar on stderr
 
 
-def test_prb_search_reproduces_free_space_tip_poses_within_1mm(session):
-    # The free-space sweep alone: PRB 3R with the actuation as an equivalent tip moment
-    # against the simulator's tip poses (sheath frame, slip measured from the frames).
+def _truth(session) -> np.ndarray:
+    data = json.loads(session.read_text())
+    return np.array([t["tip"] for t in data["truth"]["free_space"]] + [t["tip"] for t in data["truth"]["loaded"]])
+
+
+def test_free_configuration_reproduces_free_space_tip_poses_within_1mm(session):
+    # The free-space sweep alone: the chain placed on each branch's measured free shapes, read
+    # back through the handle map as the slave does, against the simulator's tip poses.
     sess = load_session(session)
     free, _ = measure_session(sess)
-    data = json.loads(session.read_text())
-    push = [i for i, m in enumerate(free) if m.direction == "push"]
     hmap = fit_handle_map(free)
     g = sess["geometry"]
-    model = fit_prb([free[i] for i in push], [], hmap, Geometry(g["flex_length"], g["tip_length"], g["diameter"]),
-                    load_bench_config().catheter.ei)
-    truth = np.array([data["truth"]["free_space"][i]["tip"] for i in push])
-    assert prb_pose_errors(model, [free[i] for i in push], hmap, truth)["tip_rmse_mm"] < 1.0
+    model, tables = fit_prb(free, [], hmap, Geometry(g["flex_length"], g["tip_length"], g["diameter"]),
+                            load_bench_config().catheter.ei)
+    assert set(tables) == {"push", "pull"}
+    cal = Calibration("c", Geometry(g["flex_length"], g["tip_length"], g["diameter"]), model.ei,
+                      PRBParams(model.gamma, model.k_theta, tables), hmap)
+    err = prb_pose_errors(model, free, online_rest(cal, free), _truth(session)[:len(free)])
+    assert err["tip_rmse_mm"] < 0.5 and err["angle_rmse_deg"] < 0.5
 
 
-def test_calibration_file_prb_reproduces_all_simulated_tip_poses_within_1mm(calibrated, session):
-    # The must-hold: the PRB parameters in the written file (push set and the pull branch's
-    # set), driven by each sample's measured free angle and its measured force, against the
-    # simulator's tip poses of every sample (free sweep both ways and the loaded samples).
+@pytest.fixture(scope="module")
+def held_out(tmp_path_factory):
+    """A second session on the same bench (other noise, wall tilts and presses) that the
+    calibration never saw."""
+    return generate_session(tmp_path_factory.mktemp("held_out"), plan=PLAN, seed=11)
+
+
+def test_calibration_file_prb_reproduces_all_simulated_tip_poses_within_1mm(calibrated, session, held_out):
+    # The must-hold: the written file's PRB model, bent about the free configuration the
+    # handle map gives for each sample's knob state (the slave's on-line use) and loaded by
+    # each sample's measured force, against the simulator's tip poses of every sample (free
+    # sweep both ways and the loaded samples), on the calibration's own session and on one it
+    # never saw.
     out, report, _ = calibrated
     cal = load_calibration(out)
-    assert cal.prb.pull is not None
-    sess = load_session(session)
-    free, loaded = measure_session(sess)
-    data = json.loads(session.read_text())
-    truth = np.array([t["tip"] for t in data["truth"]["free_space"]] + [t["tip"] for t in data["truth"]["loaded"]])
-    err = prb_pose_errors(cal.model, free + loaded, truth_tips=truth, pull_model=cal.model_for("pull"))
-    assert err["n"] == 31 and err["tip_rmse_mm"] < 1.0 and err["angle_rmse_deg"] < 1.0
-    assert report["prb"]["tip_rmse_mm"] == pytest.approx(err["tip_rmse_mm"], abs=0.1)    # vision vs truth poses
-    # on line the slave reads the actuation from the handle map: the report states that too
-    h = report["prb"]["with_handle_map"]
-    assert h["n"] == 31 and h["tip_rmse_mm"] >= 0.0
+    assert set(cal.prb.rest) == {"push", "pull"}
+    for sess_path in (session, held_out):
+        free, loaded = measure_session(load_session(sess_path))
+        truth = _truth(sess_path)
+        err = prb_pose_errors(cal.model, free + loaded, online_rest(cal, free + loaded), truth)
+        assert err["n"] == 31 and err["tip_rmse_mm"] < 1.0 and err["angle_rmse_deg"] < 1.0
+        err = prb_pose_errors(cal.model, loaded, online_rest(cal, loaded), truth[len(free):])
+        assert err["tip_rmse_mm"] < 1.0
+    assert report["prb"]["tip_rmse_mm"] < 1.0 and report["prb"]["by_set"]["loaded"]["n"] == 16
 
 
-def test_pull_branch_set_round_trips_and_is_validated(calibrated):
-    from shared.calibration import Calibration, from_json, to_json
+def test_free_configuration_round_trips_and_is_validated(calibrated):
     out, _, _ = calibrated
     cal = load_calibration(out)
     again = from_json(to_json(cal))
-    assert again.prb == cal.prb and again.model_for("pull").gamma == cal.prb.pull.gamma
+    assert again.prb == cal.prb
+    for table in cal.prb.rest.values():
+        assert np.allclose(np.sum(table.theta, axis=1), table.phi_free)
     d = cal.to_dict()
-    d["prb"]["pull"]["gamma"] = [0.5, 0.5, 0.5, 0.5]
-    with pytest.raises(ValueError, match="calibration.prb.pull"):
+    d["prb"]["rest"]["pull"]["theta"][0] = [9.0, 9.0, 9.0]
+    with pytest.raises(ValueError, match="calibration.prb.rest.pull"):
         Calibration.from_dict(d)
-    d["prb"]["pull"] = {"gamma": [0.25] * 4}
-    with pytest.raises(ValueError, match="calibration.prb.pull: missing k_theta"):
-        Calibration.from_dict(d)
-    with pytest.raises(ValueError, match="direction"):
-        cal.model_for("sideways")
-    del d["prb"]["pull"]
-    assert Calibration.from_dict(d).model_for("pull").gamma == cal.model.gamma     # optional: one set for both
+    del d["prb"]["rest"]
+    assert Calibration.from_dict(d).prb.rest is None                  # optional: a tip moment then
 
 
 def test_human_readable_report(session, tmp_path):
