@@ -1,0 +1,62 @@
+"""The slave's catheter model reads the actuation from the calibration's measured free
+configuration (``prb.rest``) when the file has one, else from the tip-moment distribution."""
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import root
+
+from shared.calibration import Calibration, PRBParams, RestTable, default_calibration
+from slave.estimation.model import CatheterModel
+
+# a free configuration whose bend moves from the base joint to the tip joint as it grows
+PHI = np.radians([0.0, 30.0, 60.0, 100.0])
+SHARES = np.array([[0.6, 0.3, 0.1], [0.6, 0.3, 0.1], [0.3, 0.4, 0.3], [0.1, 0.3, 0.6]])
+TABLE = RestTable(tuple(PHI), tuple(map(tuple, SHARES * PHI[:, None])))
+
+
+def _calibrations():
+    base = default_calibration()
+    measured = Calibration(base.catheter_id, base.geometry, base.ei,
+                           PRBParams(base.prb.gamma, base.prb.k_theta, {"push": TABLE}), base.handle_map)
+    return base, measured
+
+
+def _equilibrium(model, rest, f, direction):
+    """Joint angles about ``rest`` under |F| = f along ``direction``: scipy's root on the three
+    joint equilibria k_i (Θ_i − Θ⁰_i) = (Jᵀ F)_i, the load stepped up from the rest shape."""
+    th = np.array(rest, dtype=float)
+    F = np.array([math.cos(direction), math.sin(direction), 0.0]) * f
+    for lam in np.linspace(0.1, 1.0, 10):
+        th = root(lambda t: model.stiffness * (t - rest) - model.jacobian(t).T @ (lam * F), th, tol=1e-13).x
+    return th
+
+
+def test_free_tip_follows_the_measured_free_configuration():
+    base, measured = _calibrations()
+    cm = CatheterModel(measured)
+    phi = math.radians(80.0)
+    rest = TABLE.at(phi, measured.prb.spread)
+    assert np.allclose(cm.free_configuration(phi), rest)
+    assert np.allclose(cm.free_tip(phi), measured.model.pose(rest), atol=1e-12)
+    # the same chain bent by a tip moment puts the tip elsewhere
+    assert np.linalg.norm(CatheterModel(base).free_tip(phi)[:2] - cm.free_tip(phi)[:2]) > 2e-3
+
+
+@pytest.mark.parametrize("phi_free_deg, f, direction_deg", [(45.0, 0.15, -90.0), (80.0, 0.3, -150.0), (20.0, 0.1, -60.0)])
+def test_force_is_read_about_the_measured_free_configuration(phi_free_deg, f, direction_deg):
+    _, measured = _calibrations()
+    cm = CatheterModel(measured)
+    phi_free, direction = math.radians(phi_free_deg), math.radians(direction_deg)
+    th = _equilibrium(measured.model, TABLE.at(phi_free, measured.prb.spread), f, direction)
+    assert cm.force(float(th.sum()), phi_free, direction) == pytest.approx(f, rel=1e-6)
+
+
+def test_without_a_measured_free_configuration_the_actuation_is_a_tip_moment():
+    base, _ = _calibrations()
+    cm = CatheterModel(base)
+    phi_free, direction = math.radians(50.0), -math.pi / 2
+    model = base.model
+    mz = model.actuation_moment(phi_free)
+    phi = float(model.forward(0.2 * math.cos(direction), 0.2 * math.sin(direction), mz)[2])
+    assert cm.force(phi, phi_free, direction) == pytest.approx(0.2, rel=1e-6)
