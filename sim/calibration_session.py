@@ -211,25 +211,33 @@ EXPERIMENT_PLAN = SessionPlan(loaded_handles_mm=(12.0, 13.5, 15.0, 16.5, 18.0, 1
 the tip pressed into the wall head-on to 25° off it."""
 
 
-def _mean_profile(imgs: list[np.ndarray], cam, method: str = "algorithm1") -> tuple[np.ndarray, np.ndarray]:
-    """Curvature profile (s mm, 1/mm) averaged over exposures of one static state."""
+def _see_state(imgs: list[np.ndarray], cfg: BenchConfig, method: str = "algorithm1") -> dict:
+    """What the camera shows of one static state, averaged over its exposures: the curvature
+    profile (s mm, 1/mm, on the common 0.5-mm grid: the last sample is the tip end) and the
+    centerline with the marker tip pose (``slave.vision.tip_compliance.ShapeView``)."""
     from slave.vision.centerline import extract_centerline_detailed
+    from slave.vision.markers import track_markers_detailed
+    from slave.vision.tip_compliance import ShapeView
+    cam, cath = cfg.camera, cfg.catheter
     cs = [extract_centerline_detailed(im, cam.mm_per_px, cam.base_px, method=method) for im in imgs]
-    n = min(len(c.s_mm) for c in cs) - 1                 # common 0.5-mm grid (the last sample is the tip end)
-    return cs[0].s_mm[:n], np.mean([c.curvature_per_mm[:n] for c in cs], axis=0)
+    tips = [track_markers_detailed(im, cam.mm_per_px, cam.base_px).tip_pose(cath.tip_length, cath.marker_offsets[1])
+            for im in imgs]
+    n = min(len(c.s_mm) for c in cs) - 1
+    return {"s_mm": cs[0].s_mm[:n], "kappa_per_mm": np.mean([c.curvature_per_mm[:n] for c in cs], axis=0),
+            "view": ShapeView.mean_of(cs, tips)}
 
 
 def force_index_samples(cfg: BenchConfig | None = None, plan: SessionPlan = EXPERIMENT_PLAN, seed: int = 0,
                         progress: Callable[[str], None] | None = None, frames: int = 4,
                         method: str = "algorithm1") -> list[dict]:
     """Force-deflection samples seen through the camera, for the force-index and sensor
-    placement studies: per sample the handle (m), the measured force (N), and the centerline
+    placement studies: per sample the handle (m), the measured force (N), the centerline
     curvature profiles (``slave.vision.extract_centerline``) in contact and free at the same
-    handle state, each averaged over ``frames`` exposures of the static state (camera noise
+    handle state, and both states' centerline and marker tip pose (``view``, ``free_view``:
+    ``ShapeView``), each averaged over ``frames`` exposures of the static state (camera noise
     down by √frames; the thesis used one image); ``method``: the centerline method."""
     cfg = load_bench_config() if cfg is None else cfg
     cfg = with_overrides(cfg, {"sim.step_s": plan.step_s, "sim.rod_period_s": 2 * plan.step_s})
-    cam = cfg.camera
     rng = np.random.default_rng(seed)
     out = []
     total = len(plan.loaded_handles_mm) * plan.samples_per_handle
@@ -239,32 +247,47 @@ def force_index_samples(cfg: BenchConfig | None = None, plan: SessionPlan = EXPE
             pen = 1e-3 * rng.uniform(*plan.penetration_mm)
             sample, truth, free_imgs, imgs = loaded_sample(cfg, h_mm * 1e-3, angle, pen, plan, seed + 1000 + len(out),
                                                            frames=frames)
-            s_c, k_c = _mean_profile(imgs if frames > 1 else [imgs], cam, method)
-            s_f, k_f = _mean_profile(free_imgs if frames > 1 else [free_imgs], cam, method)
+            c = _see_state(imgs if frames > 1 else [imgs], cfg, method)
+            f = _see_state(free_imgs if frames > 1 else [free_imgs], cfg, method)
             out.append({"handle": sample["handle"], "force": sample["force"], "truth_force": truth["force"],
-                        "s_mm": s_c, "kappa_per_mm": k_c, "free_s_mm": s_f, "free_kappa_per_mm": k_f})
+                        "s_mm": c["s_mm"], "kappa_per_mm": c["kappa_per_mm"], "view": c["view"],
+                        "free_s_mm": f["s_mm"], "free_kappa_per_mm": f["kappa_per_mm"], "free_view": f["view"]})
             if progress:
                 progress(f"force-index samples {len(out)}/{total}")
     return out
 
 
-def force_index_study(samples: list[dict]) -> dict:
-    """Eq 5.10 index, per-range Gaussians (2-fold cross-validated), sensor placement."""
+def force_index_study(samples: list[dict], flex_length: float, tip_length: float) -> dict:
+    """Both force indices with per-range Gaussians, 2-fold cross-validated (the same folds):
+    the tip-compliance index λ_C = |F̂| (``slave.vision.tip_compliance``; compliances fitted on
+    the training fold) and eq 5.10's λ_F; then the sensor placement study (on λ_F's curvatures).
+    ``flex_length``, ``tip_length``: the catheter's (m)."""
     from shared.units import GF
     from slave.vision import force_index as fi
     from slave.vision import placement
+    from slave.vision import tip_compliance as tc
+    force = np.array([s["force"] for s in samples], dtype=float)
+    force_gf = np.hypot(force[:, 0], force[:, 1]) / GF
+    ranges = fi.force_range(force_gf)
+    folds = placement.folds(len(samples))
+    bases = [tc.compliance_basis(s["view"], s["free_view"], flex_length, tip_length) for s in samples]
+    post_c, lam_c, fits = tc.cross_validated_posteriors(bases, force, ranges, folds)
+    P_c = fi.confusion_matrix(ranges, post_c.argmax(axis=1))
     lam = np.array([fi.window_mean_curvature(s["s_mm"], s["kappa_per_mm"])
                     / fi.window_mean_curvature(s["free_s_mm"], s["free_kappa_per_mm"]) for s in samples])
-    force_gf = np.array([np.hypot(*s["force"]) for s in samples]) / GF
-    ranges = fi.force_range(force_gf)
     post = placement.cross_validated_posteriors(lam, ranges)
     P = fi.confusion_matrix(ranges, post.argmax(axis=1))
     shapes = [placement.ShapeSample(s["s_mm"], s["kappa_per_mm"], s["free_s_mm"], s["free_kappa_per_mm"], int(r))
               for s, r in zip(samples, ranges)]
     single = placement.single_point_study(shapes, np.arange(20.0, 55.1, 2.5))
     two = placement.two_point_study(shapes, 35.0, 50.0)
+    err_gf = (lam_c - np.hypot(force[:, 0], force[:, 1])) / GF
     return {"n": len(samples), "n_per_range": np.bincount(ranges, minlength=3).tolist(),
             "force_gf_range": [float(force_gf.min()), float(force_gf.max())],
+            "compliance": {"confusion": P_c.tolist(), "diagonal": np.diag(P_c).tolist(),
+                           "force_rmse_gf": float(np.sqrt(np.mean(err_gf ** 2))),
+                           "folds": [{"slip_m_per_n": c.slip, "rotation_rad_per_nm": c.rotation, "ei_nm2": c.ei}
+                                     for c in fits]},
             "confusion": P.tolist(), "diagonal": np.diag(P).tolist(),
             "single_point": single, "two_points": two}
 
@@ -280,6 +303,14 @@ def render_handle_sweep_frames(n: int, cfg: BenchConfig | None = None,
         img, _ = World(cfg, seed=seed, handle0=float(d)).render()
         frames.append(img)
     return frames, cfg.camera.mm_per_px, tuple(cfg.camera.base_px)
+
+
+def _stiffness_text(fold: dict) -> str:
+    """One fold's compliances as stiffnesses (EI, base rotation, slip) for the study's printout."""
+    def inv(c: float) -> float:
+        return 1.0 / c if c > 0 else math.inf
+    return (f"EI {fold['ei_nm2']:.3g} N·m², base {inv(fold['rotation_rad_per_nm']):.3g} N·m/rad, "
+            f"slip {inv(fold['slip_m_per_n']):.3g} N/m")
 
 
 def _main(argv: Sequence[str] | None = None) -> int:
@@ -321,16 +352,20 @@ def _main(argv: Sequence[str] | None = None) -> int:
     results = {}
     for name, overrides, table in (("catheter1", {}, TABLE_5_3), ("catheter2", SECOND_CATHETER, TABLE_5_4)):
         cfg = with_overrides(load_bench_config(), overrides)
-        results[name] = force_index_study(force_index_samples(cfg, plan, args.seed, progress, args.frames,
-                                                              args.method))
+        samples = force_index_samples(cfg, plan, args.seed, progress, args.frames, args.method)
+        results[name] = force_index_study(samples, cfg.catheter.flex_length, cfg.catheter.tip_length)
         results[name]["overrides"] = overrides
         results[name]["method"] = args.method
         print(file=sys.stderr)
         if not args.json:
             r = results[name]
-            print(format_confusion(np.array(r["confusion"]), np.array(table),
-                                   f"{name} {args.method} (n={r['n']}, {r['n_per_range']})",
-                                   "thesis Table " + ("5.3" if table is TABLE_5_3 else "5.4")))
+            ref = "thesis Table " + ("5.3" if table is TABLE_5_3 else "5.4")
+            c = r["compliance"]
+            print(f"{name} {args.method} (n={r['n']}, per range {r['n_per_range']})")
+            print(format_confusion(np.array(c["confusion"]), np.array(table), "tip compliance |F|", ref))
+            print("  fitted per training fold: " + "; ".join(_stiffness_text(f) for f in c["folds"])
+                  + f"; |F| error {c['force_rmse_gf']:.2f} gf RMS (cross-validated)")
+            print(format_confusion(np.array(r["confusion"]), np.array(table), "eq 5.10 curvature ratio", ref))
             sp, tp = r["single_point"], r["two_points"]
             print(f"  one sensing point: best at {sp['best_mm']:.1f} mm, correct {sp['best_rate']:.2f} "
                   f"(thesis: 45 mm, > 0.80); two points at 35 and 50 mm: best alpha {tp['best_alpha']:.2f}, "

@@ -69,6 +69,16 @@ class MarkerTrack:
     def ok(self) -> bool:
         return self.reason is None
 
+    def tip_pose(self, tip_length: float, distal_offset: float) -> np.ndarray | None:
+        """Distal end of the rigid tip [x, y, φ] (m, m, rad, base frame), or None when a marker
+        is lost: the distal marker moved along the marker direction by the rest of the rigid tip
+        (``tip_length`` m long, the distal marker ``distal_offset`` m from its proximal end)."""
+        if self.reason is not None:
+            return None
+        phi = math.radians(self.angle_deg)
+        d = np.asarray(self.distal_mm, dtype=float) * 1e-3
+        return np.array([*(d + (tip_length - distal_offset) * np.array([math.cos(phi), math.sin(phi)])), phi])
+
     def as_dict(self) -> dict | None:
         """The DESIGN.md result of ``track_markers``, or None when a marker is lost."""
         if self.reason is not None:

@@ -49,7 +49,8 @@ def point_index(sample: ShapeSample, at_mm: float, half_width_mm: float = 1.0) -
     return mean_near(sample.s_mm, sample.kappa_contact) / kf
 
 
-def _folds(n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def folds(n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The two (train, test) masks of the two-fold cross-validation: even and odd samples."""
     idx = np.arange(n)
     return [(idx % 2 == 0, idx % 2 == 1), (idx % 2 == 1, idx % 2 == 0)]
 
@@ -58,7 +59,7 @@ def cross_validated_posteriors(index: np.ndarray, ranges: np.ndarray) -> np.ndar
     """Posterior P(range | index) of every sample from the fold that did not train on it (N×3)."""
     x, r = np.asarray(index, dtype=float), np.asarray(ranges)
     post = np.zeros((len(r), 3))
-    for train, test in _folds(len(r)):
+    for train, test in folds(len(r)):
         clf = ForceRangeClassifier.fit(x[train], r[train])
         post[test] = clf.posterior(x[test])
     return post
