@@ -74,18 +74,22 @@ class ShapeView:
             object.__setattr__(self, name, v)
 
     @classmethod
-    def mean_of(cls, centerlines: Sequence, tips: Sequence[np.ndarray]) -> "ShapeView":
-        """Average of exposures of one static state: centerlines (``Centerline``, same 0.5-mm
-        grid from the base) cut to the shortest one, and the tip poses that were found
-        (None or NaN entries: markers lost in that exposure)."""
+    def mean_of(cls, centerlines: Sequence, tips: Sequence[np.ndarray | None]) -> "ShapeView":
+        """Average of exposures of one static state: the centerlines (``Centerline``: a 0.5-mm
+        grid from the base, then the tip end) on their common grid, then their mean tip end
+        (the visible length, which places the base point); the mean of the tip poses that were
+        found (None or NaN entries: markers lost in that exposure)."""
         if not centerlines:
             raise ValueError("centerlines: need at least one")
-        n = min(len(c.s_mm) for c in centerlines)
+        n = min(len(c.s_mm) for c in centerlines) - 1          # grid samples short of every tip end
         seen = [np.asarray(t, dtype=float) for t in tips if t is not None and np.all(np.isfinite(t))]
         if not seen:
             raise ValueError("tips: the markers were found in none of the exposures")
-        return cls(centerlines[0].s_mm[:n], np.mean([c.x_mm[:n] for c in centerlines], axis=0),
-                   np.mean([c.y_mm[:n] for c in centerlines], axis=0), np.mean(seen, axis=0))
+
+        def mean(key: str) -> np.ndarray:
+            return np.append(np.mean([getattr(c, key)[:n] for c in centerlines], axis=0),
+                             np.mean([getattr(c, key)[-1] for c in centerlines]))
+        return cls(mean("s_mm"), mean("x_mm"), mean("y_mm"), np.mean(seen, axis=0))
 
 
 @dataclass(frozen=True)
