@@ -214,6 +214,15 @@ def compliance_force_index(basis: ComplianceBasis, compliance: TipCompliance) ->
     return float(np.hypot(*compliance.force(basis)))
 
 
+def fit_force_ranges(bases: Sequence[ComplianceBasis], forces: np.ndarray,
+                     ranges: np.ndarray) -> tuple[TipCompliance, ForceRangeClassifier, np.ndarray]:
+    """Calibration of the index from samples with a measured force (N×2, N) and their range
+    (N): (the compliances, one Gaussian of λ_C per range (eq 5.11), λ_C per sample (N))."""
+    c = TipCompliance.fit(bases, forces)
+    lam = np.array([compliance_force_index(b, c) for b in bases])
+    return c, ForceRangeClassifier.fit(lam, ranges), lam
+
+
 def cross_validated_posteriors(bases: Sequence[ComplianceBasis], forces: np.ndarray, ranges: np.ndarray,
                                folds: Sequence[tuple[np.ndarray, np.ndarray]]
                                ) -> tuple[np.ndarray, np.ndarray, list[TipCompliance]]:
@@ -226,9 +235,8 @@ def cross_validated_posteriors(bases: Sequence[ComplianceBasis], forces: np.ndar
     post, lam, fits = np.zeros((len(r), 3)), np.zeros(len(r)), []
     for train, test in folds:
         tr, te = np.flatnonzero(train), np.flatnonzero(test)
-        c = TipCompliance.fit([bases[i] for i in tr], f[tr])
-        lam_tr = np.array([compliance_force_index(bases[i], c) for i in tr])
+        c, clf, _ = fit_force_ranges([bases[i] for i in tr], f[tr], r[tr])
         lam[te] = [compliance_force_index(bases[i], c) for i in te]
-        post[te] = ForceRangeClassifier.fit(lam_tr, r[tr]).posterior(lam[te])
+        post[te] = clf.posterior(lam[te])
         fits.append(c)
     return post, lam, fits
