@@ -322,8 +322,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
     rec.add_argument("out_dir")
     rec.add_argument("--samples-per-handle", type=int, default=SessionPlan.samples_per_handle)
     rec.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="bench parameter override")
-    fis = sub.add_parser("force-index", help="force-index classification and sensor placement, two catheters "
-                                             "(Tables 5.3-5.4, Fig. 5.18)")
+    fis = sub.add_parser("force-index", help="force-range classification (tip-compliance index and eq 5.10) and "
+                                             "sensor placement, two catheters (Tables 5.3-5.4, Fig. 5.18)")
     fis.add_argument("--samples-per-handle", type=int, default=EXPERIMENT_PLAN.samples_per_handle)
     fis.add_argument("--frames", type=int, default=4, help="exposures averaged per static state")
     fis.add_argument("--method", choices=("trace", "algorithm1"), default="trace",
@@ -364,7 +364,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
             print(f"{name} {args.method} (n={r['n']}, per range {r['n_per_range']})")
             print(format_confusion(np.array(c["confusion"]), np.array(table), "tip compliance |F|", ref))
             print("  fitted per training fold: " + "; ".join(_stiffness_text(f) for f in c["folds"])
-                  + f"; |F| error {c['force_rmse_gf']:.2f} gf RMS (cross-validated)")
+                  + f"; |F| - measured {c['force_rmse_gf']:.2f} gf RMS (cross-validated)")
             print(format_confusion(np.array(r["confusion"]), np.array(table), "eq 5.10 curvature ratio", ref))
             sp, tp = r["single_point"], r["two_points"]
             print(f"  one sensing point: best at {sp['best_mm']:.1f} mm, correct {sp['best_rate']:.2f} "
