@@ -12,7 +12,7 @@ import pytest
 from shared.units import GF
 from slave.vision import placement
 from slave.vision.force_index import ForceRangeClassifier, force_range_of_newtons
-from slave.vision.tip_compliance import (ShapeView, TipCompliance, compliance_basis, compliance_force_index,
+from slave.vision.tip_compliance import (ComplianceBasis, ShapeView, TipCompliance, compliance_basis, compliance_force_index,
                                          cross_validated_posteriors)
 
 rod_mod = pytest.importorskip("sim.rod")
@@ -84,6 +84,11 @@ def test_compliances_fitted_from_known_forces_are_the_rods(rod):
     assert c.ei == pytest.approx(EI, rel=0.02)
     assert 1.0 / c.rotation == pytest.approx(K_ROT, rel=0.02)
     assert 1.0 / c.slip == pytest.approx(K_SLIP, rel=0.02)
+    # one sample the model does not describe (its tip pose change 3 mm off) does not bend the fit
+    b0, f0 = pressed[4]
+    spoiled = [(ComplianceBasis(b0.change + np.array([3e-3, -2e-3, 0.02]), b0.G), f0)] + pressed[:4] + pressed[5:]
+    c = TipCompliance.fit([b for b, _ in spoiled], np.array([f for _, f in spoiled]))
+    assert c.ei == pytest.approx(EI, rel=0.03) and 1.0 / c.rotation == pytest.approx(K_ROT, rel=0.03)
 
 
 def test_cross_validated_ranges_match_those_of_the_true_force(rod):

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.integrate import trapezoid
+from scipy.optimize import least_squares
 
 from slave.vision.force_index import ForceRangeClassifier
 
@@ -44,6 +45,9 @@ ANGLE_WEIGHT_M = 8e-3
 """Weight of the tip angle against the tip position in the force fit (m per rad): the markers
 read the angle as a position difference over their spacing (8 mm on the bench's tip), so one
 radian counts as that many metres of displacement."""
+FIT_RESIDUAL_SCALE_M = 1e-4
+"""Residual of a sample's (weighted) pose change beyond which the compliance fit counts it
+less (m): about what the markers and the traced centerline leave of a well-modelled sample."""
 SAMPLE_SPACING_M = 0.5e-3
 """Spacing of the straight stretch inside the sheath that is added before the visible curve, m."""
 
@@ -186,8 +190,10 @@ class TipCompliance:
     @classmethod
     def fit(cls, bases: Sequence[ComplianceBasis], forces: np.ndarray,
             angle_weight_m: float = ANGLE_WEIGHT_M) -> "TipCompliance":
-        """Least-squares compliances from samples with a measured tip force (N×2, N): the pose
-        changes are linear in (c_δ, c_ψ, c_E) once F is known."""
+        """Compliances from samples with a measured tip force (N×2, N): the pose changes are
+        linear in (c_δ, c_ψ, c_E) once F is known. Robust least squares (soft-L1 beyond
+        ``FIT_RESIDUAL_SCALE_M``), so that a sample the model does not describe (a marker
+        mistaken, a tip that slipped off between the frames) does not bend the fit."""
         f = np.asarray(forces, dtype=float)
         if f.shape != (len(bases), 2) or len(bases) < 2:
             raise ValueError("forces must be N×2 (N) for N >= 2 bases")
@@ -200,6 +206,10 @@ class TipCompliance:
         if not c[2] > 0:
             raise ValueError(f"fitted bending compliance is not positive ({c[2]:.3g}): the loads did not bend "
                              "the catheter, or the force sign is wrong")
+        scale = np.where(np.abs(c) > 0, np.abs(c), c[2])                          # unknowns of order 1
+        sol = least_squares(lambda x: A @ (x * scale) - y, np.sign(c) + (c == 0), loss="soft_l1",
+                            f_scale=FIT_RESIDUAL_SCALE_M)
+        c = sol.x * scale
         return cls(float(max(c[0], 0.0)), float(max(c[1], 0.0)), float(c[2]), angle_weight_m)
 
     def force(self, basis: ComplianceBasis) -> np.ndarray:
