@@ -25,8 +25,8 @@ body inside the sheath is taken straight along it.
 Why not the curvature itself: the contact changes the curvature by ~1 1/m against ~30 1/m of
 intrinsic curvature, below the bias of curvature read from a frame (a second derivative of the
 traced line), while the base rotation and slip move the tip by millimetres, which the markers
-see to ~0.02 mm. The compliances c = (c_δ, c_ψ, c_E) are fitted by linear least squares on
-samples with a measured force (a calibration session); then F̂ = argmin |W(C F − [ΔP; Δφ])|
+see to ~0.02 mm. The compliances c = (c_δ, c_ψ, c_E) are fitted by (robust) linear least squares
+on samples with a measured force (a calibration session); then F̂ = argmin |W(C F − [ΔP; Δφ])|
 and the force index is λ_C = |F̂| (N), classified like eq 5.10's λ (eq 5.11, one Gaussian per
 range, equal priors).
 """
@@ -147,7 +147,7 @@ def compliance_basis(loaded: ShapeView, free: ShapeView, flex_length: float, tip
     b = np.array([d_c, 0.0])
     P_mid, r_mid, b_mid = 0.5 * (P + free.tip[:2]), 0.5 * (r + r_f), np.array([0.5 * (d_c + d_f), 0.0])
     m_row = _perp(P - r)                                   # M(s) = m_row(s)·F
-    m_base = _perp(P - b)                                  # M(b) = m_base·F
+    m_base = _perp(P - b)                                       # M(b) = m_base·F
     G = np.zeros((3, 3, 2))
     G[0, 0] = (1.0, 0.0)                                        # slip: Δx = c_δ·F_x
     G[:2, 1] = np.outer(_perp(P_mid - b_mid), m_base)           # base rotation: ψ·e_z × (P̄ − b̄)
@@ -155,6 +155,11 @@ def compliance_basis(loaded: ShapeView, free: ShapeView, flex_length: float, tip
     G[:2, 2] = trapezoid(_perp(P_mid - r_mid)[:, :, None] * m_row[:, None, :], s, axis=0)
     G[2, 2] = trapezoid(m_row, s, axis=0)                       # bending: Δφ = c_E·∫M ds
     return ComplianceBasis(loaded.tip - free.tip, G)
+
+
+def _weights(angle_weight_m: float) -> np.ndarray:
+    """W of the force fit: the rows [Δx, Δy, Δφ] scaled to metres."""
+    return np.array([1.0, 1.0, angle_weight_m])
 
 
 @dataclass(frozen=True)
@@ -185,7 +190,7 @@ class TipCompliance:
         return 1.0 / self.bending
 
     def _w(self) -> np.ndarray:
-        return np.array([1.0, 1.0, self.angle_weight_m])
+        return _weights(self.angle_weight_m)
 
     @classmethod
     def fit(cls, bases: Sequence[ComplianceBasis], forces: np.ndarray,
@@ -199,7 +204,7 @@ class TipCompliance:
             raise ValueError("forces must be N×2 (N) for N >= 2 bases")
         if not np.all(np.isfinite(f)):
             raise ValueError("forces must be finite")
-        w = np.array([1.0, 1.0, angle_weight_m])
+        w = _weights(angle_weight_m)
         A = np.vstack([(b.G @ fi) * w[:, None] for b, fi in zip(bases, f)])          # rows: obs, cols: c_k
         y = np.concatenate([b.change * w for b in bases])
         c, *_ = np.linalg.lstsq(A, y, rcond=None)
@@ -236,7 +241,7 @@ def fit_force_ranges(bases: Sequence[ComplianceBasis], forces: np.ndarray,
 def cross_validated_posteriors(bases: Sequence[ComplianceBasis], forces: np.ndarray, ranges: np.ndarray,
                                folds: Sequence[tuple[np.ndarray, np.ndarray]]
                                ) -> tuple[np.ndarray, np.ndarray, list[TipCompliance]]:
-    """P(range | λ_C) per sample (N×3) and λ_C per sample (N, N) from the fold that did not
+    """P(range | λ_C) per sample (N×3) and λ_C per sample (newtons, N) from the fold that did not
     train on it, and each fold's compliances: the compliances and the range Gaussians (eq 5.11)
     are both fitted on the training part only. ``folds``: (train, test) boolean masks."""
     f, r = np.asarray(forces, dtype=float), np.asarray(ranges)
