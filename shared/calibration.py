@@ -16,7 +16,9 @@ Layout (version 1)::
      "handle_map": {"push": {"a", "b", "c", "d0", "handle_range", "fit"?}, "pull": {...}},
      "strain": null | {"top": {"angle_of_voltage": {...}, "voltage_of_handle": {...} | null}, "bottom": ...},
      "free_curvature_ref": null | {"handle_m": [...], "mean_curvature_per_m": [...]},
-     "force_index": null | {"labels": [...], "means": [...], "stds": [...]}}
+     "force_index": null | {"labels": [...], "means": [...], "stds": [...]},
+     "tip_compliance"?: null | {"slip_m_per_n", "rotation_rad_per_nm", "bending_per_nm2",
+                                "ranges": {"labels": [...], "means": [...], "stds": [...]}}}
 """
 from __future__ import annotations
 
@@ -256,6 +258,36 @@ def _nested_list(t):
 
 
 @dataclass(frozen=True)
+class TipComplianceModel:
+    """The tip-compliance force index (``slave.vision.tip_compliance``): the compliances that map
+    the tip force to the tip pose change between the free and the loaded frame — slip in the
+    sheath (m/N), rotation in the sheath (rad/(N·m)), bending 1/EI (1/(N·m²)) — and the Gaussians
+    of λ_C = |F̂| (N) per force range."""
+
+    slip_m_per_n: float
+    rotation_rad_per_nm: float
+    bending_per_nm2: float
+    ranges: ForceIndexModel
+
+    def __post_init__(self) -> None:
+        non_negative("slip_m_per_n", self.slip_m_per_n)
+        non_negative("rotation_rad_per_nm", self.rotation_rad_per_nm)
+        positive("bending_per_nm2", self.bending_per_nm2)
+        if not isinstance(self.ranges, ForceIndexModel):
+            raise ValueError("ranges must be a ForceIndexModel")
+
+    def to_dict(self) -> dict:
+        return {"slip_m_per_n": self.slip_m_per_n, "rotation_rad_per_nm": self.rotation_rad_per_nm,
+                "bending_per_nm2": self.bending_per_nm2, "ranges": self.ranges.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str) -> TipComplianceModel:
+        _keys(d, {"slip_m_per_n", "rotation_rad_per_nm", "bending_per_nm2", "ranges"}, where)
+        ranges = ForceIndexModel.from_dict(d["ranges"], f"{where}.ranges")
+        return _wrap(where, lambda: cls(d["slip_m_per_n"], d["rotation_rad_per_nm"], d["bending_per_nm2"], ranges))
+
+
+@dataclass(frozen=True)
 class Calibration:
     """Everything the slave needs to know about one catheter."""
 
@@ -269,6 +301,8 @@ class Calibration:
     """Optical strain-sensor maps per fibre ("top", "bottom"), eqs 4.1/4.2."""
     free_curvature_ref: CurvatureReference | None = None
     force_index: ForceIndexModel | None = None
+    tip_compliance: TipComplianceModel | None = None
+    """Compliances and range Gaussians of the tip-compliance force index."""
     source: str = ""
     """Free text: where the numbers came from."""
     version: int = field(default=SCHEMA_VERSION)
@@ -288,6 +322,8 @@ class Calibration:
             raise ValueError("free_curvature_ref must be a CurvatureReference")
         if self.force_index is not None and not isinstance(self.force_index, ForceIndexModel):
             raise ValueError("force_index must be a ForceIndexModel")
+        if self.tip_compliance is not None and not isinstance(self.tip_compliance, TipComplianceModel):
+            raise ValueError("tip_compliance must be a TipComplianceModel")
         if self.version != SCHEMA_VERSION:
             raise ValueError(f"version: unsupported calibration version {self.version!r} "
                              f"(this code reads {SCHEMA_VERSION})")
@@ -320,12 +356,13 @@ class Calibration:
             "strain": None if self.strain is None else {k: v.to_dict() for k, v in self.strain.items()},
             "free_curvature_ref": None if self.free_curvature_ref is None else self.free_curvature_ref.to_dict(),
             "force_index": None if self.force_index is None else self.force_index.to_dict(),
+            "tip_compliance": None if self.tip_compliance is None else self.tip_compliance.to_dict(),
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> Calibration:
         _keys(d, {"version", "catheter_id", "geometry", "ei", "prb", "handle_map"}, _ROOT,
-              {"source", "strain", "free_curvature_ref", "force_index"})
+              {"source", "strain", "free_curvature_ref", "force_index", "tip_compliance"})
         if d["version"] != SCHEMA_VERSION or isinstance(d["version"], bool):
             raise ValueError(f"{_ROOT}.version: unsupported version {d['version']!r} (this code reads {SCHEMA_VERSION})")
         if not isinstance(d["catheter_id"], str) or not d["catheter_id"]:
@@ -341,6 +378,7 @@ class Calibration:
             strain = {k: StrainFiber.from_dict(v, f"{_ROOT}.strain.{k}") for k, v in strain.items()}
         fcr = d.get("free_curvature_ref")
         fi = d.get("force_index")
+        tcm = d.get("tip_compliance")
         return cls(
             catheter_id=d["catheter_id"],
             geometry=Geometry.from_dict(d["geometry"], f"{_ROOT}.geometry"),
@@ -350,6 +388,7 @@ class Calibration:
             strain=strain,
             free_curvature_ref=None if fcr is None else CurvatureReference.from_dict(fcr, f"{_ROOT}.free_curvature_ref"),
             force_index=None if fi is None else ForceIndexModel.from_dict(fi, f"{_ROOT}.force_index"),
+            tip_compliance=None if tcm is None else TipComplianceModel.from_dict(tcm, f"{_ROOT}.tip_compliance"),
             source=d.get("source", ""),
         )
 

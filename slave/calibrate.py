@@ -8,11 +8,16 @@ force-deflection samples with camera frames. From it:
    extrapolated from the markers along their direction) and ``extract_centerline`` (mean
    curvature of the force-index window, and the curvature profile).
 2. *Handle → angle map* (eq 3.12 form, ``HandleAngleMap.fit``), one branch per direction.
-3. *EI*: in a loaded sample the bending moment at arc length s is EI·(κ_c(s) − κ_fs(s))
-   (eq 2.4, κ_fs the free shape at the same handle state, read at the same material point:
-   shifted by the change of visible length when the load slides the body in the sheath), and
-   equals the moment of the tip force about that point, (P − r(s)) × F. EI is the
-   least-squares ratio over the mid-section of every loaded sample.
+3. *EI and the tip compliance* (``fit_tip_compliance``, ``slave.vision.tip_compliance``): the
+   tip pose change between each loaded sample's free and loaded frame is the body's slip and
+   rotation in the sheath plus its bending (1/EI) under the measured force; the three
+   compliances are a linear least-squares fit, and they turn the pose change of a frame into
+   |F̂|, the force index classified per range (its Gaussians go in the file). The file's EI is
+   this one. Reported beside it, the curvature moment balance (``fit_ei``): in a loaded sample
+   the bending moment at arc length s is EI·(κ_c(s) − κ_fs(s)) (eq 2.4, κ_fs the free shape at
+   the same handle state, read at the same material point), equal to the moment of the tip
+   force about that point, (P − r(s)) × F; it reads low, because the change of curvature a
+   contact makes is below the error of curvature read from a frame.
 4. *PRB 3R* (``fit_prb``). Tip poses are taken from the catheter's own base: the body slides
    in the sheath (it retracts as the wire shortens it, thesis §6.2), which the frame shows as a
    change of the visible length from the base point to the tip end (against the first
@@ -49,7 +54,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from shared.calibration import Calibration, CurvatureReference, Geometry, PRBParams, RestTable
+from shared.calibration import Calibration, CurvatureReference, Geometry, PRBParams, RestTable, TipComplianceModel
 from shared.models import prb3r
 from shared.models.maps import HandleAngleMap, HysteresisMap
 from shared.units import GF
@@ -57,6 +62,7 @@ from slave.vision.centerline import Centerline, extract_centerline_detailed
 from slave.vision.force_index import (LABELS, WINDOW_MM, ForceRangeClassifier, confusion_matrix, force_index,
                                       force_range_of_newtons, window_mean_curvature)
 from slave.vision.markers import track_markers_detailed
+from slave.vision.tip_compliance import ShapeView, compliance_basis, fit_force_ranges
 
 SESSION_FORMAT = "catheter-calibration-session"
 SESSION_VERSION = 1
@@ -157,14 +163,6 @@ def _read_frame(session: dict, rel: str, where: str) -> np.ndarray:
     return img
 
 
-def tip_from_markers(track, tip_length: float, distal_offset: float) -> np.ndarray:
-    """Distal end of the rigid tip [x, y, phi] (m, rad) from a marker track: the distal marker
-    moved along the marker direction by the rest of the rigid tip."""
-    phi = math.radians(track.angle_deg)
-    d = np.asarray(track.distal_mm) * 1e-3
-    return np.array([*(d + (tip_length - distal_offset) * np.array([math.cos(phi), math.sin(phi)])), phi])
-
-
 def _see(session: dict, rel: str, where: str) -> tuple[np.ndarray, Centerline]:
     img = _read_frame(session, rel, where)
     cam, geo = session["camera"], session["geometry"]
@@ -172,7 +170,7 @@ def _see(session: dict, rel: str, where: str) -> tuple[np.ndarray, Centerline]:
     if not track.ok:
         raise ValueError(f"{where}: markers not found in {rel} ({track.reason.value})")
     shape = extract_centerline_detailed(img, cam["mm_per_px"], cam["base_px"])
-    return tip_from_markers(track, geo["tip_length"], geo["marker_offsets"][1]), shape
+    return track.tip_pose(geo["tip_length"], geo["marker_offsets"][1]), shape
 
 
 def _window(shape: Centerline, window_mm) -> float:
@@ -493,6 +491,30 @@ def fit_force_index(loaded: list[Measured], ref: CurvatureReference) -> tuple[Fo
     return clf, {"n_per_range": np.bincount(ranges, minlength=3).tolist(), "confusion_training": P.tolist()}
 
 
+def fit_tip_compliance(loaded: list[Measured], geometry: Geometry) -> tuple[TipComplianceModel, dict]:
+    """The tip-compliance force index (``slave.vision.tip_compliance``): compliances (slip,
+    rotation in the sheath, 1/EI) from the loaded samples' pose changes against their own free
+    frames, and the Gaussians of λ_C = |F̂| per force range; with its fit quality."""
+    rows = [m for m in loaded if m.shape is not None and m.free_shape is not None and m.free_tip is not None
+            and m.force is not None]
+    if len(rows) < 6:
+        raise ValueError(f"session.loaded: the tip compliance needs >= 6 samples with frames, got {len(rows)}")
+    bases = [compliance_basis(ShapeView.mean_of([m.shape], [m.tip]), ShapeView.mean_of([m.free_shape], [m.free_tip]),
+                              geometry.flex_length, geometry.tip_length) for m in rows]
+    force = np.array([m.force for m in rows])
+    magnitude = np.hypot(force[:, 0], force[:, 1])
+    ranges = force_range_of_newtons(magnitude)
+    c, clf, lam = fit_force_ranges(bases, force, ranges)
+    P = confusion_matrix(ranges, clf.predict(lam))
+    model = TipComplianceModel(c.slip, c.rotation, c.bending, clf.to_model())
+    return model, {"ei_n_m2": c.ei, "base_rotation_stiffness_n_m_per_rad": 1.0 / c.rotation if c.rotation else None,
+                   "slip_stiffness_n_per_m": 1.0 / c.slip if c.slip else None,
+                   "force_rmse_gf": float(np.sqrt(np.mean((lam - magnitude) ** 2)) / GF),
+                   "means": np.asarray(clf.means).tolist(), "stds": np.asarray(clf.stds).tolist(),
+                   "labels": list(LABELS), "n_per_range": np.bincount(ranges, minlength=3).tolist(),
+                   "confusion_training": P.tolist()}
+
+
 # ------------------------------------------------------------------------- all together
 
 def calibrate_session(path: str | Path, catheter_id: str | None = None, progress: Progress | None = None,
@@ -504,21 +526,27 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
     free, loaded = measure_session(session, progress=progress)
     hmap = fit_handle_map(free)
     ei_fit = fit_ei(loaded)
-    model, tables = fit_prb(free, loaded, hmap, geometry, ei_fit.ei, progress, prb_objective)
+    # EI from the tip compliance, which separates the bending from the body's rotation and
+    # slip in the sheath; the curvature moment balance is reported beside it
+    tcm, tc_report = fit_tip_compliance(loaded, geometry)
+    ei = tc_report["ei_n_m2"]
+    model, tables = fit_prb(free, loaded, hmap, geometry, ei, progress, prb_objective)
     ref = fit_curvature_reference(free, loaded)
     clf, fi_report = fit_force_index(loaded, ref)
     cal = Calibration(
         catheter_id=catheter_id or str(session.get("catheter_id") or "cath0"),
-        geometry=geometry, ei=ei_fit.ei,
+        geometry=geometry, ei=ei,
         prb=PRBParams(tuple(model.gamma), tuple(model.k_theta), tables),
-        handle_map=hmap, free_curvature_ref=ref, force_index=clf.to_model(),
+        handle_map=hmap, free_curvature_ref=ref, force_index=clf.to_model(), tip_compliance=tcm,
         source=f"catheter-slave calibrate {Path(path).name}: {session.get('source', '')}".strip(),
     )
     report = {
         "samples": {"free_space": len(free), "loaded": len(loaded)},
         "handle_map": {d: {"r2": b.report.r2, "rmse_deg": math.degrees(b.report.rmse), "n": b.report.n}
                        for d, b in (("push", hmap.push), ("pull", hmap.pull)) if b.report is not None},
-        "ei": {"value_n_m2": ei_fit.ei, "r2": ei_fit.r2, "points": ei_fit.n_points, "samples": ei_fit.n_samples},
+        "ei": {"value_n_m2": ei, "from": "tip compliance",
+               "moment_balance": {"value_n_m2": ei_fit.ei, "r2": ei_fit.r2, "points": ei_fit.n_points,
+                                  "samples": ei_fit.n_samples}},
         "prb": {"gamma": list(model.gamma), "k_theta": list(model.k_theta),
                 "criterion": model.report.criterion if model.report else None,
                 "rest_rows": {d: len(t.phi_free) for d, t in (tables or {}).items()},
@@ -530,6 +558,7 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
                    if loaded else {})},
         "force_index": {"means": np.asarray(clf.means).tolist(), "stds": np.asarray(clf.stds).tolist(),
                         "labels": list(LABELS), **fi_report},
+        "tip_compliance": tc_report,
     }
     return cal, report
 
@@ -541,7 +570,9 @@ def format_report(report: dict) -> str:
     for d, r in hm.items():
         lines.append(f"handle map ({d}): R² {r['r2']:.4f}, RMSE {r['rmse_deg']:.2f}° over {r['n']} samples")
     e = report["ei"]
-    lines.append(f"EI: {e['value_n_m2']:.4g} N·m² (moment balance R² {e['r2']:.3f}, {e['samples']} samples)")
+    b = e["moment_balance"]
+    lines.append(f"EI: {e['value_n_m2']:.4g} N·m² (tip compliance; the curvature moment balance gives "
+                 f"{b['value_n_m2']:.4g}, R² {b['r2']:.3f}, {b['samples']} samples)")
     p = report["prb"]
     lines.append(f"PRB 3R: γ {[round(g, 3) for g in p['gamma']]}, kθ {[round(k, 3) for k in p['k_theta']]}; "
                  f"free configuration {p['rest_rows'] or 'none (tip moment)'} rows")
@@ -560,6 +591,14 @@ def format_report(report: dict) -> str:
     P = np.array(f["confusion_training"])
     lines.append("  correct-range rate on the session (training) samples: "
                  + ", ".join(f"{lab} {P[i, i]:.2f}" for i, lab in enumerate(f["labels"])))
+    t = report.get("tip_compliance")
+    if t:
+        lines.append(f"tip compliance: EI {t['ei_n_m2']:.4g} N·m², base rotation "
+                     f"{t['base_rotation_stiffness_n_m_per_rad'] or float('inf'):.3g} N·m/rad, slip "
+                     f"{t['slip_stiffness_n_per_m'] or float('inf'):.3g} N/m; |F| RMSE {t['force_rmse_gf']:.2f} gf")
+        P = np.array(t["confusion_training"])
+        lines.append("  force range from |F| (training): " + ", ".join(f"{lab} {P[i, i]:.2f}"
+                                                                     for i, lab in enumerate(t["labels"])))
     return "\n".join(lines)
 
 

@@ -51,8 +51,13 @@ def test_calibration_file_loads_and_matches_the_bench(calibrated, session):
     cal = load_calibration(out)
     bench = load_bench_config()
     assert cal.geometry.flex_length == pytest.approx(bench.catheter.flex_length)
-    assert cal.ei == pytest.approx(bench.catheter.ei, rel=0.2)              # moment balance vs the rod's EI (measured: -16 %)
-    assert report["ei"]["value_n_m2"] == pytest.approx(cal.ei)
+    # the tip compliance's EI against the rod's; the curvature moment balance reads low
+    assert cal.ei == pytest.approx(bench.catheter.ei, rel=0.1)      # measured: -5.5 % here (16 samples), +0.3 % on the default session
+    assert report["ei"]["value_n_m2"] == pytest.approx(cal.ei) and report["ei"]["moment_balance"]["value_n_m2"] > 0
+    tc = cal.tip_compliance
+    assert tc is not None and 1.0 / tc.bending_per_nm2 == pytest.approx(cal.ei)
+    assert 1.0 / tc.rotation_rad_per_nm == pytest.approx(bench.catheter.base_rot_stiffness, rel=0.1)
+    assert report["tip_compliance"]["force_rmse_gf"] < 1.5
     data = json.loads(session.read_text())
     # handle map against the simulator's free-space angle on the push branch
     push = [(r["handle"], t["free_tip_angle"]) for r, t in zip(data["free_space"], data["truth"]["free_space"])
