@@ -60,3 +60,27 @@ def test_without_a_measured_free_configuration_the_actuation_is_a_tip_moment():
     mz = model.actuation_moment(phi_free)
     phi = float(model.forward(0.2 * math.cos(direction), 0.2 * math.sin(direction), mz)[2])
     assert cm.force(phi, phi_free, direction) == pytest.approx(0.2, rel=1e-6)
+
+
+def test_free_configuration_follows_the_play_state_between_the_knob_branches():
+    from shared.models.maps import HandleAngleMap, HysteresisMap
+    base = default_calibration()
+    push = HandleAngleMap.thesis_example()
+    pull = HandleAngleMap(a=push.a, b=push.b, c=push.c + math.radians(8.0), d0=push.d0, handle_range=push.handle_range)
+    pull_table = RestTable(tuple(PHI), tuple(map(tuple, SHARES[::-1] * PHI[:, None])))
+    cal = Calibration(base.catheter_id, base.geometry, base.ei,
+                      PRBParams(base.prb.gamma, base.prb.k_theta, {"push": TABLE, "pull": pull_table}),
+                      HysteresisMap(push=push, pull=pull))
+    cm = CatheterModel(cal)
+    d = 0.015
+    on_push, on_pull = cm.free_angle(d, 1), cm.free_angle(d, -1)
+    spread = cal.prb.spread
+    assert np.allclose(cm.free_configuration(on_push, d), TABLE.at(on_push, spread))
+    assert np.allclose(cm.free_configuration(on_pull, d), pull_table.at(on_pull, spread))
+    mid = 0.5 * (on_push + on_pull)
+    blend = cm.free_configuration(mid, d)
+    assert np.allclose(blend, 0.5 * (TABLE.at(mid, spread) + pull_table.at(mid, spread)))
+    assert blend.sum() == pytest.approx(mid)
+    # the force is read about that configuration
+    th = _equilibrium(cal.model, blend, 0.2, -math.pi / 2)
+    assert cm.force(float(th.sum()), mid, -math.pi / 2, d) == pytest.approx(0.2, rel=1e-6)

@@ -224,7 +224,7 @@ class ForceEstimator:
         # contact decision on a short average of the departure (camera angle noise ~0.5°)
         a = cfg.contact_smoothing
         self._dep_filt = departure if self._dep_filt is None else self._dep_filt + a * (departure - self._dep_filt)
-        raw = self.model.force(phi, phi_free, dirn)
+        raw = self.model.force(phi, phi_free, dirn, float(handle))
         pushing = math.isfinite(raw) and raw > 0
         if pos_contact is not None:
             # the position channel listens: its verdict stands (ten times the angle's SNR)

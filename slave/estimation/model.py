@@ -8,9 +8,10 @@ the same units (m, rad, N, N·m, s):
   branch (eq 3.12 form, fitted); ``free_angle_play(handle, phi_prev)`` follows the play
   operator between the branches;
 * ``handle_for_angle(angle, direction)`` — the inverse map, clamped to the handle range;
-* ``free_configuration(phi_free)`` — PRB rest angles of the free shape with tip angle
-  phi_free: the calibration's measured free configuration (push branch) where it has one,
-  else the tip-moment distribution;
+* ``free_configuration(phi_free, handle)`` — PRB rest angles of the free shape with tip
+  angle phi_free: the calibration's measured free configuration where it has one (push
+  branch, blended toward the pull branch's as the play state at ``handle`` moves from the
+  push to the pull branch), else the tip-moment distribution;
 * ``force(phi, phi_free, direction)`` — the sensorless force of ch. 3/4/6 (signed: < 0 when
   the observed angle would need a pull);
 * ``free_tip(phi_free)`` — free-space tip pose, and ``angle_for_normal_shift`` — the free
@@ -40,7 +41,10 @@ class CatheterModel:
         self.calibration = calibration
         self.prb = prb
         rest = getattr(calibration, "rest_angles", None)
-        self._rest_angles = rest if callable(rest) else prb.moment_rest_angles
+        if callable(rest):
+            self._rest = {1: lambda phi: rest(phi, "push"), -1: lambda phi: rest(phi, "pull")}
+        else:
+            self._rest = {1: prb.moment_rest_angles, -1: prb.moment_rest_angles}
         self.hmap = hmap
         self.has_branches = hasattr(hmap, "push") and hasattr(hmap, "pull")
         resp = response if response is not None else getattr(calibration, "response", None)
@@ -86,14 +90,25 @@ class CatheterModel:
         return min(a), max(a)
 
     # -- PRB -----------------------------------------------------------------------------
-    def free_configuration(self, phi_free):
-        """PRB rest angles (..., 3) in rad of the unloaded tip bent to ``phi_free`` (rad)."""
-        return np.asarray(self._rest_angles(phi_free), dtype=float)
+    def free_configuration(self, phi_free, handle: float | None = None):
+        """PRB rest angles (..., 3) in rad of the unloaded tip bent to ``phi_free`` (rad): the
+        push branch's free configuration, or with ``handle`` (m) the push and pull branches'
+        weighted by where ``phi_free`` lies between the two branches' angles at that handle
+        (the play state: 0 on the push branch, 1 on the pull branch)."""
+        push = np.asarray(self._rest[1](phi_free), dtype=float)
+        if handle is None or not self.has_branches:
+            return push
+        on_push, on_pull = self.free_angle(handle, 1), self.free_angle(handle, -1)
+        if abs(on_pull - on_push) < 1e-9:
+            return push
+        w = min(max((float(phi_free) - on_push) / (on_pull - on_push), 0.0), 1.0)
+        return push if w == 0.0 else (1.0 - w) * push + w * np.asarray(self._rest[-1](phi_free), dtype=float)
 
-    def force(self, phi: float, phi_free: float, direction: float) -> float:
+    def force(self, phi: float, phi_free: float, direction: float, handle: float | None = None) -> float:
         """Signed |F| (N) along ``direction`` (rad) turning the tip bent to ``phi_free`` into
-        ``phi``; NaN when no stable equilibrium explains the angle."""
-        rest = self.free_configuration(phi_free)
+        ``phi``; NaN when no stable equilibrium explains the angle. With ``handle`` (m) the
+        free configuration follows the play state between the knob branches."""
+        rest = self.free_configuration(phi_free, handle)
         return float(self.prb.force_from_angle(phi, 0.0, direction, errors="nan", rest=rest))
 
     def free_tip(self, phi_free: float) -> np.ndarray:
