@@ -271,7 +271,8 @@ def force_index_samples(cfg: BenchConfig | None = None, plan: SessionPlan = EXPE
 def force_index_study(samples: list[dict], flex_length: float, tip_length: float) -> dict:
     """Both force indices with per-range Gaussians, 2-fold cross-validated (the same folds):
     the tip-compliance index λ_C = |F̂| (``slave.vision.tip_compliance``; compliances fitted on
-    the training fold) and eq 5.10's λ_F; then the sensor placement study (on λ_F's curvatures).
+    the training fold; also read against the range bounds themselves, as it is a force) and
+    eq 5.10's λ_F; then the sensor placement study (on λ_F's curvatures).
     ``flex_length``, ``tip_length``: the catheter's (m)."""
     from shared.units import GF
     from slave.vision import force_index as fi
@@ -284,6 +285,9 @@ def force_index_study(samples: list[dict], flex_length: float, tip_length: float
     bases = [tc.compliance_basis(s["view"], s["free_view"], flex_length, tip_length) for s in samples]
     post_c, lam_c, fits = tc.cross_validated_posteriors(bases, force, ranges, folds)
     P_c = fi.confusion_matrix(ranges, post_c.argmax(axis=1))
+    # λ_C is a force: its own ranges are the force ranges (the Bayes decision under a
+    # symmetric error of the estimate), besides the Gaussian-per-range rule of eq 5.11
+    P_r = fi.confusion_matrix(ranges, fi.force_range_of_newtons(np.clip(lam_c, 0.0, None)))
     lam = np.array([fi.window_mean_curvature(s["s_mm"], s["kappa_per_mm"])
                     / fi.window_mean_curvature(s["free_s_mm"], s["free_kappa_per_mm"]) for s in samples])
     post = placement.cross_validated_posteriors(lam, ranges)
@@ -296,6 +300,7 @@ def force_index_study(samples: list[dict], flex_length: float, tip_length: float
     return {"n": len(samples), "n_per_range": np.bincount(ranges, minlength=3).tolist(),
             "force_gf_range": [float(force_gf.min()), float(force_gf.max())],
             "compliance": {"confusion": P_c.tolist(), "diagonal": np.diag(P_c).tolist(),
+                           "confusion_bounds": P_r.tolist(), "diagonal_bounds": np.diag(P_r).tolist(),
                            "force_rmse_gf": float(np.sqrt(np.mean(err_gf ** 2))),
                            "folds": [{"slip_m_per_n": c.slip, "rotation_rad_per_nm": c.rotation, "ei_nm2": c.ei}
                                      for c in fits]},
@@ -373,7 +378,9 @@ def _main(argv: Sequence[str] | None = None) -> int:
             ref = "thesis Table " + ("5.3" if table is TABLE_5_3 else "5.4")
             c = r["compliance"]
             print(f"{name} {args.method} (n={r['n']}, per range {r['n_per_range']})")
-            print(format_confusion(np.array(c["confusion"]), np.array(table), "tip compliance |F|", ref))
+            print(format_confusion(np.array(c["confusion"]), np.array(table), "tip compliance |F|, Gaussians", ref))
+            print("  the same |F| against the 15/35 gf bounds: "
+                  + ", ".join(f"{lab} {v:.2f}" for lab, v in zip("ISE", c["diagonal_bounds"])))
             print("  fitted per training fold: " + "; ".join(_stiffness_text(f) for f in c["folds"])
                   + f"; |F| - measured {c['force_rmse_gf']:.2f} gf RMS (cross-validated)")
             print(format_confusion(np.array(r["confusion"]), np.array(table), "eq 5.10 curvature ratio", ref))

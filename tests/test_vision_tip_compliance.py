@@ -164,3 +164,22 @@ def test_bad_input_is_refused_with_the_parameter_named(rod):
         TipCompliance.fit([basis, basis], np.array([f, f]) * 0.0)
     with pytest.raises(ValueError, match="rotation"):
         TipCompliance(1e-3, -1.0, 500.0)
+
+
+def test_force_index_study_reports_both_indices_beside_each_other():
+    cs = pytest.importorskip("sim.calibration_session")
+    cfg = sim_config.load_bench_config()
+    plan = replace(cs.EXPERIMENT_PLAN, loaded_handles_mm=(12.0, 16.5, 21.0), samples_per_handle=12)
+    samples = cs.force_index_samples(cfg, plan=plan, seed=5, frames=1, method="trace")
+    r = cs.force_index_study(samples, cfg.catheter.flex_length, cfg.catheter.tip_length)
+    assert r["n"] == 36 and sum(r["n_per_range"]) == 36 and min(r["n_per_range"]) >= 4
+    c = r["compliance"]
+    for P in (c["confusion"], c["confusion_bounds"], r["confusion"]):
+        P = np.array(P)
+        assert P.shape == (3, 3) and np.allclose(P[np.array(r["n_per_range"]) > 0].sum(axis=1), 1.0)
+    # λ_C read against the range bounds puts each sample in its measured force's range
+    # (cross-validated, so the compliances never saw the sample)
+    counts = np.array(r["n_per_range"])
+    correct = np.sum(np.diag(np.array(c["confusion_bounds"])) * counts)
+    assert correct >= 0.9 * counts.sum()
+    assert c["force_rmse_gf"] < 1.5 and len(c["folds"]) == 2
