@@ -128,3 +128,20 @@ def test_free_angle_push_pull_vectorised():
     cal = default_calibration()
     h = np.linspace(0.0, 0.02, 5)
     assert np.allclose(cal.free_angle(h, "push"), cal.free_angle(h, "pull"))
+
+
+def test_tip_compliance_round_trips_and_is_validated():
+    from shared.calibration import TipComplianceModel
+    ranges = ForceIndexModel(labels=["insufficient", "safe", "excessive"], means=[0.07, 0.25, 0.5], stds=[0.04, 0.06, 0.1])
+    d = default_calibration().to_dict()
+    d["tip_compliance"] = TipComplianceModel(3.3e-3, 4.9, 500.0, ranges).to_dict()
+    cal = Calibration.from_dict(d)
+    assert from_json(to_json(cal)).tip_compliance == cal.tip_compliance
+    d["tip_compliance"]["bending_per_nm2"] = 0.0
+    with pytest.raises(ValueError, match="calibration.tip_compliance.*bending_per_nm2"):
+        Calibration.from_dict(d)
+    d["tip_compliance"] = {"slip_m_per_n": 1e-3}
+    with pytest.raises(ValueError, match="calibration.tip_compliance: missing"):
+        Calibration.from_dict(d)
+    d["tip_compliance"] = None
+    assert Calibration.from_dict(d).tip_compliance is None            # optional
