@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -173,7 +174,12 @@ class PRBParams:
 
     @classmethod
     def from_dict(cls, d: dict, where: str) -> PRBParams:
-        _keys(d, {"gamma", "k_theta"}, where, {"rest"})
+        _keys(d, {"gamma", "k_theta"}, where, {"rest", "pull"})
+        if "pull" in d:
+            # files of the first calibrate command carried a pull-branch link set, which the
+            # slave never read; the free configuration tables took its place
+            warnings.warn(f"{where}.pull (a pull-branch link set of an earlier calibrate) is ignored: "
+                          "recalibrate to get the free configuration tables (prb.rest)", stacklevel=2)
         rest = d.get("rest")
         if rest is not None:
             _keys(rest, set(), f"{where}.rest", set(BRANCHES))

@@ -145,3 +145,11 @@ def test_tip_compliance_round_trips_and_is_validated():
         Calibration.from_dict(d)
     d["tip_compliance"] = None
     assert Calibration.from_dict(d).tip_compliance is None            # optional
+
+
+def test_a_file_with_the_earlier_pull_link_set_still_loads():
+    d = default_calibration().to_dict()
+    d["prb"]["pull"] = {"gamma": [0.03, 0.7, 0.03, 0.24], "k_theta": [4.9, 765.0, 1.7]}
+    with pytest.warns(UserWarning, match="calibration.prb.pull .* ignored"):
+        cal = Calibration.from_dict(d)
+    assert cal.prb.rest is None and "pull" not in cal.to_dict()["prb"]
