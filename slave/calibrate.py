@@ -333,7 +333,7 @@ POLISH_STARTS = ((0.15, 0.25, 0.25, 0.35), (0.25, 0.25, 0.25, 0.25), (0.1, 0.35,
 local minima): the thesis' sheath model (Table 3.3), equal links, a centred set."""
 
 
-def _polish(model: prb3r.PRB3R, free: list[Measured], loaded: list[Measured],
+def _polish(model: prb3r.PRB3R, free: list[Measured], loaded: list[Measured], hmap: HysteresisMap,
             starts=POLISH_STARTS) -> prb3r.PRB3R:
     """Continuous least-squares fit of γ0..γ3 and k_θ1..k_θ3 with the actuation as rest
     angles: every loaded sample's chain bends about the inverse kinematics of its own free
@@ -357,7 +357,7 @@ def _polish(model: prb3r.PRB3R, free: list[Measured], loaded: list[Measured],
         cand = prb3r.PRB3R(L, ei, gamma, k, rigid_tip=tip)
         _, reach = prb3r.inverse_kinematics(gamma, L, free_pose, tip)
         try:
-            pred = cand.forward(f[:, 0], f[:, 1], rest=measured_rest(cand, loaded))
+            pred = cand.forward(f[:, 0], f[:, 1], rest=measured_rest(cand, loaded, hmap))
         except (ValueError, FloatingPointError):
             return np.full(pose.size + len(free_pose), 1e3)
         r = np.concatenate([((pred - pose) / scale).ravel(), reach / scale[0]])
@@ -442,7 +442,7 @@ def fit_prb(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap, g
             progress(it + 1, steps, "PRB search")
     report = model.report
     if loaded and objective == "pose":
-        model = _polish(model, free, loaded)
+        model = _polish(model, free, loaded, hmap)
     model.report = report
     tables = {d: t for d in ("push", "pull") if (t := fit_rest_table(model, free, d)) is not None}
     if progress:
