@@ -1,5 +1,9 @@
 """The master's loop: input device → operator state → ``master/servo`` at a fixed rate,
 ``slave/feedback`` → feedback rendering → device, console and viewer refresh, session log.
+
+With the slave's published limits (:class:`master.limits.SlaveLimits`) every target is clamped
+to them before it is sent; the first clamp of a mode is reported (``notices``, the console's
+status line, ``on_notice``), not every target.
 """
 from __future__ import annotations
 
@@ -9,8 +13,10 @@ from dataclasses import dataclass, field
 
 from master.feedback import FeedbackRenderer
 from master.inputs import InputDevice
+from master.limits import SlaveLimits
 from master.link import MasterLink
 from master.operator import OperatorState, apply
+from shared.units import GF, MM
 
 
 @dataclass
@@ -18,6 +24,16 @@ class AppStats:
     steps: int = 0
     commands: list[tuple[float, str]] = field(default_factory=list)
     overruns: int = 0
+    clamped: int = 0
+    """Targets sent clamped to the slave's limits."""
+    max_sent: dict[str, float] = field(default_factory=dict)
+    """Largest target value sent per mode (SI)."""
+
+
+def _show(mode: str, value: float) -> str:
+    """A target in the clinician's units."""
+    return {"force": f"{value / GF:.1f} gf", "handle": f"{value / MM:.2f} mm",
+            "angle": f"{math.degrees(value):.1f} deg"}.get(mode, f"{value:g}")
 
 
 class MasterApp:
@@ -25,7 +41,8 @@ class MasterApp:
 
     def __init__(self, link: MasterLink, device: InputDevice, renderer: FeedbackRenderer | None = None,
                  console=None, viewer=None, rate_hz: float = 500.0, console_hz: float = 10.0,
-                 state: OperatorState | None = None) -> None:
+                 state: OperatorState | None = None, limits: SlaveLimits | None = None,
+                 on_notice=None) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz: must be > 0, got {rate_hz!r}")
         self.link = link
@@ -39,6 +56,31 @@ class MasterApp:
         self.stats = AppStats()
         self.last_cue = None
         self._t0: float | None = None
+        self.limits = limits
+        self.on_notice = on_notice
+        """Called with each notice text (the console without a screen prints them to stderr)."""
+        self.notices: list[str] = []
+        self._clamping: set[str] = set()
+
+    def _notice(self, text: str) -> None:
+        self.notices.append(text)
+        if self.on_notice is not None:
+            self.on_notice(text)
+
+    def target_to_send(self, mode: str, value: float) -> float:
+        """``value`` clamped to the slave's limits; a notice when a mode starts or stops being clamped."""
+        if self.limits is None:
+            return value
+        sent = self.limits.clamp(mode, value)
+        if sent != value:
+            self.stats.clamped += 1
+            if mode not in self._clamping:
+                self._clamping.add(mode)
+                self._notice(f"{mode} target {_show(mode, value)} beyond the slave's limit: "
+                             f"sending {_show(mode, sent)}")
+        elif mode in self._clamping:
+            self._clamping.discard(mode)
+        return sent
 
     def step(self, now: float) -> None:
         """One iteration at ``now`` (s since start)."""
@@ -48,7 +90,10 @@ class MasterApp:
                 self.link.send_command(command)
                 self.stats.commands.append((now, command))
         st = self.state
-        self.link.send_servo(st.mode, st.value, st.motion_compensation, st.clutch)
+        value = self.target_to_send(st.mode, st.value)
+        if value > self.stats.max_sent.get(st.mode, -math.inf):
+            self.stats.max_sent[st.mode] = value
+        self.link.send_servo(st.mode, value, st.motion_compensation, st.clutch)
         snap = self.link.snapshot()
         fb = snap.get("feedback")
         t_fb = self.link.received_at.get("feedback")
@@ -77,7 +122,8 @@ class MasterApp:
             if self.console is not None and now >= next_draw:
                 next_draw = now + self.console_period
                 self.console.draw(render_screen(self.state, self.link.snapshot(), self.link.latency(),
-                                                self.link.slave_alive, list(self.link.events)[-1:]))
+                                                self.link.slave_alive, list(self.link.events)[-1:],
+                                                notices=self.notices[-1:], refusals=self.link.refusals))
             deadline += self.period
             wait = deadline - time.monotonic()
             if wait > 0:

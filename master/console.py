@@ -42,8 +42,11 @@ def _fmt(v, fmt: str, scale: float = 1.0, none: str = "--") -> str:
 
 
 def render_screen(op: OperatorState, snapshot: dict, latency: float | None, slave_alive: bool,
-                  events: list[dict] | None = None) -> list[str]:
-    """Console lines from the operator state and the newest slave messages (SI → mm/deg/gf)."""
+                  events: list[dict] | None = None, notices: list[str] | None = None,
+                  refusals: dict[str, int] | None = None) -> list[str]:
+    """Console lines from the operator state and the newest slave messages (SI → mm/deg/gf).
+    ``notices``: the master's own (a clamped target); ``refusals``: what the slave refused of
+    ours, per cause → count (one line, however many targets it refused)."""
     m = snapshot.get("measured") or {}
     fb = snapshot.get("feedback") or {}
     force = fb.get("force")
@@ -63,16 +66,43 @@ def render_screen(op: OperatorState, snapshot: dict, latency: float | None, slav
         f"{_fmt(m.get('force_measured'), '6.1f', 1 / GF)} gf   contact {'yes' if m.get('contact') else 'no'}",
         f"tip angle {_fmt(tip[2] if tip else None, '6.1f', 180 / math.pi)} deg   handle "
         f"{_fmt(m.get('handle'), '6.2f', 1e3)} mm (setpoint {_fmt(m.get('handle_setpoint'), '6.2f', 1e3)} mm)",
+        f"state {m.get('operating_state', '--')}   homed {'yes' if m.get('is_homed') else 'no'}   busy "
+        f"{'yes' if m.get('is_busy') else 'no'}   commanded by {m.get('lease_holder') or '--'}",
         f"slave mode {m.get('mode', '--'):7s} enabled {'yes' if m.get('enabled') else 'no '}   "
         f"operator mode {op.mode:7s} target {target}   motion comp {'ON' if op.motion_compensation else 'off'}"
         f"   clutch {'ENGAGED' if op.clutch else 'off'}",
         f"tissue frequency {_fmt(m.get('tissue_frequency'), '5.2f')} Hz   rejected {m.get('rejected', 0)}",
         f"faults: {', '.join(m.get('faults') or []) or 'none'}",
     ]
+    if notices:
+        lines.append("note: " + notices[-1][:100])
+    if refusals:
+        cause, n = max(refusals.items(), key=lambda kv: kv[1])
+        more = f" (+{len(refusals) - 1} other causes)" if len(refusals) > 1 else ""
+        lines.append(f"slave refused {sum(refusals.values())}: {cause} x{n}{more}"[:110])
     if events:
         lines.append("last event: " + f"{events[-1].get('kind')}: {events[-1].get('reason')}"[:100])
     lines.append(HELP)
     return lines
+
+
+def choose_catheter(ids: list[str], in_fd: int, out) -> str:
+    """Ask on the terminal which of ``ids`` to attach to (keys 1-9); 'q' gives up (ValueError)."""
+    shown = ids[:9]
+    out.write("live catheters:\n" + "".join(f"  {i + 1}  {cid}\n" for i, cid in enumerate(shown))
+              + f"press 1-{len(shown)} to attach, q to quit\n")
+    out.flush()
+    saved = termios.tcgetattr(in_fd)
+    try:
+        tty.setcbreak(in_fd)
+        while True:
+            key = os.read(in_fd, 1).decode(errors="replace")
+            if key in ("q", "Q", ""):
+                raise ValueError("slave: no catheter chosen")
+            if key.isdigit() and 1 <= int(key) <= len(shown):
+                return shown[int(key) - 1]
+    finally:
+        termios.tcsetattr(in_fd, termios.TCSADRAIN, saved)
 
 
 class TerminalConsole:

@@ -8,19 +8,62 @@ channel and ``alive/slave``, and keeps the newest of each. Every message in and 
 servo → measured round trip: the slave echoes the newest servo ``seq`` it acted on and how
 long it held it before publishing (``servo_dwell``), so the network round trip is
 ``receipt − send − dwell``.
+
+Commanding needs the slave's lease (:mod:`slave.lease`): :meth:`MasterLink.acquire` asks for it
+(a refusal raises :class:`LeaseRefused` naming who commands), a thread renews it every quarter of
+its lifetime, and :meth:`close` gives it back. Only a master holding the lease declares
+``alive/master`` (a refused console leaving must not look like the commanding master leaving).
+Each lease request carries the master's send time and its estimate of its clock minus the
+slave's (:mod:`master.clocksync`), so the slave judges target ages on its own clock. Sending a
+first target or command acquires the lease if that has not been done.
 """
 from __future__ import annotations
 
+import getpass
 import json
+import os
+import secrets
+import socket
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from master.clocksync import ClockFilter, clock_sample
 from shared.contract.keys import Keys
 from shared.contract.messages import Rejected, decode, encode
 from shared.contract.validation import Sequencer
+
+ACQUIRE_EXCHANGES = 4
+"""Lease exchanges when acquiring: the first measures the clock, the later ones refine and report it."""
+RETRY_AFTER_S = 1.0
+"""After a refused or unanswered lease request, sending does not ask again for this long."""
+
+
+def live_slaves(session, timeout: float = 1.0) -> list[str]:
+    """The catheter ids whose slave's liveliness token is up now (sorted)."""
+    from shared.contract.keys import ALL_ALIVE_SLAVES
+    ids = set()
+    for reply in session.liveliness().get(ALL_ALIVE_SLAVES, timeout=timeout):
+        if reply.ok is not None:
+            cid = Keys.id_of(str(reply.ok.key_expr))
+            if cid is not None:
+                ids.add(cid)
+    return sorted(ids)
+
+
+class LeaseRefused(ValueError):
+    """The slave refused this master the lease (another master commands the catheter)."""
+
+
+def default_master_name() -> str:
+    """``user@host pid N``: how a refused console learns who commands."""
+    try:
+        user = getpass.getuser()
+    except Exception:
+        user = "unknown"
+    return f"{user}@{socket.gethostname()} pid {os.getpid()}"
 
 Recorder = Callable[[str, int, bytes], None]
 
@@ -36,12 +79,26 @@ class LinkStats:
 
 class MasterLink:
     def __init__(self, session, keys: Keys, *, on_message: Recorder | None = None,
-                 clock: Callable[[], float] = time.time, rtt_history: int = 200_000) -> None:
+                 clock: Callable[[], float] = time.time, rtt_history: int = 200_000,
+                 name: str | None = None) -> None:
         import zenoh
 
         self.session = session
         self.keys = keys
         self.clock = clock
+        self.holder = secrets.token_hex(8)
+        """This master's lease holder id (sent with every target and command)."""
+        self.name = name or default_master_name()
+        self.lease_granted = False
+        self.lease_ttl: float | None = None
+        self.lease_lost: str | None = None
+        """Why a lease held earlier was lost (None while held or never held)."""
+        self.clock_filter = ClockFilter()
+        self._lease_lock = threading.Lock()
+        self._next_try = 0.0
+        self._renewer: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._token = None
         self.on_message = on_message
         # seq starts at the µs wall clock: a restarted master never reuses a sequence number
         self._seq = Sequencer(clock=clock, start=int(clock() * 1e6))
@@ -59,6 +116,10 @@ class MasterLink:
         self._last_measured_seq: int | None = None
         self._last_acked: int | None = None
         self.servo_sent = 0
+        self.refusals: dict[str, int] = {}
+        """What the slave refused of ours, per cause (its ``rejected`` events' reasons) → count."""
+        self.on_refusal: Callable[[str, str], None] | None = None
+        """Called with (cause, full reason) the first time the slave refuses for a cause."""
         self.slave_alive = False
         self.slave_lost_count = 0
 
@@ -66,14 +127,85 @@ class MasterLink:
                                                     congestion_control=zenoh.CongestionControl.DROP)
         self._pub_command = session.declare_publisher(keys.command, priority=zenoh.Priority.INTERACTIVE_HIGH,
                                                       congestion_control=zenoh.CongestionControl.BLOCK)
-        self._token = session.liveliness().declare_token(keys.alive_master)
         self._subs = [session.declare_subscriber(keys.slave_all, self._on_sample),
                       session.liveliness().declare_subscriber(keys.alive_slave, self._on_slave_alive, history=True)]
 
+    # ------------------------------------------------------------------ lease and clock
+    def _lease_exchange(self, op: str, timeout: float) -> dict:
+        """One request on ``slave/lease``; the reply (a clock sample is taken from it)."""
+        best = self.clock_filter.best()
+        req = {"v": 1, "seq": 0, "stamp": self.clock(), "op": op, "holder": self.holder, "name": self.name[:128],
+               "offset": best.offset if best else None, "rtt": best.rtt if best else None}
+        req["t0"] = t0 = self.clock()
+        payload = encode("lease_request", req)
+        for reply in self.session.get(self.keys.lease, payload=payload, timeout=timeout):
+            t3 = self.clock()
+            if reply.ok is None:
+                raise ValueError(f"lease: the slave answered with an error: {reply.err.payload.to_string()}")
+            body = decode("lease_reply", reply.ok.payload.to_bytes())
+            if body.get("t0") == t0:
+                self.clock_filter.add(clock_sample(t0, float(body["t1"]), t3))
+            return body
+        raise ValueError(f"lease: no answer from {self.keys.lease} within {timeout} s")
+
+    def acquire(self, timeout: float = 2.0) -> dict:
+        """Take the lease (and measure the clock offset); the last reply. Raises
+        :class:`LeaseRefused` when another master holds it, ValueError when no slave answers."""
+        with self._lease_lock:
+            body = {}
+            for _ in range(ACQUIRE_EXCHANGES):
+                body = self._lease_exchange("acquire", timeout)
+                if not body["granted"]:
+                    self._next_try = time.monotonic() + RETRY_AFTER_S
+                    raise LeaseRefused(f"catheter {self.keys.catheter_id} refused this console: "
+                                       f"{body.get('reason') or 'lease not granted'}; one commanding master "
+                                       "per catheter")
+            self.lease_ttl = float(body["ttl"])
+            if not self.lease_granted:
+                self.lease_granted = True
+                self.lease_lost = None
+                if self._token is None:
+                    self._token = self.session.liveliness().declare_token(self.keys.alive_master)
+            if self._renewer is None:
+                self._renewer = threading.Thread(target=self._renew_loop, name="lease-renewal", daemon=True)
+                self._renewer.start()
+            return body
+
+    def _renew_loop(self) -> None:
+        while not self._stop.wait((self.lease_ttl or 1.0) / 4.0):
+            if not self.lease_granted:
+                continue
+            try:
+                body = self._lease_exchange("acquire", (self.lease_ttl or 1.0) / 2.0)
+            except Exception as exc:  # unanswered: keep trying until the lease would have run out
+                self._unanswered = getattr(self, "_unanswered", 0) + 1
+                if self._unanswered * (self.lease_ttl or 1.0) / 4.0 > (self.lease_ttl or 1.0):
+                    self.lease_lost = f"lease renewal unanswered: {exc}"
+                continue
+            self._unanswered = 0
+            if not body["granted"]:
+                self.lease_granted = False
+                self.lease_lost = body.get("reason") or "lease not renewed"
+
+    def clock_offset(self) -> float | None:
+        """This master's clock minus the slave's, s (None before the first exchange)."""
+        best = self.clock_filter.best()
+        return best.offset if best else None
+
+    def _ensure_lease(self) -> None:
+        if self.lease_granted or self._stop.is_set() or not self.slave_alive or time.monotonic() < self._next_try:
+            return
+        try:
+            self.acquire(timeout=0.5)
+        except ValueError:
+            self._next_try = time.monotonic() + RETRY_AFTER_S
+
     # ------------------------------------------------------------------ out
     def send_servo(self, mode: str, value: float, motion_compensation: bool, clutch: bool = False) -> dict:
+        self._ensure_lease()
         msg = self._seq.stamp("servo", {"mode": mode, "value": float(value),
-                                        "motion_compensation": bool(motion_compensation), "clutch": bool(clutch)})
+                                        "motion_compensation": bool(motion_compensation), "clutch": bool(clutch),
+                                        "lease": self.holder})
         payload = encode("servo", msg)
         t = time.perf_counter()
         with self._lock:
@@ -87,7 +219,8 @@ class MasterLink:
         return msg
 
     def send_command(self, command: str) -> dict:
-        msg = self._seq.stamp("command", {"command": command})
+        self._ensure_lease()
+        msg = self._seq.stamp("command", {"command": command, "lease": self.holder})
         payload = encode("command", msg)
         self._pub_command.put(payload)
         self._record("master/command", payload)
@@ -125,6 +258,8 @@ class MasterLink:
             elif name == "event":
                 self.stats.events += 1
                 self.events.append(msg)
+                if msg.get("kind") == "rejected":
+                    self._tally_refusal(msg)
 
     def _on_measured(self, msg: dict, t: float) -> None:
         self.stats.measured_received += 1
@@ -140,6 +275,16 @@ class MasterLink:
                 raw = t - sent
                 self.rtt_raw.append(raw)
                 self.rtt.append(max(raw - float(msg.get("servo_dwell") or 0.0), 0.0))
+
+    def _tally_refusal(self, msg: dict) -> None:
+        reasons = msg.get("reasons")
+        if not isinstance(reasons, dict) or not reasons:
+            reasons = {str(msg.get("reason", "")).split(":", 1)[0][:96]: int(msg.get("count") or 1)}
+        for cause, n in reasons.items():
+            first = cause not in self.refusals
+            self.refusals[cause] = self.refusals.get(cause, 0) + int(n)
+            if first and self.on_refusal is not None:
+                self.on_refusal(cause, str(msg.get("reason", cause)))
 
     def _on_slave_alive(self, sample) -> None:
         import zenoh
@@ -167,8 +312,18 @@ class MasterLink:
         raise ValueError(f"{what}: no reply from the slave within {timeout} s")
 
     def close(self) -> None:
+        self._stop.set()
+        if self._renewer is not None:
+            self._renewer.join(timeout=2.0)
+        if self.lease_granted:
+            try:
+                self._lease_exchange("release", 0.5)
+            except Exception:
+                pass  # the slave drops the lease with our liveliness token anyway
+            self.lease_granted = False
         for s in self._subs:
             s.undeclare()
-        self._token.undeclare()
+        if self._token is not None:
+            self._token.undeclare()
         self._pub_servo.undeclare()
         self._pub_command.undeclare()

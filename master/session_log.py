@@ -8,68 +8,40 @@ thread-safe (Zenoh delivers from its own threads). :func:`read_session` loads a 
 from __future__ import annotations
 
 import json
-import threading
 from collections import defaultdict
 from pathlib import Path
 
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
 
 from shared.contract.keys import CHANNEL_MESSAGE, Keys
 from shared.contract.messages import SCHEMAS, schema_json
+from shared.mcaplog import McapLog
 
 
 class SessionLog:
     """Record messages to ``path``; use as a context manager or call ``close``."""
 
     def __init__(self, path: str | Path, keys: Keys, metadata: dict[str, str] | None = None) -> None:
-        self.path = Path(path)
-        if self.path.suffix != ".mcap":
+        if Path(path).suffix != ".mcap":
             raise ValueError(f"path: a session log ends in .mcap, got {str(path)!r}")
+        self.path = Path(path)
         self.keys = keys
-        self._file = open(self.path, "wb")
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library="catheter-teleop")
-        self._lock = threading.Lock()
-        self._channels: dict[str, int] = {}
+        self._log = McapLog(self.path)
+        self._channels = {channel: self._log.channel(f"{keys.prefix}/{channel}", SCHEMAS[name]["title"],
+                                                     schema_json(name))
+                          for channel, name in CHANNEL_MESSAGE.items()}
         self.counts: dict[str, int] = defaultdict(int)
-        for channel, name in CHANNEL_MESSAGE.items():
-            sid = self._writer.register_schema(name=SCHEMAS[name]["title"], encoding="jsonschema",
-                                               data=schema_json(name).encode())
-            topic = f"{keys.prefix}/{channel}"
-            self._channels[channel] = self._writer.register_channel(topic=topic, message_encoding="json",
-                                                                    schema_id=sid)
         self.metadata: dict[str, str] = {str(k): str(v) for k, v in (metadata or {}).items()}
         """Written as the MCAP ``session`` metadata record on close (add to it while recording)."""
-        self._closed = False
 
     def record(self, channel: str, log_time_ns: int, payload: bytes) -> None:
         """Add one message (``channel`` like ``slave/measured``); unknown channels are ignored."""
         cid = self._channels.get(channel)
-        if cid is None:
-            return
-        try:
-            head = json.loads(payload)
-            seq = int(head.get("seq", 0)) & 0xFFFFFFFF
-            pub = int(float(head.get("stamp", 0.0)) * 1e9)
-        except (ValueError, TypeError, AttributeError):
-            seq, pub = 0, log_time_ns
-        with self._lock:
-            if self._closed:
-                return
-            self._writer.add_message(channel_id=cid, log_time=log_time_ns, data=payload,
-                                     publish_time=max(pub, 0), sequence=seq)
+        if cid is not None and self._log.add_wire(cid, log_time_ns, payload):
             self.counts[channel] += 1
 
     def close(self) -> None:
-        with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-            if self.metadata:
-                self._writer.add_metadata("session", {str(k): str(v) for k, v in self.metadata.items()})
-            self._writer.finish()
-            self._file.close()
+        self._log.close({"session": self.metadata})
 
     def __enter__(self) -> "SessionLog":
         return self

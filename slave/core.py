@@ -41,6 +41,10 @@ from slave.estimation.response import HandleResponse
 from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
 
 
+BUSY_TOLERANCE = 0.05e-3
+"""Handle lag behind its setpoint (m) above which the slave reports itself busy (CRTK ``is_busy``)."""
+
+
 @dataclass(frozen=True)
 class Event:
     """Something for ``slave/event``: ``kind`` is ``rejected``, ``fault``, ``cleared``, ``command``
@@ -84,11 +88,28 @@ class SlaveState:
     loop_period: float
     loop_overruns: int
     shape: np.ndarray | None = field(default=None, compare=False)
+    is_homed: bool = False
+    """The handle actuator's position is known (it answers and reports no fault)."""
+    is_busy: bool = False
+    """The handle is on its way to a setpoint (the stage reports motion, or lags the setpoint)."""
+
+    @property
+    def operating_state(self) -> str:
+        """CRTK operating state: ``FAULT`` (a fault latched), ``DISABLED``, ``PAUSED`` (enabled,
+        holding the handle: no target being followed) or ``ENABLED`` (following targets)."""
+        if self.faults:
+            return "FAULT"
+        if not self.enabled:
+            return "DISABLED"
+        return "PAUSED" if self.mode == "hold" else "ENABLED"
 
     def measured(self) -> dict[str, Any]:
         """The ``slave/measured`` body (the endpoint adds ``v``/``seq``/``stamp``)."""
         tis = self.tissue
         return {
+            "operating_state": self.operating_state,
+            "is_homed": self.is_homed,
+            "is_busy": self.is_busy,
             "mode": self.mode,
             "enabled": self.enabled,
             "motion_compensation": self.motion_compensation,
@@ -173,6 +194,9 @@ class SlaveCore:
                                        self.config.estimation.contact_direction, self.delay_model)
         self._last_state: SlaveState | None = None
         self._fb_filt: float | None = None
+        self._stage_moving = False
+        self.last_rejection: str | None = None
+        """The reason of the newest rejection (the black box records it with the input)."""
 
     # ------------------------------------------------------------------ operator input
     def submit_target(self, target: ServoTarget, now: float) -> bool:
@@ -199,14 +223,14 @@ class SlaveCore:
             self._angle_ctl.observe_target(target.value, now)
         return True
 
-    def submit_command(self, cmd: Command, now: float) -> None:
-        """Act on a validated discrete command."""
+    def submit_command(self, cmd: Command, now: float) -> str | None:
+        """Act on a validated discrete command; returns why it was refused, or None."""
         kind = CommandKind(cmd.command)
         if kind is CommandKind.ENABLE:
             if self._faults.active():
-                self._event("rejected", f"enable refused: faults latched ({', '.join(self._faults.names())})", now)
-                self._rejected += 1
-                return
+                reason = f"enable refused: faults latched ({', '.join(self._faults.names())})"
+                self.note_rejected(reason, now)
+                return reason
             if not self._enabled:
                 self._enabled = True
                 self._enabled_since = now
@@ -222,11 +246,21 @@ class SlaveCore:
             self._enabled = False
         elif kind is CommandKind.RESET:
             self._reset(now)
+        return None
 
     def note_rejected(self, reason: str, now: float) -> None:
         """The transport (or the core) refused a message: count it and report why."""
         self._rejected += 1
+        self.last_rejection = str(reason)
         self._event("rejected", str(reason), now)
+
+    def note_event(self, kind: str, reason: str, now: float) -> None:
+        """Report something the transport decided (a lease granted or dropped) on ``slave/event``."""
+        self._event(kind, reason, now)
+
+    def forget_sequence(self) -> None:
+        """A new master commands: its targets' sequence numbers start afresh."""
+        self._last_target_seq = None
 
     def master_lost(self, now: float) -> None:
         """The master's liveliness token went away: safe hold until reset."""
@@ -341,6 +375,9 @@ class SlaveCore:
             rejected=self._rejected, tissue=self._tissue_est,
             loop_period=self._period, loop_overruns=self._overruns,
             shape=obs.shape if obs is not None else None,
+            is_homed=self._actuator_ok and stage_pos is not None,
+            is_busy=bool(self._stage_moving or (stage_pos is not None
+                                                and abs(cmd.position - stage_pos) > BUSY_TOLERANCE)),
         )
         self._last_state = state
         return state
@@ -507,6 +544,7 @@ class SlaveCore:
             self._actuator_failed("non-finite position reading", now)
             return None
         self._actuator_ok = True
+        self._stage_moving = bool(st.moving)
         self._handle = float(st.position)
         return self._handle
 

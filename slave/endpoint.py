@@ -7,7 +7,13 @@ loop) hands queued targets/commands/rejections to the core, runs one core tick a
 ``slave/measured``, ``slave/feedback`` (real-time priority, express), ``slave/shape`` (at
 camera rate) and ``slave/event``. It declares ``alive/slave`` and watches ``alive/master``:
 when the master's token goes away the core is told (safe hold). Queryables answer
-``slave/config`` and ``slave/calibration``.
+``slave/config``, ``slave/calibration`` and ``slave/lease`` (:mod:`slave.lease`: one commanding
+master at a time; its requests also carry the master's clock offset, which moves target stamps
+onto the slave's clock before their age is judged). Inputs from anyone but the lease holder are
+rejected (an e-stop is obeyed from anyone).
+
+``recorder`` (the black box, :class:`slave.blackbox.BlackBox`) receives every input with its
+verdict and reason, every published state and event, and the lease and clock events.
 
 Every publisher drops under congestion instead of blocking: a cut link must never stall the
 control loop (the watchdog has to fire on time).
@@ -25,8 +31,10 @@ from typing import Any
 import numpy as np
 
 from shared.contract.keys import Keys
-from shared.contract.messages import Rejected, encode
+from shared.contract.messages import Rejected, decode, encode
+from shared.contract.targets import CommandKind
 from shared.contract.validation import InboundValidator, Sequencer
+from slave.lease import Lease, offset_plausible
 
 MAX_INBOX_PER_TICK = 500
 """Queued inputs handed to the core per tick; the rest wait (bounded work per tick)."""
@@ -60,25 +68,42 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
+def calibration_body(cal: Any) -> Any:
+    """The calibration as JSON-ready data (the ``slave/calibration`` answer and the black box's)."""
+    body = cal if cal is None or isinstance(cal, dict) else _jsonable(cal)
+    return _clean(json.loads(json.dumps(body, default=_jsonable)))
+
+
 class SlaveEndpoint:
     """Zenoh side of the slave. ``session``: an open ``zenoh.Session``; ``core``: a SlaveCore.
 
     ``scene``: static facts for the viewer sent with each shape (``tip_length`` m, ``tissue``
     {"point": [x, y], "normal": [nx, ny]} m), or None. ``clock``: the core's clock (monotonic).
+    ``wall_clock``: the slave's wall clock (s) that stamps what it sends and judges the age of what
+    it receives (the validator's clock). ``lease``: the lease (a 1 s one by default).
     """
 
     def __init__(self, session, core, keys: Keys, *, validator: InboundValidator | None = None,
                  scene: dict | None = None, shape_rate_hz: float = 30.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, wall_clock: Callable[[], float] = time.time,
+                 lease: Lease | None = None, recorder=None) -> None:
         import zenoh
 
         self.session = session
         self.core = core
         self.keys = keys
-        self.validator = validator or InboundValidator(max_age=core.config.limits.watchdog_timeout)
+        self.validator = validator or InboundValidator(max_age=core.config.limits.watchdog_timeout,
+                                                       clock=wall_clock)
         self.scene = scene
         self.clock = clock
-        self._seq = Sequencer()
+        self.wall_clock = wall_clock
+        self.lease = lease or Lease()
+        self.recorder = recorder
+        self.clock_rtt: float | None = None
+        """Round trip of the lease holder's clock exchange, s (None before its first estimate)."""
+        self._clock_offset_known = False
+        self.validator.authorize = self._authorize
+        self._seq = Sequencer(clock=wall_clock)
         self._inbox: deque[tuple] = deque()
         self._events: deque[dict] = deque(maxlen=EVENT_BACKLOG)
         self._lock = threading.Lock()  # validator state is touched by Zenoh's callback threads
@@ -109,34 +134,47 @@ class SlaveEndpoint:
         self._queryables = [
             session.declare_queryable(keys.config, self._on_config_query),
             session.declare_queryable(keys.calibration, self._on_calibration_query),
+            session.declare_queryable(keys.lease, self._on_lease_query),
         ]
         self._token = session.liveliness().declare_token(keys.alive_slave)
 
     # ------------------------------------------------------------ Zenoh callbacks (other threads)
     def _on_servo(self, sample) -> None:
         now = self.clock()
+        payload = sample.payload.to_bytes()
         try:
             with self._lock:
-                target = self.validator.servo(sample.payload.to_bytes())
+                target = self.validator.servo(payload)
         except Rejected as exc:
-            self._inbox.append(("rejected", f"master/servo {exc}"))
+            self._inbox.append(("rejected", f"master/servo {exc}", now, "master/servo", payload))
             return
         except Exception as exc:  # anything unforeseen in a hostile payload is a rejection too
-            self._inbox.append(("rejected", f"master/servo internal: {type(exc).__name__}"))
+            self._inbox.append(("rejected", f"master/servo internal: {type(exc).__name__}", now, "master/servo",
+                                payload))
             return
-        self._inbox.append(("target", target, now))
+        self._inbox.append(("target", target, now, payload))
 
     def _on_command(self, sample) -> None:
+        now = self.clock()
+        payload = sample.payload.to_bytes()
         try:
             with self._lock:
-                cmd = self.validator.command(sample.payload.to_bytes())
+                cmd = self.validator.command(payload)
         except Rejected as exc:
-            self._inbox.append(("rejected", f"master/command {exc}"))
+            self._inbox.append(("rejected", f"master/command {exc}", now, "master/command", payload))
             return
         except Exception as exc:
-            self._inbox.append(("rejected", f"master/command internal: {type(exc).__name__}"))
+            self._inbox.append(("rejected", f"master/command internal: {type(exc).__name__}", now,
+                                "master/command", payload))
             return
-        self._inbox.append(("command", cmd))
+        self._inbox.append(("command", cmd, now, payload))
+
+    def _authorize(self, key: str, msg: dict) -> str | None:
+        """The validator's hook: only the lease holder commands; anyone may stop the catheter."""
+        if key == "command" and msg.get("command") == CommandKind.ESTOP.value:
+            return None
+        refused = self.lease.check(msg.get("lease"), self.clock())
+        return refused.split(": ", 1)[1] if refused else None
 
     def _on_master_alive(self, sample) -> None:
         import zenoh
@@ -144,6 +182,64 @@ class SlaveEndpoint:
             self._inbox.append(("master_lost",))
         else:
             self._inbox.append(("master_seen",))
+
+    def _on_lease_query(self, query) -> None:
+        now, wall = self.clock(), self.wall_clock()
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            req = decode("lease_request", raw)
+        except Rejected as exc:
+            query.reply_err(f"lease request rejected: {exc}")
+            self._inbox.append(("rejected", f"slave/lease {exc}", now, "slave/lease", raw))
+            return
+        except Exception as exc:
+            query.reply_err(f"lease request rejected: {type(exc).__name__}")
+            return
+        holder = req["holder"]
+        if req["op"] == "release":
+            if self.lease.release(holder):
+                self._inbox.append(("lease", f"released by {req.get('name') or holder}", now))
+            body = {"granted": False, "ttl": self.lease.ttl, "holder_name": None, "expires_in": None,
+                    "reason": "released", "t0": req.get("t0"), "t1": self.wall_clock()}
+        else:
+            reply = self.lease.acquire(holder, str(req.get("name") or holder), now)
+            if reply.granted:
+                self._take_clock_offset(req, wall, now, reply.changed)
+                if reply.changed:
+                    self._inbox.append(("lease", f"granted to {reply.holder_name}", now))
+            else:
+                self._inbox.append(("lease", f"refused to {req.get('name') or holder}: {reply.reason}", now))
+            body = {"granted": reply.granted, "ttl": reply.ttl, "holder_name": reply.holder_name,
+                    "expires_in": reply.expires_in, "reason": reply.reason, "t0": req.get("t0"),
+                    "t1": self.wall_clock()}
+        try:
+            query.reply(self.keys.lease, encode("lease_reply", self._seq.stamp("lease_reply", body)))
+        except Exception as exc:
+            query.reply_err(f"{type(exc).__name__}: {exc}")
+
+    def _take_clock_offset(self, req: dict, wall: float, now: float, new_holder: bool) -> None:
+        """Use the holder's clock-offset estimate when it is plausible (:func:`slave.lease.offset_plausible`)."""
+        offset, t0 = req.get("offset"), req.get("t0")
+        with self._lock:
+            if new_holder:  # a new master: its own sequence numbers and clock
+                self.validator.reset_sequence()
+                self.validator.clock_offset = 0.0
+                self.clock_rtt = None
+                self._clock_offset_known = False
+                self._inbox.append(("new_master",))
+            if offset is None or t0 is None:
+                return
+            if not offset_plausible(t0, offset, wall, self.validator.max_future):
+                self._inbox.append(("lease", f"clock offset {offset:.4f} s implausible: the request would "
+                                             "arrive before it was sent; kept the previous one", now))
+                return
+            first = not self._clock_offset_known
+            self.validator.clock_offset = float(offset)
+            self.clock_rtt = req.get("rtt")
+            self._clock_offset_known = True
+        if first:
+            self._inbox.append(("lease", f"clock offset {offset:+.4f} s (master minus slave), "
+                                         f"round trip {(req.get('rtt') or 0.0) * 1e3:.2f} ms", now))
 
     def _reply_json(self, query, key: str, body: Any) -> None:
         try:
@@ -156,30 +252,44 @@ class SlaveEndpoint:
         self._reply_json(query, self.keys.config, self.core.config.to_dict())
 
     def _on_calibration_query(self, query) -> None:
-        cal = self.core.calibration
-        body = cal if cal is None or isinstance(cal, dict) else _jsonable(cal)
-        self._reply_json(query, self.keys.calibration, {"calibration": body})
+        self._reply_json(query, self.keys.calibration, {"calibration": calibration_body(self.core.calibration)})
 
     # ------------------------------------------------------------ loop thread
     def _drain_inbox(self, now: float) -> None:
         core = self.core
+        rec = self.recorder
         for _ in range(min(len(self._inbox), MAX_INBOX_PER_TICK)):
             item = self._inbox.popleft()
             kind = item[0]
             if kind == "target":
                 self.servo_received += 1
-                if core.submit_target(item[1], now):
+                accepted = core.submit_target(item[1], now)
+                if accepted:
                     self._last_servo = (item[1].seq, item[2])
+                if rec is not None:
+                    rec.input("master/servo", item[2], item[3], accepted,
+                              None if accepted else core.last_rejection)
             elif kind == "command":
-                core.submit_command(item[1], now)
+                refused = core.submit_command(item[1], now)
+                if rec is not None:
+                    rec.input("master/command", item[2], item[3], refused is None, refused)
             elif kind == "rejected":
                 self.inputs_rejected += 1
                 core.note_rejected(item[1], now)
+                if rec is not None:
+                    rec.input(item[3], item[2], item[4], False, item[1])
             elif kind == "master_lost":
                 self.master_alive = False
+                name = self.lease.drop()
                 core.master_lost(now)
+                if name is not None:
+                    core.note_event("lease", f"dropped: {name}'s liveliness token went away", now)
             elif kind == "master_seen":
                 self.master_alive = True
+            elif kind == "lease":
+                core.note_event("lease", item[1], item[2])
+            elif kind == "new_master":
+                core.forget_sequence()
 
     def _queue_events(self, events) -> None:
         """Faults and commands go out one by one; the rejections of one tick go out as one
@@ -201,21 +311,25 @@ class SlaveEndpoint:
             else:
                 tally["(other reasons)"] = tally.get("(other reasons)", 0) + 1
 
-    def _publish(self, pub, name: str, body: dict) -> None:
+    def _publish(self, pub, name: str, body: dict) -> bytes:
         msg = self._seq.stamp(name, body)
         try:
             payload = encode(name, msg, validate=self.validate_outgoing)
         except ValueError:  # a NaN/inf somewhere: walk the message only then (hot path)
             payload = encode(name, _clean(msg), validate=self.validate_outgoing)
         pub.put(payload)
+        return payload
 
     def tick(self, now: float):
         """One loop iteration: inputs → core.tick → publish. Returns the core's state."""
         self._drain_inbox(now)
         state = self.core.tick(now)
         self._queue_events(self.core.drain_events())
+        rec = self.recorder
         for _ in range(min(len(self._events), MAX_EVENTS_PER_TICK)):
-            self._publish(self._pub_event, "event", self._events.popleft())
+            payload = self._publish(self._pub_event, "event", self._events.popleft())
+            if rec is not None:
+                rec.event(payload)
         measured = state.measured()
         if self._last_servo is not None:
             measured["servo_seq"] = self._last_servo[0]
@@ -225,7 +339,12 @@ class SlaveEndpoint:
         measured["tip_age"] = now - state.tip_stamp if state.tip_stamp is not None else None
         measured["servo_received"] = self.servo_received
         measured["master_alive"] = self.master_alive
-        self._publish(self._pub_measured, "measured", measured)
+        measured["lease_holder"] = self.lease.holder_name(now)
+        measured["clock_offset"] = self.validator.clock_offset if self._clock_offset_known else None
+        measured["clock_rtt"] = self.clock_rtt
+        payload = self._publish(self._pub_measured, "measured", measured)
+        if rec is not None:
+            rec.state(payload)
         self._publish(self._pub_feedback, "feedback", {**state.feedback(), "contact": state.contact})
         shape = state.shape
         if shape is not None and id(shape) != self._last_shape_id and now - self._last_shape_time >= self._shape_period:

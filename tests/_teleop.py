@@ -30,11 +30,13 @@ def wait_for(pred, timeout: float, step: float = 0.01):
 
 class SlaveProc:
     """``python -m slave.cli run --sim`` with ``args``; ``prefix`` runs it through another
-    command (``ip netns exec NS``)."""
+    command (``ip netns exec NS``). ``listen`` None: no ``--listen`` (a client of a router)."""
 
-    def __init__(self, listen: str, *args: str, prefix: tuple[str, ...] = (), duration: float = 120.0):
-        cmd = [*prefix, sys.executable, "-m", "slave.cli", "run", "--sim", "--calibration", "none",
-               "--tissue-motion", "fixed", "--listen", listen, "--duration", str(duration), "--stats", *args]
+    def __init__(self, listen: str | None, *args: str, prefix: tuple[str, ...] = (), duration: float = 120.0,
+                 calibration: str = "none"):
+        cmd = [*prefix, sys.executable, "-m", "slave.cli", "run", "--sim", "--calibration", calibration,
+               "--tissue-motion", "fixed", *(("--listen", listen) if listen else ()), "--duration", str(duration),
+               "--stats", *args]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         line = self.proc.stdout.readline()
         if not line:
@@ -61,10 +63,10 @@ class SlaveProc:
         self.stop()
 
 
-def master(endpoint: str, tls=None, wait: float = 10.0, keys: Keys = Keys(), **link_kw):
+def master(endpoint: str, tls=None, wait: float = 10.0, keys: Keys = Keys(), mode: str = "peer", **link_kw):
     """(session, MasterLink) connected to ``endpoint``; waits for the slave's liveliness."""
     from master.link import MasterLink
-    session = open_session(TransportOptions(connect=(endpoint,), tls=tls))
+    session = open_session(TransportOptions(mode=mode, connect=(endpoint,), tls=tls))
     link = MasterLink(session, keys, **link_kw)
     wait_for(lambda: link.slave_alive and "measured" in link.latest, wait)
     return session, link
@@ -80,3 +82,19 @@ def stream(link, seconds: float, mode: str = "hold", value=0.0, rate: float = 20
 
 def measured(link) -> dict:
     return link.snapshot().get("measured") or {}
+
+
+def router(port: int):
+    """A Zenoh router session on ``tcp/127.0.0.1:port`` (multicast scouting off)."""
+    import zenoh
+    cfg = zenoh.Config()
+    for path, value in (("mode", "router"), ("listen/endpoints", [f"tcp/127.0.0.1:{port}"]),
+                        ("scouting/multicast/enabled", False)):
+        cfg.insert_json5(path, json.dumps(value))
+    return zenoh.open(cfg)
+
+
+def console(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    """``python -m master.cli console ARGS`` to completion."""
+    return subprocess.run([sys.executable, "-m", "master.cli", "console", *args], capture_output=True, text=True,
+                          timeout=timeout)

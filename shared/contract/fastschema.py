@@ -9,7 +9,7 @@ schema can never be checked only partly; tests assert the verdicts agree with ``
 
 Supported: ``type`` (one or a list), ``enum``, ``const``, ``minimum``, ``maximum``,
 ``properties``, ``required``, ``additionalProperties`` (boolean), ``items`` (one schema),
-``minItems``, ``maxItems``, ``allOf``, ``if``/``then``; annotations (``$schema``, ``title``,
+``minItems``, ``maxItems``, ``minLength``, ``maxLength``, ``allOf``, ``if``/``then``; annotations (``$schema``, ``title``,
 ``description``) are ignored.
 """
 from __future__ import annotations
@@ -22,7 +22,8 @@ Check = Callable[[Any], "str | None"]
 
 _ANNOTATIONS = frozenset({"$schema", "title", "description"})
 _KNOWN = _ANNOTATIONS | {"type", "enum", "const", "minimum", "maximum", "properties", "required",
-                         "additionalProperties", "items", "minItems", "maxItems", "allOf", "if", "then"}
+                         "additionalProperties", "items", "minItems", "maxItems", "minLength", "maxLength",
+                         "allOf", "if", "then"}
 
 
 def _is_number(v: Any) -> bool:
@@ -89,6 +90,13 @@ def compile_schema(schema: dict, path: str = "") -> Check:
     if "maxItems" in schema:
         n_max = schema["maxItems"]
         checks.append(lambda v: f"{where}: more than {n_max} items" if isinstance(v, list) and len(v) > n_max else None)
+    # string lengths count code points, as JSON Schema does (Python's len of a str)
+    if "minLength" in schema:
+        c_min = schema["minLength"]
+        checks.append(lambda v: f"{where}: shorter than {c_min}" if isinstance(v, str) and len(v) < c_min else None)
+    if "maxLength" in schema:
+        c_max = schema["maxLength"]
+        checks.append(lambda v: f"{where}: longer than {c_max}" if isinstance(v, str) and len(v) > c_max else None)
     if "items" in schema:
         item = compile_schema(schema["items"], f"{path}[]")
 

@@ -42,6 +42,8 @@ class Keys:
     @property
     def calibration(self) -> str: return self._k("slave/calibration")
     @property
+    def lease(self) -> str: return self._k("slave/lease")
+    @property
     def alive_master(self) -> str: return self._k("alive/master")
     @property
     def alive_slave(self) -> str: return self._k("alive/slave")
@@ -50,12 +52,21 @@ class Keys:
     @property
     def slave_all(self) -> str: return self._k("slave/**")
 
+    @staticmethod
+    def id_of(key: str) -> str | None:
+        """The catheter id in a key under ``catheter/<id>/`` (None for any other key)."""
+        parts = str(key).split("/")
+        return parts[1] if len(parts) >= 3 and parts[0] == "catheter" and _ID.match(parts[1]) else None
+
     def channel(self, key: str) -> str:
         """The short channel name of a key (``master/servo`` …)."""
         if not key.startswith(self.prefix + "/"):
             raise ValueError(f"key: {key!r} is not under {self.prefix}/")
         return key[len(self.prefix) + 1:]
 
+
+ALL_ALIVE_SLAVES = "catheter/*/alive/slave"
+"""Liveliness key expression that matches every slave's token (discovery)."""
 
 CHANNEL_MESSAGE = {
     "master/servo": "servo", "master/command": "command", "slave/measured": "measured",

@@ -28,6 +28,7 @@ MAX_ANGLE = math.pi            # rad, |free-space tip angle target|
 MAX_FORCE = 2.0                # N (~204 gf), force target
 MAX_HANDLE = 0.05              # m, handle (knob) displacement target
 MAX_SEQ = 2**53                # JSON-safe integer
+MAX_LEASE_CHARS = 64           # a lease holder id (the master's random id)
 
 
 class Rejected(ValueError):
@@ -67,6 +68,7 @@ SERVO = _schema(
         "value": _num,
         "motion_compensation": {"type": "boolean"},
         "clutch": {"type": "boolean"},
+        "lease": {"type": "string", "maxLength": MAX_LEASE_CHARS},
     },
     ["mode", "value", "motion_compensation"], closed=True)
 SERVO["allOf"] = [
@@ -80,7 +82,8 @@ SERVO["allOf"] = [
 
 COMMAND = _schema(
     "catheter.master.command", "Discrete command from the master.",
-    {"command": {"enum": ["enable", "disable", "estop", "reset"]}},
+    {"command": {"enum": ["enable", "disable", "estop", "reset"]},
+     "lease": {"type": "string", "maxLength": MAX_LEASE_CHARS}},
     ["command"], closed=True)
 
 _nullable_num = {"type": ["number", "null"]}
@@ -128,9 +131,30 @@ EVENT = _schema(
     {"kind": {"type": "string"}, "reason": {"type": "string"}},
     ["kind", "reason"], closed=False)
 
+LEASE_REQUEST = _schema(
+    "catheter.master.lease_request",
+    "Query payload on slave/lease: acquire or renew (op 'acquire') or give back (op 'release') the "
+    "right to command. t0: the master's clock when sent (s); offset, rtt: the master's estimate of "
+    "its clock minus the slave's and of the link's round trip (s), from earlier replies.",
+    {"op": {"enum": ["acquire", "release"]},
+     "holder": {"type": "string", "minLength": 8, "maxLength": MAX_LEASE_CHARS},
+     "name": {"type": "string", "maxLength": 128},
+     "t0": _num, "offset": _nullable_num, "rtt": _nullable_num},
+    ["op", "holder"], closed=True)
+
+LEASE_REPLY = _schema(
+    "catheter.slave.lease_reply",
+    "Reply on slave/lease. granted: this master may command until the lease expires (ttl s after "
+    "this reply unless renewed); else holder_name says who commands. t0: echoed; t1: the slave's "
+    "clock when it answered (s).",
+    {"granted": {"type": "boolean"}, "ttl": _num, "holder_name": {"type": ["string", "null"]},
+     "expires_in": _nullable_num, "reason": {"type": ["string", "null"]}, "t0": _nullable_num, "t1": _num},
+    ["granted", "ttl", "t1"], closed=False)
+
 SCHEMAS: dict[str, dict] = {
     "servo": SERVO, "command": COMMAND, "measured": MEASURED,
     "feedback": FEEDBACK, "shape": SHAPE, "event": EVENT,
+    "lease_request": LEASE_REQUEST, "lease_reply": LEASE_REPLY,
 }
 """Message name → JSON Schema (draft 2020-12)."""
 
@@ -191,6 +215,8 @@ def _hand_check(name: str, msg: dict) -> str | None:
     if not (_is_num(msg["stamp"]) and msg["stamp"] >= 0):
         return "stamp: not a number >= 0"
     if name == "command":
+        if "lease" in msg and not (isinstance(msg["lease"], str) and len(msg["lease"]) <= MAX_LEASE_CHARS):
+            return f"lease: not a string of at most {MAX_LEASE_CHARS} characters"
         return None if msg["command"] in COMMAND["properties"]["command"]["enum"] else "command: not one of the commands"
     mode, value = msg["mode"], msg["value"]
     if mode not in SERVO["properties"]["mode"]["enum"]:
@@ -201,6 +227,8 @@ def _hand_check(name: str, msg: dict) -> str | None:
         return "motion_compensation: not a boolean"
     if "clutch" in msg and not isinstance(msg["clutch"], bool):
         return "clutch: not a boolean"
+    if "lease" in msg and not (isinstance(msg["lease"], str) and len(msg["lease"]) <= MAX_LEASE_CHARS):
+        return f"lease: not a string of at most {MAX_LEASE_CHARS} characters"
     lo_hi = _SERVO_RANGE.get(mode)
     if lo_hi is not None and not lo_hi[0] <= value <= lo_hi[1]:
         return f"value: {value} outside [{lo_hi[0]}, {lo_hi[1]}] for {mode}"

@@ -36,6 +36,8 @@ class ServoTarget:
     seq: int
     stamp: float
     """Sender's clock, s."""
+    lease: str | None = None
+    """The sender's lease holder id (None: the sender holds no lease)."""
 
 
 @dataclass(frozen=True)
@@ -45,3 +47,4 @@ class Command:
     command: CommandKind
     seq: int
     stamp: float
+    lease: str | None = None

@@ -2,8 +2,11 @@
 objects of :mod:`shared.contract.targets`, or :class:`~shared.contract.messages.Rejected`.
 
 Order of checks: size, UTF-8, JSON (no NaN/Infinity literals, no overflow to inf), schema
-(types, required fields, enums, ranges, version), age (stamp vs receiver's wall clock), and
-sequence (strictly increasing per key). A rejected message changes no state here either:
+(types, required fields, enums, ranges, version), age (stamp vs receiver's wall clock), sequence
+(strictly increasing per key), and the receiver's ``authorize`` hook (the slave's lease: is the
+sender the commanding master?). The age is judged on the receiver's clock: the sender's
+stamp is first moved onto it by ``clock_offset`` (the sender's clock minus the receiver's, as
+the lease exchange measures it), so sites need no synchronised wall clocks. A rejected message changes no state here either:
 its sequence number is not remembered.
 """
 from __future__ import annotations
@@ -22,12 +25,16 @@ class InboundValidator:
 
     ``max_age``: a message older than this (s, receiver clock − sender stamp) is stale.
     ``max_future``: a stamp further ahead than this (s) is rejected (clock skew or forgery).
-    ``clock``: wall clock, s (``time.time``; sender stamps use the same).
+    ``clock``: the receiver's wall clock, s (``time.time``).
+    ``clock_offset``: the sender's clock minus the receiver's, s (0 until measured).
     """
 
     max_age: float = 0.1
     max_future: float = 0.05
     clock: Callable[[], float] = time.time
+    clock_offset: float = 0.0
+    authorize: Callable[[str, dict], str | None] | None = None
+    """(key, message) → why this sender may not send it, or None; refusals raise ``Rejected("lease")``."""
     _last_seq: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -41,7 +48,7 @@ class InboundValidator:
         self._last_seq.clear()
 
     def _check_time_and_seq(self, key: str, msg: dict) -> None:
-        age = self.clock() - float(msg["stamp"])
+        age = self.clock() - (float(msg["stamp"]) - self.clock_offset)
         if age > self.max_age:
             raise Rejected("stale", f"{key} age {age * 1e3:.1f} ms > {self.max_age * 1e3:.0f} ms")
         if age < -self.max_future:
@@ -50,6 +57,10 @@ class InboundValidator:
         seq = int(msg["seq"])
         if last is not None and seq <= last:
             raise Rejected("out_of_order", f"{key} seq {seq} <= last {last}")
+        if self.authorize is not None:
+            refused = self.authorize(key, msg)
+            if refused is not None:
+                raise Rejected("lease", refused)
         self._last_seq[key] = seq
 
     def servo(self, payload: bytes) -> ServoTarget:
@@ -58,13 +69,14 @@ class InboundValidator:
         self._check_time_and_seq("servo", msg)
         return ServoTarget(mode=Mode(msg["mode"]), value=float(msg["value"]),
                            motion_compensation=bool(msg["motion_compensation"]),
-                           seq=int(msg["seq"]), stamp=float(msg["stamp"]))
+                           seq=int(msg["seq"]), stamp=float(msg["stamp"]), lease=msg.get("lease"))
 
     def command(self, payload: bytes) -> Command:
         """Validate a ``master/command`` payload."""
         msg = decode("command", payload)
         self._check_time_and_seq("command", msg)
-        return Command(command=CommandKind(msg["command"]), seq=int(msg["seq"]), stamp=float(msg["stamp"]))
+        return Command(command=CommandKind(msg["command"]), seq=int(msg["seq"]), stamp=float(msg["stamp"]),
+                       lease=msg.get("lease"))
 
 
 class Sequencer:

@@ -6,6 +6,9 @@ and endpoint, then runs ``endpoint.tick`` in a fixed-rate loop until SIGINT/SIGT
 ``--duration``. With ``--sim`` the simulated bench is advanced to the loop's clock before each
 tick, so it runs in real time. The first line on stdout is a JSON object saying where the slave
 listens (``{"ready": true, "id": ..., "listen": [...]}``).
+
+``--record DIR`` keeps the slave's black box (:mod:`slave.blackbox`) in ``DIR``;
+``--clock-offset-s X`` runs the slave on a wall clock X s off (tests of the clock-offset exchange).
 """
 from __future__ import annotations
 
@@ -38,6 +41,14 @@ def configure(p: argparse.ArgumentParser) -> None:
                                            "common name may publish on master/*")
     p.add_argument("--acl-master-user", help="access control: only this authenticated user may publish on master/*")
     p.add_argument("--stats", action="store_true", help="print loop statistics as JSON on exit")
+    p.add_argument("--record", metavar="DIR", help="black box: write the slave's own MCAP log into DIR "
+                                                   "(inputs with verdicts, states, events, calibration)")
+    p.add_argument("--record-decimate", type=int, default=1, metavar="N",
+                   help="black box: keep every N-th state (default 1: loop rate)")
+    p.add_argument("--lease-ttl", type=float, default=1.0, metavar="S",
+                   help="a commanding master's lease lasts this long without renewal, s")
+    p.add_argument("--clock-offset-s", type=float, default=0.0, metavar="X",
+                   help="test option: run on a wall clock X s ahead (negative: behind)")
     p.add_argument("--spin-us", type=float, default=100.0, help="busy-wait this long before each tick, µs")
     g = p.add_argument_group("simulated bench (--sim)")
     g.add_argument("--bench-config", metavar="FILE", help="sim bench configuration JSON")
@@ -156,8 +167,20 @@ def run(args) -> int:
     from slave.loop import RateLoop
     from shared.contract.validation import InboundValidator
 
+    from slave.lease import Lease
+
     sys.setswitchinterval(1e-4)  # Zenoh callback threads must get the GIL quickly from the spinning loop thread
     keys = Keys(args.id)
+    if not math.isfinite(args.clock_offset_s):
+        raise UsageError("--clock-offset-s: must be a finite number of seconds")
+    if not (math.isfinite(args.lease_ttl) and args.lease_ttl > 0):
+        raise UsageError("--lease-ttl: must be > 0 s")
+    if args.record_decimate < 1:
+        raise UsageError("--record-decimate: must be >= 1")
+    skew = float(args.clock_offset_s)
+
+    def wall_clock() -> float:
+        return time.time() + skew
     acl = None
     if args.acl_master_cn or args.acl_master_user:
         acl = AclOptions(args.id, master_cert_cn=args.acl_master_cn, master_user=args.acl_master_user)
@@ -178,9 +201,24 @@ def run(args) -> int:
         sensor.bias()  # zero the force sensor with the catheter unloaded, before anything moves
     core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
                      response=response)
+    blackbox = None
+    if args.record:
+        from slave.blackbox import BlackBox
+        from slave.endpoint import calibration_body
+        try:
+            blackbox = BlackBox(args.record, keys, decimate=args.record_decimate, clock=wall_clock)
+        except OSError as exc:
+            raise UsageError(f"--record: cannot write in {args.record!r} ({exc.strerror})") from None
+        blackbox.config(cfg.to_dict(), calibration_body(calibration), {
+            "id": args.id, "sim": bool(args.sim), "argv": " ".join(sys.argv[1:]),
+            "insecure": bool(getattr(args, "insecure", False)), "clock_offset_s": skew,
+            "mode": topts.mode, "listen": list(topts.listen), "connect": list(topts.connect),
+            "tls": topts.tls is not None, "user": topts.user, "acl": topts.acl is not None})
+        print(f"black box: {blackbox.path}", file=sys.stderr, flush=True)
     session = open_session(topts)
-    validator = InboundValidator(max_age=args.max_age or cfg.limits.watchdog_timeout)
-    endpoint = SlaveEndpoint(session, core, keys, validator=validator, scene=scene)
+    validator = InboundValidator(max_age=args.max_age or cfg.limits.watchdog_timeout, clock=wall_clock)
+    endpoint = SlaveEndpoint(session, core, keys, validator=validator, scene=scene, wall_clock=wall_clock,
+                             lease=Lease(args.lease_ttl), recorder=blackbox)
 
     t0 = time.monotonic()
     if world is not None:
@@ -200,12 +238,14 @@ def run(args) -> int:
         signal.signal(signal.SIGTERM, _stop)
         signal.signal(signal.SIGINT, _stop)
     print(json.dumps({"ready": True, "id": args.id, "listen": list(topts.listen), "sim": bool(args.sim),
-                      "zid": str(session.zid())}), flush=True)
+                      "zid": str(session.zid()), "record": str(blackbox.path) if blackbox else None}), flush=True)
     try:
         stats = loop.run(duration=args.duration)
     finally:
         endpoint.close()
         session.close()
+        if blackbox is not None:
+            blackbox.close({"clean_exit": "true"})
         for dev in (actuator, tracker, sensor):
             if dev is not None and hasattr(dev, "close"):
                 try:
