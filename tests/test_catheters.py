@@ -125,3 +125,22 @@ def test_lease_goes_to_one_link_and_frees_when_it_closes():
         finally:
             b.close()
             s2.close()
+
+
+def test_console_clamps_a_60gf_request_to_the_slaves_cap_and_the_slave_rejects_nothing(tmp_path):
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    s = script(tmp_path, "force.toml", 'end = 2.5\n[[step]]\nat = 0.0\ncommand = "enable"\n'
+                                       '[[step]]\nat = 0.1\nmode = "force"\nvalue_gf = 60.0\n'
+                                       '[[step]]\nat = 2.3\ncommand = "disable"\n')
+    with SlaveProc(ep, calibration="auto") as slave:
+        out = console("--connect", ep, "--script", s, "--no-console", "--json")
+        assert out.returncode == 0, out.stderr
+        summary = json.loads(out.stdout.splitlines()[-1])
+    cap = 40.0 * GF  # the slave's limits.force_target_max, as its slave/config publishes it
+    assert summary["max_sent"]["force"] == pytest.approx(cap, rel=1e-12) and summary["clamped"] > 500
+    assert summary["slave_refused"] == {} and summary["final"]["rejected"] == 0
+    assert summary["final"]["faults"] == []
+    notes = [line for line in out.stderr.splitlines() if "beyond the slave's limit" in line]
+    assert len(notes) == 1 and "60.0 gf" in notes[0] and "40.0 gf" in notes[0]  # said once
+    assert slave.stats["rejected"] == 0
