@@ -179,6 +179,14 @@ class TissueConfig:
     """Coulomb friction coefficient between tip and tissue."""
     tangential_stiffness: float = 400.0
     """Penalty stiffness of the stuck (not sliding) contact point, N/m."""
+    marker_offset: float = 0.015
+    """Where the tissue's blue disc marker sits: signed distance along the surface tangent
+    (−n_y, n_x) from ``point``, m — beside the tip's contact place, so the catheter does not
+    hide it."""
+    marker_depth: float = 0.004
+    """Depth of the marker's centre behind the surface (inside the drawn tissue slab), m."""
+    marker_diameter: float = 0.003
+    """Marker disc diameter, m."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "point", tuple(float(v) for v in self.point))
@@ -195,6 +203,10 @@ class TissueConfig:
         _check("tissue.damping", self.damping, 0.0)
         _check("tissue.friction", self.friction, 0.0, 5.0)
         _check("tissue.tangential_stiffness", self.tangential_stiffness, 0.0, lo_open=True)
+        if not math.isfinite(self.marker_offset):
+            raise ValueError(f"tissue.marker_offset must be finite, got {self.marker_offset!r}")
+        _check("tissue.marker_diameter", self.marker_diameter, 0.0, 0.02, lo_open=True)
+        _check("tissue.marker_depth", self.marker_depth, 0.5 * self.marker_diameter, 0.05)
 
 
 @dataclass(frozen=True)

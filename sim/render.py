@@ -4,7 +4,9 @@
 (no World import) and returns the truth of that frame. Scene, back to front:
 
 - a light, slightly vignetted background;
-- the tissue (when given): a pink slab behind its surface line;
+- the tissue (when given): a pink slab behind its surface line, and (when given) the saturated
+  blue disc marker fixed to it that the slave's tissue tracker follows (blue, so that neither
+  the red tip markers' nor the green base disc's tracker can take it for theirs);
 - the catheter: a dark tube of the given diameter along the centerline, its last
   ``tip_length`` of arc length (the rigid ablation tip) a lighter dark grey with a rounded end;
 - the sheath: a pale tube along -x up to the base point, hiding any part of the centerline
@@ -70,12 +72,14 @@ class RenderStyle:
     marker_diameter: float | None = None
     """Red disc diameter, m; None = the catheter diameter."""
     base_bgr: tuple[int, int, int] = (40, 185, 46)
+    tissue_marker_bgr: tuple[int, int, int] = (196, 72, 28)
+    """Saturated blue disc on the tissue."""
     base_diameter: float = 3.5e-3
     """Green base disc diameter, m."""
 
     def __post_init__(self) -> None:
         for name in ("background_bgr", "sheath_bgr", "tissue_bgr", "catheter_bgr", "rigid_tip_bgr", "marker_bgr",
-                     "base_bgr"):
+                     "base_bgr", "tissue_marker_bgr"):
             bgr = getattr(self, name)
             if len(bgr) != 3 or not all(isinstance(v, (int, np.integer)) and 0 <= v <= 255 for v in bgr):
                 raise ValueError(f"{name} must be three integers 0-255 (B, G, R), got {bgr!r}")
@@ -113,6 +117,8 @@ class FrameTruth:
     """Both marker discs lie wholly inside the image."""
     stamp: float | None = None
     """Exposure time, s, when the caller gave one."""
+    tissue_marker_px: tuple[float, float] | None = None
+    """Centre of the tissue's blue disc marker, px; None = not drawn."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (``angle_deg`` fields added for readers)."""
@@ -129,6 +135,7 @@ class FrameTruth:
             "centerline_px": self.centerline_px.tolist(),
             "tissue_px": None if self.tissue_px is None else [list(self.tissue_px[0]), list(self.tissue_px[1])],
             "markers_visible": self.markers_visible,
+            "tissue_marker_px": None if self.tissue_marker_px is None else list(self.tissue_marker_px),
         }
 
 
@@ -144,6 +151,7 @@ def render_frame(
     blur: bool = True,
     style: RenderStyle = DEFAULT_STYLE,
     stamp: float | None = None,
+    tissue_marker: tuple[Any, float] | None = None,
 ) -> tuple[np.ndarray, FrameTruth]:
     """Draw one camera frame of the catheter; returns ``(bgr, truth)``.
 
@@ -153,6 +161,7 @@ def render_frame(
     markers: ``{"proximal": (x, y), "distal": (x, y)}``, m.
     tissue: ``(point, normal)`` of the tissue surface, m; the normal points out of the tissue
         (toward the catheter); None draws no tissue.
+    tissue_marker: ``(centre (x, y) m, diameter m)`` of the blue disc on the tissue, or None.
     rng: sensor noise source; None renders a noise-free frame. blur: apply ``camera.blur_sigma_px``.
     """
     c = _checked_centerline(centerline)
@@ -174,6 +183,15 @@ def render_frame(
     if surface is not None:
         point, normal = surface
         tissue_px = _draw_tissue(img, point, normal, camera, style, sigma_e)
+    tissue_marker_px = None
+    if tissue_marker is not None:
+        centre, diam = tissue_marker
+        centre = np.asarray(centre, dtype=float)
+        if centre.shape != (2,) or not np.isfinite(centre).all():
+            raise ValueError(f"tissue_marker centre must be a finite (x, y) pair, got {tissue_marker!r}")
+        _check_length("tissue_marker diameter", diam, upper=0.02)
+        tissue_marker_px = tuple(float(q) for q in camera.to_px(centre))
+        _draw_disc(img, tissue_marker_px, 0.5 * diam / s, style.tissue_marker_bgr, sigma_e)
 
     arc_px = np.concatenate([[0.0], np.cumsum(seg)]) / s
     _draw_tube(img, c_px, arc_px, r_px, arc_px[-1] - tip_length / s, style.catheter_bgr, style.rigid_tip_bgr,
@@ -206,6 +224,7 @@ def render_frame(
         tissue_px=tissue_px,
         markers_visible=visible,
         stamp=stamp,
+        tissue_marker_px=tissue_marker_px,
     )
     return img, truth
 

@@ -9,20 +9,26 @@ hold; the tissue damping term uses that period). Out of contact, when the unload
 not reach the wall, the unloaded shape *is* the equilibrium and no Newton iteration is needed.
 Only the distal end of the rigid tip touches the tissue (point contact, as in the thesis).
 
-In-process device twins implement :mod:`slave.devices`:
+This module is part of the plant: it imports only :mod:`shared` and the plant's own modules
+(see :mod:`sim`). Its in-process device twins deliver the data types of :mod:`shared.devices`
+and implement the slave's device interfaces structurally:
 
 * ``world.actuator`` — the stage (travel, speed and acceleration limits of ``cfg.actuation``),
 * ``world.force_sensor`` — Nano17-like, under the tissue: it reads the force the catheter
   exerts *on the tissue* (= −contact force on the catheter), base frame, with offset, drift,
   noise and ~0.3 gf quantisation,
-* ``world.tracker`` — the camera path at ``cfg.camera.fps`` with 1-2 frames of delivery
-  latency: tip pose from the ground-truth marker centroids plus pixel noise, or (``vision=True``)
-  from rendered frames through ``slave.vision.track_markers``.
+* ``world.camera`` (``vision=True``) — rendered frames (:class:`shared.devices.Frame`) at
+  ``cfg.camera.fps`` with 1-2 frames of delivery latency; the slave's own vision turns them
+  into tip and tissue observations. The tissue carries a blue disc marker (``cfg.tissue.marker_*``),
+* ``world.tracker`` (``vision=False``, the fast path) — no frames: a measurement model of what
+  the slave's vision returns from such frames (see :class:`SimTipTracker`).
 
-The stage and the tracker's camera clock run at the 1 ms step; the wire chain advances with
-the rod (it is smooth on that scale); force-sensor samples are computed when read, on their
-1 kHz grid. Each twin has ``fail(reason)`` to make it raise :class:`slave.devices.DeviceError` (a lost
-device), for safety scenarios. Everything random is drawn from ``seed``.
+The twins read and drive the bench through the World's public interface (``stage_state``,
+``command_stage``, ``contact_force``, ``markers``, ``tissue_marker``, ``render``). The stage and
+the camera clock run at the 1 ms step; the wire chain advances with the rod (it is smooth on
+that scale); force-sensor samples are computed when read, on their 1 kHz grid. Each twin has
+``fail(reason)`` to make it raise :class:`shared.devices.DeviceError` (a lost device), for
+safety scenarios. Everything random is drawn from ``seed``.
 """
 from __future__ import annotations
 
@@ -32,13 +38,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from shared.devices import DeviceError, Frame, StageState, TipObservation, Wrench
 from sim.actuation import WireChain, joint_weights, stage_step_scalar
-from sim.camera import FrameDelay
+from sim.camera import CameraConfig, FrameDelay
 from sim.config import BenchConfig
 from sim.contact import WallContact
 from sim.force_sensor import ForceSensorModel
 from sim.rod import Rod
-from slave.devices import DeviceError, StageState, TipObservation, Wrench
 
 
 class MotionLike(Protocol):
@@ -124,15 +130,16 @@ class World:
         self._force = np.zeros(2)
         self._contact_state = None
         self.solve_stats = {"solves": 0, "newton_solves": 0, "iterations": 0, "not_converged": 0}
-        self._sensor_model = ForceSensorModel(cfg.force_sensor, np.random.default_rng(self._rng.integers(2**63)))
-        self._sensor_period = 1.0 / cfg.force_sensor.rate_hz
-        self._camera_rng = np.random.default_rng(self._rng.integers(2**63))
+        # the draws' order is fixed: every seeded run reproduces its noise
+        sensor_rng = np.random.default_rng(self._rng.integers(2**63))
+        camera_rng = np.random.default_rng(self._rng.integers(2**63))
         self._render_rng = np.random.default_rng(self._rng.integers(2**63))
-        self._frames: FrameDelay = FrameDelay(cfg.camera, np.random.default_rng(self._rng.integers(2**63)))
+        delay = FrameDelay(cfg.camera, np.random.default_rng(self._rng.integers(2**63)))
         self._next_frame_k = 1
         self.actuator = SimActuator(self)
-        self.force_sensor = SimForceSensor(self)
-        self.tracker = SimTipTracker(self)
+        self.force_sensor = SimForceSensor(self, ForceSensorModel(cfg.force_sensor, sensor_rng))
+        self.camera: SimCamera | None = SimCamera(self, delay) if self.vision else None
+        self.tracker: SimTipTracker | None = None if self.vision else SimTipTracker(self, delay, camera_rng)
         self._solve_rod()
         self._expose()
 
@@ -186,18 +193,37 @@ class World:
         self._contact_state = self.contact.commit(tip[:2])
         self._force = self._contact_state.force
 
-    def _sample_sensor(self) -> Wrench:
-        """The sensor's newest sample: on the 1/rate grid, at or before now (computed when
-        asked for; the force is held between rod solves, so it is the current one)."""
-        stamp = math.floor(self.t / self._sensor_period + 1e-9) * self._sensor_period
-        return self.force_sensor._sample(stamp)
-
     def _expose(self) -> None:
         stamp = self._next_frame_k / self.cfg.camera.fps if self._k else 0.0
         if self._k:
             self._next_frame_k += 1
-        obs = self.tracker._observe(stamp)
-        self._frames.push(stamp, obs)
+        (self.camera or self.tracker).expose(stamp)
+
+    # ---- the public interface the device twins use -------------------------------------
+    def stage_state(self) -> tuple[float, float, float]:
+        """(position m, velocity m/s, target m) of the stage now."""
+        return self._stage_pos, self._stage_vel, self._stage_target
+
+    def command_stage(self, target: float, speed: float | None = None) -> None:
+        """Track ``target`` (m, clamped to the travel) at ≤ ``speed`` (m/s, capped at the limit;
+        None keeps the current speed)."""
+        a = self.cfg.actuation
+        self._stage_target = min(max(float(target), a.stage_min), a.stage_max)
+        if speed is not None:
+            self._stage_speed = min(float(speed), a.max_speed)
+
+    @property
+    def contact_force(self) -> np.ndarray:
+        """Force of the tissue on the catheter now (held between rod solves), N, base frame."""
+        return self._force.copy()
+
+    def tissue_marker(self) -> tuple[np.ndarray, float]:
+        """(centre m, diameter m) of the blue disc marker on the tissue now: it moves with the
+        tissue (``cfg.tissue.marker_offset`` along the surface, ``marker_depth`` behind it)."""
+        tc = self.cfg.tissue
+        point, n = self.tissue_surface()
+        t = np.array([-n[1], n[0]])
+        return point + tc.marker_offset * t - tc.marker_depth * n, tc.marker_diameter
 
     # ---- truth ------------------------------------------------------------------------
     def markers(self, q: np.ndarray | None = None) -> dict[str, tuple[float, float]]:
@@ -223,6 +249,10 @@ class World:
             base_rotation=float(self._q[1]), base_slip=float(self._q[0]),
         )
 
+    def truth_centerline(self) -> np.ndarray:
+        """(N+2)×2 nodes from the base point to the distal end of the rigid tip now, m."""
+        return self.rod.centerline(self._q)
+
     @property
     def camera_calibration(self) -> dict[str, Any]:
         """What a camera calibration yields: ``{"mm_per_px", "base_px"}``."""
@@ -238,11 +268,12 @@ class World:
         from sim.render import render_frame
         return render_frame(self.rod.centerline(self._q), self.cfg.catheter.tip_length, self.cfg.catheter.diameter,
                             self.markers(), self.tissue_surface(), self.cfg.camera,
-                            self._render_rng if rng is None else rng, blur=blur, stamp=self.t)
+                            self._render_rng if rng is None else rng, blur=blur, stamp=self.t,
+                            tissue_marker=self.tissue_marker())
 
 
 class SimActuator:
-    """Stage twin (implements :class:`slave.devices.Actuator`)."""
+    """Stage twin (implements the slave's ``Actuator`` interface)."""
 
     def __init__(self, world: World) -> None:
         self._w = world
@@ -257,9 +288,9 @@ class SimActuator:
 
     def read(self) -> StageState:
         self._check()
-        w = self._w
-        moving = abs(w._stage_vel) > 0.0 or abs(w._stage_target - w._stage_pos) > 1e-9
-        return StageState(position=w._stage_pos, moving=moving, stamp=w.t)
+        pos, vel, target = self._w.stage_state()
+        moving = abs(vel) > 0.0 or abs(target - pos) > 1e-9
+        return StageState(position=pos, moving=moving, stamp=self._w.t)
 
     def command(self, position: float, speed: float) -> None:
         """Move toward ``position`` (m, clamped to the travel) at ≤ ``speed`` (m/s, capped at the limit)."""
@@ -268,17 +299,14 @@ class SimActuator:
             raise ValueError(f"position must be a finite number of metres, got {position!r}")
         if not (isinstance(speed, (int, float)) and math.isfinite(speed) and speed > 0):
             raise ValueError(f"speed must be a positive finite number of m/s, got {speed!r}")
-        a = self._w.cfg.actuation
-        self._w._stage_target = min(max(float(position), a.stage_min), a.stage_max)
-        self._w._stage_speed = min(float(speed), a.max_speed)
+        self._w.command_stage(position, speed)
 
     def stop(self) -> None:
         """Decelerate at the acceleration limit to a stop."""
         self._check()
-        w = self._w
-        v, amax = w._stage_vel, w.cfg.actuation.max_accel
-        a = w.cfg.actuation
-        w._stage_target = min(max(w._stage_pos + math.copysign(v * v / (2 * amax), v), a.stage_min), a.stage_max)
+        pos, v, _ = self._w.stage_state()
+        amax = self._w.cfg.actuation.max_accel
+        self._w.command_stage(pos + math.copysign(v * v / (2 * amax), v))
 
     def close(self) -> None:
         self._closed = True
@@ -286,21 +314,27 @@ class SimActuator:
     def fail(self, reason: str = "device lost") -> None:
         """Make every further call raise DeviceError (the stage froze where it was)."""
         self._fault = reason
-        self._w._stage_target = self._w._stage_pos
+        pos, _, _ = self._w.stage_state()
+        self._w.command_stage(pos)
 
 
 class SimForceSensor:
-    """Force sensor twin under the tissue (implements :class:`slave.devices.ForceSensor`)."""
+    """Force sensor twin under the tissue (implements the slave's ``ForceSensor`` interface)."""
 
-    def __init__(self, world: World) -> None:
+    def __init__(self, world: World, model: ForceSensorModel) -> None:
         self._w = world
+        self._model = model
+        self._period = 1.0 / world.cfg.force_sensor.rate_hz
         self._latest: Wrench | None = None
         self._fault: str | None = None
         self._closed = False
 
-    def _sample(self, stamp: float) -> Wrench:
+    def _sample(self) -> Wrench:
+        """The newest sample: on the 1/rate grid, at or before now (computed when asked for;
+        the force is held between rod solves, so it is the current one)."""
+        stamp = math.floor(self._w.t / self._period + 1e-9) * self._period
         if self._latest is None or stamp > self._latest.stamp + 1e-12:
-            reading = self._w._sensor_model.sample(-self._w._force, stamp)
+            reading = self._model.sample(-self._w.contact_force, stamp)
             self._latest = Wrench(fx=float(reading[0]), fy=float(reading[1]), fz=float(reading[2]), stamp=stamp)
         return self._latest
 
@@ -310,14 +344,14 @@ class SimForceSensor:
             raise DeviceError("force sensor closed")
         if self._fault is not None:
             raise DeviceError(f"force sensor: {self._fault}")
-        return self._w._sample_sensor()
+        return self._sample()
 
     def bias(self) -> None:
         """Tare at the current load (RDT bias)."""
         if self._closed or self._fault is not None:
             raise DeviceError("force sensor unavailable")
-        self._w._sample_sensor()
-        self._w._sensor_model.tare()
+        self._sample()
+        self._model.tare()
         self._latest = None
 
     def close(self) -> None:
@@ -327,57 +361,30 @@ class SimForceSensor:
         self._fault = reason
 
 
-class SimTipTracker:
-    """Camera + marker tracking twin (implements :class:`slave.devices.TipTracker`).
+class SimCamera:
+    """Camera twin (implements :class:`shared.devices.FrameSource`): a rendered frame of the
+    bench at each exposure, delivered 1-2 frames later. It hands over images only; the slave's
+    vision measures the tip and the tissue in them."""
 
-    Each exposure yields the tip pose from the two marker centroids (distal marker plus the
-    rest of the rigid tip along the marker line), the tissue position with the same pixel
-    noise, and the ground-truth centerline as ``shape`` (the slave extracts its own from
-    frames when it needs one). A marker outside the image gives no observation."""
-
-    def __init__(self, world: World) -> None:
+    def __init__(self, world: World, delay: FrameDelay) -> None:
         self._w = world
+        self._delay = delay
         self._fault: str | None = None
         self._closed = False
         self.frames = 0
-        self.lost = 0
 
-    def _observe(self, stamp: float) -> TipObservation | None:
-        """Observation of the exposure at ``stamp`` (the world's current state)."""
-        w = self._w
-        cam = w.cfg.camera
-        cath = w.cfg.catheter
+    def expose(self, stamp: float) -> None:
+        """Render the exposure at ``stamp`` (the world's current state) and queue its delivery."""
+        bgr, _ = self._w.render()
+        self._delay.push(stamp, Frame(image=bgr, stamp=stamp, index=self.frames))
         self.frames += 1
-        if w.vision:
-            from slave.vision import track_markers
-            bgr, _ = w.render()
-            seen = track_markers(bgr, cam.mm_per_px, cam.base_px)
-            if seen is None:
-                self.lost += 1
-                return None
-            prox = np.asarray(seen["proximal_mm"], dtype=float) * 1e-3
-            dist = np.asarray(seen["distal_mm"], dtype=float) * 1e-3
-        else:
-            m = w.markers()
-            noise = w._camera_rng.normal(0.0, cam.marker_noise_px * cam.metres_per_px, (2, 2))
-            prox = np.asarray(m["proximal"]) + noise[0]
-            dist = np.asarray(m["distal"]) + noise[1]
-            if not _inside(cam.to_px(np.stack([prox, dist])), cam.width, cam.height):
-                self.lost += 1
-                return None
-        d = dist - prox
-        phi = math.atan2(d[1], d[0])
-        tip = dist + (cath.tip_length - cath.marker_offsets[1]) * np.array([math.cos(phi), math.sin(phi)])
-        tissue = float(w.motion.position(stamp)) + float(w._camera_rng.normal(0.0, cam.marker_noise_px * cam.metres_per_px))
-        return TipObservation(tip=(float(tip[0]), float(tip[1]), phi), stamp=stamp, tissue=tissue,
-                              shape=w.rod.centerline(w._q))
 
-    def latest(self) -> TipObservation | None:
+    def latest(self) -> Frame | None:
         if self._closed:
             raise DeviceError("camera closed")
         if self._fault is not None:
             raise DeviceError(f"camera: {self._fault}")
-        got = self._w._frames.latest(self._w.t)
+        got = self._delay.latest(self._w.t)
         return None if got is None else got[1]
 
     def close(self) -> None:
@@ -385,6 +392,89 @@ class SimTipTracker:
 
     def fail(self, reason: str = "camera lost") -> None:
         self._fault = reason
+
+
+class SimTipTracker:
+    """The fast camera path (implements the slave's ``TipTracker`` interface): no frames are
+    rendered; each exposure yields what the slave's vision returns from such a frame, as a
+    measurement model.
+
+    Model: the two red marker centroids and the tissue's blue disc centroid, each with
+    independent Gaussian pixel noise of σ = ``cfg.camera.marker_noise_px`` (no bias); the tip
+    pose from the marker centroids as the slave's vision computes it (distal marker plus the
+    rest of the rigid tip along the marker line); no observation when a tip marker is out of the
+    image; no tissue position (``tissue_reason`` says why) when the blue disc is out of the image
+    or the catheter passes over it. The tissue position is the disc's centroid along the tissue's
+    motion axis, the same quantity the slave derives from its vision's disc centroid. The noise is
+    at least the rendered path's error (a test checks it), so this model is conservative. ``shape``
+    is the rod's centerline, standing in for the vision's sub-pixel centerline extraction; the
+    slave only displays it (viewer) and never estimates from it."""
+
+    def __init__(self, world: World, delay: FrameDelay, rng: np.random.Generator) -> None:
+        self._w = world
+        self._delay = delay
+        self._rng = rng
+        self._fault: str | None = None
+        self._closed = False
+        self.frames = 0
+        self.lost = 0
+
+    def expose(self, stamp: float) -> None:
+        """Observe the exposure at ``stamp`` (the world's current state) and queue its delivery."""
+        self._delay.push(stamp, self._observe(stamp))
+
+    def _observe(self, stamp: float) -> TipObservation | None:
+        w = self._w
+        cam = w.cfg.camera
+        cath = w.cfg.catheter
+        self.frames += 1
+        sigma = cam.marker_noise_px * cam.metres_per_px
+        m = w.markers()
+        noise = self._rng.normal(0.0, sigma, (2, 2))
+        prox = np.asarray(m["proximal"]) + noise[0]
+        dist = np.asarray(m["distal"]) + noise[1]
+        if not _inside(cam.to_px(np.stack([prox, dist])), cam.width, cam.height):
+            self.lost += 1
+            return None
+        d = dist - prox
+        phi = math.atan2(d[1], d[0])
+        tip = dist + (cath.tip_length - cath.marker_offsets[1]) * np.array([math.cos(phi), math.sin(phi)])
+        centre, diameter = w.tissue_marker()
+        _, n = w.tissue_surface()
+        along_n = float(centre @ n) + float(self._rng.normal(0.0, sigma))
+        reason = _tissue_marker_hidden(centre, diameter, w, cam)
+        tissue = along_n if reason is None else None
+        return TipObservation(tip=(float(tip[0]), float(tip[1]), phi), stamp=stamp, tissue=tissue,
+                              shape=w.truth_centerline(), tissue_reason=reason)
+
+    def latest(self) -> TipObservation | None:
+        if self._closed:
+            raise DeviceError("camera closed")
+        if self._fault is not None:
+            raise DeviceError(f"camera: {self._fault}")
+        got = self._delay.latest(self._w.t)
+        return None if got is None else got[1]
+
+    def close(self) -> None:
+        self._closed = True
+
+    def fail(self, reason: str = "camera lost") -> None:
+        self._fault = reason
+
+
+def _tissue_marker_hidden(centre: np.ndarray, diameter: float, w: World, cam: CameraConfig) -> str | None:
+    """Why the tissue's disc would not be seen in a frame (None: it would be)."""
+    r_px = 0.5 * diameter / cam.metres_per_px
+    u, v = cam.to_px(centre)
+    if not (r_px <= u <= cam.width - 1 - r_px and r_px <= v <= cam.height - 1 - r_px):
+        return "tissue marker outside the image"
+    line = w.truth_centerline()
+    seg = line[1:] - line[:-1]
+    f = np.clip(((centre - line[:-1]) * seg).sum(axis=1) / np.maximum((seg * seg).sum(axis=1), 1e-18), 0.0, 1.0)
+    gap = np.hypot(*(line[:-1] + f[:, None] * seg - centre).T).min()
+    if gap < 0.5 * (diameter + w.cfg.catheter.diameter):
+        return "tissue marker hidden by the catheter"
+    return None
 
 
 def free_tip_pose(cfg: BenchConfig, handle: float) -> np.ndarray:
@@ -414,5 +504,5 @@ def _inside(px: np.ndarray, width: int, height: int) -> bool:
     return bool(np.all((px[:, 0] >= 0) & (px[:, 0] <= width - 1) & (px[:, 1] >= 0) & (px[:, 1] <= height - 1)))
 
 
-__all__ = ["World", "Truth", "SimActuator", "SimForceSensor", "SimTipTracker", "build_rod", "build_chain",
+__all__ = ["World", "Truth", "SimActuator", "SimForceSensor", "SimCamera", "SimTipTracker", "build_rod", "build_chain",
            "free_tip_pose", "tissue_across_tip_path"]

@@ -2,33 +2,19 @@
 
 The slave's loop only sees these small interfaces. Hardware drivers (``slave.drivers``)
 implement them over real protocols; the simulator (``sim``) implements them in-process
-on its ground-truth bench. Units are SI, frames as in DESIGN.md (planar bending frame,
-origin at the sheath exit, x along the sheath, y toward the bending side).
+on its ground-truth bench. The data types they deliver (and the camera's frame interface) are
+in :mod:`shared.devices`, shared with the plant; they are re-exported here. Units are SI, frames
+as in the design (planar bending frame, origin at the sheath exit, x along the sheath, y toward
+the bending side).
 
 Every ``stamp`` is on the clock the slave passes in (``time.monotonic()`` on hardware,
 simulated time in scenarios), and says when the value was *sensed*, not when it was read.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
-import numpy as np
-
-
-class DeviceError(RuntimeError):
-    """A device failed (timeout, protocol error, lost connection). The slave goes to safe hold."""
-
-
-@dataclass(frozen=True)
-class StageState:
-    """Handle actuator state."""
-
-    position: float
-    """Handle (knob) displacement, m, 0 = relaxed."""
-    moving: bool
-    stamp: float
-    fault: str | None = None
+from shared.devices import DeviceError, Frame, FrameSource, StageState, TipObservation, Wrench
 
 
 @runtime_checkable
@@ -53,22 +39,6 @@ class Actuator(Protocol):
     def close(self) -> None: ...
 
 
-@dataclass(frozen=True)
-class Wrench:
-    """Force/torque sample in the catheter's planar frame (N, N·m)."""
-
-    fx: float
-    fy: float
-    fz: float
-    stamp: float
-    tz: float = 0.0
-
-    @property
-    def planar_magnitude(self) -> float:
-        """|(fx, fy)|, N."""
-        return float(np.hypot(self.fx, self.fy))
-
-
 @runtime_checkable
 class ForceSensor(Protocol):
     """Bench-only force sensor under the tissue (ground truth for the controller tests)."""
@@ -84,20 +54,6 @@ class ForceSensor(Protocol):
     def close(self) -> None: ...
 
 
-@dataclass(frozen=True)
-class TipObservation:
-    """What the camera path yields for one frame."""
-
-    tip: tuple[float, float, float]
-    """Tip pose [x (m), y (m), phi (rad)] of the rigid ablation tip, base frame."""
-    stamp: float
-    """Exposure time of the frame (s)."""
-    tissue: float | None = None
-    """Tissue surface position along its motion axis (m), when the camera sees it."""
-    shape: np.ndarray | None = field(default=None, compare=False)
-    """Centerline points (N×2, m), when extracted."""
-
-
 @runtime_checkable
 class TipTracker(Protocol):
     """Camera + vision: tip pose (and tissue position) at camera rate."""
@@ -108,3 +64,7 @@ class TipTracker(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+__all__ = ["Actuator", "ForceSensor", "TipTracker", "DeviceError", "Frame", "FrameSource", "StageState",
+           "TipObservation", "Wrench"]

@@ -173,7 +173,11 @@ def test_moving_tissue_drives_the_contact_force(cfg):
     f = np.array(forces)
     assert f.max() - f.min() > 3 * GF
     obs = w.tracker.latest()
-    assert obs.tissue == pytest.approx(float(motion.position(obs.stamp)), abs=0.2e-3)
+    # the tissue's blue disc along the wall normal: the wall's rest height less the disc's depth, moved
+    n = np.array(c.tissue.normal)
+    rest = float(np.array(c.tissue.point) @ n) - c.tissue.marker_depth
+    assert obs.tissue - rest == pytest.approx(float(motion.position(obs.stamp)), abs=0.2e-3)
+    assert obs.tissue_reason is None
 
 
 def test_truth_is_consistent_and_seeded(cfg):
@@ -192,11 +196,25 @@ def test_truth_is_consistent_and_seeded(cfg):
     assert c.force_sensor.read() != a.force_sensor.read()
 
 
-def test_vision_tracker_runs_the_slave_marker_tracker_on_rendered_frames(cfg):
+def test_rendered_camera_hands_over_frames_the_slave_frame_path_measures(cfg):
+    from slave.frame_path import FrameTracker, FrameVisionConfig
     w = World(cfg, seed=2, vision=True, handle0=0.019)
+    assert w.tracker is None                                   # no model observations on the rendered path
+    cam = cfg.camera
+    vision = FrameVisionConfig(cam.mm_per_px, cam.base_px,
+                               tip_offset=cfg.catheter.tip_length - cfg.catheter.marker_offsets[1],
+                               tissue_axis=math.atan2(cfg.tissue.normal[1], cfg.tissue.normal[0]))
+    tracker = FrameTracker(w.camera, vision, threaded=False)
     w.advance(0.4)
-    obs = w.tracker.latest()
-    assert obs is not None
+    frame = w.camera.latest()
+    assert frame.image.shape == (cam.height, cam.width, 3) and frame.stamp < w.t
+    obs = tracker.latest()
+    assert obs is not None and obs.stamp == frame.stamp
     tr = w.truth()                       # static handle: the pose at the exposure ~ now
     assert abs(obs.tip[2] - tr.tip[2]) < math.radians(1.0)
     assert np.hypot(obs.tip[0] - tr.tip[0], obs.tip[1] - tr.tip[1]) < 0.5e-3
+    centre, _ = w.tissue_marker()
+    assert obs.tissue == pytest.approx(float(centre @ np.array(cfg.tissue.normal)), abs=0.05e-3)
+    w.camera.fail()
+    with pytest.raises(DeviceError):
+        tracker.latest()

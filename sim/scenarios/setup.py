@@ -64,8 +64,10 @@ def build_slave(world: World, cfg: BenchConfig, feedback: str = "measured", rate
     """A SlaveCore on the world's device twins with the bench calibration."""
     bc = calibration or calibration_for(cfg, verbose=verbose)
     overrides = {**calibration_overrides(bc), **(overrides or {})}
-    return SlaveCore(world.actuator, world.tracker, force_sensor=world.force_sensor,
-                     calibration=bc.calibration, config=slave_config(cfg, feedback, rate_hz, overrides),
+    from sim.scenarios.devices import tip_tracker
+    config = slave_config(cfg, feedback, rate_hz, overrides)
+    return SlaveCore(world.actuator, tip_tracker(world, config.estimation.contact_direction),
+                     force_sensor=world.force_sensor, calibration=bc.calibration, config=config,
                      response=bc.response)
 
 

@@ -6,25 +6,28 @@ stamps each frame with ``time.monotonic()`` when it arrived (minus a configured
 ``latency`` for the exposure-to-delivery delay) and keeps only the newest one: a consumer
 that falls behind gets the latest frame, never a backlog (older unread frames are counted
 in ``dropped``). A newest frame older than ``stale_after`` s, a device that cannot be
-opened or a stream that ended is a :class:`~slave.devices.DeviceError`; a lost device or
+opened or a stream that ended is a :class:`~shared.devices.DeviceError`; a lost device or
 URL is reopened every ``reconnect_interval`` s. Video files are paced at their frame rate
 (or ``fps``) so they stand in for a live camera; ``loop`` replays them.
 
-:class:`CameraTipTracker` runs ``slave.vision.track_markers`` on every new frame on its own
-thread and offers the newest result as a ``slave.devices.TipObservation``.
+:class:`CameraTipTracker` runs the slave's frame path (``slave.frame_path``: tip markers, the
+tissue's blue disc) on every new frame on its own thread and offers the newest result as a
+``slave.devices.TipObservation``.
 """
 from __future__ import annotations
 
 import math
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from slave.devices import DeviceError, TipObservation
+from shared.devices import DeviceError, Frame, TipObservation
+from slave.frame_path import FrameProcessor, FrameTracker, FrameVisionConfig
 
 
 @dataclass(frozen=True)
@@ -62,16 +65,6 @@ class CaptureConfig:
     @property
     def is_file(self) -> bool:
         return isinstance(self.source, str) and "://" not in self.source
-
-
-@dataclass(frozen=True)
-class Frame:
-    image: np.ndarray
-    """BGR, uint8, H×W×3."""
-    stamp: float
-    """When it was exposed, s (``time.monotonic()`` clock)."""
-    index: int
-    """Counts frames delivered since the camera was created."""
 
 
 class Camera:
@@ -211,84 +204,30 @@ class Camera:
             cap.release()
 
 
-class CameraTipTracker:
-    """``slave.devices.TipTracker`` on a :class:`Camera`: markers → tip pose, per frame.
+class CameraTipTracker(FrameTracker):
+    """``slave.devices.TipTracker`` on a :class:`Camera`: the slave's frame path
+    (:class:`slave.frame_path.FrameTracker`) on a worker thread, per frame.
 
-    ``mm_per_px`` and ``base_px`` are the camera calibration (DESIGN.md). The tip pose is
-    the distal marker's centroid moved ``tip_offset`` (m) further along the marker axis
-    (the marker-to-tip-end distance of the catheter), with ``phi`` the marker axis angle.
+    ``mm_per_px`` and ``base_px`` are the camera calibration. The tip pose is the distal
+    marker's centroid moved ``tip_offset`` (m) further along the marker axis (the marker-to-tip-end
+    distance of the catheter), with ``phi`` the marker axis angle. With ``tissue_axis`` (rad, the
+    tissue's motion axis) the tissue's blue disc is tracked too and reported as
+    ``TipObservation.tissue``, as on the simulated bench. A pose older than the camera's
+    ``stale_after`` (vision behind) is not handed out.
     """
 
     def __init__(self, camera: Camera, mm_per_px: float, base_px: tuple[float, float],
-                 tip_offset: float = 0.0) -> None:
-        from slave.vision import track_markers  # lazy: vision pulls in its own dependencies
-
-        if not (math.isfinite(mm_per_px) and mm_per_px > 0):
-            raise ValueError(f"mm_per_px must be finite and > 0, got {mm_per_px!r}")
-        if len(base_px) != 2 or not all(math.isfinite(v) for v in base_px):
-            raise ValueError(f"base_px must be two finite pixel coordinates, got {base_px!r}")
-        if not math.isfinite(tip_offset):
-            raise ValueError(f"tip_offset must be finite, got {tip_offset!r}")
-        self._track = track_markers
+                 tip_offset: float = 0.0, tissue_axis: float | None = None, centerline: bool = False,
+                 processors: Sequence[FrameProcessor] = ()) -> None:
         self.camera = camera
-        self.mm_per_px = float(mm_per_px)
-        self.base_px = (float(base_px[0]), float(base_px[1]))
-        self.tip_offset = float(tip_offset)
-        self._lock = threading.Lock()
-        self._closed = threading.Event()
-        self._observation: TipObservation | None = None
-        self._processed_stamp = -math.inf
-        self._error: str | None = None
-        self.processed = 0
-        self.lost = 0
-        self._thread = threading.Thread(target=self._run, name="tip-tracker", daemon=True)
-        self._thread.start()
-
-    def observe(self, frame: Frame) -> TipObservation | None:
-        """Tip pose seen in one frame, or None when a marker is lost."""
-        result = self._track(frame.image, self.mm_per_px, self.base_px)
-        if result is None:
-            return None
-        phi = math.radians(result["angle_deg"])
-        x_mm, y_mm = result["distal_mm"]
-        x = x_mm * 1e-3 + self.tip_offset * math.cos(phi)
-        y = y_mm * 1e-3 + self.tip_offset * math.sin(phi)
-        return TipObservation(tip=(x, y, phi), stamp=frame.stamp)
+        super().__init__(camera, FrameVisionConfig(mm_per_px=float(mm_per_px), base_px=tuple(base_px),
+                                                   tip_offset=float(tip_offset), tissue_axis=tissue_axis,
+                                                   centerline=centerline),
+                         processors=processors, threaded=True)
 
     def latest(self) -> TipObservation | None:
-        self.camera.latest()  # raises when the camera is stale or gone
-        with self._lock:
-            error, observation, processed = self._error, self._observation, self._processed_stamp
-        if error is not None:
-            raise DeviceError(f"tip tracker: {error}")
-        if time.monotonic() - processed > self.camera.config.stale_after + self.camera.config.latency:
+        obs = super().latest()
+        cfg = self.camera.config
+        if obs is not None and time.monotonic() - obs.stamp > cfg.stale_after + cfg.latency:
             return None  # vision is behind: no fresh pose
-        return observation
-
-    def close(self) -> None:
-        self._closed.set()
-        self._thread.join(timeout=2.0)
-
-    def __enter__(self) -> "CameraTipTracker":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def _run(self) -> None:
-        index = -1
-        while not self._closed.is_set():
-            frame = self.camera.wait_frame(index, timeout=0.1)
-            if frame is None:
-                continue
-            index = frame.index
-            try:
-                observation = self.observe(frame)
-                error = None
-            except Exception as exc:  # a vision bug must not pass silently
-                observation, error = None, f"vision failed: {exc!r}"
-            with self._lock:
-                self._observation, self._processed_stamp, self._error = observation, frame.stamp, error
-                self.processed += 1
-                if observation is None:
-                    self.lost += 1
+        return obs

@@ -80,6 +80,12 @@ def greenness(image_bgr: np.ndarray) -> np.ndarray:
     return cv2.subtract(g, cv2.max(r, b))
 
 
+def blueness(image_bgr: np.ndarray) -> np.ndarray:
+    """Saturated-blue score per pixel, uint8: B - max(G, R), clipped at 0 (the tissue marker)."""
+    b, g, r = cv2.split(image_bgr)
+    return cv2.subtract(b, cv2.max(g, r))
+
+
 def colourfulness(image_bgr: np.ndarray) -> np.ndarray:
     """Channel spread per pixel, uint8: max(B, G, R) - min(B, G, R); high on saturated discs,
     near 0 on the grey catheter and background."""
