@@ -39,6 +39,7 @@ from slave.estimation.force import ForceEstimate, ForceEstimator
 from slave.estimation.model import CatheterModel
 from slave.estimation.response import HandleResponse
 from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
+from slave.estimation.tissue_source import TissueSample, TissueSource
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,11 @@ class SlaveState:
     loop_period: float
     loop_overruns: int
     shape: np.ndarray | None = field(default=None, compare=False)
+    tissue_source: str | None = None
+    """What the last tissue measurement came from: ``camera`` (the tissue marker), ``tip`` (the
+    tip's motion in contact) or None (no measurement: see ``tissue_reason``)."""
+    tissue_reason: str | None = None
+    """Why the last frame gave no tissue measurement (None when it gave one)."""
 
     def measured(self) -> dict[str, Any]:
         """The ``slave/measured`` body (the endpoint adds ``v``/``seq``/``stamp``)."""
@@ -103,7 +109,9 @@ class SlaveState:
             "contact": self.contact,
             "faults": list(self.faults),
             "rejected": self.rejected,
-            "tissue_position": tis.position if tis is not None else None,
+            "tissue_position": tis.position - tis.mean if tis is not None else None,
+            "tissue_source": self.tissue_source,
+            "tissue_reason": self.tissue_reason,
             "tissue_frequency": tis.frequency_hz if tis is not None else None,
             "tissue_phase": tis.phase if tis is not None else None,
             "loop_period": self.loop_period,
@@ -159,6 +167,8 @@ class SlaveCore:
         self.force_estimator: ForceEstimator | None = (
             ForceEstimator(self.model, self.config.estimation) if self.model is not None else None)
         self.tissue_estimator = TissueMotionEstimator(self.config.estimation)
+        self.tissue_source = TissueSource(self.config.estimation.contact_direction)
+        self._tissue_sample: TissueSample | None = None
         self._force_est: ForceEstimate | None = None
         self._tissue_est: TissueEstimate | None = None
         # control
@@ -277,8 +287,7 @@ class SlaveCore:
         if new_obs is not None:
             if self.force_estimator is not None:
                 self._force_est = self.force_estimator.update(new_obs)
-            if new_obs.tissue is not None and math.isfinite(new_obs.tissue):
-                self._tissue_est = self.tissue_estimator.update(new_obs.tissue, new_obs.stamp)
+            self._measure_tissue(new_obs, now)
         if self._tissue_est is not None:
             self._tissue_est = self.tissue_estimator.estimate(now)
         force_meas = self._wrench.planar_magnitude if self._wrench is not None else None
@@ -341,6 +350,8 @@ class SlaveCore:
             rejected=self._rejected, tissue=self._tissue_est,
             loop_period=self._period, loop_overruns=self._overruns,
             shape=obs.shape if obs is not None else None,
+            tissue_source=self._tissue_sample.source if self._tissue_sample is not None else None,
+            tissue_reason=self._tissue_sample.reason if self._tissue_sample is not None else "no frame yet",
         )
         self._last_state = state
         return state
@@ -377,6 +388,22 @@ class SlaveCore:
         phi_cmd = self._force_ctl.step(float(tgt.value), filtered, contact, dt, offset,
                                        kp=g.kp * scale, ki=g.ki * scale)
         return self.actuation.handle_for(phi_cmd, centre, gain)
+
+    def _measure_tissue(self, obs: TipObservation, now: float) -> None:
+        """Feed the tissue filter from the frame's tissue marker, else (in contact) the tip's motion;
+        an event says when the source changes, and when there is no tissue measurement."""
+        if self._force_est is not None:
+            contact = bool(self._force_est.contact)
+        else:
+            contact = self._wrench is not None and self._wrench.planar_magnitude > 0.5 * 9.80665e-3
+        sample = self.tissue_source.sample(obs, contact)
+        if sample.position is not None:
+            self._tissue_est = self.tissue_estimator.update(sample.position, obs.stamp)
+        prev = self._tissue_sample
+        if prev is None or prev.source != sample.source:
+            self._event("tissue", f"tissue measured by the {sample.source}" if sample.source is not None
+                        else f"no tissue measurement: {sample.reason}", now)
+        self._tissue_sample = sample
 
     def _filter_feedback(self, force: float | None, dt: float) -> float | None:
         """First-order low-pass of the fed-back force (N) for the PID."""

@@ -2,8 +2,8 @@
 
 On the bench the camera sees the moving tissue beside the catheter; a blue disc is fixed to
 the tissue (blue: neither the red tip markers' nor the green base disc's tracker takes it for
-theirs, and pink tissue scores low on blue). The blue score B − max(G, R) is thresholded, the
-largest region is the disc, and its centroid (weighted by the score, so blurred edges count in
+theirs, and pink tissue scores low on blue). The blue score B − max(G, R) is thresholded on a
+subsampled copy, the largest region is the disc and is measured at full resolution, and its centroid (weighted by the score, so blurred edges count in
 proportion: sub-pixel) is its position. A disc that touches the image border, is too small, or
 is not round (partly hidden by the catheter, which would pull the centroid) gives no position:
 ``track_tissue`` returns None and ``track_tissue_detailed`` says why.
@@ -33,6 +33,9 @@ MAX_ASPECT = 1.25
 """Longer over shorter bounding-box side beyond which the region is not a whole disc."""
 PAD_PX = 3
 """Margin (px) around the region in which the weighted centroid is taken: the blurred edge."""
+DETECT_STEP = 4
+"""Pixel step of the detection pass (the disc is ~15 px across at the bench's 0.2 mm/px); the
+region found there is measured at full resolution."""
 
 
 class TissueLoss(str, Enum):
@@ -58,25 +61,38 @@ def track_tissue_detailed(image_bgr: np.ndarray, mm_per_px: float, base_px: tupl
     """Find the tissue's blue disc; see the module docstring. ValueError on bad arguments."""
     img = check_bgr(image_bgr)
     frame = PixelFrame.checked(mm_per_px, base_px)
-    score = blueness(img)
+    height, width = img.shape[:2]
+    k = DETECT_STEP
+    small = cv2.resize(img, (width // k, height // k), interpolation=cv2.INTER_NEAREST)
+    _, coarse = cv2.threshold(blueness(small), BLUE_THRESHOLD, 255, cv2.THRESH_BINARY)
+    n, _, stats, _ = cv2.connectedComponentsWithStats(coarse, connectivity=8)
+    if n <= 1:
+        return TissueTrack(TissueLoss.NOT_VISIBLE)
+    j = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    bx, by, bw, bh = (k * int(v) for v in stats[j][:4])
+    # the region at full resolution, in a box padded by one detection step and the blur
+    pad = k + PAD_PX
+    u0, v0 = max(bx - pad, 0), max(by - pad, 0)
+    u1, v1 = min(bx + bw + pad, width), min(by + bh + pad, height)
+    score = blueness(img[v0:v1, u0:u1])
     _, mask = cv2.threshold(score, BLUE_THRESHOLD, 255, cv2.THRESH_BINARY)
     n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
-        return TissueTrack(TissueLoss.NOT_VISIBLE)
-    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    x, y, w, h, area = (int(v) for v in stats[k])
+        return TissueTrack(TissueLoss.TOO_SMALL)
+    j = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    x, y, w, h, area = (int(v) for v in stats[j])
+    x, y = x + u0, y + v0
     if area < MIN_AREA_PX:
         return TissueTrack(TissueLoss.TOO_SMALL, area_px=area)
-    height, width = mask.shape
     if x == 0 or y == 0 or x + w >= width or y + h >= height:
         return TissueTrack(TissueLoss.AT_BORDER, area_px=area)
     if max(w, h) > MAX_ASPECT * min(w, h) or area < MIN_FILL * math.pi * w * h / 4.0:
         return TissueTrack(TissueLoss.PARTLY_HIDDEN, area_px=area)
-    u0, v0 = max(x - PAD_PX, 0), max(y - PAD_PX, 0)
-    u1, v1 = min(x + w + PAD_PX, width), min(y + h + PAD_PX, height)
-    patch = score[v0:v1, u0:u1].astype(np.float32)
+    pu0, pv0 = max(x - PAD_PX, u0), max(y - PAD_PX, v0)
+    pu1, pv1 = min(x + w + PAD_PX, u1), min(y + h + PAD_PX, v1)
+    patch = score[pv0 - v0:pv1 - v0, pu0 - u0:pu1 - u0].astype(np.float32)
     patch[patch < WEIGHT_FLOOR] = 0.0
-    c = weighted_centroid(patch, u0, v0)
+    c = weighted_centroid(patch, pu0, pv0)
     if c is None:  # cannot happen with a region above the threshold; kept for safety
         return TissueTrack(TissueLoss.NOT_VISIBLE)
     x_mm, y_mm = frame.to_mm(c[0], c[1])
