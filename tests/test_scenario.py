@@ -41,6 +41,16 @@ def test_moving_wall_keeps_contact_and_raises_the_fti():
     assert out["freq_est_hz"] == pytest.approx(0.37, rel=0.03)
 
 
+def test_moving_wall_on_rendered_frames_measures_the_tissue_and_compensation_still_helps():
+    """vision=on: the tissue's frequency and motion come from its marker in rendered frames."""
+    common = ["duration_s=13", "eval_s=8", "baseline=off", "vision=on"]
+    on = run_scenario("moving-wall", common)
+    off = run_scenario("moving-wall", common + ["compensation=off"])
+    assert on["freq_est_hz"] == pytest.approx(0.37, rel=0.03)
+    assert on["rms_error_gf"] < off["rms_error_gf"]
+    assert on["faults"] == [] and off["faults"] == []
+
+
 def test_unknown_setting_is_a_value_error():
     with pytest.raises(ValueError, match="unknown setting"):
         run_scenario("static-wall", ["nonsense=1"])

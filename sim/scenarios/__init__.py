@@ -2,8 +2,9 @@
 
 ``run_scenario(name, pairs)`` runs one by name with ``key=value`` settings and returns its
 metrics (DESIGN.md keys, plus scenario-specific ones). Settings common to all: ``duration_s``,
-``seed``, ``vision`` (``on``: the camera path runs ``slave.vision.track_markers`` on rendered
-frames instead of ground-truth marker positions); ``bench.<key>`` and ``slave.<key>`` override
+``seed``, ``vision`` (``on``: the simulated camera renders frames and the slave's frame path
+measures the tip markers and the tissue's marker in them; ``off``: the camera's fast measurement
+model of that vision); ``bench.<key>`` and ``slave.<key>`` override
 the bench's and the slave's configuration.
 """
 from __future__ import annotations
