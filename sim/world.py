@@ -266,10 +266,17 @@ class World:
         """Camera frame of the current state: ``(bgr 480×640×3 uint8, sim.render.FrameTruth)``.
         ``rng`` None uses the world's own noise source."""
         from sim.render import render_frame
-        return render_frame(self.rod.centerline(self._q), self.cfg.catheter.tip_length, self.cfg.catheter.diameter,
-                            self.markers(), self.tissue_surface(), self.cfg.camera,
-                            self._render_rng if rng is None else rng, blur=blur, stamp=self.t,
-                            tissue_marker=self.tissue_marker())
+        return render_frame(**self.scene(), camera=self.cfg.camera, rng=self._render_rng if rng is None else rng,
+                            blur=blur)
+
+    def scene(self) -> dict[str, Any]:
+        """What a camera frame of the current state shows: the keyword arguments of
+        :func:`sim.render.render_frame` other than the camera, noise and blur (a snapshot, so a
+        frame can be drawn while the world moves on)."""
+        cath = self.cfg.catheter
+        return {"centerline": self.rod.centerline(self._q), "tip_length": cath.tip_length,
+                "diameter": cath.diameter, "markers": self.markers(), "tissue": self.tissue_surface(),
+                "tissue_marker": self.tissue_marker(), "stamp": self.t}
 
 
 class SimActuator:

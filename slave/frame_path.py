@@ -94,8 +94,8 @@ def observe_frame(frame: Frame, cfg: FrameVisionConfig) -> FrameResult:
         try:
             line = extract_centerline(frame.image, cfg.mm_per_px, cfg.base_px)
             shape = 1e-3 * np.column_stack([line["x_mm"], line["y_mm"]])
-        except CenterlineNotFound:
-            shape = None
+        except (CenterlineNotFound, ValueError):
+            shape = None  # display only: a frame without a traceable centerline has no shape
     obs = TipObservation(tip=tip, stamp=frame.stamp, tissue=tissue, shape=shape, tissue_reason=tissue_reason)
     return FrameResult(frame, obs, None, tissue_reason, tissue_mm)
 

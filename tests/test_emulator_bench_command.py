@@ -34,7 +34,8 @@ def bench_process():
 def test_bench_serves_all_devices_and_stops_cleanly_on_sigterm(bench_process):
     line = bench_process.stdout.readline()
     endpoints = json.loads(line)
-    assert list(endpoints) == ["zaber_binary", "zaber_ascii", "netft"]
+    assert list(endpoints)[:3] == ["zaber_binary", "zaber_ascii", "netft"]
+    assert endpoints["camera"].startswith("http://127.0.0.1:")
     assert re.fullmatch(r"/dev/pts/\d+", endpoints["zaber_binary"])
     assert re.fullmatch(r"/dev/pts/\d+", endpoints["zaber_ascii"])
     host, port = endpoints["netft"].rsplit(":", 1)

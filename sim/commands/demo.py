@@ -3,13 +3,19 @@ a master process running the scripted demo session over Zenoh on loopback: enabl
 contact, hold 20 gf on beating tissue without and with motion compensation, the handle held
 fixed (for the FTI ratio), release. Prints the summary, writes the MCAP log and the report
 (plots + summary.json); with ``--json`` the last line of output is one JSON object holding
-DESIGN.md's scenario metrics; with ``--view`` the master serves a meshcat view and prints
-its address.
+the scenario metrics (plus ``measured_gaps`` and ``faults``); with ``--view`` the master serves
+a meshcat view and prints its address.
+
+``--hardware``: the slave process runs on its real drivers against the emulated bench instead —
+``catheter-sim bench`` in a third process (one simulated World behind the Zaber stage on a pty,
+the Net F/T box on UDP and the camera as an MJPEG stream on loopback), ``catheter-slave run``
+with ``--zaber-binary``, ``--netft`` and ``--camera`` on them, the same scripted master.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import socket
 import subprocess
@@ -76,6 +82,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tissue-amplitude-mm", type=float, default=2.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--port", type=int, default=0, help="slave's TCP port on 127.0.0.1 (default: a free one)")
+    p.add_argument("--hardware", action="store_true",
+                   help="the slave on its real drivers against `catheter-sim bench` (pty, UDP, camera stream)")
 
 
 def _free_port() -> int:
@@ -86,6 +94,79 @@ def _free_port() -> int:
 
 def _log(msg: str) -> None:
     print(f"demo: {msg}", file=sys.stderr, flush=True)
+
+
+def _sim_slave(args, endpoint: str, run_s: float) -> list[str]:
+    """``catheter-slave run --sim``: the slave on the in-process simulated bench."""
+    return [sys.executable, "-m", "slave.cli", "run", "--sim", "--listen", endpoint, "--calibration", args.calibration,
+            "--tissue-motion", "cardiac", "--tissue-freq-hz", str(args.tissue_freq_hz),
+            "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--seed", str(args.seed),
+            "--duration", str(run_s)]
+
+
+def hardware_calibration(spec: str, out: Path) -> str:
+    """The calibration file the hardware slave runs on: ``auto`` = the bench calibration the
+    in-process slave uses (measured on the simulated bench through its sensors, cached), written
+    to ``out``; else ``spec`` as given (a file, or ``none``). The one place the hardware demo
+    chooses it."""
+    if spec != "auto":
+        return spec
+    from sim.scenarios.setup import calibration_for, default_bench
+    out.write_text(json.dumps(calibration_for(default_bench(), verbose=True).to_dict()))
+    return str(out)
+
+
+def start_bench(args, link_dir: Path, control: bool = False) -> tuple[subprocess.Popen, dict]:
+    """``catheter-sim bench`` with the demo's beating tissue; returns (process, its first JSON line)."""
+    cmd = [sys.executable, "-m", "sim.cli", "bench", "--json", "--link-dir", str(link_dir), "--force-from", "ascii",
+           "--rdt-rate", "500",
+           "--tissue-motion", "cardiac", "--tissue-freq-hz", str(args.tissue_freq_hz),
+           "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--seed", str(args.seed)]
+    if control:
+        cmd.append("--control")
+    bench = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.PIPE if control else subprocess.DEVNULL,
+                             stderr=None, text=True)
+    line = bench.stdout.readline()
+    if not line:
+        raise ValueError(f"bench: exited before it was ready (status {bench.wait()})")
+    return bench, json.loads(line)
+
+
+HARDWARE_LIMITS = {"limits.force_sensor_timeout": 0.15, "limits.camera_timeout": 0.5}
+"""Device staleness limits of the hardware demo (s): three processes on one (shared) machine
+share its cores with the emulated devices, whose 1 kHz force records and 30 fps frames then
+arrive with scheduling gaps a real Net F/T box and camera do not have; the slave's defaults
+(0.05 s, 0.25 s) stay as they are for real hardware."""
+
+
+def hardware_slave_command(endpoints: dict, endpoint: str, calibration: str, run_s: float,
+                           extra: list[str] | None = None) -> list[str]:
+    """``catheter-slave run`` on its real drivers at the emulated bench's ``endpoints``: the ASCII
+    Zaber stage behind its stable link (115200 baud; the binary one's 9600 baud allows 25 moves a
+    second, too few for the force loop the in-process demo runs), the Net F/T box, the camera stream (with its calibration,
+    the catheter's marker-to-tip distance and the wall's normal as the set-up gives them)."""
+    from sim.scenarios.setup import default_bench
+    bench = default_bench()
+    cam = endpoints["camera_calibration"]
+    nx, ny = bench.tissue.normal
+    tip_offset_mm = (bench.catheter.tip_length - bench.catheter.marker_offsets[1]) * 1e3
+    return [sys.executable, "-m", "slave.cli", "run", "--listen", endpoint,
+            "--zaber-ascii", endpoints["links"]["zaber_ascii"], "--netft", endpoints["netft"],
+            "--camera", endpoints["camera"], "--mm-per-px", repr(cam["mm_per_px"]),
+            "--base-px", *(repr(float(v)) for v in cam["base_px"]), "--tip-offset-mm", repr(tip_offset_mm),
+            "--calibration", calibration, "--set", f"estimation.contact_direction={math.atan2(ny, nx)!r}",
+            *(a for k, v in HARDWARE_LIMITS.items() for a in ("--set", f"{k}={v!r}")),
+            "--duration", str(run_s), *(extra or [])]
+
+
+def _stop(proc: subprocess.Popen | None) -> None:
+    if proc is not None and proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 def run(args) -> int:
@@ -106,13 +187,20 @@ def run(args) -> int:
     port = args.port or _free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     py = sys.executable
-    slave_cmd = [py, "-m", "slave.cli", "run", "--sim", "--listen", endpoint, "--calibration", args.calibration,
-                 "--tissue-motion", "cardiac", "--tissue-freq-hz", str(args.tissue_freq_hz),
-                 "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--seed", str(args.seed),
-                 "--duration", str(end * scale + 120.0)]
-    _log(f"starting the simulated slave on {endpoint}")
-    slave = subprocess.Popen(slave_cmd, stdout=subprocess.PIPE, stderr=None, text=True)
+    run_s = end * scale + 120.0
+    bench = slave = None
     try:
+        if args.hardware:
+            calibration = hardware_calibration(args.calibration, report / "calibration.json")
+            bench, endpoints = start_bench(args, report)
+            _log(f"emulated bench: stage {endpoints['links']['zaber_ascii']}, Net F/T {endpoints['netft']}, "
+                 f"camera {endpoints['camera']}")
+            slave_cmd = hardware_slave_command(endpoints, endpoint, calibration, run_s)
+            _log(f"starting the slave on its drivers on {endpoint}")
+        else:
+            slave_cmd = _sim_slave(args, endpoint, run_s)
+            _log(f"starting the simulated slave on {endpoint}")
+        slave = subprocess.Popen(slave_cmd, stdout=subprocess.PIPE, stderr=None, text=True)
         ready = slave.stdout.readline()
         if not ready:
             raise ValueError(f"slave: exited before it was ready (status {slave.wait()})")
@@ -128,19 +216,15 @@ def run(args) -> int:
             raise ValueError(f"master: exited with status {out.returncode}")
         summary = json.loads(out.stdout.strip().splitlines()[-1])
     finally:
-        if slave.poll() is None:
-            slave.send_signal(signal.SIGTERM)
-            try:
-                slave.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                slave.kill()
-                slave.wait()
+        _stop(slave)
+        _stop(bench)
     metrics = summary.get("metrics", {})
     result = {k: metrics.get(k) for k in METRIC_KEYS}
     result.update(log=str(log), report=str(report), fixed_handle_mm=fixed_mm, servo_sent=summary["servo_sent"],
                   measured_received=summary["measured_received"], measured_gaps=summary["measured_gaps"],
                   rtt_p50_us=summary["rtt_p50_us"], rtt_p99_us=summary["rtt_p99_us"],
-                  rejected=summary["final"]["rejected"], faults=summary["final"]["faults"])
+                  rejected=summary["final"]["rejected"], faults=summary["final"]["faults"],
+                  hardware=bool(args.hardware))
     lines = [f"session log: {log}", f"report: {report}/ (force.png, fti.png, tip_angle.png, handle.png, "
              "frequency.png, summary.json)"]
     for k in METRIC_KEYS:

@@ -80,9 +80,10 @@ class SpringWall:
 class WorldWrench:
     """The simulated bench behind the emulated devices.
 
-    On every sample the World's handle is commanded to the emulated stage's position
-    (offset by ``handle_offset_m``) and the World is advanced to the elapsed time; the
-    wrench is the World force sensor's latest reading (planar fx, fy, fz and tz).
+    :meth:`sync` commands the World's handle to the emulated stage's position (offset by
+    ``handle_offset_m``) and advances the World to the elapsed time; every device backed by the
+    World (the force box here, the camera stream beside it) syncs it under :attr:`lock` before
+    reading it. The wrench is the World force sensor's latest reading (planar fx, fy, fz and tz).
     """
 
     def __init__(self, world: Any, stage: StageModel, handle_offset_m: float = 0.0,
@@ -92,18 +93,25 @@ class WorldWrench:
         self.handle_offset_m = handle_offset_m
         self.max_speed = max_speed
         self._t0: float | None = None
-        self._lock = threading.Lock()
+        self.lock = threading.RLock()
         self._last: Sequence[float] = (0.0,) * 6
 
-    def wrench(self, t: float) -> Sequence[float]:
-        with self._lock:
+    def sync(self, t: float, lead: float = 0.0) -> None:
+        """Bring the World to time ``t`` (s, the emulators' clock), its handle on the stage; with
+        ``lead`` > 0 only when it lags ``t`` by more than ``lead`` (s)."""
+        with self.lock:
             if self._t0 is None:
                 self._t0 = t - float(self.world.t)
+            sim_t = t - self._t0
+            if sim_t - self.world.t <= lead:
+                return
             self.stage.update(t)
             self.world.actuator.command(self.stage.position_m + self.handle_offset_m, self.max_speed)
-            sim_t = t - self._t0
-            if sim_t > self.world.t:
-                self.world.advance(sim_t)
+            self.world.advance(sim_t)
+
+    def wrench(self, t: float) -> Sequence[float]:
+        with self.lock:
+            self.sync(t)
             sample = self.world.force_sensor.read()
             if sample is not None:
                 self._last = (sample.fx, sample.fy, sample.fz, 0.0, 0.0, sample.tz)

@@ -42,6 +42,7 @@ class PtyPort:
     def read(self, timeout: float) -> bytes:
         """Bytes the client wrote, waiting at most ``timeout`` s; b"" when none."""
         if self.closed:
+            time.sleep(max(0.0, timeout))  # unplugged: nothing arrives (and no busy loop)
             return b""
         try:
             ready, _, _ = select.select([self.master], [], [], max(0.0, timeout))
@@ -130,14 +131,28 @@ class SerialEmulator:
         """Unplug the device (close the pty), wait ``down_s``, plug it back in on a new pty
         behind the same link. Device state (position, settings) survives, like a USB
         adapter pulled and re-inserted while the controller keeps power."""
+        self.unplug()
+        time.sleep(down_s)
+        self.plug()
+
+    def unplug(self) -> None:
+        """Close the pty (and remove the link): the client sees the device vanish."""
         with self._port_lock:
-            old = self._port
+            if self._port.closed:
+                return
             if self._port.link is not None:
                 self._port.link.unlink(missing_ok=True)
-            old.close()
-        time.sleep(down_s)
+            self._port.close()
+
+    def plug(self) -> None:
+        """After :meth:`unplug`: a new pty behind the same link (a no-op while plugged in)."""
         with self._port_lock:
-            self._port = PtyPort(self._link)
+            if self._port.closed:
+                self._port = PtyPort(self._link)
+
+    @property
+    def plugged(self) -> bool:
+        return not self._port.closed
 
     def close(self) -> None:
         self._stop.set()

@@ -56,6 +56,10 @@ def configure(p: argparse.ArgumentParser) -> None:
     h.add_argument("--camera", metavar="INDEX|URL|FILE", help="camera for tip tracking")
     h.add_argument("--mm-per-px", type=float, help="camera scale, mm per pixel")
     h.add_argument("--base-px", type=float, nargs=2, metavar=("U", "V"), help="base point pixel")
+    h.add_argument("--tip-offset-mm", type=float, default=0.0,
+                   help="distal tip marker to the distal end of the rigid tip, mm (the catheter's geometry)")
+    h.add_argument("--centerline", action="store_true", help="extract the catheter's centerline from every frame "
+                                                             "(published on slave/shape)")
 
 
 def _overrides(items: list[str], flag: str) -> dict:
@@ -86,7 +90,10 @@ def _load_calibration(spec: str, bench_cfg=None):
     """(calibration, handle response, slave-config defaults) from ``--calibration``: ``none``;
     ``auto`` = measured on the simulated bench ``bench_cfg`` (``sim.scenarios`` calibration,
     cached; the same one the scenarios use, with the slave settings that come from it); else a
-    calibration file (no handle response: the core's default)."""
+    file: a bench calibration as the scenarios measure it (``{"calibration", "response",
+    "wall_friction", "free_tip_curve", ...}``, what ``catheter-sim demo --hardware`` hands the
+    slave) or a calibration file (no handle response: the core's default). The one place where
+    the slave's calibration is chosen."""
     if spec == "none":
         return None, None, {}
     if spec == "auto":
@@ -95,14 +102,29 @@ def _load_calibration(spec: str, bench_cfg=None):
         from sim.scenarios.setup import calibration_for, calibration_overrides
         bc = calibration_for(bench_cfg, verbose=True)
         return bc.calibration, bc.response, calibration_overrides(bc)
-    from shared.calibration import load_calibration
+    from shared.calibration import from_json, load_calibration
+    try:
+        with open(spec) as f:
+            doc = json.load(f)
+    except OSError as exc:
+        raise UsageError(f"--calibration {spec}: {exc.strerror}") from None
+    except json.JSONDecodeError:
+        doc = None
+    if isinstance(doc, dict) and {"calibration", "response", "wall_friction", "free_tip_curve"} <= set(doc):
+        from slave.estimation.response import HandleResponse
+        try:
+            overrides = {"estimation.wall_friction": float(doc["wall_friction"]),
+                         "estimation.free_tip_curve": [float(c) for c in doc["free_tip_curve"]]}
+            return (from_json(json.dumps(doc["calibration"])), HandleResponse.from_dict(doc["response"]), overrides)
+        except (TypeError, ValueError, KeyError) as exc:
+            raise UsageError(f"--calibration {spec}: not a valid bench calibration ({exc})") from None
     return load_calibration(spec), None, {}
 
 
 def build_sim(args):
     """Simulated bench devices: (world, actuator, tracker, force_sensor, scene, bench config to calibrate on)."""
+    from sim.commands.bench import tissue_motion
     from sim.config import load_bench_config, with_overrides
-    from sim.tissue import Cardiac, Fixed, Sinusoid
     from sim.world import World
     base = load_bench_config(args.bench_config)
     overrides = _overrides(args.bench_set, "--bench-set")
@@ -110,9 +132,7 @@ def build_sim(args):
     # the calibration is the catheter's: moving the tissue does not call for a new one
     catheter_only = {k: v for k, v in overrides.items() if not k.startswith("tissue.")}
     calib_bench = with_overrides(base, catheter_only) if catheter_only else base
-    amp = args.tissue_amplitude_mm * MM
-    motion = {"fixed": lambda: Fixed(), "sinusoid": lambda: Sinusoid(amp, args.tissue_freq_hz),
-              "cardiac": lambda: Cardiac(amplitude=amp, freq_hz=args.tissue_freq_hz)}[args.tissue_motion]()
+    motion = tissue_motion(args.tissue_motion, args.tissue_amplitude_mm, args.tissue_freq_hz)
     world = World(bench, seed=args.seed, motion=motion)
     point, normal = world.tissue_surface()
     scene = {"tip_length": bench.catheter.tip_length,
@@ -120,8 +140,10 @@ def build_sim(args):
     return world, world.actuator, world.tracker, world.force_sensor, scene, calib_bench
 
 
-def build_hardware(args, limits):
-    """Drivers from the device options: (actuator, tracker, force_sensor)."""
+def build_hardware(args, cfg):
+    """Drivers from the device options: (actuator, tracker, force_sensor). The camera's tissue
+    axis is the contact direction of the slave's configuration ``cfg``."""
+    limits = cfg.limits
     from slave.drivers.stage import StageConfig
     if bool(args.zaber_binary) == bool(args.zaber_ascii):
         raise UsageError("hardware: give exactly one of --zaber-binary PORT / --zaber-ascii PORT (or --sim)")
@@ -139,14 +161,18 @@ def build_hardware(args, limits):
         host, _, port = args.netft.rpartition(":")
         if not host or not port.isdigit():
             raise UsageError(f"--netft: expected HOST:PORT, got {args.netft!r}")
-        sensor = NetFTSensor(NetFTConfig(host=host, port=int(port)))
+        # the driver's own staleness limit is the slave's force-sensor timeout
+        sensor = NetFTSensor(NetFTConfig(host=host, port=int(port), stale_after=limits.force_sensor_timeout))
     tracker = None
     if args.camera is not None:
         if args.mm_per_px is None or args.base_px is None:
             raise UsageError("--camera needs --mm-per-px and --base-px")
         from slave.drivers.camera import Camera, CameraTipTracker, CaptureConfig
         source: int | str = int(args.camera) if args.camera.isdigit() else args.camera
-        tracker = CameraTipTracker(Camera(CaptureConfig(source=source)), args.mm_per_px, tuple(args.base_px))
+        camera = Camera(CaptureConfig(source=source, stale_after=limits.camera_timeout))
+        tracker = CameraTipTracker(camera, args.mm_per_px, tuple(args.base_px),
+                                   tip_offset=args.tip_offset_mm * MM,
+                                   tissue_axis=cfg.estimation.contact_direction, centerline=args.centerline)
     return actuator, tracker, sensor
 
 
@@ -165,6 +191,9 @@ def run(args) -> int:
     cfg = _slave_config(args)
     world = None
     scene = None
+    # the session first: opening it stalls the process for a moment, which streaming devices
+    # opened before it would see as a lost device
+    session = open_session(topts)
     if args.sim:
         world, actuator, tracker, sensor, scene, calib_bench = build_sim(args)
         calibration, response, from_calibration = _load_calibration(args.calibration, calib_bench)
@@ -172,13 +201,18 @@ def run(args) -> int:
         nx, ny = scene["tissue"]["normal"]
         cfg = _slave_config(args, {"estimation.contact_direction": math.atan2(ny, nx), **from_calibration})
     else:
-        actuator, tracker, sensor = build_hardware(args, cfg.limits)
-        calibration, response, _ = _load_calibration(args.calibration if args.calibration != "auto" else "none")
+        calibration, response, from_calibration = _load_calibration(
+            args.calibration if args.calibration != "auto" else "none")
+        cfg = _slave_config(args, from_calibration)
+        from shared.devices import DeviceError
+        try:
+            actuator, tracker, sensor = build_hardware(args, cfg)
+        except DeviceError as exc:
+            raise UsageError(f"hardware: {exc}") from None
     if sensor is not None:
         sensor.bias()  # zero the force sensor with the catheter unloaded, before anything moves
     core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
                      response=response)
-    session = open_session(topts)
     validator = InboundValidator(max_age=args.max_age or cfg.limits.watchdog_timeout)
     endpoint = SlaveEndpoint(session, core, keys, validator=validator, scene=scene)
 

@@ -225,6 +225,11 @@ class CameraTipTracker(FrameTracker):
                                                    centerline=centerline),
                          processors=processors, threaded=True)
 
+    def close(self) -> None:
+        """Stop the vision worker, then the camera it reads."""
+        super().close()
+        self.camera.close()
+
     def latest(self) -> TipObservation | None:
         obs = super().latest()
         cfg = self.camera.config
