@@ -134,9 +134,11 @@ def start_bench(args, link_dir: Path, control: bool = False) -> tuple[subprocess
 
 HARDWARE_LIMITS = {"limits.force_sensor_timeout": 0.15, "limits.camera_timeout": 0.5}
 """Device staleness limits of the hardware demo (s): three processes on one (shared) machine
-share its cores with the emulated devices, whose 1 kHz force records and 30 fps frames then
-arrive with scheduling gaps a real Net F/T box and camera do not have; the slave's defaults
-(0.05 s, 0.25 s) stay as they are for real hardware."""
+share its cores with the emulated devices, whose force records and frames then arrive with
+scheduling gaps a real Net F/T box and camera do not have; the slave's defaults (0.05 s,
+0.25 s) stay as they are for real hardware."""
+STAGE_TIMEOUT_S = 1.0
+"""The hardware demo's stage reply timeout (s; the driver's default 0.5 s), for the same reason."""
 
 
 def hardware_slave_command(endpoints: dict, endpoint: str, calibration: str, run_s: float,
@@ -151,7 +153,8 @@ def hardware_slave_command(endpoints: dict, endpoint: str, calibration: str, run
     nx, ny = bench.tissue.normal
     tip_offset_mm = (bench.catheter.tip_length - bench.catheter.marker_offsets[1]) * 1e3
     return [sys.executable, "-m", "slave.cli", "run", "--listen", endpoint,
-            "--zaber-ascii", endpoints["links"]["zaber_ascii"], "--netft", endpoints["netft"],
+            "--zaber-ascii", endpoints["links"]["zaber_ascii"], "--stage-poll-hz", "50",
+            "--stage-timeout-s", repr(STAGE_TIMEOUT_S), "--netft", endpoints["netft"],
             "--camera", endpoints["camera"], "--mm-per-px", repr(cam["mm_per_px"]),
             "--base-px", *(repr(float(v)) for v in cam["base_px"]), "--tip-offset-mm", repr(tip_offset_mm),
             "--calibration", calibration, "--set", f"estimation.contact_direction={math.atan2(ny, nx)!r}",

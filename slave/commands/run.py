@@ -52,6 +52,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     h.add_argument("--zaber-binary", metavar="PORT", help="Zaber stage, binary protocol, on this serial port")
     h.add_argument("--zaber-ascii", metavar="PORT", help="Zaber stage, ASCII protocol, on this serial port")
     h.add_argument("--microstep-um", type=float, default=0.1905, help="stage travel per microstep, µm")
+    h.add_argument("--stage-poll-hz", type=float, default=20.0, help="stage position polls per second")
+    h.add_argument("--stage-timeout-s", type=float, default=0.5,
+                   help="a stage reply slower than this (or no position for this long) is a lost stage, s")
     h.add_argument("--netft", metavar="HOST:PORT", help="ATI Net F/T sensor (RDT over UDP)")
     h.add_argument("--camera", metavar="INDEX|URL|FILE", help="camera for tip tracking")
     h.add_argument("--mm-per-px", type=float, help="camera scale, mm per pixel")
@@ -148,7 +151,8 @@ def build_hardware(args, cfg):
     if bool(args.zaber_binary) == bool(args.zaber_ascii):
         raise UsageError("hardware: give exactly one of --zaber-binary PORT / --zaber-ascii PORT (or --sim)")
     scfg = StageConfig(port=args.zaber_binary or args.zaber_ascii, microstep_m=args.microstep_um * 1e-6,
-                       handle_min=limits.handle_min, handle_max=limits.handle_max, max_speed=limits.speed_max)
+                       handle_min=limits.handle_min, handle_max=limits.handle_max, max_speed=limits.speed_max,
+                       poll_hz=args.stage_poll_hz, timeout=args.stage_timeout_s)
     if args.zaber_binary:
         from slave.drivers.zaber_binary import ZaberBinaryStage
         actuator = ZaberBinaryStage(scfg)
