@@ -7,8 +7,8 @@
   with the Newton iterations it took; ``static_solve_cold_ms`` from the rest shape.
 * ``rtf_*``: simulated seconds per wall-clock second of ``World.advance`` with the tip pressing
   on a tissue that moves sinusoidally (5 mm, 0.5 Hz) while the knob sweeps: without rendering,
-  with a rendered camera frame every 1/30 s (``World.render``), and with the vision tracker
-  twin (``vision=True``: render + ``slave.vision.track_markers`` per frame).
+  with a rendered camera frame every 1/30 s (``World.render``), and with the rendered camera
+  twin (``vision=True``: ``World.camera`` renders each exposure; no vision in the plant).
 
 ``*_cpu`` divide by the process's CPU time instead of wall-clock time: the figure for one
 free core on a loaded machine. Medians over rounds; OpenCV held to one thread. Quote ratios
