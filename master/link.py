@@ -66,9 +66,10 @@ class MasterLink:
                                                     congestion_control=zenoh.CongestionControl.DROP)
         self._pub_command = session.declare_publisher(keys.command, priority=zenoh.Priority.INTERACTIVE_HIGH,
                                                       congestion_control=zenoh.CongestionControl.BLOCK)
-        self._token = session.liveliness().declare_token(keys.alive_master)
         self._subs = [session.declare_subscriber(keys.slave_all, self._on_sample),
                       session.liveliness().declare_subscriber(keys.alive_slave, self._on_slave_alive, history=True)]
+        # the token last: a slave that sees the master can already reach its subscribers
+        self._token = session.liveliness().declare_token(keys.alive_master)
 
     # ------------------------------------------------------------------ out
     def send_servo(self, mode: str, value: float, motion_compensation: bool, clutch: bool = False) -> dict:

@@ -89,6 +89,7 @@ class SlaveEndpoint:
         self.inputs_rejected = 0
         self._last_servo: tuple[int, float] | None = None  # (seq, receipt time on clock)
         self.master_alive = False
+        self._notices: list[dict] = []
         self.validate_outgoing = False
         """Check every published message against its schema (slow: tests and debugging)."""
 
@@ -145,6 +146,12 @@ class SlaveEndpoint:
         else:
             self._inbox.append(("master_seen",))
 
+    def add_notice(self, event: dict) -> None:
+        """A standing ``slave/event`` (``kind``, ``reason``): published now and again whenever a
+        master appears, so a console that attaches later still learns it (e.g. ``insecure``)."""
+        self._notices.append(dict(event))
+        self._events.append(dict(event))
+
     def _reply_json(self, query, key: str, body: Any) -> None:
         try:
             payload = json.dumps(_clean(json.loads(json.dumps(body, default=_jsonable))), allow_nan=False)
@@ -180,6 +187,7 @@ class SlaveEndpoint:
                 core.master_lost(now)
             elif kind == "master_seen":
                 self.master_alive = True
+                self._events.extend(dict(n) for n in self._notices)
 
     def _queue_events(self, events) -> None:
         """Faults and commands go out one by one; the rejections of one tick go out as one

@@ -32,24 +32,29 @@ class SlaveProc:
     """``python -m slave.cli run --sim`` with ``args``; ``prefix`` runs it through another
     command (``ip netns exec NS``)."""
 
-    def __init__(self, listen: str, *args: str, prefix: tuple[str, ...] = (), duration: float = 120.0):
+    def __init__(self, listen: str | None, *args: str, prefix: tuple[str, ...] = (), duration: float = 120.0):
+        """``listen``: endpoint, or None (a client: pass ``--mode client --connect ...`` in ``args``)."""
+        where = ["--listen", listen] if listen else []
         cmd = [*prefix, sys.executable, "-m", "slave.cli", "run", "--sim", "--calibration", "none",
-               "--tissue-motion", "fixed", "--listen", listen, "--duration", str(duration), "--stats", *args]
+               "--tissue-motion", "fixed", *where, "--duration", str(duration), "--stats", *args]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         line = self.proc.stdout.readline()
         if not line:
             raise RuntimeError(f"slave did not start: {self.proc.stderr.read()[-2000:]}")
         self.ready = json.loads(line)
         self.stats = None
+        self.stderr = ""
 
     def stop(self) -> dict | None:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
+        if self.proc.returncode is not None and self.stats is not None:
+            return self.stats
         try:
-            out, _ = self.proc.communicate(timeout=15)
+            out, self.stderr = self.proc.communicate(timeout=15)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-            out, _ = self.proc.communicate()
+            out, self.stderr = self.proc.communicate()
         lines = [l for l in out.splitlines() if l.startswith("{")]
         self.stats = json.loads(lines[-1]) if lines else None
         return self.stats
@@ -61,10 +66,40 @@ class SlaveProc:
         self.stop()
 
 
-def master(endpoint: str, tls=None, wait: float = 10.0, keys: Keys = Keys(), **link_kw):
+class RouterProc:
+    """``python -m router.cli`` listening on ``listen`` with ``args``; ``prefix`` as for SlaveProc."""
+
+    def __init__(self, listen: str, *args: str, prefix: tuple[str, ...] = (), duration: float = 120.0):
+        cmd = [*prefix, sys.executable, "-m", "router.cli", "--listen", listen, "--duration", str(duration), *args]
+        self.listen = listen
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"router did not start: {self.proc.stderr.read()[-2000:]}")
+        self.ready = json.loads(line)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.communicate()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+def master(endpoint: str, tls=None, wait: float = 10.0, keys: Keys = Keys(), mode: str = "peer", user=None,
+           password=None, acl=None, **link_kw):
     """(session, MasterLink) connected to ``endpoint``; waits for the slave's liveliness."""
     from master.link import MasterLink
-    session = open_session(TransportOptions(connect=(endpoint,), tls=tls))
+    session = open_session(TransportOptions(mode=mode, connect=(endpoint,), tls=tls, user=user, password=password,
+                                            acl=acl))
     link = MasterLink(session, keys, **link_kw)
     wait_for(lambda: link.slave_alive and "measured" in link.latest, wait)
     return session, link

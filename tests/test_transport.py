@@ -64,17 +64,21 @@ def test_user_password_and_acl():
     assert cfg["transport/auth/usrpwd/user"] == "master" and cfg["transport/auth/usrpwd/password"] == "pw"
     acl = cfg["access_control"]
     assert acl["enabled"] and acl["default_permission"] == "deny"
-    master = next(s for s in acl["subjects"] if s["id"] == "master")
-    assert master["cert_common_names"] == ["master"] and master["usernames"] == ["master"]
-    rule = next(r for r in acl["rules"] if r["id"] == "master_in")
-    assert "catheter/cath0/master/**" in rule["key_exprs"]
-    pol = next(p for p in acl["policies"] if "master_in" in p["rules"])
-    assert pol["subjects"] == ["master"]
+    subjects = {s["id"]: s for s in acl["subjects"]}
+    # a certificate name or a user name each match on their own (one subject per kind)
+    assert subjects["cath0_master_cn"] == {"id": "cath0_master_cn", "cert_common_names": ["master"]}
+    assert subjects["cath0_master_user"] == {"id": "cath0_master_user", "usernames": ["master"]}
+    rule = next(r for r in acl["rules"] if r["id"] == "cath0_master_owns")
+    assert "catheter/cath0/master/**" in rule["key_exprs"] and rule["flows"] == ["ingress"]
+    pol = next(p for p in acl["policies"] if "cath0_master_owns" in p["rules"])
+    assert sorted(pol["subjects"]) == ["cath0_master_cn", "cath0_master_user"]
+    # the slave side names nobody here: no policy lets anyone send slave/* into this node
+    assert not any(r["id"] == "cath0_slave_owns" for r in acl["rules"])
     zenoh_config(TransportOptions(acl=AclOptions("cath0", master_user="master")))
 
 
 @pytest.mark.parametrize("kw, match", [
-    ({"mode": "router"}, "mode"),
+    ({"mode": "server"}, "mode"),
     ({"connect": ("127.0.0.1:7447",)}, "endpoint"),
     ({"mode": "client"}, "connect"),
     ({"user": "u"}, "user/password"),

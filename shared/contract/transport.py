@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from shared.contract.keys import Keys
+from shared.contract.access import AccessPolicy, CatheterAccess, Identity, zenoh_rules
 
 DROP_WAIT_US = 5000
 """How long (µs) a message published with CongestionControl.DROP may wait for queue space."""
@@ -35,13 +35,27 @@ class TlsOptions:
 
 @dataclass(frozen=True)
 class AclOptions:
-    """Access control on the slave: only ``master_subject`` may publish on ``master/*`` and
-    hold ``alive/master``; everyone may read. The subject is matched by TLS certificate
-    common name and/or user name."""
+    """Access control for one catheter from command-line names (see :mod:`shared.contract.access`):
+    only ``master_*`` may publish on ``master/*`` and hold ``alive/master``, only ``slave_*`` on
+    ``slave/*`` and ``alive/slave``, ``relay_*`` (routers) may forward both; everyone may read.
+    An identity is a TLS certificate common name and/or a user name."""
 
     catheter_id: str
     master_cert_cn: str | None = None
     master_user: str | None = None
+    slave_cert_cn: str | None = None
+    slave_user: str | None = None
+    relay_cert_cn: str | None = None
+    relay_user: str | None = None
+
+    def policy(self) -> AccessPolicy:
+        def ident(cn, user):
+            return Identity(tuple([cn] if cn else []), tuple([user] if user else []))
+        master, slave = ident(self.master_cert_cn, self.master_user), ident(self.slave_cert_cn, self.slave_user)
+        if not (master.named or slave.named):
+            raise ValueError("acl: name the master or the slave by certificate common name or user name")
+        return AccessPolicy({self.catheter_id: CatheterAccess(master, slave)},
+                            ident(self.relay_cert_cn, self.relay_user))
 
 
 @dataclass(frozen=True)
@@ -56,13 +70,13 @@ class TransportOptions:
     password: str | None = None
     auth_dictionary: str | None = None
     """File of ``user:password`` lines that incoming peers are checked against."""
-    acl: AclOptions | None = None
+    acl: AclOptions | AccessPolicy | None = None
     extra: dict = field(default_factory=dict)
     """Further Zenoh config keys (dotted path → value)."""
 
     def __post_init__(self) -> None:
-        if self.mode not in ("peer", "client"):
-            raise ValueError(f"mode: must be 'peer' or 'client', got {self.mode!r}")
+        if self.mode not in ("peer", "client", "router"):
+            raise ValueError(f"mode: must be 'peer', 'client' or 'router', got {self.mode!r}")
         for ep in (*self.connect, *self.listen):
             if "/" not in ep:
                 raise ValueError(f"endpoint: expected PROTO/ADDRESS (tcp/127.0.0.1:7447), got {ep!r}")
@@ -74,38 +88,6 @@ class TransportOptions:
 
 def _set(cfg: dict, path: str, value: Any) -> None:
     cfg[path] = value
-
-
-def _acl_rules(acl: AclOptions) -> dict:
-    k = Keys(acl.catheter_id)
-    subjects = [{"id": "anyone"}]
-    master: dict[str, Any] = {"id": "master"}
-    if acl.master_cert_cn:
-        master["cert_common_names"] = [acl.master_cert_cn]
-    if acl.master_user:
-        master["usernames"] = [acl.master_user]
-    if len(master) == 1:
-        raise ValueError("acl: name the master by certificate common name or user name")
-    subjects.append(master)
-    reads = ["declare_subscriber", "query", "reply", "declare_queryable",
-             "declare_liveliness_subscriber", "liveliness_query"]
-    return {
-        "enabled": True,
-        "default_permission": "deny",
-        "rules": [
-            {"id": "read_all", "messages": reads, "flows": ["ingress", "egress"], "permission": "allow",
-             "key_exprs": [f"{k.prefix}/**", "@/**"]},
-            {"id": "slave_out", "messages": ["put", "delete", "liveliness_token"], "flows": ["ingress", "egress"],
-             "permission": "allow", "key_exprs": [k.slave_all, k.alive_slave]},
-            {"id": "master_in", "messages": ["put", "delete", "liveliness_token"], "flows": ["ingress", "egress"],
-             "permission": "allow", "key_exprs": [k.master_all, k.alive_master]},
-        ],
-        "subjects": subjects,
-        "policies": [
-            {"id": "everyone_reads", "rules": ["read_all", "slave_out"], "subjects": ["anyone"]},
-            {"id": "master_commands", "rules": ["master_in"], "subjects": ["master"]},
-        ],
-    }
 
 
 def build_config(opts: TransportOptions) -> dict[str, Any]:
@@ -151,7 +133,8 @@ def build_config(opts: TransportOptions) -> dict[str, Any]:
             raise ValueError(f"auth_dictionary: no such file {opts.auth_dictionary!r}")
         _set(cfg, "transport/auth/usrpwd/dictionary_file", opts.auth_dictionary)
     if opts.acl is not None:
-        _set(cfg, "access_control", _acl_rules(opts.acl))
+        policy = opts.acl if isinstance(opts.acl, AccessPolicy) else opts.acl.policy()
+        _set(cfg, "access_control", zenoh_rules(policy))
     for path, value in opts.extra.items():
         _set(cfg, path, value)
     return cfg
@@ -190,13 +173,115 @@ def open_session(opts: TransportOptions):
         raise ValueError(f"zenoh open: {exc}") from None
 
 
+# --- secure by default ------------------------------------------------------------------
+
+LOOPBACK_HOSTS = ("localhost",)
+_LOCAL_PROTOCOLS = ("unixsock-stream", "unixpipe")
+
+
+def _endpoint_host(endpoint: str) -> tuple[str, str]:
+    """(protocol, host) of ``proto/host:port[?config][#metadata]``; IPv6 hosts without brackets."""
+    proto, _, rest = endpoint.partition("/")
+    addr = rest.split("?", 1)[0].split("#", 1)[0]
+    if addr.startswith("["):
+        host = addr[1:addr.find("]")] if "]" in addr else addr[1:]
+    else:
+        host = addr.rsplit(":", 1)[0] if ":" in addr else addr
+    return proto, host
+
+
+def is_loopback(endpoint: str) -> bool:
+    """True when ``endpoint`` only reaches this machine (127.0.0.0/8, ::1, localhost, Unix sockets)."""
+    import ipaddress
+    proto, host = _endpoint_host(endpoint)
+    if proto in _LOCAL_PROTOCOLS:
+        return True
+    if host.lower() in LOOPBACK_HOSTS:
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name resolves to anything
+
+
+def _json(cfg, path: str):
+    try:
+        return json.loads(cfg.get_json(path) or "null")
+    except Exception:
+        return None
+
+
+def _endpoints(cfg, side: str, mode: str) -> list[str]:
+    eps = _json(cfg, f"{side}/endpoints")
+    if isinstance(eps, dict):  # Zenoh's per-mode defaults
+        eps = eps.get(mode) or []
+    return [e for e in (eps or []) if isinstance(e, str)]
+
+
+def exposure(opts: TransportOptions) -> list[str]:
+    """Why these options would open the catheter to the network, one reason per endpoint: a
+    non-loopback endpoint to listen on without mutual TLS or a user/password dictionary that
+    checks who connects, or to connect to without a client certificate or user/password.
+    Read from the effective Zenoh configuration (``--config`` file included). Empty = safe."""
+    cfg = zenoh_config(opts)
+    mode = json.loads(cfg.get_json("mode") or '"peer"')
+    mtls = _json(cfg, "transport/link/tls/enable_mtls") is True
+    has_cert = bool(_json(cfg, "transport/link/tls/connect_certificate"))
+    dictionary = bool(_json(cfg, "transport/auth/usrpwd/dictionary_file"))
+    user = bool(_json(cfg, "transport/auth/usrpwd/user")) and bool(_json(cfg, "transport/auth/usrpwd/password"))
+    reasons = []
+    for side in ("listen", "connect"):
+        for ep in _endpoints(cfg, side, mode):
+            if is_loopback(ep):
+                continue
+            tls = ep.split("/", 1)[0] in ("tls", "quic")
+            if side == "listen" and not ((tls and mtls) or dictionary):
+                reasons.append(f"{side} {ep}: not loopback, and neither mutual TLS (--tls-ca/--tls-cert/--tls-key, "
+                               f"tls/ endpoint) nor user/password (--auth-dictionary) checks who connects")
+            elif side == "connect" and not ((tls and mtls and has_cert) or user):
+                reasons.append(f"{side} {ep}: not loopback, and neither mutual TLS nor user/password "
+                               f"(--user/--password-file) authenticates this side")
+    return reasons
+
+
+LOOPBACK_DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+"""Where a slave or router listens when told nowhere (Zenoh's own default is every interface)."""
+
+
+def default_listen(opts: TransportOptions, endpoint: str = LOOPBACK_DEFAULT_LISTEN) -> TransportOptions:
+    """``opts`` listening on ``endpoint`` when neither the flags nor the ``--config`` file name a
+    listen endpoint (clients do not listen)."""
+    import dataclasses
+    if opts.listen or opts.mode == "client":
+        return opts
+    if opts.config_file and isinstance(_json(_file_config(opts.config_file), "listen/endpoints"), list):
+        return opts  # the file names them (Zenoh's defaults read back as a per-mode object)
+    if opts.tls is not None:
+        endpoint = "tls/localhost:" + endpoint.rsplit(":", 1)[1]
+    return dataclasses.replace(opts, listen=(endpoint,))
+
+
+def refuse_or_warn(opts: TransportOptions, insecure: bool, prog: str) -> list[str]:
+    """Secure by default: ValueError (one line) when :func:`exposure` finds a reason and
+    ``insecure`` is not set; with ``insecure`` the reasons are printed on stderr and returned."""
+    import sys
+    reasons = exposure(opts)
+    if reasons and not insecure:
+        raise ValueError(f"{prog}: refusing to run insecurely: {reasons[0]} (--insecure to run anyway)")
+    for r in reasons:
+        print(f"warning: {prog} runs INSECURE (--insecure): {r}", file=sys.stderr, flush=True)
+    return reasons
+
+
 # --- command line --------------------------------------------------------------------------
 
-def add_transport_args(parser: argparse.ArgumentParser) -> None:
-    """Zenoh's usual flags plus security options, shared by catheter-slave and catheter-master."""
+def add_transport_args(parser: argparse.ArgumentParser, modes: bool = True) -> None:
+    """Zenoh's usual flags plus security options, shared by catheter-slave, catheter-master and
+    catheter-router (``modes=False``: no ``--mode``, the router is always a router)."""
     g = parser.add_argument_group("transport (Zenoh)")
-    g.add_argument("--id", default="cath0", help="catheter id (keys under catheter/<id>/)")
-    g.add_argument("--mode", choices=("peer", "client"), default=None, help="Zenoh mode (default peer)")
+    g.add_argument("--id", default="cath0", help="catheter id (keys under catheter/<id>/); the --acl-* names apply to it")
+    if modes:
+        g.add_argument("--mode", choices=("peer", "client"), default=None, help="Zenoh mode (default peer)")
     g.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
                    help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     g.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
@@ -210,9 +295,36 @@ def add_transport_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--user", help="user name for Zenoh user/password authentication")
     g.add_argument("--password-file", metavar="FILE", help="file holding the password for --user")
     g.add_argument("--auth-dictionary", metavar="FILE", help="user:password lines that peers are checked against")
+    a = parser.add_argument_group("access control (only a catheter's own identities publish on its keys)")
+    a.add_argument("--acl", metavar="FILE", help="access-control rules file (JSON: catheters' master/slave "
+                                                 "identities, relays)")
+    for side, what in (("master", "master/* and alive/master"), ("slave", "slave/* and alive/slave"),
+                       ("relay", "forwarded messages (a router)")):
+        a.add_argument(f"--acl-{side}-cn", metavar="CN",
+                       help=f"TLS certificate common name allowed to publish {what} for --id")
+        a.add_argument(f"--acl-{side}-user", metavar="USER",
+                       help=f"authenticated user allowed to publish {what} for --id")
 
 
-def options_from_args(args: argparse.Namespace, acl: AclOptions | None = None) -> TransportOptions:
+def acl_from_args(args: argparse.Namespace) -> AccessPolicy | None:
+    """The ``--acl`` file's policy with the ``--acl-*`` names added for ``--id``; None when no
+    access control was asked for."""
+    def ident(side: str) -> Identity:
+        cn, user = getattr(args, f"acl_{side}_cn", None), getattr(args, f"acl_{side}_user", None)
+        return Identity(tuple([cn] if cn else ()), tuple([user] if user else ()))
+    master, slave, relays = ident("master"), ident("slave"), ident("relay")
+    named = master.named or slave.named or relays.named
+    policy = AccessPolicy.load(args.acl) if getattr(args, "acl", None) else None
+    if policy is None:
+        return AccessPolicy({args.id: CatheterAccess(master, slave)}, relays) if named else None
+    return policy.with_catheter(args.id, master, slave, relays) if named else policy
+
+
+def options_from_args(args: argparse.Namespace, acl: AclOptions | AccessPolicy | None = None,
+                      mode: str | None = None) -> TransportOptions:
+    """``mode``: forces the Zenoh mode (the router's); ``acl``: else read from the ``--acl*`` flags."""
+    if acl is None:
+        acl = acl_from_args(args)
     tls = None
     if args.tls_ca:
         tls = TlsOptions(root_ca=args.tls_ca, cert=args.tls_cert, key=args.tls_key, mutual=not args.no_mtls)
@@ -225,7 +337,7 @@ def options_from_args(args: argparse.Namespace, acl: AclOptions | None = None) -
         password = Path(args.password_file).read_text().strip()
     elif args.user:
         raise ValueError("user: needs --password-file")
-    return TransportOptions(mode=args.mode or _file_mode(args.zenoh_config), connect=tuple(args.connect), listen=tuple(args.listen),
+    return TransportOptions(mode=mode or getattr(args, "mode", None) or _file_mode(args.zenoh_config), connect=tuple(args.connect), listen=tuple(args.listen),
                             config_file=args.zenoh_config, multicast_scouting=args.scouting, tls=tls,
                             user=args.user, password=password, auth_dictionary=args.auth_dictionary, acl=acl)
 
@@ -233,6 +345,6 @@ def options_from_args(args: argparse.Namespace, acl: AclOptions | None = None) -
 def _file_mode(config_file: str | None) -> str:
     if config_file:
         mode = json.loads(_file_config(config_file).get_json("mode") or "null")
-        if mode in ("peer", "client"):
+        if mode in ("peer", "client", "router"):
             return mode
     return "peer"

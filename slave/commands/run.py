@@ -19,7 +19,8 @@ import time
 
 from shared.cli import UsageError
 from shared.contract.keys import Keys
-from shared.contract.transport import AclOptions, add_transport_args, open_session, options_from_args
+from shared.contract.transport import (LOOPBACK_DEFAULT_LISTEN, add_transport_args, default_listen, open_session,
+                                      options_from_args, refuse_or_warn)
 
 MM = 1e-3
 
@@ -34,9 +35,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--calibration", default="auto", metavar="FILE|auto|none",
                    help="calibration JSON; 'auto' = the simulated bench's own calibration with --sim")
     p.add_argument("--max-age", type=float, help="reject targets older than this, s (default: watchdog timeout)")
-    p.add_argument("--acl-master-cn", help="access control: only the peer whose TLS certificate has this "
-                                           "common name may publish on master/*")
-    p.add_argument("--acl-master-user", help="access control: only this authenticated user may publish on master/*")
+    p.add_argument("--insecure", action="store_true",
+                   help="run even when listening on / connecting to a non-loopback endpoint without mutual TLS "
+                        "or user/password (says so on stderr and in a slave/event)")
     p.add_argument("--stats", action="store_true", help="print loop statistics as JSON on exit")
     p.add_argument("--spin-us", type=float, default=100.0, help="busy-wait this long before each tick, µs")
     g = p.add_argument_group("simulated bench (--sim)")
@@ -158,10 +159,8 @@ def run(args) -> int:
 
     sys.setswitchinterval(1e-4)  # Zenoh callback threads must get the GIL quickly from the spinning loop thread
     keys = Keys(args.id)
-    acl = None
-    if args.acl_master_cn or args.acl_master_user:
-        acl = AclOptions(args.id, master_cert_cn=args.acl_master_cn, master_user=args.acl_master_user)
-    topts = options_from_args(args, acl=acl)
+    topts = default_listen(options_from_args(args), LOOPBACK_DEFAULT_LISTEN)
+    insecure = refuse_or_warn(topts, args.insecure, "catheter-slave")  # before any device moves
     cfg = _slave_config(args)
     world = None
     scene = None
@@ -181,6 +180,8 @@ def run(args) -> int:
     session = open_session(topts)
     validator = InboundValidator(max_age=args.max_age or cfg.limits.watchdog_timeout)
     endpoint = SlaveEndpoint(session, core, keys, validator=validator, scene=scene)
+    for reason in insecure:
+        endpoint.add_notice({"kind": "insecure", "reason": reason})
 
     t0 = time.monotonic()
     if world is not None:

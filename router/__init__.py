@@ -1,0 +1,1 @@
+"""``catheter-router``: a Zenoh router with the project's transport and access-control options."""
