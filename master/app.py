@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -18,6 +19,9 @@ class AppStats:
     steps: int = 0
     commands: list[tuple[float, str]] = field(default_factory=list)
     overruns: int = 0
+    feedback_suspect_steps: int = 0
+    """Steps whose force feedback was zeroed because of a burst of invalid ``slave/feedback``."""
+    warnings: list[tuple[float, str]] = field(default_factory=list)
 
 
 class MasterApp:
@@ -39,6 +43,7 @@ class MasterApp:
         self.stats = AppStats()
         self.last_cue = None
         self._t0: float | None = None
+        self._suspect = False
 
     def step(self, now: float) -> None:
         """One iteration at ``now`` (s since start)."""
@@ -53,6 +58,17 @@ class MasterApp:
         fb = snap.get("feedback")
         t_fb = self.link.received_at.get("feedback")
         age = time.monotonic() - t_fb if t_fb is not None else None
+        if self.link.feedback_suspect():  # invalid feedback is stale feedback, never a force
+            age = None
+            if self.stats.feedback_suspect_steps == 0 or not self._suspect:
+                self.stats.warnings.append((now, "invalid slave/feedback burst: force feedback zeroed"))
+                if self.console is None:
+                    print(f"warning: {self.stats.warnings[-1][1]} (t={now:.2f} s)", file=sys.stderr, flush=True)
+            self._suspect = True
+            self.stats.feedback_suspect_steps += 1
+        else:
+            self._suspect = False
+        self.link.flush_inbound_events(now)
         cue = self.renderer.render(fb.get("force") if fb else None, age)
         self.last_cue = cue
         self.device.feedback(cue)
@@ -77,7 +93,9 @@ class MasterApp:
             if self.console is not None and now >= next_draw:
                 next_draw = now + self.console_period
                 self.console.draw(render_screen(self.state, self.link.snapshot(), self.link.latency(),
-                                                self.link.slave_alive, list(self.link.events)[-1:]))
+                                                self.link.slave_alive, list(self.link.events)[-1:],
+                                                inbound=self.link.inbound.rejected,
+                                                feedback_suspect=self._suspect))
             deadline += self.period
             wait = deadline - time.monotonic()
             if wait > 0:

@@ -41,9 +41,21 @@ def _fmt(v, fmt: str, scale: float = 1.0, none: str = "--") -> str:
     return none if v is None else format(v * scale, fmt)
 
 
+def inbound_line(rejected: dict[str, dict[str, int]]) -> str:
+    """``inbound rejected 15404: slave/feedback 10000 (foreign_publisher 9000, schema 1000) …``"""
+    total = sum(sum(r.values()) for r in rejected.values())
+    parts = []
+    for channel, reasons in sorted(rejected.items(), key=lambda kv: -sum(kv[1].values())):
+        top = sorted(reasons.items(), key=lambda kv: -kv[1])
+        parts.append(f"{channel} {sum(reasons.values())} (" + ", ".join(f"{r} {n}" for r, n in top[:3]) + ")")
+    return f"inbound rejected {total}: " + "; ".join(parts) if total else "inbound rejected 0"
+
+
 def render_screen(op: OperatorState, snapshot: dict, latency: float | None, slave_alive: bool,
-                  events: list[dict] | None = None) -> list[str]:
-    """Console lines from the operator state and the newest slave messages (SI → mm/deg/gf)."""
+                  events: list[dict] | None = None, inbound: dict[str, dict[str, int]] | None = None,
+                  feedback_suspect: bool = False) -> list[str]:
+    """Console lines from the operator state and the newest slave messages (SI → mm/deg/gf);
+    ``inbound``: the ``slave/*`` messages the master dropped, channel → reason → count."""
     m = snapshot.get("measured") or {}
     fb = snapshot.get("feedback") or {}
     force = fb.get("force")
@@ -69,6 +81,10 @@ def render_screen(op: OperatorState, snapshot: dict, latency: float | None, slav
         f"tissue frequency {_fmt(m.get('tissue_frequency'), '5.2f')} Hz   rejected {m.get('rejected', 0)}",
         f"faults: {', '.join(m.get('faults') or []) or 'none'}",
     ]
+    if inbound is not None:
+        lines.append(inbound_line(inbound)[:160])
+    if feedback_suspect:
+        lines.append("WARNING: burst of invalid slave/feedback: force feedback zeroed (treated as stale)")
     if events:
         lines.append("last event: " + f"{events[-1].get('kind')}: {events[-1].get('reason')}"[:100])
     lines.append(HELP)

@@ -18,8 +18,9 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from master.inbound import InboundGuard
 from shared.contract.keys import Keys
-from shared.contract.messages import Rejected, decode, encode
+from shared.contract.messages import Rejected, encode
 from shared.contract.validation import Sequencer
 
 Recorder = Callable[[str, int, bytes], None]
@@ -61,13 +62,18 @@ class MasterLink:
         self.servo_sent = 0
         self.slave_alive = False
         self.slave_lost_count = 0
+        self.inbound = InboundGuard()
+        """Checks and counts every ``slave/*`` message (:mod:`master.inbound`)."""
+        self._next_event_flush = 0.0
 
         self._pub_servo = session.declare_publisher(keys.servo, priority=zenoh.Priority.REAL_TIME, express=True,
                                                     congestion_control=zenoh.CongestionControl.DROP)
         self._pub_command = session.declare_publisher(keys.command, priority=zenoh.Priority.INTERACTIVE_HIGH,
                                                       congestion_control=zenoh.CongestionControl.BLOCK)
         self._subs = [session.declare_subscriber(keys.slave_all, self._on_sample),
-                      session.liveliness().declare_subscriber(keys.alive_slave, self._on_slave_alive, history=True)]
+                      session.liveliness().declare_subscriber(keys.alive_slave, self._on_slave_alive, history=True),
+                      session.liveliness().declare_subscriber(keys.alive_slave_session("*"), self._on_slave_session,
+                                                              history=True)]
         # the token last: a slave that sees the master can already reach its subscribers
         self._token = session.liveliness().declare_token(keys.alive_master)
 
@@ -111,12 +117,14 @@ class MasterLink:
             channel = self.keys.channel(str(sample.key_expr))
         except ValueError:
             return
-        name = channel.split("/", 1)[1]
+        info = sample.source_info
         try:
-            msg = decode(name, payload)
-        except (Rejected, ValueError):
-            self.stats.malformed += 1
+            msg = self.inbound.check(channel, str(info.source_id.zid) if info is not None else None, payload)
+        except Rejected as exc:
+            if exc.reason not in ("unattributed", "no_slave", "foreign_publisher", "unknown_channel", "out_of_order"):
+                self.stats.malformed += 1
             return
+        name = channel.split("/", 1)[1]
         self._record(channel, payload)
         with self._lock:
             self.latest[name] = msg
@@ -126,6 +134,35 @@ class MasterLink:
             elif name == "event":
                 self.stats.events += 1
                 self.events.append(msg)
+
+    def _on_slave_session(self, sample) -> None:
+        import zenoh
+        zid = str(sample.key_expr).rsplit("/", 1)[1]
+        was = self.inbound.followed
+        self.inbound.token(zid, sample.kind != zenoh.SampleKind.DELETE)
+        if self.inbound.followed != was:
+            with self._lock:
+                self._last_measured_seq = None  # a new slave session numbers from its own start
+
+    def feedback_suspect(self) -> bool:
+        """A burst of invalid ``slave/feedback`` just arrived: render the feedback as stale."""
+        return self.inbound.feedback_suspect()
+
+    def flush_inbound_events(self, now: float, period: float = 0.2) -> list[dict]:
+        """At most every ``period`` s: the ``slave/*`` rejections since the last flush, as
+        ``inbound_rejected`` events (one per channel and reason, with ``count``), recorded on
+        the log's ``master/event`` channel. Returns them."""
+        if now < self._next_event_flush:
+            return []
+        self._next_event_flush = now + period
+        out = []
+        for channel, reason, count in self.inbound.drain():
+            ev = self._seq.stamp("master_event", {
+                "kind": "inbound_rejected", "reason": reason, "key": f"{self.keys.prefix}/{channel}",
+                "channel": channel, "count": count, "followed": self.inbound.followed})
+            out.append(ev)
+            self._record("master/event", json.dumps(ev).encode())
+        return out
 
     def _on_measured(self, msg: dict, t: float) -> None:
         self.stats.measured_received += 1

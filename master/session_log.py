@@ -19,6 +19,11 @@ from shared.contract.keys import CHANNEL_MESSAGE, Keys
 from shared.contract.messages import SCHEMAS, schema_json
 
 
+LOG_ONLY_CHANNELS = {"master/event": "event"}
+"""Channels the master writes to its log only: channel → schema (``master/event``: the master's
+events, e.g. ``inbound_rejected`` with ``key``, ``reason``, ``count``)."""
+
+
 class SessionLog:
     """Record messages to ``path``; use as a context manager or call ``close``."""
 
@@ -39,6 +44,12 @@ class SessionLog:
             topic = f"{keys.prefix}/{channel}"
             self._channels[channel] = self._writer.register_channel(topic=topic, message_encoding="json",
                                                                     schema_id=sid)
+        # the master's own events (rejected slave/* messages …): in the log, never on the wire
+        for channel, name in LOG_ONLY_CHANNELS.items():
+            sid = self._writer.register_schema(name="catheter.master.event", encoding="jsonschema",
+                                               data=schema_json(name).encode())
+            self._channels[channel] = self._writer.register_channel(topic=f"{keys.prefix}/{channel}",
+                                                                    message_encoding="json", schema_id=sid)
         self.metadata: dict[str, str] = {str(k): str(v) for k, v in (metadata or {}).items()}
         """Written as the MCAP ``session`` metadata record on close (add to it while recording)."""
         self._closed = False

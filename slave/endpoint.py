@@ -72,6 +72,7 @@ class SlaveEndpoint:
                  clock: Callable[[], float] = time.monotonic) -> None:
         import zenoh
 
+        self._zenoh = zenoh
         self.session = session
         self.core = core
         self.keys = keys
@@ -112,6 +113,9 @@ class SlaveEndpoint:
             session.declare_queryable(keys.calibration, self._on_calibration_query),
         ]
         self._token = session.liveliness().declare_token(keys.alive_slave)
+        # which session speaks for the catheter: masters drop slave/* from any other (master.inbound)
+        self._session_token = session.liveliness().declare_token(keys.alive_slave_session(str(session.zid())))
+        self._source_sn: dict[int, int] = {}
 
     # ------------------------------------------------------------ Zenoh callbacks (other threads)
     def _on_servo(self, sample) -> None:
@@ -215,7 +219,10 @@ class SlaveEndpoint:
             payload = encode(name, msg, validate=self.validate_outgoing)
         except ValueError:  # a NaN/inf somewhere: walk the message only then (hot path)
             payload = encode(name, _clean(msg), validate=self.validate_outgoing)
-        pub.put(payload)
+        # the source info names this session on every sample (Zenoh sets none by itself)
+        sn = self._source_sn.get(id(pub), 0) + 1
+        self._source_sn[id(pub)] = sn
+        pub.put(payload, source_info=self._zenoh.SourceInfo(pub.id, sn))
 
     def tick(self, now: float):
         """One loop iteration: inputs → core.tick → publish. Returns the core's state."""
@@ -252,5 +259,6 @@ class SlaveEndpoint:
         for s in self._subs:
             s.undeclare()
         self._token.undeclare()
+        self._session_token.undeclare()
         for p in (self._pub_measured, self._pub_feedback, self._pub_shape, self._pub_event):
             p.undeclare()

@@ -92,6 +92,7 @@ def run(args) -> int:
             if viewer is not None:
                 viewer.close()
         time.sleep(0.2)  # let the last measured messages arrive
+        link.flush_inbound_events(float("inf"))
         rtt = np.array(link.rtt) * 1e6
         summary = {
             "servo_sent": link.servo_sent, "measured_received": link.stats.measured_received,
@@ -100,6 +101,12 @@ def run(args) -> int:
             "rtt_p99_us": float(np.percentile(rtt, 99)) if rtt.size else None,
             "commands": [c for _, c in stats.commands], "overruns": stats.overruns,
             "slave_lost": link.slave_lost_count,
+            "inbound_rejected": link.inbound.rejected,
+            "inbound_accepted": link.inbound.accepted,
+            "slave_sessions": list(link.inbound.sessions_seen),
+            "feedback_suspect_steps": stats.feedback_suspect_steps,
+            "warnings": [w for _, w in stats.warnings],
+            "steps": stats.steps,
         }
         last = link.snapshot().get("measured") or {}
         summary["final"] = {"mode": last.get("mode"), "faults": last.get("faults"), "rejected": last.get("rejected"),

@@ -45,6 +45,10 @@ class Keys:
     def alive_master(self) -> str: return self._k("alive/master")
     @property
     def alive_slave(self) -> str: return self._k("alive/slave")
+    def alive_slave_session(self, zid: str) -> str:
+        """The slave session's own liveliness token (``alive/slave/<zenoh session id>``, ``*`` for
+        all): tells the master which session speaks for the catheter."""
+        return f"{self.alive_slave}/{zid}"
     @property
     def master_all(self) -> str: return self._k("master/**")
     @property

@@ -1,0 +1,180 @@
+"""The master drops and counts what it must not trust on ``slave/*``: other publishers,
+malformed messages, out-of-order ones; a burst of invalid feedback is rendered as stale.
+
+Unit checks of :class:`master.inbound.InboundGuard`, then a real session: a simulated slave
+and ``catheter-master console`` as clients of a router (no TLS), a rogue client flooding the
+four ``slave/*`` channels with 10⁴ malformed and well-formed foreign messages."""
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from master.inbound import InboundGuard
+from shared.contract.keys import Keys
+from shared.contract.messages import Rejected
+from tests._teleop import RouterProc, SlaveProc, free_port
+
+SLAVE, OTHER = "a" * 32, "b" * 32
+
+
+def _fb(seq, force=0.1):
+    return json.dumps({"v": 1, "seq": seq, "stamp": time.time(), "force": force, "band": "safe"}).encode()
+
+
+class Clock:
+    t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def test_guard_admits_only_the_followed_session_in_order_and_counts_the_rest():
+    g = InboundGuard()
+    with pytest.raises(Rejected, match="no_slave"):
+        g.check("slave/feedback", SLAVE, _fb(0))  # overtook its token: dropped, and forgiven below
+    with pytest.raises(Rejected, match="no_slave"):
+        g.check("slave/feedback", OTHER, _fb(0))  # counted once the followed slave is known
+    g.token(SLAVE, True)
+    g.token(OTHER, True)  # a second session claims the catheter: the first one stays followed
+    assert g.followed == SLAVE and g.sessions_seen == [SLAVE, OTHER]
+    assert g.check("slave/feedback", SLAVE, _fb(1))["seq"] == 1
+    for zid, payload, reason in ((OTHER, _fb(2), "foreign_publisher"), (None, _fb(2), "unattributed"),
+                                 (SLAVE, _fb(1), "out_of_order"), (SLAVE, b"{not json", "malformed"),
+                                 (SLAVE, _fb(3, force=float("nan")).replace(b"NaN", b"1e999"), "non_finite"),
+                                 (SLAVE, b'{"v": 1, "seq": 4, "stamp": 1, "force": "x", "band": null}', "schema")):
+        with pytest.raises(Rejected, match=reason):
+            g.check("slave/feedback", zid, payload)
+    with pytest.raises(Rejected, match="unknown_channel"):
+        g.check("slave/bogus", SLAVE, _fb(5))
+    assert g.check("slave/feedback", SLAVE, _fb(5))["seq"] == 5  # a rejection changed no state
+    assert g.rejected == {"slave/feedback": {"no_slave": 1, "foreign_publisher": 1, "unattributed": 1,
+                                             "out_of_order": 1, "malformed": 1, "non_finite": 1, "schema": 1},
+                          "slave/bogus": {"unknown_channel": 1}}
+    assert sorted(g.drain()) == sorted((c, r, n) for c, rs in g.rejected.items() for r, n in rs.items())
+    assert g.drain() == []
+    g.token(SLAVE, False)  # the slave went away; the other session is followed now, from its own numbers
+    assert g.followed == OTHER and g.check("slave/feedback", OTHER, _fb(0))["seq"] == 0
+
+
+def test_a_burst_of_invalid_feedback_from_the_followed_slave_marks_feedback_suspect():
+    clock = Clock()
+    g = InboundGuard(clock=clock, burst_count=3, burst_window=0.5, hold=0.5)
+    g.token(SLAVE, True)
+    for k in range(2):
+        clock.t = k * 0.1
+        with pytest.raises(Rejected):
+            g.check("slave/feedback", SLAVE, b"garbage")
+    assert not g.feedback_suspect()  # two are not a burst
+    for _ in range(5):  # foreign garbage is dropped, and is no reason to doubt the slave's stream
+        with pytest.raises(Rejected):
+            g.check("slave/feedback", OTHER, b"garbage")
+    assert not g.feedback_suspect()
+    clock.t = 0.3
+    with pytest.raises(Rejected):
+        g.check("slave/feedback", SLAVE, b"garbage")
+    assert g.feedback_suspect()
+    clock.t = 0.79
+    assert g.feedback_suspect()
+    clock.t = 0.81
+    assert not g.feedback_suspect()
+
+
+# ------------------------------------------------------------------ a real session under a flood
+N_FLOOD = 10_000
+
+
+def _flood(endpoint: str, keys: Keys, n: int, seconds: float, counts: dict) -> None:
+    """A rogue client: n messages over ``seconds`` on the four slave channels, a quarter of them
+    malformed, the rest well formed (a large force, a fault, a shape) but from its own session."""
+    import zenoh
+
+    from shared.contract.transport import TransportOptions, open_session
+    s = open_session(TransportOptions(mode="client", connect=(endpoint,)))
+    try:
+        token = s.liveliness().declare_token(keys.alive_slave_session(str(s.zid())))  # claims the catheter too
+        pubs = {ch: s.declare_publisher(f"{keys.prefix}/{ch}", congestion_control=zenoh.CongestionControl.BLOCK)
+                for ch in ("slave/feedback", "slave/measured", "slave/event", "slave/shape")}
+        good = {
+            "slave/feedback": {"force": 1.2345, "band": "excessive", "contact": True},
+            "slave/measured": {"mode": "force", "handle": 0.02, "handle_setpoint": 0.02, "tip": [0.05, 0.01, 1.0],
+                               "force_estimate": 1.2345, "force_measured": 1.2345, "band": "excessive",
+                               "contact": True, "faults": [], "rejected": 0},
+            "slave/event": {"kind": "fault", "reason": "rogue"},
+            "slave/shape": {"points": [[0.0, 0.0], [0.05, 0.01]]},
+        }
+        bad = [b"{", b"\xff\xfe", b'{"v": 1, "seq": 1, "stamp": 1, "force": NaN, "band": "safe"}', b"[]"]
+        channels = list(pubs)
+        t0 = time.monotonic()
+        for k in range(n):
+            ch = channels[k % 4]
+            if k % 4 == 3 or (k // 4) % 4 == 0:
+                payload = bad[(k // 4) % len(bad)]
+            else:
+                payload = json.dumps({"v": 1, "seq": 10**9 + k, "stamp": time.time(), **good[ch]}).encode()
+            # half of them name their publisher (Zenoh source info), half do not
+            if (k // 4) % 2:
+                pubs[ch].put(payload, source_info=zenoh.SourceInfo(pubs[ch].id, k))
+            else:
+                pubs[ch].put(payload)
+            counts[ch] = counts.get(ch, 0) + 1
+            if k % 100 == 99:
+                rest = t0 + seconds * (k + 1) / n - time.monotonic()
+                if rest > 0:
+                    time.sleep(rest)
+        time.sleep(0.5)
+        token.undeclare()
+    finally:
+        s.close()
+
+
+def test_a_rogue_flooding_slave_keys_through_a_router_changes_nothing_and_is_counted(tmp_path):
+    router = f"tcp/127.0.0.1:{free_port()}"
+    keys = Keys()
+    script = tmp_path / "s.toml"
+    script.write_text('end = 5.0\n[[step]]\nat = 0.0\ncommand = "enable"\n'
+                      '[[step]]\nat = 0.1\nmode = "handle"\nvalue_mm = 3.0\n')
+    log = tmp_path / "s.mcap"
+    with RouterProc(router), SlaveProc(None, "--mode", "client", "--connect", router) as slave:
+        counts: dict = {}
+        rogue = threading.Thread(target=lambda: (time.sleep(1.5), _flood(router, keys, N_FLOOD, 2.5, counts)))
+        rogue.start()
+        out = subprocess.run([sys.executable, "-m", "master.cli", "console", "--mode", "client", "--connect", router,
+                              "--script", str(script), "--no-console", "--json", "--rate", "250", "--log", str(log)],
+                             capture_output=True, text=True, timeout=90, cwd=os.getcwd())
+        rogue.join()
+    assert out.returncode == 0, out.stderr[-2000:]
+    summary = json.loads(out.stdout.strip().splitlines()[-1])
+    rejected = summary["inbound_rejected"]
+    # every rogue message was dropped and counted, by channel and reason (its session is not the slave's)
+    assert {ch: sum(r.values()) for ch, r in rejected.items()} == counts
+    assert sum(counts.values()) == N_FLOOD
+    for ch, reasons in rejected.items():
+        assert set(reasons) == {"foreign_publisher", "unattributed"}, (ch, reasons)
+        assert reasons["unattributed"] == counts[ch] // 2
+    assert len(summary["slave_sessions"]) == 2 and summary["slave_sessions"][0] == slave.ready["zid"]
+    # the operator's feedback never saw the rogue's force, nor was it zeroed as suspect
+    assert summary["feedback_suspect_steps"] == 0 and summary["warnings"] == []
+    from master.session_log import read_session
+    msgs = read_session(log)
+    assert msgs["slave/feedback"] and all(m["force"] != 1.2345 for m in msgs["slave/feedback"])
+    assert all(m.get("force_measured") != 1.2345 and m["seq"] < 10**9 for m in msgs["slave/measured"])
+    assert not any(e.get("reason") == "rogue" for e in msgs.get("slave/event", []))
+    seqs = [m["seq"] for m in msgs["slave/feedback"]]
+    assert seqs == sorted(seqs)
+    # the log holds the rejections as events, their counts adding up to the summary's
+    events = [e for e in msgs["master/event"] if e["kind"] == "inbound_rejected"]
+    tally: dict = {}
+    for e in events:
+        tally.setdefault(e["channel"], {}).setdefault(e["reason"], 0)
+        tally[e["channel"]][e["reason"]] += e["count"]
+    assert tally == rejected
+    # the session ran to its end at its rate and the slave did as told
+    assert summary["commands"] == ["enable"]
+    faults = [e for e in msgs["slave/event"] if e["kind"] == "fault"]
+    assert all(e["_log_time"] > msgs["master/servo"][-1]["_log_time"] for e in faults)  # only its end's watchdog
+    assert abs(summary["final"]["handle_mm"] - 3.0) < 0.2
+    assert summary["servo_sent"] >= 0.8 * 250 * 5.0, summary["servo_sent"]
