@@ -10,6 +10,7 @@ the slave never received plus measured messages missing from their sequence. ``-
 repeats it over mutual TLS (certificates made with openssl in a temp folder).
 
     python bench/latency.py --json [--tls | --both] [--seconds 10] [--rate 500] [--realtime]
+    python bench/latency.py --json --via-router [--tls]   # peer to peer, then through a router
     python bench/latency.py --json --cut-trials 5     # link cut -> safe hold, ms
 """
 from __future__ import annotations
@@ -36,27 +37,39 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def measure(seconds: float, rate: float, tls: bool, realtime: bool = False) -> dict:
+def measure(seconds: float, rate: float, tls: bool, realtime: bool = False, via_router: bool = False) -> dict:
+    """``via_router``: slave and master are clients of a ``catheter-router`` on loopback."""
     sys.setswitchinterval(1e-4)
     port = _free_port()
     tmp = tempfile.TemporaryDirectory()
     proto = "tls/localhost" if tls else "tcp/127.0.0.1"
-    slave_args, master_tls = [], None
+    slave_args, master_tls, tls_args = [], None, []
     if tls:
         from shared.contract.devcerts import make_pki
         pki = make_pki(tmp.name)
-        slave_args = ["--tls-ca", pki["ca"]["cert"], "--tls-cert", pki["slave"]["cert"], "--tls-key", pki["slave"]["key"]]
+        tls_args = ["--tls-ca", pki["ca"]["cert"], "--tls-cert", pki["slave"]["cert"], "--tls-key", pki["slave"]["key"]]
+        slave_args = list(tls_args)
         master_tls = TlsOptions(pki["ca"]["cert"], pki["master"]["cert"], pki["master"]["key"])
-    cmd = [sys.executable, "-m", "slave.cli", "run", "--sim", "--calibration", "none", "--tissue-motion", "fixed",
-           "--listen", f"{proto}:{port}", "--duration", str(seconds + 30), *slave_args]
+    chrt = ["chrt", "-f", "20"] if realtime else []
     if realtime:  # both ends under SCHED_FIFO, as a control station would run them
-        cmd = ["chrt", "-f", "20", *cmd]
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
+    router = None
+    if via_router:
+        router = subprocess.Popen([*chrt, sys.executable, "-m", "router.cli", "--listen", f"{proto}:{port}",
+                                   "--duration", str(seconds + 60), *tls_args], stdout=subprocess.PIPE, text=True)
+        if not router.stdout.readline():
+            raise RuntimeError("router did not start")
+        where = ["--mode", "client", "--connect", f"{proto}:{port}"]
+    else:
+        where = ["--listen", f"{proto}:{port}"]
+    cmd = [*chrt, sys.executable, "-m", "slave.cli", "run", "--sim", "--calibration", "none", "--tissue-motion",
+           "fixed", *where, "--duration", str(seconds + 30), *slave_args]
     slave = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     try:
         if not slave.stdout.readline():
             raise RuntimeError("slave did not start")
-        session = open_session(TransportOptions(connect=(f"{proto}:{port}",), tls=master_tls))
+        session = open_session(TransportOptions(mode="client" if via_router else "peer", connect=(f"{proto}:{port}",),
+                                                tls=master_tls))
         link = MasterLink(session, Keys())
         t0 = time.monotonic()
         while not link.slave_alive and time.monotonic() - t0 < 10:
@@ -88,7 +101,7 @@ def measure(seconds: float, rate: float, tls: bool, realtime: bool = False) -> d
         rtt = np.array(link.rtt) * 1e6
         raw = np.array(link.rtt_raw) * 1e6
         out = {
-            "tls": tls, "rate_hz": rate, "seconds": seconds, "servo_sent": sent, "servo_received": received,
+            "tls": tls, "via_router": via_router, "rate_hz": rate, "seconds": seconds, "servo_sent": sent, "servo_received": received,
             "measured_gaps": link.stats.measured_gaps, "lost": int(max(sent - received, 0) + link.stats.measured_gaps),
             "round_trips": int(rtt.size),
             "p50_us": float(np.percentile(rtt, 50)), "p99_us": float(np.percentile(rtt, 99)),
@@ -98,8 +111,10 @@ def measure(seconds: float, rate: float, tls: bool, realtime: bool = False) -> d
         session.close()
         return out
     finally:
-        slave.terminate()
-        slave.wait(timeout=10)
+        for proc in (slave, router):
+            if proc is not None:
+                proc.terminate()
+                proc.wait(timeout=10)
         tmp.cleanup()
 
 
@@ -155,6 +170,9 @@ def main(argv=None) -> int:
     p.add_argument("--rate", type=float, default=500.0)
     p.add_argument("--tls", action="store_true", help="only over mutual TLS")
     p.add_argument("--both", action="store_true", help="TCP, then TLS")
+    p.add_argument("--via-router", action="store_true",
+                   help="peer to peer, then through a catheter-router on loopback (slave and master its clients), "
+                        "in one run: {\"peer\": {...}, \"router\": {...}, \"router_over_peer_p50\": ratio}")
     p.add_argument("--realtime", action="store_true", help="run slave and master under SCHED_FIFO (root)")
     p.add_argument("--cut-trials", type=int, metavar="N",
                    help="instead: cut the link N times and report the time to the slave's safe hold")
@@ -163,6 +181,15 @@ def main(argv=None) -> int:
     if a.cut_trials:
         out = cut_to_hold(a.cut_trials)
         _bench.emit(out, a.json)
+        return 0
+    if a.via_router:
+        if a.both:
+            print("error: --via-router: use --tls or not, not --both", file=sys.stderr)
+            return 2
+        peer = measure(a.seconds, a.rate, a.tls, a.realtime)
+        routed = measure(a.seconds, a.rate, a.tls, a.realtime, via_router=True)
+        _bench.emit({"peer": peer, "router": routed, "router_over_peer_p50": routed["p50_us"] / peer["p50_us"],
+                     "router_over_peer_p99": routed["p99_us"] / peer["p99_us"]}, a.json)
         return 0
     runs = [False, True] if a.both else [a.tls]
     results = [measure(a.seconds, a.rate, tls, a.realtime) for tls in runs]
