@@ -196,7 +196,11 @@ class LinkProxy:
                         if self._cut.is_set():
                             client.close()
                             continue
-                        upstream = socket.create_connection(self.target, timeout=2)
+                        try:
+                            upstream = socket.create_connection(self.target, timeout=2)
+                        except OSError:  # nobody at the target (a restarting router): refuse, as it would
+                            client.close()
+                            continue
                         for s in (client, upstream):
                             s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                             s.setblocking(False)
