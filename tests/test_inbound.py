@@ -16,7 +16,7 @@ import pytest
 from master.inbound import InboundGuard
 from shared.contract.keys import Keys
 from shared.contract.messages import Rejected
-from tests._teleop import RouterProc, SlaveProc, free_port
+from tests._teleop import RouterProc, SlaveProc, free_port, wait_for
 
 SLAVE, OTHER = "a" * 32, "b" * 32
 
@@ -178,3 +178,83 @@ def test_a_rogue_flooding_slave_keys_through_a_router_changes_nothing_and_is_cou
     assert all(e["_log_time"] > msgs["master/servo"][-1]["_log_time"] for e in faults)  # only its end's watchdog
     assert abs(summary["final"]["handle_mm"] - 3.0) < 0.2
     assert summary["servo_sent"] >= 0.8 * 250 * 5.0, summary["servo_sent"]
+
+
+class RecordingDevice:
+    """An input device that commands nothing and records the feedback cues it is given."""
+
+    finished = False
+
+    def __init__(self):
+        self.cues = []
+
+    def poll(self, now):
+        return []
+
+    def feedback(self, cue):
+        self.cues.append((time.monotonic(), cue))
+
+    def close(self):
+        pass
+
+
+def test_invalid_feedback_from_the_followed_slave_is_rendered_as_stale_never_as_a_force():
+    """A slave session (here a stand-in on real Zenoh: the contract's tokens, source info on
+    every sample) sends good feedback, then a burst of corrupt feedback, then good again."""
+    import zenoh
+
+    from master.app import MasterApp
+    from master.link import MasterLink
+    from shared.contract.transport import TransportOptions, open_session
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    keys = Keys()
+    slave = open_session(TransportOptions(listen=(ep,)))
+    tokens = [slave.liveliness().declare_token(keys.alive_slave),
+              slave.liveliness().declare_token(keys.alive_slave_session(str(slave.zid())))]
+    pub = slave.declare_publisher(keys.feedback)
+    phases = []  # (monotonic start, phase name)
+
+    def run_slave():
+        seq = 0
+        for name, seconds in (("good", 0.6), ("corrupt", 0.3), ("good_again", 1.0)):
+            phases.append((time.monotonic(), name))
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                seq += 1
+                payload = _fb(seq, force=0.2) if name != "corrupt" else b'{"v": 1, "seq": %d, "force": "0.9"}' % seq
+                pub.put(payload, source_info=zenoh.SourceInfo(pub.id, seq))
+                time.sleep(0.005)
+    session = open_session(TransportOptions(connect=(ep,)))
+    link = MasterLink(session, keys)
+    device = RecordingDevice()
+    app = MasterApp(link, device, rate_hz=200.0)
+    try:
+        assert wait_for(lambda: link.inbound.followed == str(slave.zid()), 5.0)
+        t = threading.Thread(target=run_slave)
+        t.start()
+        t0 = time.monotonic()
+        while t.is_alive():
+            app.step(time.monotonic() - t0)
+            time.sleep(0.005)
+        t.join()
+    finally:
+        link.close()
+        session.close()
+        for tok in tokens:
+            tok.undeclare()
+        slave.close()
+    start = dict((n, t) for t, n in phases)
+
+    def cues(a, b):
+        return [c for t, c in device.cues if a <= t < b]
+    good = cues(start["good"] + 0.2, start["corrupt"])
+    assert good and all(not c.stale and c.force == pytest.approx(0.2) for c in good)
+    # once the burst is seen (3 invalid within 0.5 s) the feedback is zero, and stays so for 0.5 s
+    burst = cues(start["corrupt"] + 0.1, start["good_again"] + 0.4)
+    assert burst and all(c.stale and c.force == 0.0 and c.command == 0.0 for c in burst)
+    assert all(c.force != 0.9 for _, c in device.cues)
+    assert app.stats.feedback_suspect_steps > 0
+    assert [w for _, w in app.stats.warnings] == ["invalid slave/feedback burst: force feedback zeroed"]
+    assert link.inbound.rejected["slave/feedback"]["schema"] > 10
+    after = cues(start["good_again"] + 0.7, start["good_again"] + 1.0)
+    assert after and all(not c.stale and c.force == pytest.approx(0.2) for c in after)
