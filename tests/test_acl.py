@@ -25,8 +25,8 @@ ROGUE_FORCE = 1.2345
 @pytest.fixture(scope="module")
 def pki(tmp_path_factory):
     d = tmp_path_factory.mktemp("pki")
-    p = make_pki(d, names=("router", "slave0", "slave1", "op0", "op1", "rogue"))
-    rules = {"relays": {"cert_common_names": ["router"]},
+    p = make_pki(d, names=("router", "router-b", "slave0", "slave1", "op0", "op1", "rogue"))
+    rules = {"relays": {"cert_common_names": ["router", "router-b"]},
              "catheters": {"cath0": {"master": {"cert_common_names": ["op0"]},
                                      "slave": {"cert_common_names": ["slave0"]}},
                            "cath1": {"master": {"cert_common_names": ["op1"]},
@@ -156,3 +156,35 @@ def test_peer_to_peer_a_valid_certificate_that_is_not_the_slave_cannot_feed_the_
         finally:
             link.close()
             session.close()
+
+
+def test_two_sites_linked_by_two_routers_keep_the_rules(pki):
+    """Operator site router ``router`` and catheter site router ``router-b`` (it connects to the
+    first; each trusts the other as relay): cath0's operator drives cath0 across both, cath1's
+    operator cannot, and a rogue at the operator site cannot feed cath0's master."""
+    ra, rb = f"tls/localhost:{free_port()}", f"tls/localhost:{free_port()}"
+    with RouterProc(ra, *tls_args(pki, "router")), RouterProc(rb, "--connect", ra, *tls_args(pki, "router-b")), \
+            SlaveProc(None, "--id", "cath0", "--mode", "client", "--connect", rb, *tls_args(pki, "slave0")):
+        k0 = Keys("cath0")
+        s0, op0 = master(ra, tls=tls(pki, "op0"), keys=k0, mode="client")
+        s1, op1 = master(ra, tls=tls(pki, "op1"), keys=k0, mode="client")
+        try:
+            assert op0.slave_alive and op1.slave_alive  # both may read across the sites
+            base = measured(op0)
+            op1.send_command("enable")
+            stream(op1, 0.5, "handle", 4.0 * MM)
+            time.sleep(0.2)
+            assert measured(op0)["servo_received"] == base["servo_received"] and not measured(op0)["enabled"]
+            op0.send_command("enable")
+            stream(op0, 0.8, "handle", 2.0 * MM)
+            assert wait_for(lambda: abs(measured(op0)["handle"] - 2.0 * MM) < 0.2 * MM, 2.0)
+            rs = open_session(TransportOptions(mode="client", connect=(ra,), tls=tls(pki, "rogue")))
+            try:
+                rogue_publishes(rs, k0)
+            finally:
+                rs.close()
+            nothing_from_the_rogue(op0)
+        finally:
+            for link, s in ((op0, s0), (op1, s1)):
+                link.close()
+                s.close()
