@@ -116,6 +116,7 @@ class SlaveEndpoint:
         # which session speaks for the catheter: masters drop slave/* from any other (master.inbound)
         self._session_token = session.liveliness().declare_token(keys.alive_slave_session(str(session.zid())))
         self._source_sn: dict[int, int] = {}
+        self._source_ids: dict[int, Any] = {}
 
     # ------------------------------------------------------------ Zenoh callbacks (other threads)
     def _on_servo(self, sample) -> None:
@@ -220,9 +221,13 @@ class SlaveEndpoint:
         except ValueError:  # a NaN/inf somewhere: walk the message only then (hot path)
             payload = encode(name, _clean(msg), validate=self.validate_outgoing)
         # the source info names this session on every sample (Zenoh sets none by itself)
-        sn = self._source_sn.get(id(pub), 0) + 1
-        self._source_sn[id(pub)] = sn
-        pub.put(payload, source_info=self._zenoh.SourceInfo(pub.id, sn))
+        key = id(pub)
+        sn = self._source_sn.get(key, 0) + 1
+        self._source_sn[key] = sn
+        gid = self._source_ids.get(key)
+        if gid is None:
+            gid = self._source_ids[key] = pub.id
+        pub.put(payload, source_info=self._zenoh.SourceInfo(gid, sn))
 
     def tick(self, now: float):
         """One loop iteration: inputs → core.tick → publish. Returns the core's state."""

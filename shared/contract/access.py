@@ -63,6 +63,9 @@ class Identity:
             return cls()
         if not isinstance(d, dict) or set(d) - {"cert_common_names", "usernames"}:
             raise ValueError(f"acl {where}: expected {{\"cert_common_names\": [...], \"usernames\": [...]}}, got {d!r}")
+        for name in ("cert_common_names", "usernames"):
+            if not isinstance(d.get(name, []), list):
+                raise ValueError(f"acl {where}.{name}: a list of names, got {d[name]!r}")
         try:
             return cls(tuple(d.get("cert_common_names") or ()), tuple(d.get("usernames") or ()))
         except (TypeError, ValueError) as exc:
