@@ -44,6 +44,15 @@ def netns():
             subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=20)
 
 
+def credentials(tmp_path):
+    """Off loopback the slave refuses to run unauthenticated: a user/password dictionary."""
+    (tmp_path / "users.txt").write_text("master:m-pw\nslave:s-pw\n")
+    (tmp_path / "m-pw").write_text("m-pw\n")
+    (tmp_path / "s-pw").write_text("s-pw\n")
+    return (("--user", "slave", "--password-file", str(tmp_path / "s-pw"), "--auth-dictionary",
+             str(tmp_path / "users.txt")), ("--user", "master", "--password-file", str(tmp_path / "m-pw")))
+
+
 def run_master(ns, endpoint, script, tmp_path, extra=()):
     cmd = ["ip", "netns", "exec", ns, sys.executable, "-m", "master.cli", "console", "--connect", endpoint,
            "--script", str(script), "--no-console", "--json", "--rate", "250", *extra]
@@ -57,7 +66,8 @@ def test_session_across_two_namespaces_and_a_cut_veth_link(netns, tmp_path):
     script.write_text('end = 5.0\n[[step]]\nat = 0.0\ncommand = "enable"\n'
                       '[[step]]\nat = 0.1\nmode = "handle"\nvalue_mm = 3.0\n')
     endpoint = f"tcp/{SLAVE_IP}:7447"
-    with SlaveProc(endpoint, prefix=("ip", "netns", "exec", netns["slave_ns"])) as slave:
+    slave_auth, master_auth = credentials(tmp_path)
+    with SlaveProc(endpoint, *slave_auth, prefix=("ip", "netns", "exec", netns["slave_ns"])) as slave:
         assert slave.ready["listen"] == [endpoint]
         # cut the master's side of the veth pair for 0.6 s in the middle of the session
         def cut():
@@ -67,7 +77,8 @@ def test_session_across_two_namespaces_and_a_cut_veth_link(netns, tmp_path):
             ip("-n", netns["master_ns"], "link", "set", netns["master_dev"], "up")
         t = threading.Thread(target=cut)
         t.start()
-        summary = run_master(netns["master_ns"], endpoint, script, tmp_path, ["--log", str(tmp_path / "s.mcap")])
+        summary = run_master(netns["master_ns"], endpoint, script, tmp_path,
+                             ["--log", str(tmp_path / "s.mcap"), *master_auth])
         t.join()
     assert summary["measured_received"] > 500
     assert summary["commands"] == ["enable"]
