@@ -178,6 +178,8 @@ def test_a_rogue_flooding_slave_keys_through_a_router_changes_nothing_and_is_cou
     assert all(e["_log_time"] > msgs["master/servo"][-1]["_log_time"] for e in faults)  # only its end's watchdog
     assert abs(summary["final"]["handle_mm"] - 3.0) < 0.2
     assert summary["servo_sent"] >= 0.8 * 250 * 5.0, summary["servo_sent"]
+    print(json.dumps({k: summary[k] for k in ("servo_sent", "steps", "overruns", "measured_received", "measured_gaps",
+                                              "rtt_p50_us", "inbound_rejected")}))
 
 
 class RecordingDevice:
@@ -258,3 +260,15 @@ def test_invalid_feedback_from_the_followed_slave_is_rendered_as_stale_never_as_
     assert link.inbound.rejected["slave/feedback"]["schema"] > 10
     after = cues(start["good_again"] + 0.7, start["good_again"] + 1.0)
     assert after and all(not c.stale and c.force == pytest.approx(0.2) for c in after)
+
+
+def test_console_shows_the_rejections_and_the_suspect_feedback_warning():
+    from master.console import render_screen
+    from master.operator import OperatorState
+    lines = render_screen(OperatorState(), {}, None, True,
+                          inbound={"slave/feedback": {"foreign_publisher": 7, "schema": 2}, "slave/shape": {"unattributed": 1}},
+                          feedback_suspect=True)
+    text = "\n".join(lines)
+    assert "inbound rejected 10: slave/feedback 9 (foreign_publisher 7, schema 2); slave/shape 1 (unattributed 1)" in text
+    assert "force feedback zeroed" in text
+    assert "inbound rejected 0" in "\n".join(render_screen(OperatorState(), {}, None, True, inbound={}))
