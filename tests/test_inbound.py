@@ -272,3 +272,68 @@ def test_console_shows_the_rejections_and_the_suspect_feedback_warning():
     assert "inbound rejected 10: slave/feedback 9 (foreign_publisher 7, schema 2); slave/shape 1 (unattributed 1)" in text
     assert "force feedback zeroed" in text
     assert "inbound rejected 0" in "\n".join(render_screen(OperatorState(), {}, None, True, inbound={}))
+
+
+def test_a_forger_copying_the_slaves_source_id_gets_no_lasting_force_only_zeroed_feedback_and_a_warning():
+    """Without access control nothing proves who published: a rogue copies the source id from
+    the slave's own samples and sends a false force with sequence numbers just above the
+    slave's. Its first messages pass, but then the slave's own fail the sequence check: a burst,
+    so the operator's feedback is zeroed with a warning within a few steps, counted, and comes
+    back once the slave's numbers pass the forger's. (Access control keeps such a rogue out:
+    tests/test_acl.py.)"""
+    import zenoh
+
+    from master.app import MasterApp
+    from master.link import MasterLink
+    from shared.contract.transport import TransportOptions, open_session
+    router = f"tcp/127.0.0.1:{free_port()}"
+    keys = Keys()
+    with RouterProc(router), SlaveProc(None, "--mode", "client", "--connect", router):
+        session = open_session(TransportOptions(mode="client", connect=(router,)))
+        link = MasterLink(session, keys)
+        device = RecordingDevice()
+        app = MasterApp(link, device, rate_hz=250.0)
+        rogue = open_session(TransportOptions(mode="client", connect=(router,)))
+        seen = []
+        sub = rogue.declare_subscriber(keys.feedback, lambda s: seen.append((s.source_info.source_id,
+                                                                              json.loads(s.payload.to_bytes())["seq"])))
+        pub = rogue.declare_publisher(keys.feedback)
+        forged = []
+
+        def forge():
+            assert wait_for(lambda: len(seen) > 10, 10.0)
+            gid, seq = seen[-1]
+            t_end = time.monotonic() + 0.5
+            k = 0
+            while time.monotonic() < t_end:
+                k += 1
+                body = {"v": 1, "seq": seq + 1 + k, "stamp": time.time(), "force": 1.2345, "band": "excessive"}
+                pub.put(json.dumps(body).encode(), source_info=zenoh.SourceInfo(gid, 10**6 + k))
+                forged.append(k)
+                time.sleep(0.001)
+        try:
+            assert wait_for(lambda: "feedback" in link.latest, 10.0)
+            t = threading.Thread(target=forge)
+            t0 = time.monotonic()
+            t.start()
+            while t.is_alive() or time.monotonic() - t0 < 2.0:
+                app.step(time.monotonic() - t0)
+                time.sleep(0.004)
+            t.join()
+            recovered = wait_for(lambda: (app.step(time.monotonic() - t0), not link.feedback_suspect())[1], 10.0, 0.004)
+            for _ in range(50):
+                app.step(time.monotonic() - t0)
+                time.sleep(0.004)
+        finally:
+            sub.undeclare()
+            rogue.close()
+            link.close()
+            session.close()
+    false_steps = sum(1 for _, c in device.cues if c.force == pytest.approx(1.2345))
+    assert forged and false_steps <= 10, false_steps  # 40 ms at 250 Hz, on a loaded machine
+    assert app.stats.feedback_suspect_steps > 20 and app.stats.warnings
+    assert link.inbound.rejected["slave/feedback"]["out_of_order"] > 20
+    assert recovered and not device.cues[-1][1].stale and device.cues[-1][1].force != pytest.approx(1.2345)
+    print(json.dumps({"forged": len(forged), "false_force_steps": false_steps,
+                      "suspect_steps": app.stats.feedback_suspect_steps,
+                      "rejected": link.inbound.rejected}))
