@@ -22,8 +22,8 @@ import sys
 import threading
 
 from shared.cli import UsageError, run_cli
-from shared.contract.transport import (add_transport_args, default_listen, open_session, options_from_args,
-                                      refuse_or_warn)
+from shared.contract.exposure import default_listen, refuse_or_warn
+from shared.contract.transport import add_transport_args, open_session, options_from_args
 
 
 def configure(p: argparse.ArgumentParser) -> None:

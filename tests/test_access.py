@@ -6,7 +6,8 @@ import sys
 import pytest
 
 from shared.contract.access import AccessPolicy, Identity, zenoh_rules
-from shared.contract.transport import TransportOptions, exposure, zenoh_config
+from shared.contract.exposure import exposure
+from shared.contract.transport import TransportOptions, zenoh_config
 
 RULES = {"relays": {"cert_common_names": ["router"]},
          "catheters": {"cath0": {"master": {"cert_common_names": ["op0"], "usernames": ["op0u"]},

@@ -83,7 +83,8 @@ def test_insecure_runs_and_says_so(tmp_path):
 
 def test_loopback_and_authenticated_endpoints_are_not_refused(tmp_path):
     """Loopback needs nothing; a non-loopback listener with a user/password dictionary is accepted."""
-    from shared.contract.transport import TransportOptions, exposure, is_loopback
+    from shared.contract.exposure import exposure, is_loopback
+    from shared.contract.transport import TransportOptions
     assert is_loopback("tcp/127.0.0.1:1") and is_loopback("tcp/[::1]:1") and is_loopback("tls/localhost:1")
     assert not is_loopback("tcp/0.0.0.0:1") and not is_loopback("tcp/[::]:1") and not is_loopback("tcp/lab-pc:1")
     users = tmp_path / "users.txt"

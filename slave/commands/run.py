@@ -19,8 +19,8 @@ import time
 
 from shared.cli import UsageError
 from shared.contract.keys import Keys
-from shared.contract.transport import (LOOPBACK_DEFAULT_LISTEN, add_transport_args, default_listen, open_session,
-                                      options_from_args, refuse_or_warn)
+from shared.contract.exposure import LOOPBACK_DEFAULT_LISTEN, default_listen, refuse_or_warn
+from shared.contract.transport import add_transport_args, open_session, options_from_args
 
 MM = 1e-3
 
