@@ -95,7 +95,8 @@ class MasterApp:
                 self.console.draw(render_screen(self.state, self.link.snapshot(), self.link.latency(),
                                                 self.link.slave_alive, list(self.link.events)[-1:],
                                                 inbound=self.link.inbound.rejected,
-                                                feedback_suspect=self._suspect))
+                                                feedback_suspect=self._suspect,
+                                                slave_insecure=self.link.slave_insecure))
             deadline += self.period
             wait = deadline - time.monotonic()
             if wait > 0:

@@ -53,7 +53,7 @@ def inbound_line(rejected: dict[str, dict[str, int]]) -> str:
 
 def render_screen(op: OperatorState, snapshot: dict, latency: float | None, slave_alive: bool,
                   events: list[dict] | None = None, inbound: dict[str, dict[str, int]] | None = None,
-                  feedback_suspect: bool = False) -> list[str]:
+                  feedback_suspect: bool = False, slave_insecure: str | None = None) -> list[str]:
     """Console lines from the operator state and the newest slave messages (SI → mm/deg/gf);
     ``inbound``: the ``slave/*`` messages the master dropped, channel → reason → count."""
     m = snapshot.get("measured") or {}
@@ -83,6 +83,8 @@ def render_screen(op: OperatorState, snapshot: dict, latency: float | None, slav
     ]
     if inbound is not None:
         lines.append(inbound_line(inbound)[:160])
+    if slave_insecure:
+        lines.append(f"WARNING: the slave runs INSECURE: {slave_insecure}"[:160])
     if feedback_suspect:
         lines.append("WARNING: burst of invalid slave/feedback: force feedback zeroed (treated as stale)")
     if events:

@@ -62,6 +62,8 @@ class MasterLink:
         self.servo_sent = 0
         self.slave_alive = False
         self.slave_lost_count = 0
+        self.slave_insecure: str | None = None
+        """The reason, when the slave says it runs ``--insecure`` (its ``insecure`` event)."""
         self.inbound = InboundGuard()
         """Checks and counts every ``slave/*`` message (:mod:`master.inbound`)."""
         self._next_event_flush = 0.0
@@ -134,6 +136,8 @@ class MasterLink:
             elif name == "event":
                 self.stats.events += 1
                 self.events.append(msg)
+                if msg.get("kind") == "insecure":
+                    self.slave_insecure = str(msg.get("reason"))
 
     def _on_slave_session(self, sample) -> None:
         import zenoh

@@ -71,7 +71,11 @@ def test_insecure_runs_and_says_so(tmp_path):
             assert link.slave_alive
             assert wait_for(lambda: any(e.get("kind") == "insecure" for e in list(link.events)), 3.0)
             ev = next(e for e in list(link.events) if e.get("kind") == "insecure")
-            assert "0.0.0.0" in ev["reason"]
+            assert "0.0.0.0" in ev["reason"] and link.slave_insecure == ev["reason"]
+            from master.console import render_screen
+            from master.operator import OperatorState
+            screen = render_screen(OperatorState(), link.snapshot(), None, True, slave_insecure=link.slave_insecure)
+            assert any(line.startswith("WARNING: the slave runs INSECURE") for line in screen)
         finally:
             link.close()
             session.close()

@@ -102,6 +102,7 @@ def run(args) -> int:
             "commands": [c for _, c in stats.commands], "overruns": stats.overruns,
             "slave_lost": link.slave_lost_count,
             "inbound_rejected": link.inbound.rejected,
+            "slave_insecure": link.slave_insecure,
             "inbound_accepted": link.inbound.accepted,
             "slave_sessions": list(link.inbound.sessions_seen),
             "feedback_suspect_steps": stats.feedback_suspect_steps,
