@@ -18,6 +18,11 @@ from shared.contract.messages import SCHEMAS, schema_json
 from shared.mcaplog import McapLog
 
 
+LOG_ONLY_CHANNELS = {"master/event": "event"}
+"""Channels the master writes to its log only: channel → schema (``master/event``: the master's
+events, e.g. ``inbound_rejected`` with ``key``, ``reason``, ``count``)."""
+
+
 class SessionLog:
     """Record messages to ``path``; use as a context manager or call ``close``."""
 
@@ -31,6 +36,10 @@ class SessionLog:
                                                      schema_json(name))
                           for channel, name in CHANNEL_MESSAGE.items()}
         self.counts: dict[str, int] = defaultdict(int)
+        # the master's own events (rejected slave/* messages …): in the log, never on the wire
+        for channel, name in LOG_ONLY_CHANNELS.items():
+            self._channels[channel] = self._log.channel(f"{keys.prefix}/{channel}", "catheter.master.event",
+                                                        schema_json(name))
         self.metadata: dict[str, str] = {str(k): str(v) for k, v in (metadata or {}).items()}
         """Written as the MCAP ``session`` metadata record on close (add to it while recording)."""
 

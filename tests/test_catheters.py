@@ -9,7 +9,7 @@ import time
 import pytest
 
 from shared.contract.keys import Keys
-from tests._teleop import SlaveProc, console, free_port, master, measured, router, stream, wait_for
+from tests._teleop import RouterProc, SlaveProc, console, free_port, master, measured, stream, wait_for
 
 MM = 1e-3
 GF = 9.80665e-3
@@ -35,16 +35,14 @@ ramp_s = 0.5
 
 @pytest.fixture
 def two_slaves():
-    port = free_port()
-    r = router(port)
-    ep = f"tcp/127.0.0.1:{port}"
-    slaves = [SlaveProc(None, "--id", cid, "--mode", "client", "--connect", ep) for cid in ("cath0", "cath1")]
-    try:
-        yield ep, slaves
-    finally:
-        for s in slaves:
-            s.stop()
-        r.close()
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with RouterProc(ep):  # catheter-router
+        slaves = [SlaveProc(None, "--id", cid, "--mode", "client", "--connect", ep) for cid in ("cath0", "cath1")]
+        try:
+            yield ep, slaves
+        finally:
+            for s in slaves:
+                s.stop()
 
 
 def test_console_on_cath1_moves_only_cath1_and_a_second_console_is_refused(tmp_path, two_slaves):
