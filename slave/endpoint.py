@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import threading
 import time
 from collections import deque
@@ -41,6 +42,8 @@ MAX_INBOX_PER_TICK = 500
 MAX_EVENTS_PER_TICK = 200
 """Events published per tick; the rest wait in a bounded backlog."""
 EVENT_BACKLOG = 50_000
+NOTICE_PERIOD_S = 1.0
+"""Standing notices (``insecure``) are published again this often, s."""
 MAX_REASONS = 16
 """Distinct reasons tallied in one batched ``rejected`` event."""
 
@@ -116,6 +119,7 @@ class SlaveEndpoint:
         self._last_servo: tuple[int, float] | None = None  # (seq, receipt time on clock)
         self.master_alive = False
         self._notices: list[dict] = []
+        self._next_notice = -math.inf
         self.validate_outgoing = False
         """Check every published message against its schema (slow: tests and debugging)."""
 
@@ -248,10 +252,11 @@ class SlaveEndpoint:
                                          f"round trip {(req.get('rtt') or 0.0) * 1e3:.2f} ms", now))
 
     def add_notice(self, event: dict) -> None:
-        """A standing ``slave/event`` (``kind``, ``reason``): published now and again whenever a
-        master appears, so a console that attaches later still learns it (e.g. ``insecure``)."""
+        """A standing ``slave/event`` (``kind``, ``reason``): published now, again whenever a
+        master appears and every :data:`NOTICE_PERIOD_S` (a console that only watches, holding no
+        lease and so no ``alive/master`` token, learns it too), e.g. ``insecure``."""
         self._notices.append(dict(event))
-        self._events.append(dict(event))
+        self._next_notice = -math.inf  # out with the next tick
 
     def _reply_json(self, query, key: str, body: Any) -> None:
         try:
@@ -343,6 +348,9 @@ class SlaveEndpoint:
     def tick(self, now: float):
         """One loop iteration: inputs → core.tick → publish. Returns the core's state."""
         self._drain_inbox(now)
+        if self._notices and now >= self._next_notice:
+            self._next_notice = now + NOTICE_PERIOD_S
+            self._events.extend(dict(n) for n in self._notices)
         state = self.core.tick(now)
         self._queue_events(self.core.drain_events())
         rec = self.recorder
