@@ -10,7 +10,7 @@ long it held it before publishing (``servo_dwell``), so the network round trip i
 ``receipt − send − dwell``.
 
 Commanding needs the slave's lease (:mod:`slave.lease`): :meth:`MasterLink.acquire` asks for it
-(a refusal raises :class:`LeaseRefused` naming who commands), a thread renews it every quarter of
+on ``master/lease`` and waits for the answer on ``slave/lease`` (a refusal raises :class:`LeaseRefused` naming who commands), a thread renews it every quarter of
 its lifetime, and :meth:`close` gives it back. Only a master holding the lease declares
 ``alive/master`` (a refused console leaving must not look like the commanding master leaving).
 Each lease request carries the master's send time and its estimate of its clock minus the
@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from master.clocksync import ClockFilter, clock_sample
 from master.inbound import InboundGuard
 from shared.contract.keys import Keys
-from shared.contract.messages import Rejected, decode, encode
+from shared.contract.messages import Rejected, encode
 from shared.contract.validation import Sequencer
 
 ACQUIRE_EXCHANGES = 4
@@ -100,6 +100,8 @@ class MasterLink:
         self._renewer: threading.Thread | None = None
         self._stop = threading.Event()
         self._token = None
+        self._lease_cv = threading.Condition()
+        self._lease_reply: tuple[dict, float] | None = None
         self.on_message = on_message
         # seq starts at the µs wall clock: a restarted master never reuses a sequence number
         self._seq = Sequencer(clock=clock, start=int(clock() * 1e6))
@@ -133,6 +135,8 @@ class MasterLink:
                                                     congestion_control=zenoh.CongestionControl.DROP)
         self._pub_command = session.declare_publisher(keys.command, priority=zenoh.Priority.INTERACTIVE_HIGH,
                                                       congestion_control=zenoh.CongestionControl.BLOCK)
+        self._pub_lease = session.declare_publisher(keys.lease_request, priority=zenoh.Priority.INTERACTIVE_HIGH,
+                                                    congestion_control=zenoh.CongestionControl.BLOCK)
         self._subs = [session.declare_subscriber(keys.slave_all, self._on_sample),
                       session.liveliness().declare_subscriber(keys.alive_slave, self._on_slave_alive, history=True),
                       session.liveliness().declare_subscriber(keys.alive_slave_session("*"), self._on_slave_session,
@@ -141,21 +145,32 @@ class MasterLink:
 
     # ------------------------------------------------------------------ lease and clock
     def _lease_exchange(self, op: str, timeout: float) -> dict:
-        """One request on ``slave/lease``; the reply (a clock sample is taken from it)."""
+        """One request on ``master/lease`` and its answer on ``slave/lease`` (a clock sample is taken)."""
         best = self.clock_filter.best()
-        req = {"v": 1, "seq": 0, "stamp": self.clock(), "op": op, "holder": self.holder, "name": self.name[:128],
-               "offset": best.offset if best else None, "rtt": best.rtt if best else None}
-        req["t0"] = t0 = self.clock()
-        payload = encode("lease_request", req)
-        for reply in self.session.get(self.keys.lease, payload=payload, timeout=timeout):
-            t3 = self.clock()
-            if reply.ok is None:
-                raise ValueError(f"lease: the slave answered with an error: {reply.err.payload.to_string()}")
-            body = decode("lease_reply", reply.ok.payload.to_bytes())
-            if body.get("t0") == t0:
-                self.clock_filter.add(clock_sample(t0, float(body["t1"]), t3))
-            return body
-        raise ValueError(f"lease: no answer from {self.keys.lease} within {timeout} s")
+        req = self._seq.stamp("lease_request", {
+            "op": op, "holder": self.holder, "name": self.name[:128],
+            "offset": best.offset if best else None, "rtt": best.rtt if best else None})
+        with self._lease_cv:
+            self._lease_reply = None
+            req["t0"] = t0 = self.clock()
+            payload = encode("lease_request", req)
+            self._pub_lease.put(payload)
+            self._record("master/lease", payload)
+            answered = self._lease_cv.wait_for(
+                lambda: self._lease_reply is not None and self._lease_reply[0].get("t0") == t0, timeout)
+            if not answered:
+                raise ValueError(f"lease: no answer on {self.keys.lease} within {timeout} s")
+            body, t3 = self._lease_reply
+        self.clock_filter.add(clock_sample(t0, float(body["t1"]), t3))
+        return body
+
+    def _on_lease_reply(self, msg: dict) -> None:
+        t3 = self.clock()
+        if msg.get("holder") != self.holder:
+            return  # the answer to another master
+        with self._lease_cv:
+            self._lease_reply = (msg, t3)
+            self._lease_cv.notify_all()
 
     def acquire(self, timeout: float = 2.0) -> dict:
         """Take the lease (and measure the clock offset); the last reply. Raises
@@ -266,6 +281,8 @@ class MasterLink:
             self.received_at[name] = time.monotonic()
             if name == "measured":
                 self._on_measured(msg, t)
+            elif name == "lease":
+                self._on_lease_reply(msg)
             elif name == "event":
                 self.stats.events += 1
                 self.events.append(msg)
@@ -369,3 +386,4 @@ class MasterLink:
             self._token.undeclare()
         self._pub_servo.undeclare()
         self._pub_command.undeclare()
+        self._pub_lease.undeclare()

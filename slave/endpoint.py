@@ -7,9 +7,11 @@ loop) hands queued targets/commands/rejections to the core, runs one core tick a
 ``slave/measured``, ``slave/feedback`` (real-time priority, express), ``slave/shape`` (at
 camera rate) and ``slave/event``. It declares ``alive/slave`` and watches ``alive/master``:
 when the master's token goes away the core is told (safe hold). Queryables answer
-``slave/config``, ``slave/calibration`` and ``slave/lease`` (:mod:`slave.lease`: one commanding
-master at a time; its requests also carry the master's clock offset, which moves target stamps
-onto the slave's clock before their age is judged). Inputs from anyone but the lease holder are
+``slave/config`` and ``slave/calibration``. Lease requests on ``master/lease`` are answered on
+``slave/lease`` (:mod:`slave.lease`: one commanding master at a time; put, not queried, so the
+access-control rules that let only a catheter's master identity publish on its ``master/*``
+decide who may ask; the requests also carry the master's clock offset, which moves target
+stamps onto the slave's clock before their age is judged). Inputs from anyone but the lease holder are
 rejected (an e-stop is obeyed from anyone).
 
 ``recorder`` (the black box, :class:`slave.blackbox.BlackBox`) receives every input with its
@@ -119,6 +121,7 @@ class SlaveEndpoint:
         self._last_servo: tuple[int, float] | None = None  # (seq, receipt time on clock)
         self.master_alive = False
         self._notices: list[dict] = []
+        self._lease_pub_lock = threading.Lock()
         self._next_notice = -math.inf
         self.validate_outgoing = False
         """Check every published message against its schema (slow: tests and debugging)."""
@@ -140,8 +143,10 @@ class SlaveEndpoint:
         self._queryables = [
             session.declare_queryable(keys.config, self._on_config_query),
             session.declare_queryable(keys.calibration, self._on_calibration_query),
-            session.declare_queryable(keys.lease, self._on_lease_query),
         ]
+        self._subs.append(session.declare_subscriber(keys.lease_request, self._on_lease_request))
+        self._pub_lease = session.declare_publisher(keys.lease, priority=zenoh.Priority.INTERACTIVE_HIGH,
+                                                    congestion_control=zenoh.CongestionControl.BLOCK)
         self._token = session.liveliness().declare_token(keys.alive_slave)
         # which session speaks for the catheter: masters drop slave/* from any other (master.inbound)
         self._session_token = session.liveliness().declare_token(keys.alive_slave_session(str(session.zid())))
@@ -193,24 +198,23 @@ class SlaveEndpoint:
         else:
             self._inbox.append(("master_seen",))
 
-    def _on_lease_query(self, query) -> None:
+    def _on_lease_request(self, sample) -> None:
         now, wall = self.clock(), self.wall_clock()
+        raw = sample.payload.to_bytes()
         try:
-            raw = query.payload.to_bytes() if query.payload is not None else b""
             req = decode("lease_request", raw)
         except Rejected as exc:
-            query.reply_err(f"lease request rejected: {exc}")
-            self._inbox.append(("rejected", f"slave/lease {exc}", now, "slave/lease", raw))
+            self._inbox.append(("rejected", f"master/lease {exc}", now, "master/lease", raw))
             return
         except Exception as exc:
-            query.reply_err(f"lease request rejected: {type(exc).__name__}")
+            self._inbox.append(("rejected", f"master/lease internal: {type(exc).__name__}", now, "master/lease", raw))
             return
         holder = req["holder"]
         if req["op"] == "release":
             if self.lease.release(holder):
                 self._inbox.append(("lease", f"released by {req.get('name') or holder}", now))
             body = {"granted": False, "ttl": self.lease.ttl, "holder_name": None, "expires_in": None,
-                    "reason": "released", "t0": req.get("t0"), "t1": self.wall_clock()}
+                    "reason": "released", "holder": holder, "t0": req.get("t0"), "t1": self.wall_clock()}
         else:
             reply = self.lease.acquire(holder, str(req.get("name") or holder), now)
             if reply.granted:
@@ -220,12 +224,11 @@ class SlaveEndpoint:
             else:
                 self._inbox.append(("lease", f"refused to {req.get('name') or holder}: {reply.reason}", now))
             body = {"granted": reply.granted, "ttl": reply.ttl, "holder_name": reply.holder_name,
-                    "expires_in": reply.expires_in, "reason": reply.reason, "t0": req.get("t0"),
+                    "expires_in": reply.expires_in, "reason": reply.reason, "holder": holder, "t0": req.get("t0"),
                     "t1": self.wall_clock()}
-        try:
-            query.reply(self.keys.lease, encode("lease_reply", self._seq.stamp("lease_reply", body)))
-        except Exception as exc:
-            query.reply_err(f"{type(exc).__name__}: {exc}")
+        with self._lease_pub_lock:  # replies from several callback threads: one sequence
+            self._publish(self._pub_lease, "lease_reply", body)
+        self._inbox.append(("lease_request", now, raw, body["granted"] or req["op"] == "release", body["reason"]))
 
     def _take_clock_offset(self, req: dict, wall: float, now: float, new_holder: bool) -> None:
         """Use the holder's clock-offset estimate when it is plausible (:func:`slave.lease.offset_plausible`)."""
@@ -308,6 +311,9 @@ class SlaveEndpoint:
                 core.note_event("lease", item[1], item[2])
             elif kind == "new_master":
                 core.forget_sequence()
+            elif kind == "lease_request":
+                if rec is not None:
+                    rec.input("master/lease", item[1], item[2], item[3], item[4])
 
     def _queue_events(self, events) -> None:
         """Faults and commands go out one by one; the rejections of one tick go out as one
@@ -392,5 +398,5 @@ class SlaveEndpoint:
             s.undeclare()
         self._token.undeclare()
         self._session_token.undeclare()
-        for p in (self._pub_measured, self._pub_feedback, self._pub_shape, self._pub_event):
+        for p in (self._pub_measured, self._pub_feedback, self._pub_shape, self._pub_event, self._pub_lease):
             p.undeclare()

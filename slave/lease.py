@@ -1,15 +1,16 @@
 """One commanding master per catheter: the lease the slave grants and the master renews.
 
-A master asks on ``slave/lease`` (a Zenoh query, :data:`shared.contract.messages.LEASE_REQUEST`)
-with a random holder id. The slave grants the lease when it is free, has expired, or is already
+A master asks on ``master/lease`` (:data:`shared.contract.messages.LEASE_REQUEST`) with a random
+holder id; the slave answers on ``slave/lease``. The slave grants the lease when it is free, has expired, or is already
 that master's, for ``ttl`` s from the request; while it runs, anyone else is refused with the
 holder's name. Every ``master/servo`` and ``master/command`` carries the holder id (``lease``) and
 the endpoint acts only on the holder's (an e-stop is obeyed from anyone). The lease ends when its
 holder gives it back, stops renewing for ``ttl`` s, or its liveliness token goes away.
 
 The lease is not access control (a peer that can read ``master/servo`` sees the holder id):
-it keeps two honest consoles from commanding one catheter at once. Who may command at all is
-the job of TLS and the access-control rules.
+it keeps two honest consoles from commanding one catheter at once. Who may command at all (and
+so who may ask for the lease, a put on ``master/*``) is the job of TLS and the access-control
+rules.
 
 The same exchange carries the clock offset (NTP-style): each request holds the master's send
 time ``t0`` and its current estimate of its clock minus the slave's (``offset``). The slave

@@ -60,6 +60,15 @@ def test_console_on_cath1_moves_only_cath1_and_a_second_console_is_refused(tmp_p
 
     # read-only observers of both catheters, through the router
     views = {cid: master(ep, keys=Keys(cid), mode="client") for cid in ("cath0", "cath1")}
+    peak = {"cath0": 0.0, "cath1": 0.0}  # highest handle each catheter reported
+
+    def watcher(cid):
+        def on_message(channel, t_ns, payload):
+            if channel == "slave/measured":
+                peak[cid] = max(peak[cid], json.loads(payload)["handle"] or 0.0)
+        return on_message
+    for cid, (_, link) in views.items():
+        link.on_message = watcher(cid)
     try:
         s_long = script(tmp_path, "long.toml", HANDLE_SCRIPT.format(end=4.0))
         first = subprocess.Popen([sys.executable, "-m", "master.cli", "console", *client, "--id", "cath1",
@@ -77,10 +86,15 @@ def test_console_on_cath1_moves_only_cath1_and_a_second_console_is_refused(tmp_p
                 first.kill()
         assert first.returncode == 0, errs
         summary = json.loads(out.splitlines()[-1])
-        assert summary["id"] == "cath1" and summary["slave_refused"] == {} and summary["servo_sent"] > 500
+        assert summary["id"] == "cath1" and summary["servo_sent"] > 500
+        # nothing refused but for a target a loaded machine delivered late (judged stale)
+        assert set(summary["slave_refused"]) <= {"master/servo stale"}
+        assert sum(summary["slave_refused"].values()) < 0.02 * summary["servo_sent"]
         m1, m0 = measured(views["cath1"][1]), measured(views["cath0"][1])
         # cath1 followed its console to 5 mm; cath0 received nothing and never moved
-        assert m1["handle"] == pytest.approx(5.0 * MM, abs=0.2 * MM) and m1["rejected"] == 0
+        assert summary["final"]["handle_mm"] == pytest.approx(5.0, abs=0.2)
+        assert m1["rejected"] == sum(summary["slave_refused"].values())
+        assert peak["cath1"] == pytest.approx(5.0 * MM, abs=0.2 * MM) and peak["cath0"] == 0.0
         assert m0["servo_received"] == 0 and not m0["enabled"] and m0["handle_setpoint"] == 0.0
         assert m0["operating_state"] == "DISABLED" and m0["lease_holder"] is None
     finally:

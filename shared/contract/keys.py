@@ -42,6 +42,8 @@ class Keys:
     @property
     def calibration(self) -> str: return self._k("slave/calibration")
     @property
+    def lease_request(self) -> str: return self._k("master/lease")
+    @property
     def lease(self) -> str: return self._k("slave/lease")
     @property
     def alive_master(self) -> str: return self._k("alive/master")
@@ -75,5 +77,6 @@ ALL_ALIVE_SLAVES = "catheter/*/alive/slave"
 CHANNEL_MESSAGE = {
     "master/servo": "servo", "master/command": "command", "slave/measured": "measured",
     "slave/feedback": "feedback", "slave/shape": "shape", "slave/event": "event",
+    "master/lease": "lease_request", "slave/lease": "lease_reply",
 }
 """Channel → message name in :data:`shared.contract.messages.SCHEMAS`."""

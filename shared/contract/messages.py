@@ -133,7 +133,7 @@ EVENT = _schema(
 
 LEASE_REQUEST = _schema(
     "catheter.master.lease_request",
-    "Query payload on slave/lease: acquire or renew (op 'acquire') or give back (op 'release') the "
+    "Request on master/lease: acquire or renew (op 'acquire') or give back (op 'release') the "
     "right to command. t0: the master's clock when sent (s); offset, rtt: the master's estimate of "
     "its clock minus the slave's and of the link's round trip (s), from earlier replies.",
     {"op": {"enum": ["acquire", "release"]},
@@ -144,12 +144,13 @@ LEASE_REQUEST = _schema(
 
 LEASE_REPLY = _schema(
     "catheter.slave.lease_reply",
-    "Reply on slave/lease. granted: this master may command until the lease expires (ttl s after "
-    "this reply unless renewed); else holder_name says who commands. t0: echoed; t1: the slave's "
-    "clock when it answered (s).",
+    "Reply on slave/lease to the request of holder. granted: it may command until the lease expires "
+    "(ttl s after this reply unless renewed); else holder_name says who commands. t0: echoed; t1: "
+    "the slave's clock when it answered (s).",
     {"granted": {"type": "boolean"}, "ttl": _num, "holder_name": {"type": ["string", "null"]},
+     "holder": {"type": "string"},
      "expires_in": _nullable_num, "reason": {"type": ["string", "null"]}, "t0": _nullable_num, "t1": _num},
-    ["granted", "ttl", "t1"], closed=False)
+    ["granted", "ttl", "holder", "t1"], closed=False)
 
 SCHEMAS: dict[str, dict] = {
     "servo": SERVO, "command": COMMAND, "measured": MEASURED,
