@@ -38,6 +38,8 @@ from shared.contract.validation import Sequencer
 
 ACQUIRE_EXCHANGES = 4
 """Lease exchanges when acquiring: the first measures the clock, the later ones refine and report it."""
+EXCHANGE_TIMEOUT_S = 0.5
+"""One lease exchange is given up (and retried) after this long: a request or reply may be lost."""
 RETRY_AFTER_S = 1.0
 """After a refused or unanswered lease request, sending does not ask again for this long."""
 
@@ -175,10 +177,21 @@ class MasterLink:
     def acquire(self, timeout: float = 2.0) -> dict:
         """Take the lease (and measure the clock offset); the last reply. Raises
         :class:`LeaseRefused` when another master holds it, ValueError when no slave answers."""
+        deadline = time.monotonic() + timeout
         with self._lease_lock:
-            body = {}
-            for _ in range(ACQUIRE_EXCHANGES):
-                body = self._lease_exchange("acquire", timeout)
+            body: dict = {}
+            granted = 0
+            while granted < ACQUIRE_EXCHANGES:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    if granted:
+                        break  # the renewals refine the clock
+                    raise ValueError(f"lease: no answer on {self.keys.lease} within {timeout} s")
+                try:
+                    body = self._lease_exchange("acquire", min(remaining, EXCHANGE_TIMEOUT_S))
+                except ValueError:
+                    continue  # lost on the way: ask again
+                granted += 1
                 if not body["granted"]:
                     self._next_try = time.monotonic() + RETRY_AFTER_S
                     raise LeaseRefused(f"catheter {self.keys.catheter_id} refused this console: "
@@ -220,7 +233,7 @@ class MasterLink:
         if self.lease_granted or self._stop.is_set() or not self.slave_alive or time.monotonic() < self._next_try:
             return
         try:
-            self.acquire(timeout=0.5)
+            self.acquire()
         except ValueError:
             self._next_try = time.monotonic() + RETRY_AFTER_S
 
