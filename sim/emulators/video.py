@@ -4,7 +4,7 @@
 BGR image, e.g. the simulated bench's current camera frame), encodes it as JPEG and serves the
 newest one to every client of ``http://HOST:PORT/stream.mjpg`` as ``multipart/x-mixed-replace``
 (what OpenCV's ``cv2.VideoCapture(url)`` reads through FFmpeg). A client that falls behind gets
-the newest frame, never a backlog. ``pause()`` stops the stream (clients see no new frames, as
+the newest frame, never a backlog; with no client connected nothing is rendered. ``pause()`` stops the stream (clients see no new frames, as
 when a camera stalls; new connections are refused) and ``resume()`` restarts it.
 """
 from __future__ import annotations
@@ -41,6 +41,7 @@ class MjpegStream:
         self._closed = threading.Event()
         self.frames = 0
         self.errors = 0
+        self._clients = 0
         stream = self
 
         class Handler(BaseHTTPRequestHandler):
@@ -99,7 +100,9 @@ class MjpegStream:
             if delay > 0:
                 self._closed.wait(delay)
             next_t = max(next_t + period, time.monotonic() - period)
-            if self._paused.is_set():
+            with self._cond:
+                idle = self._clients == 0
+            if self._paused.is_set() or idle:
                 continue
             try:
                 ok, buf = cv2.imencode(".jpg", self.render(), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
@@ -115,7 +118,16 @@ class MjpegStream:
                 self._cond.notify_all()
 
     def _serve(self, out) -> None:
-        sent = 0
+        with self._cond:
+            self._clients += 1
+            sent = self._index
+        try:
+            self._stream_to(out, sent)
+        finally:
+            with self._cond:
+                self._clients -= 1
+
+    def _stream_to(self, out, sent: int) -> None:
         while not self._closed.is_set() and not self._paused.is_set():
             with self._cond:
                 while self._index == sent and not self._closed.is_set() and not self._paused.is_set():
