@@ -108,3 +108,21 @@ def test_config_validation():
         NetFTConfig(host="127.0.0.1", counts_per_force=0.0)
     with pytest.raises(ValueError, match="bogus"):
         NetFTConfig.from_dict({"host": "127.0.0.1", "bogus": 1})
+
+
+def test_records_waiting_in_the_socket_are_not_a_silent_box(source):
+    """A receive thread that was not scheduled leaves records in the socket: read() takes them
+    instead of calling the box silent; a box that really went silent still is."""
+    with NetFTEmulator(source, config=EmulatorConfig(rate_hz=500)) as emu, \
+            NetFTSensor(NetFTConfig(host="127.0.0.1", port=emu.address[1], stale_after=0.05)) as sensor:
+        sensor._closed.set()                       # the receive thread stops taking records
+        sensor._thread.join(timeout=1.0)
+        time.sleep(0.12)                           # > stale_after: records pile up in the socket
+        before = sensor.records
+        w = sensor.read()
+        assert w is not None and sensor.records > before and time.monotonic() - w.stamp < 0.05
+        emu.mute()
+        time.sleep(0.12)
+        with pytest.raises(DeviceError, match="no record"):
+            sensor.read()
+        sensor._closed.clear()                     # let close() send the stop request

@@ -8,7 +8,8 @@ turn into the catheter's planar frame through ``rotation`` (sensor axes -> plana
 
 Sequence numbers drop late and duplicated datagrams and count lost ones. A record with a
 non-zero status, or no record for ``stale_after`` s, makes ``read()`` raise
-:class:`~slave.devices.DeviceError`; while the stream is stale the driver re-sends the
+:class:`~slave.devices.DeviceError` — after ``read()`` has taken any records already waiting in
+the socket (a receive thread the OS did not schedule is not a silent box); while the stream is stale the driver re-sends the
 start request every ``restart_interval`` s, so a box that rebooted or a cable that was
 replugged resumes by itself. ``bias()`` sends the RDT software-bias command (the box
 zeroes itself with the load present at that moment).
@@ -16,6 +17,7 @@ zeroes itself with the load present at that moment).
 from __future__ import annotations
 
 import math
+import select
 import socket
 import struct
 import threading
@@ -112,6 +114,11 @@ class NetFTSensor:
     def read(self) -> Wrench | None:
         with self._lock:
             latest, age, status = self._latest, time.monotonic() - self._latest_t, self._status
+        if age > self.config.stale_after and self._drain():
+            # records were waiting in the socket: our receive thread was not scheduled, the box
+            # did not go silent
+            with self._lock:
+                latest, age, status = self._latest, time.monotonic() - self._latest_t, self._status
         if status:
             raise DeviceError(f"Net F/T {self.config.host}: status word 0x{status:08X} (sensor error)")
         if latest is None:
@@ -167,6 +174,29 @@ class NetFTSensor:
         self._last_sequence = sequence
         return True
 
+    def _drain(self) -> bool:
+        """Take the records already waiting in the socket (without blocking); True if any."""
+        got = False
+        try:
+            while select.select([self._sock], [], [], 0.0)[0]:
+                got = self._take(self._sock.recv(64), time.monotonic()) or got
+        except (OSError, ValueError):  # closed, or ICMP unreachable: nothing waiting
+            pass
+        return got
+
+    def _take(self, data: bytes, stamp: float) -> bool:
+        """One received datagram: True if it was a new record."""
+        if len(data) != RECORD.size:
+            return False
+        sequence, _ft_sequence, status, *counts = RECORD.unpack(data)
+        with self._lock:
+            if not self._accept(sequence):
+                return False
+            self.records += 1
+            self._status = status
+            self._latest, self._latest_t = self._to_wrench(tuple(counts), stamp), stamp
+        return True
+
     def _receive(self) -> None:
         cfg = self.config
         while not self._closed.is_set():
@@ -186,14 +216,4 @@ class NetFTSensor:
             except OSError:  # ICMP port unreachable: the box is not listening (yet)
                 time.sleep(0.01)
                 continue
-            stamp = time.monotonic()
-            if len(data) != RECORD.size:
-                continue
-            sequence, _ft_sequence, status, *counts = RECORD.unpack(data)
-            if not self._accept(sequence):
-                continue
-            wrench = self._to_wrench(tuple(counts), stamp)
-            with self._lock:
-                self.records += 1
-                self._status = status
-                self._latest, self._latest_t = wrench, stamp
+            self._take(data, time.monotonic())
