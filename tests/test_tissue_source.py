@@ -2,7 +2,6 @@
 else none (with a reason) — on the simulated bench's fast path and on its own."""
 import math
 
-import numpy as np
 import pytest
 
 from shared.devices import TipObservation

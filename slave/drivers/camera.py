@@ -24,7 +24,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
-import numpy as np
 
 from shared.devices import DeviceError, Frame, TipObservation
 from slave.frame_path import FrameProcessor, FrameTracker, FrameVisionConfig
