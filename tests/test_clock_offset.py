@@ -56,7 +56,9 @@ def test_skewed_clock_session_has_nothing_stale_and_old_targets_are_still_reject
     master_skew = skew if side == "master" else 0.0
     script = tmp_path / "s.toml"
     script.write_text(SCRIPT)
-    with SlaveProc(ep, "--clock-offset-s", str(slave_skew), "--record", str(tmp_path)) as slave:
+    # max age 0.3 s: room for a loaded machine's stalls, yet a 2 s skew left uncorrected would have
+    # every target refused, and a target 0.5 s old still is
+    with SlaveProc(ep, "--clock-offset-s", str(slave_skew), "--record", str(tmp_path), "--max-age", "0.3") as slave:
         out = console("--connect", ep, "--script", str(script), "--no-console", "--json",
                       "--clock-offset-s", str(master_skew))
         assert out.returncode == 0, out.stderr
