@@ -14,8 +14,9 @@ on ``master/lease`` and waits for the answer on ``slave/lease`` (a refusal raise
 its lifetime, and :meth:`close` gives it back. Only a master holding the lease declares
 ``alive/master`` (a refused console leaving must not look like the commanding master leaving).
 Each lease request carries the master's send time and its estimate of its clock minus the
-slave's (:mod:`master.clocksync`), so the slave judges target ages on its own clock. Sending a
-first target or command acquires the lease if that has not been done.
+slave's (:mod:`master.clocksync`), so the slave judges target ages on its own clock. A first
+command acquires the lease if that has not been done (waiting for it); a first streamed target
+starts acquiring it in the background (the sender's loop never waits).
 """
 from __future__ import annotations
 
@@ -100,6 +101,7 @@ class MasterLink:
         self._lease_lock = threading.Lock()
         self._next_try = 0.0
         self._renewer: threading.Thread | None = None
+        self._acquirer: threading.Thread | None = None
         self._stop = threading.Event()
         self._token = None
         self._lease_cv = threading.Condition()
@@ -229,9 +231,18 @@ class MasterLink:
         best = self.clock_filter.best()
         return best.offset if best else None
 
-    def _ensure_lease(self) -> None:
+    def _ensure_lease(self, wait: bool) -> None:
+        """Acquire the lease if it is not held: waiting for it (a command), or in the background
+        (the streamed targets must never stall the sender's loop; they are refused until then)."""
         if self.lease_granted or self._stop.is_set() or not self.slave_alive or time.monotonic() < self._next_try:
             return
+        if wait:
+            self._acquire_quietly()
+        elif self._acquirer is None or not self._acquirer.is_alive():
+            self._acquirer = threading.Thread(target=self._acquire_quietly, name="lease-acquire", daemon=True)
+            self._acquirer.start()
+
+    def _acquire_quietly(self) -> None:
         try:
             self.acquire()
         except ValueError:
@@ -239,7 +250,7 @@ class MasterLink:
 
     # ------------------------------------------------------------------ out
     def send_servo(self, mode: str, value: float, motion_compensation: bool, clutch: bool = False) -> dict:
-        self._ensure_lease()
+        self._ensure_lease(wait=False)
         msg = self._seq.stamp("servo", {"mode": mode, "value": float(value),
                                         "motion_compensation": bool(motion_compensation), "clutch": bool(clutch),
                                         "lease": self.holder})
@@ -256,7 +267,7 @@ class MasterLink:
         return msg
 
     def send_command(self, command: str) -> dict:
-        self._ensure_lease()
+        self._ensure_lease(wait=True)
         msg = self._seq.stamp("command", {"command": command, "lease": self.holder})
         payload = encode("command", msg)
         self._pub_command.put(payload)
@@ -385,6 +396,8 @@ class MasterLink:
 
     def close(self) -> None:
         self._stop.set()
+        if self._acquirer is not None:
+            self._acquirer.join(timeout=3.0)
         if self._renewer is not None:
             self._renewer.join(timeout=2.0)
         if self.lease_granted:
