@@ -100,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
         out[name + "_cpu"] = statistics.median(cpus)
         if name == "rtf_no_render":
             out["newton_share_of_rod_solves"] = stats["newton_solves"] / max(stats["solves"], 1)
-            out["rod_solves_not_converged"] = stats["not_converged"]
+            out["rod_solves_retried"] = stats["retried"]
+            out["rod_solves_failed"] = stats["failed"]
     out["rod_period_ms"] = cfg.sim.rod_period_s * 1e3
     out["targets"] = {"static_solve_warm_ms": 0.5, "rtf_no_render": 10.0, "rtf_render_30fps": 3.0}
     _bench.emit(out, args.json)

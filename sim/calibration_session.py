@@ -10,7 +10,8 @@ The procedure follows the bench of thesis ch. 5-6 and is run on :class:`sim.worl
    (the reference at exactly that handle state); then the wall moves in along its normal
    (tilted by ``wall_angle_deg`` from the tip axis) until it would reach ``penetration_mm``
    past the free tip; once settled the force sensor is averaged and a frame taken. A press
-   above ``max_force_gf`` is done again less deep.
+   above ``max_force_gf``, or whose final state is not a rod equilibrium (the rod solve found
+   none, :attr:`sim.world.Truth.converged`), is done again less deep.
 
 Session file (JSON, ``"format": "catheter-calibration-session"``, ``"version": 1``; SI units)::
 
@@ -21,7 +22,9 @@ Session file (JSON, ``"format": "catheter-calibration-session"``, ``"version": 1
      "free_space": [{"handle", "direction": "push" | "pull", "frame": "frames/free_000.png"}, ...],
      "loaded": [{"handle", "direction", "frame", "free_frame", "force": [fx, fy]}, ...],
      "truth": {"free_space": [{"tip": [x, y, phi], "free_tip_angle"}, ...],
-               "loaded": [{"tip", "force", "free_tip"}, ...]}}
+               "loaded": [{"tip", "force", "free_tip", "in_contact", "converged",
+                           "rod_solves_failed"}, ...],
+               "rod_solves_failed", "redone_unconverged", "redone_force", "unconverged_kept"}}
 
 ``force`` is the force *on the catheter tip* in the base frame (N), i.e. minus the biased
 sensor reading; ``handle`` the stage position read back (m); ``frame`` paths are relative to
@@ -165,10 +168,44 @@ def loaded_sample(cfg: BenchConfig, handle: float, wall_angle: float, penetratio
     force = -np.mean(readings, axis=0)                     # the sensor feels minus the force on the tip
     sample = {"handle": world.actuator.read().position, "direction": "push", "force": force.tolist()}
     truth = {"tip": list(tr.tip), "force": list(tr.contact_force), "free_tip": list(free_tip),
-             "in_contact": tr.in_contact}
+             "in_contact": tr.in_contact, "converged": tr.converged,
+             "rod_solves_failed": world.solve_stats["failed"]}
     if frames == 1:
         return sample, truth, free_imgs[0], imgs[0]
     return sample, truth, free_imgs, imgs
+
+
+@dataclass
+class PressCounts:
+    """What it took to record a session's loaded samples."""
+
+    rod_solves_failed: int = 0
+    """Rod solves without an equilibrium, over every press tried (sim.world.World.solve_stats)."""
+    redone_unconverged: int = 0
+    """Presses done again less deep because the recorded state was not an equilibrium."""
+    redone_force: int = 0
+    """Presses done again less deep because they exceeded the force limit."""
+
+
+def press(cfg: BenchConfig, handle: float, wall_angle: float, penetration: float, plan: SessionPlan, seed: int,
+          counts: PressCounts, frames: int = 1, max_force_gf: float | None = None, tries: int = 8):
+    """:func:`loaded_sample`, done again with the wall advanced ``plan.backoff`` times as far
+    while the recorded state is not a converged rod equilibrium (the rod found none at that
+    load: an almost straight tip loaded near its axis, stick-slip on the tissue) or, with
+    ``max_force_gf``, the sensor reads more than that. ``counts`` is updated. A sample still
+    unconverged after ``tries`` presses is returned as it is (its truth says so)."""
+    for _ in range(tries):
+        got = loaded_sample(cfg, handle, wall_angle, penetration, plan, seed, frames=frames)
+        sample, truth = got[0], got[1]
+        counts.rod_solves_failed += truth["rod_solves_failed"]
+        if not truth["converged"]:
+            counts.redone_unconverged += 1
+        elif max_force_gf is not None and math.hypot(*sample["force"]) > max_force_gf * GF:
+            counts.redone_force += 1
+        else:
+            break
+        penetration *= plan.backoff
+    return got
 
 
 def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: SessionPlan = SessionPlan(),
@@ -182,17 +219,15 @@ def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: 
     free, free_truth = free_space_sweep(cfg, plan, out, seed, progress)
     rng = np.random.default_rng(seed)
     loaded, loaded_truth = [], []
+    counts = PressCounts()
     total = len(plan.loaded_handles_mm) * plan.samples_per_handle
     for h_mm in plan.loaded_handles_mm:
         for _ in range(plan.samples_per_handle):
             k = len(loaded)
             angle = math.radians(rng.uniform(*plan.wall_angle_deg))
             pen = 1e-3 * rng.uniform(*plan.penetration_mm)
-            for _ in range(8):
-                sample, truth, free_img, img = loaded_sample(cfg, h_mm * 1e-3, angle, pen, plan, seed + 1000 + k)
-                if math.hypot(*sample["force"]) <= plan.max_force_gf * GF:
-                    break
-                pen *= plan.backoff
+            sample, truth, free_img, img = press(cfg, h_mm * 1e-3, angle, pen, plan, seed + 1000 + k, counts,
+                                                 max_force_gf=plan.max_force_gf)
             sample["free_frame"] = _save(free_img, out, f"loaded_{k:03d}_free.png")
             sample["frame"] = _save(img, out, f"loaded_{k:03d}.png")
             loaded.append(sample)
@@ -207,7 +242,9 @@ def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: 
                      "marker_offsets": list(c.marker_offsets)},
         "camera": {"mm_per_px": cfg.camera.mm_per_px, "base_px": list(cfg.camera.base_px)},
         "free_space": free, "loaded": loaded,
-        "truth": {"free_space": free_truth, "loaded": loaded_truth},
+        "truth": {"free_space": free_truth, "loaded": loaded_truth, "rod_solves_failed": counts.rod_solves_failed,
+                  "redone_unconverged": counts.redone_unconverged, "redone_force": counts.redone_force,
+                  "unconverged_kept": sum(not t["converged"] for t in loaded_truth)},
     }
     path = out / "session.json"
     path.write_text(json.dumps(session, indent=1, allow_nan=False) + "\n")
@@ -251,18 +288,20 @@ def force_index_samples(cfg: BenchConfig | None = None, plan: SessionPlan = EXPE
     cfg = with_overrides(cfg, {"sim.step_s": plan.step_s, "sim.rod_period_s": 2 * plan.step_s})
     rng = np.random.default_rng(seed)
     out = []
+    counts = PressCounts()
     total = len(plan.loaded_handles_mm) * plan.samples_per_handle
     for h_mm in plan.loaded_handles_mm:
         for _ in range(plan.samples_per_handle):
             angle = math.radians(rng.uniform(*plan.wall_angle_deg))
             pen = 1e-3 * rng.uniform(*plan.penetration_mm)
-            sample, truth, free_imgs, imgs = loaded_sample(cfg, h_mm * 1e-3, angle, pen, plan, seed + 1000 + len(out),
-                                                           frames=frames)
+            sample, truth, free_imgs, imgs = press(cfg, h_mm * 1e-3, angle, pen, plan, seed + 1000 + len(out),
+                                                   counts, frames=frames)
             c = _see_state(imgs if frames > 1 else [imgs], cfg, method)
             f = _see_state(free_imgs if frames > 1 else [free_imgs], cfg, method)
             out.append({"handle": sample["handle"], "force": sample["force"], "truth_force": truth["force"],
                         "s_mm": c["s_mm"], "kappa_per_mm": c["kappa_per_mm"], "view": c["view"],
-                        "free_s_mm": f["s_mm"], "free_kappa_per_mm": f["kappa_per_mm"], "free_view": f["view"]})
+                        "free_s_mm": f["s_mm"], "free_kappa_per_mm": f["kappa_per_mm"], "free_view": f["view"],
+                        "converged": truth["converged"]})
             if progress:
                 progress(f"force-index samples {len(out)}/{total}")
     return out

@@ -102,6 +102,15 @@ class WallContact:
         force, dfdp, _, _, _ = self._evaluate(p)
         return force, dfdp
 
+    def save(self) -> tuple:
+        """The committed state (for :meth:`restore`: a rod solve tried in substeps and abandoned)."""
+        return (self.offset, self.dt, self._p_prev, self._anchor, self._s_prev)
+
+    def restore(self, saved: tuple) -> None:
+        """Go back to a state from :meth:`save`."""
+        offset, dt, self._p_prev, self._anchor, self._s_prev = saved
+        self.begin(offset, dt)
+
     def commit(self, p: np.ndarray) -> ContactState:
         """Record the converged tip point p: penetration for the damping, stick anchor."""
         force, _, fn, pen, sliding = self._evaluate(p)

@@ -151,12 +151,17 @@ class Rod:
 
     def solve(self, alpha: np.ndarray, load: LoadFn | None = None, moment: float = 0.0,
               q0: np.ndarray | None = None, slip0: float = 0.0, tol: float = 1e-10, max_iter: int = 30,
-              max_step: float = 0.3, step_tol: float = 1e-9) -> RodSolution:
+              max_step: float = 0.3, step_tol: float = 1e-9, line_search: bool = False) -> RodSolution:
         """Static equilibrium for joint rest angles ``alpha`` (N+1, rad), a tip load (force
         function of the tip point, see :data:`LoadFn`) and a tip moment (N·m), warm-started
         from ``q0`` (default: the unloaded shape). ``slip0``: rest position of the base slip
         spring, m. Stops when max |residual| < ``tol`` (N·m or N) or a Newton step is below
-        ``step_tol`` (rad or m)."""
+        ``step_tol`` (rad or m). ``line_search``: damped Newton, each step backtracked until
+        the squared residual falls (Armijo), for solves the plain iteration does not finish
+        (a contact switching between stick and slip); convergence is then judged on the
+        residual alone."""
+        if line_search:
+            return self._solve_damped(alpha, load, moment, q0, slip0, tol, max_iter, max_step)
         alpha = np.asarray(alpha, dtype=float)
         b = np.zeros(self.size)
         b[1:] = self._D.T @ (self.k_joint * alpha)
@@ -191,6 +196,46 @@ class Rod:
             if float(np.abs(dq).max()) < step_tol:
                 converged = True                              # quadratic convergence: residual ~ step²
                 break
+        tip = self.tip_pose(q)
+        if load is not None:
+            force = load(tip[:2])[0]
+        return RodSolution(q=q, tip=tip, force=force, iterations=it, converged=converged)
+
+    def _solve_damped(self, alpha: np.ndarray, load: LoadFn | None, moment: float, q0: np.ndarray | None,
+                      slip0: float, tol: float, max_iter: int, max_step: float) -> RodSolution:
+        """:meth:`solve` with a backtracking line search on ½|r|² (see ``line_search``)."""
+        alpha = np.asarray(alpha, dtype=float)
+        b = np.zeros(self.size)
+        b[1:] = self._D.T @ (self.k_joint * alpha)
+        b[0] = self.k_slip * slip0
+        q = self.free_angles(alpha, slip0) if q0 is None else np.array(q0, dtype=float)
+        if self.clamped_slip:
+            q[0] = 0.0
+        if self.clamped_rotation:
+            q[1] = 0.0
+        free, ell = self._free, self._ell
+        r, hess, force = self._residual(q, b, load, moment, ell, want_hessian=True)
+        rf = r[free]
+        merit = float(rf @ rf)
+        converged = float(np.abs(rf).max()) < tol
+        it = 0
+        while not converged and it < max_iter:
+            it += 1
+            dq = np.linalg.solve(hess, -rf)
+            big = float(np.max(np.abs(dq[1:]))) if dq.size > 1 else 0.0
+            if big > max_step:
+                dq *= max_step / big
+            lam = 1.0
+            while True:
+                trial = q.copy()
+                trial[free] += lam * dq
+                r_t, h_t, f_t = self._residual(trial, b, load, moment, ell, want_hessian=True)
+                m_t = float(r_t[free] @ r_t[free])
+                if m_t <= (1.0 - 1e-4 * lam) * merit or lam < 0.01:
+                    break
+                lam *= 0.5
+            q, rf, hess, force, merit = trial, r_t[free], h_t, f_t, m_t
+            converged = float(np.abs(rf).max()) < tol
         tip = self.tip_pose(q)
         if load is not None:
             force = load(tip[:2])[0]

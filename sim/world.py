@@ -79,6 +79,13 @@ class Truth:
     """Rotation of the body in the sheath, rad."""
     base_slip: float = 0.0
     """Axial slip of the body in the sheath, m."""
+    converged: bool = True
+    """The recorded rod state is the equilibrium of the current inputs. False when the last
+    rod solve failed even after its retries: the state is then the last converged one (an
+    equilibrium of earlier inputs), not the current one."""
+    rest_angles: np.ndarray | None = field(default=None, compare=False)
+    """Joint rest angles α_j (rad) the recorded rod state is in equilibrium with (for checks
+    of its moment balance)."""
 
 
 def build_rod(cfg: BenchConfig) -> Rod:
@@ -123,7 +130,14 @@ class World:
         self._q = self.rod.free_angles(self.chain.alpha(), float(self.chain.slip0))
         self._force = np.zeros(2)
         self._contact_state = None
-        self.solve_stats = {"solves": 0, "newton_solves": 0, "iterations": 0, "not_converged": 0}
+        self.solve_stats = {"solves": 0, "newton_solves": 0, "iterations": 0, "retried": 0, "recovered": 0,
+                            "failed": 0}
+        """Rod solves: all, those needing Newton, its iterations; solves that did not converge
+        at first (``retried``), of which converged by a retry (``recovered``) or not
+        (``failed``: the recorded state is then the last converged one, ``Truth.converged``
+        False)."""
+        self._converged = True
+        self._solved = (self.chain.alpha(), float(self.chain.slip0), float(self.motion.position(0.0)))
         self._sensor_model = ForceSensorModel(cfg.force_sensor, np.random.default_rng(self._rng.integers(2**63)))
         self._sensor_period = 1.0 / cfg.force_sensor.rate_hz
         self._camera_rng = np.random.default_rng(self._rng.integers(2**63))
@@ -161,7 +175,8 @@ class World:
     def _solve_rod(self) -> None:
         alpha = self.chain.alpha()
         offset = float(self.motion.position(self.t))
-        self.contact.begin(offset, self._step * self._rod_every)
+        dt = self._step * self._rod_every
+        self.contact.begin(offset, dt)
         slip0 = float(self.chain.slip0)
         q_free = self.rod.free_angles(alpha, slip0)
         free_tip = self.rod.tip_pose(q_free)
@@ -171,8 +186,7 @@ class World:
         # In contact, the tip cannot jump through the wall to another equilibrium: Newton from
         # the previous (warm) solution follows the branch the bench is on.
         if not was_in_contact and self.contact.gap(free_tip[:2]) >= 0.0:
-            self._q = q_free
-            tip = free_tip
+            q, tip = q_free, free_tip
         else:
             q0 = self._q if was_in_contact else q_free
             sol = self.rod.solve(alpha, self.contact.load, q0=q0, slip0=slip0, tol=self.cfg.sim.newton_tol,
@@ -180,11 +194,57 @@ class World:
             self.solve_stats["newton_solves"] += 1
             self.solve_stats["iterations"] += sol.iterations
             if not sol.converged:
-                self.solve_stats["not_converged"] += 1
-            self._q = sol.q
-            tip = sol.tip
+                self.solve_stats["retried"] += 1
+                sol = self._retry_solve(alpha, slip0, offset, dt, q0)
+            if sol is None:
+                # No equilibrium found: the recorded state stays the last converged one, flagged.
+                self.solve_stats["failed"] += 1
+                self._converged = False
+                return
+            q, tip = sol.q, sol.tip
+        self._q = q
+        self._converged = True
+        self._solved = (alpha, slip0, offset)
         self._contact_state = self.contact.commit(tip[:2])
         self._force = self._contact_state.force
+
+    RETRY_SUBSTEPS = (1, 4)
+    """Retries of a rod solve that did not converge: the rod period cut into this many
+    substeps (1: the whole period once more), damped Newton in each."""
+
+    def _retry_solve(self, alpha: np.ndarray, slip0: float, offset: float, dt: float, q0: np.ndarray):
+        """Load stepping from the last converged state: the rest angles, base slip rest
+        position and tissue offset go from their last converged values to the new ones in
+        ``n`` substeps (each a contact step of ``dt``/n, committed), damped Newton in each
+        (:meth:`sim.rod.Rod.solve` with ``line_search``); ``n`` doubles until one sequence
+        converges throughout (each try costs as much as a plain solve: where no equilibrium
+        exists, the solves that follow fail too until the load changes). Returns the last substep's solution (its contact state
+        committed except the last, which the caller commits), or None with the contact state
+        as before the solve."""
+        saved = self.contact.save()
+        a0, s0, z0 = self._solved
+        sim = self.cfg.sim
+        for n in self.RETRY_SUBSTEPS:
+            self.contact.restore(saved)
+            q = self._q
+            sol = None
+            for i in range(1, n + 1):
+                f = i / n
+                self.contact.begin(z0 + f * (offset - z0), dt / n)
+                sol = self.rod.solve(a0 + f * (alpha - a0), self.contact.load, q0=q, slip0=s0 + f * (slip0 - s0),
+                                     tol=sim.newton_tol, max_iter=sim.newton_max_iter, line_search=True)
+                self.solve_stats["iterations"] += sol.iterations
+                if not sol.converged:
+                    break
+                q = sol.q
+                if i < n:
+                    self.contact.commit(sol.tip[:2])
+            if sol is not None and sol.converged:
+                self.solve_stats["recovered"] += 1
+                return sol
+        self.contact.restore(saved)
+        self.contact.begin(offset, dt)
+        return None
 
     def _sample_sensor(self) -> Wrench:
         """The sensor's newest sample: on the 1/rate grid, at or before now (computed when
@@ -221,6 +281,7 @@ class World:
             centerline=self.rod.centerline(self._q), markers=self.markers(),
             sliding=bool(cs is not None and cs.sliding),
             base_rotation=float(self._q[1]), base_slip=float(self._q[0]),
+            converged=self._converged, rest_angles=np.array(self._solved[0]),
         )
 
     @property

@@ -18,6 +18,7 @@ def test_static_wall_measured_feedback_regulates_the_true_force():
     assert out["settling_s"] is not None and out["settling_s"] <= 3.0
     assert out["contact_detect_force_gf"] is not None  # ≤ 1 gf on a slow approach: test_estimation_force
     assert out["faults"] == []
+    assert out["rod_solves_failed"] == 0     # every recorded bench state an equilibrium
 
 
 def test_static_wall_estimated_feedback_through_the_camera_path():

@@ -1,7 +1,8 @@
 """Closed-loop scenarios: the slave's own code against the simulated bench, faster than real time.
 
 ``run_scenario(name, pairs)`` runs one by name with ``key=value`` settings and returns its
-metrics (DESIGN.md keys, plus scenario-specific ones). Settings common to all: ``duration_s``,
+metrics (DESIGN.md keys, plus scenario-specific ones, and ``rod_solves_failed``: rod solves of
+its closed-loop benches that found no equilibrium, whose recorded states are flagged). Settings common to all: ``duration_s``,
 ``seed``, ``vision`` (``on``: the camera path runs ``slave.vision.track_markers`` on rendered
 frames instead of ground-truth marker positions); ``bench.<key>`` and ``slave.<key>`` override
 the bench's and the slave's configuration.
@@ -36,8 +37,11 @@ def _module(name: str):
 
 def run_scenario(name: str, pairs: Iterable[str] = (), verbose: bool = False) -> dict[str, Any]:
     """Run scenario ``name`` with ``key=value`` settings; returns the metrics dict."""
+    from sim.scenarios.runner import collect_worlds
     mod = _module(name)
     settings, bench, slave = parse_settings(pairs, mod.DEFAULTS)
-    out = mod.run(settings, bench, slave, verbose=verbose)
-    out = {"scenario": name, **out, "settings": settings}
+    with collect_worlds() as worlds:
+        out = mod.run(settings, bench, slave, verbose=verbose)
+    out = {"scenario": name, **out, "rod_solves_failed": sum(w.solve_stats["failed"] for w in worlds),
+           "settings": settings}
     return out

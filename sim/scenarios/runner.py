@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,6 +45,21 @@ class Record:
         return Record({k: v[m] for k, v in self.data.items()}, self.events, self.faults)
 
 
+_WORLDS: ContextVar[list[World] | None] = ContextVar("closed_loop_worlds", default=None)
+
+
+@contextmanager
+def collect_worlds() -> Iterator[list[World]]:
+    """The worlds of every :class:`ClosedLoop` built inside the block (a scenario's runs),
+    e.g. to report their rod solves that found no equilibrium."""
+    worlds: list[World] = []
+    token = _WORLDS.set(worlds)
+    try:
+        yield worlds
+    finally:
+        _WORLDS.reset(token)
+
+
 class ClosedLoop:
     """One world, one slave core, one scripted master."""
 
@@ -57,6 +74,9 @@ class ClosedLoop:
         self._cseq = 0
         self._rows: list[tuple] = []
         self.events: list = []
+        collected = _WORLDS.get()
+        if collected is not None:
+            collected.append(world)
 
     def command(self, kind: CommandKind) -> None:
         self._cseq += 1
