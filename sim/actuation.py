@@ -51,6 +51,23 @@ Pull wire (:class:`WireChain`), in order:
    spread over the joints by the curvature profile (ch. 5: ~0 at the base, rising over the
    first 2 cm, constant 2-6 cm, ~0 on the rigid tip).
 
+Effects the slave does not model, each off in the default bench (their keys in
+:class:`sim.config.ActuationConfig`):
+
+* *Smooth wire hysteresis* (``wire_hysteresis_mm``, ``wire_hysteresis_travel_mm``): a
+  Dahl-type friction of the wire in its lumen between 1 and 2. The drive the plays of 2 see is
+  w − h, with h saturating toward ±H in the direction of travel over a travel scale δ:
+  ``h ← σH + (h − σH)·exp(−|Δw|/δ)``, σ = sign(Δw). Its branches are exponential in the
+  travel since the last reversal, not power laws of the knob displacement like eq 3.12's.
+* *Stick-slip of the body in the sheath* (``sheath_static_ratio`` r, ``sheath_elements`` K):
+  the retraction of 3 is the mean of K contacts along the sheath, contact i with kinetic
+  half-width b_i (spread evenly over 0.5-1.5 × ``sheath_play_mm``): it sticks until the
+  shortening target is r·b_i away, then slips to b_i from it, a jump of (r − 1)·b_i.
+* *Wear* (``wear_slack_mm_per_m``, ``wear_age_m``; thesis Fig. 6.19: after repeated use the
+  tip bends to less than 60° instead of more than 90°): the wire's dead band of 7 grows with the
+  wire travel accumulated, ``slack_mm + wear_slack_mm_per_m·(wear_age_m + Σ|Δw|)``, so the
+  handle map drifts over a session.
+
 All functions broadcast over leading batch axes (used to run several sweeps at once).
 """
 from __future__ import annotations
@@ -112,10 +129,11 @@ def joint_weights(s_joint: np.ndarray, cell: np.ndarray, cath: CatheterConfig, s
     return w / np.sum(w)
 
 
-def free_angle_deg(u: np.ndarray, act: ActuationConfig) -> np.ndarray:
+def free_angle_deg(u: np.ndarray, act: ActuationConfig, extra_slack_mm: np.ndarray | float = 0.0) -> np.ndarray:
     """Free-space tip angle (deg) if every joint's wire drive were ``u`` (m): eq 3.12's form
-    Φ = a (d + 1)^b + c, with the wire's slack taken up first and Φ(0) = 0."""
-    u_mm = np.maximum(np.asarray(u, dtype=float) * 1e3 - act.slack_mm, 0.0)
+    Φ = a (d + 1)^b + c, with the wire's slack taken up first and Φ(0) = 0.
+    ``extra_slack_mm``: dead band added by wear, mm (broadcasts against ``u``)."""
+    u_mm = np.maximum(np.asarray(u, dtype=float) * 1e3 - act.slack_mm - extra_slack_mm, 0.0)
     return act.map_gain_deg * ((u_mm + 1.0) ** act.map_exponent - 1.0)
 
 
@@ -140,11 +158,23 @@ class WireChain:
         d0 = np.broadcast_to(np.asarray(d0, dtype=float), shape)
         self.y = np.array(d0, dtype=float)
         self.z = np.array(d0, dtype=float)
+        big_h, delta = 1e-3 * act.wire_hysteresis_mm, 1e-3 * act.wire_hysteresis_travel_mm
+        self.hyst = big_h * -np.expm1(-d0 / delta)
+        """State h of the smooth wire hysteresis (m), settled after a slow push from 0 to d0."""
         # settled after a slow push to d0 (the wire drive trails the knob by the play)
-        self.u = np.maximum(d0[..., None] - self.half_play, 0.0) * np.ones_like(self.half_play)
+        self.u = np.maximum((d0 - self.hyst)[..., None] - self.half_play, 0.0) * np.ones_like(self.half_play)
         self.sheath_play = 1e-3 * act.sheath_play_mm
-        self.slip0 = np.minimum(0.0, -act.shortening * d0 + self.sheath_play)
+        self._stick_slip = act.sheath_static_ratio != 1.0 or act.sheath_elements != 1
+        k = act.sheath_elements
+        self.sheath_widths = self.sheath_play * (0.5 + np.arange(k) / (k - 1)) if k > 1 else np.full(1, self.sheath_play)
+        """Kinetic half-width of each contact of the body along the sheath, m."""
+        self.sheath_x = np.minimum(0.0, -act.shortening * d0[..., None] + self.sheath_widths)
+        """Retraction held by each contact (m; used with stick-slip)."""
+        self.slip0 = np.mean(self.sheath_x, axis=-1) if self._stick_slip else \
+            np.minimum(0.0, -act.shortening * d0 + self.sheath_play)
         """Rest position of the base slip (m): retraction into the sheath is negative."""
+        self.travel = np.zeros(shape)
+        """Wire travel accumulated in this session, m (wears the actuation)."""
         self.xi = self.u.copy()
         """Lagged wire drive per joint that sets the curvature, m."""
         self.sigma = np.ones(shape)
@@ -156,6 +186,12 @@ class WireChain:
         self.drag_shape = _drag_shape(np.asarray(s_joint, dtype=float), self.weights, length)
         """w_j (g_j − ḡ) per joint: the viscous drag's redistribution of the bend per unit of
         ``wire_drag_s``·Φ̇ (sums to 0)."""
+
+    @property
+    def wear_slack_mm(self) -> np.ndarray | float:
+        """Dead band added by wear so far, mm."""
+        a = self.act
+        return a.wear_slack_mm_per_m * (a.wear_age_m + self.travel) if a.wear_slack_mm_per_m else 0.0
 
     @property
     def wire(self) -> np.ndarray:
@@ -173,17 +209,44 @@ class WireChain:
         self.y = self.y + (d - self.y) * a1
         w = self.wire[..., None]
         self.sigma = np.clip(self.sigma + (w[..., 0] - w_old) / (1e-3 * self.act.friction_transition_mm), -1.0, 1.0)
-        self.u = np.clip(self.u, w - self.half_play, w + self.half_play)
+        drive = w
+        if self.act.wire_hysteresis_mm:
+            dw = w[..., 0] - w_old
+            big_h = 1e-3 * self.act.wire_hysteresis_mm * np.sign(dw)
+            self.hyst = big_h + (self.hyst - big_h) * np.exp(-np.abs(dw) / (1e-3 * self.act.wire_hysteresis_travel_mm))
+            drive = w - self.hyst[..., None]
+        if self.act.wear_slack_mm_per_m:
+            self.travel = self.travel + np.abs(w[..., 0] - w_old)
+        self.u = np.clip(self.u, drive - self.half_play, drive + self.half_play)
         self.xi = self.xi + (self.u - self.xi) * (-np.expm1(-dt / self.act.tip_lag_s))
         target = -self.act.shortening * w[..., 0]
-        self.slip0 = np.clip(self.slip0, target - self.sheath_play, target + self.sheath_play)
+        if self._stick_slip:
+            self.slip0 = self._sheath_step(target)
+        else:
+            self.slip0 = np.clip(self.slip0, target - self.sheath_play, target + self.sheath_play)
         phi = self.free_tip_angle()
         self.phi_rate = (phi - self.phi) / dt
         self.phi = phi
 
+    def _sheath_step(self, target: np.ndarray) -> np.ndarray:
+        """Stick-slip of the contacts along the sheath toward the shortening ``target`` (m):
+        a contact r·b_i or more from it slips to b_i from it; returns their mean retraction."""
+        t = target[..., None]
+        b = self.sheath_widths
+        static = self.act.sheath_static_ratio * b
+        x = self.sheath_x
+        x = np.where(x - t >= static, t + b, x)
+        x = np.where(t - x >= static, t - b, x)
+        self.sheath_x = x
+        return np.mean(x, axis=-1)
+
+    def _angles_deg(self) -> np.ndarray:
+        slack = self.wear_slack_mm
+        return free_angle_deg(self.xi, self.act, slack[..., None] if np.ndim(slack) else slack)
+
     def alpha(self) -> np.ndarray:
         """Joint rest angles (rad), shape (…, joints)."""
-        base = np.deg2rad(free_angle_deg(self.xi, self.act)) * self.weights
+        base = np.deg2rad(self._angles_deg()) * self.weights
         mu, drag = self.act.wire_friction, self.act.wire_drag_s
         if mu == 0.0 and drag == 0.0:
             return base
@@ -200,7 +263,7 @@ class WireChain:
     def free_tip_angle(self) -> np.ndarray:
         """Tip angle in free space for the current drive (rad); the friction redistribution
         leaves it unchanged."""
-        return np.sum(np.deg2rad(free_angle_deg(self.xi, self.act)) * self.weights, axis=-1)
+        return np.sum(np.deg2rad(self._angles_deg()) * self.weights, axis=-1)
 
 
 __all__ = ["stage_step", "stage_step_scalar", "curvature_profile", "joint_weights", "free_angle_deg", "WireChain"]

@@ -26,7 +26,14 @@ parameter                   default     meaning
 ``vignetting``              0.12        relative brightness loss at the image corners
 ``latency_frames``          (1, 2)      delivery delay, whole frames, drawn per frame
 ``marker_noise_px``         0.3         σ of centroid noise for the ground-truth tracker twin, px
+``out_of_plane_deg``        0           tilt β of the catheter's bending plane out of the image
+                                        plane, about the sheath axis (x), deg; 0 = off
 ==========================  ==========  ========================================================
+
+With β ≠ 0 (a catheter that bends a little out of plane, a camera not quite square to it) the
+camera sees the bending plane foreshortened across the sheath axis, orthographically:
+:meth:`CameraConfig.project` maps a bending-plane point (x, y) to (x, y cos β) in the image
+plane, and every frame and marker observation is of the projected points.
 """
 from __future__ import annotations
 
@@ -55,6 +62,7 @@ class CameraConfig:
     vignetting: float = 0.12
     latency_frames: tuple[int, int] = (1, 2)
     marker_noise_px: float = 0.3
+    out_of_plane_deg: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "base_px", tuple(float(c) for c in self.base_px))
@@ -68,6 +76,8 @@ class CameraConfig:
                 raise ValueError(f"{name} must be a whole number of pixels in 16..8192, got {value!r}")
         for name in ("blur_sigma_px", "read_noise_dn", "marker_noise_px"):
             _non_negative(name, getattr(self, name))
+        if not (isinstance(self.out_of_plane_deg, (int, float)) and abs(self.out_of_plane_deg) < 60.0):
+            raise ValueError(f"out_of_plane_deg must be a number of degrees in (-60, 60), got {self.out_of_plane_deg!r}")
         if not 0.0 <= self.vignetting < 1.0 or not np.isfinite(self.vignetting):
             raise ValueError(f"vignetting must be in [0, 1), got {self.vignetting!r}")
         if len(self.base_px) != 2 or not all(np.isfinite(self.base_px)):
@@ -106,6 +116,24 @@ class CameraConfig:
     def calibration(self) -> dict[str, Any]:
         """What a calibration of this camera yields: ``{"mm_per_px", "base_px"}``."""
         return {"mm_per_px": self.mm_per_px, "base_px": self.base_px}
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Bending-plane points (…×2, m) as the camera's image plane holds them (…×2, m):
+        (x, y cos β), β = ``out_of_plane_deg`` (the points themselves when β = 0)."""
+        if self.out_of_plane_deg == 0.0:
+            return points
+        p = np.array(points, dtype=float)
+        p[..., 1] *= np.cos(np.radians(self.out_of_plane_deg))
+        return p
+
+    def project_normal(self, normal: np.ndarray) -> np.ndarray:
+        """Unit normal, in the image plane, of the projection of a line with unit normal
+        ``normal`` in the bending plane (see :meth:`project`)."""
+        n = np.asarray(normal, dtype=float)
+        if self.out_of_plane_deg == 0.0:
+            return n
+        m = np.array([n[0] * np.cos(np.radians(self.out_of_plane_deg)), n[1]])
+        return m / np.linalg.norm(m)
 
     def to_px(self, points: np.ndarray) -> np.ndarray:
         """Planar-frame points (…×2, m) to pixel coordinates (…×2, u, v)."""

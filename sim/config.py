@@ -11,10 +11,17 @@ parameters come from ``sim/identify.py`` (fit against thesis Table 6.1). All val
 * ``actuation`` (:class:`ActuationConfig`) — stage limits and the pull-wire chain (lags,
   creep, distributed wire friction/backlash, handle→curvature power map of eq 3.12's form).
 * ``tissue`` (:class:`TissueConfig`) — flat artificial-tissue wall: rest pose, stiffness,
-  damping, Coulomb friction.
+  damping, Coulomb friction; linear (``wall``) or soft (``soft``) normal law, side contact.
 * ``force_sensor`` (:class:`ForceSensorConfig`) — Nano17-like sensor under the tissue.
 * ``camera`` (:class:`sim.camera.CameraConfig`) — side camera (owned by the render module).
 * ``sim`` (:class:`StepConfig`) — integration step and rod-solve period.
+
+Named variants beside the default (``sim/bench_<name>.json``, same format): ``catheter2``,
+``fr8``, ``worn`` (:func:`load_bench`). Each effect the slave does not model is off in the
+default and switched by one key: ``actuation.wire_hysteresis_mm``,
+``actuation.sheath_static_ratio``/``sheath_elements``, ``actuation.wear_slack_mm_per_m``,
+``tissue.model``, ``tissue.side_contact``, ``camera.out_of_plane_deg``,
+``force_sensor.thermal_drift_n``.
 
 ``with_overrides(cfg, {"tissue.stiffness": 120.0})`` returns a modified copy; unknown keys
 or bad values raise ValueError naming the parameter.
@@ -32,6 +39,9 @@ from sim.camera import CameraConfig
 
 CONFIG_VERSION = 1
 DEFAULT_PATH = Path(__file__).with_name("bench_default.json")
+BENCHES = ("default", "catheter2", "fr8", "worn")
+"""Named bench configurations: ``sim/bench_<name>.json`` (see :func:`load_bench`)."""
+TISSUE_MODELS = ("wall", "soft")
 
 
 def _check(name: str, value: float, lo: float | None = None, hi: float | None = None,
@@ -138,6 +148,26 @@ class ActuationConfig:
     rate Φ̇ moves bending toward the base by ``wire_drag_s``·Φ̇ (rad, per joint weighted by
     the drag's tension gradient) while pulling and toward the tip while releasing; the free
     tip angle is unchanged."""
+    wire_hysteresis_mm: float = 0.0
+    """Height of a smooth, saturating hysteresis of the wire in its lumen (a Dahl-type
+    friction: exponential transitions, not eq 3.12's power-law branches): the drive trails the
+    wire by up to this much in the direction of travel, mm. 0 = off."""
+    wire_hysteresis_travel_mm: float = 1.0
+    """Wire travel over which that hysteresis reverses (its e-folding length), mm."""
+    sheath_static_ratio: float = 1.0
+    """Static over kinetic friction of the body in the sheath: above 1 the body's retraction
+    sticks until the shortening pulls ``sheath_static_ratio`` times the play's half-width away,
+    then slips back to the kinetic play (stick-slip). 1 = the plain play."""
+    sheath_elements: int = 1
+    """Contact points of the body along the sheath, each sticking and slipping on its own
+    (their kinetic half-widths spread evenly over 0.5-1.5 × ``sheath_play_mm``); the body's
+    retraction is their mean. 1 = one contact (with ratio 1: the plain play)."""
+    wear_slack_mm_per_m: float = 0.0
+    """Wear of the actuation (thesis Fig. 6.19: the worn catheter bends less for the same knob
+    travel): the pull wire's dead band grows by this much per metre of wire travel
+    accumulated, mm/m. 0 = no wear."""
+    wear_age_m: float = 0.0
+    """Wire travel accumulated before the session starts, m (the catheter's age)."""
 
     def __post_init__(self) -> None:
         _check("actuation.stage_min", self.stage_min, 0.0)
@@ -155,6 +185,14 @@ class ActuationConfig:
         _check("actuation.wire_friction", self.wire_friction, 0.0, 2.0)
         _check("actuation.friction_transition_mm", self.friction_transition_mm, 0.01, 10.0)
         _check("actuation.wire_drag_s", self.wire_drag_s, 0.0, 100.0)
+        _check("actuation.wire_hysteresis_mm", self.wire_hysteresis_mm, 0.0, 10.0)
+        _check("actuation.wire_hysteresis_travel_mm", self.wire_hysteresis_travel_mm, 0.01, 50.0)
+        _check("actuation.sheath_static_ratio", self.sheath_static_ratio, 1.0, 5.0)
+        if isinstance(self.sheath_elements, bool) or int(self.sheath_elements) != self.sheath_elements \
+                or not 1 <= self.sheath_elements <= 64:
+            raise ValueError(f"actuation.sheath_elements must be a whole number in 1..64, got {self.sheath_elements!r}")
+        _check("actuation.wear_slack_mm_per_m", self.wear_slack_mm_per_m, 0.0, 100.0)
+        _check("actuation.wear_age_m", self.wear_age_m, 0.0, 1e4)
 
 
 @dataclass(frozen=True)
@@ -179,6 +217,19 @@ class TissueConfig:
     """Coulomb friction coefficient between tip and tissue."""
     tangential_stiffness: float = 400.0
     """Penalty stiffness of the stuck (not sliding) contact point, N/m."""
+    model: str = "wall"
+    """Normal law: ``wall`` (linear Kelvin-Voigt penalty, :mod:`sim.contact`) or ``soft``
+    (Hunt-Crossley indentation, nonlinear in depth with depth-scaled damping,
+    :mod:`sim.soft_tissue`; ``stiffness`` and ``damping`` are then its tangent values at
+    ``soft_depth_mm``)."""
+    soft_exponent: float = 1.5
+    """Exponent n of the soft tissue's force-depth law F = K pⁿ (1.5: Hertzian indentation)."""
+    soft_depth_mm: float = 2.0
+    """Indentation at which the soft tissue's tangent stiffness is ``stiffness``, mm."""
+    side_contact: bool = False
+    """The side of the rigid tip touches the tissue too: the proximal end of the rigid tip
+    gets its own contact with the same law (a tip lying on the tissue touches at both ends),
+    besides its distal end."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "point", tuple(float(v) for v in self.point))
@@ -195,6 +246,12 @@ class TissueConfig:
         _check("tissue.damping", self.damping, 0.0)
         _check("tissue.friction", self.friction, 0.0, 5.0)
         _check("tissue.tangential_stiffness", self.tangential_stiffness, 0.0, lo_open=True)
+        if self.model not in TISSUE_MODELS:
+            raise ValueError(f"tissue.model must be one of {', '.join(TISSUE_MODELS)}, got {self.model!r}")
+        _check("tissue.soft_exponent", self.soft_exponent, 1.0, 3.0)
+        _check("tissue.soft_depth_mm", self.soft_depth_mm, 0.0, 20.0, lo_open=True)
+        if not isinstance(self.side_contact, bool):
+            raise ValueError(f"tissue.side_contact must be true or false, got {self.side_contact!r}")
 
 
 @dataclass(frozen=True)
@@ -210,11 +267,18 @@ class ForceSensorConfig:
     """σ of the random offset per axis drawn at start-up (removed by ``bias()``), N."""
     drift_n_per_s: float = 0.002 * 9.80665e-3
     """σ of the random-walk drift rate of the offset, N/√s."""
+    thermal_drift_n: float = 0.0
+    """σ of the per-axis amplitude of the offset's slow thermal drift (the strain gauges
+    warming up): the offset moves by A(1 − exp(−t/``thermal_tau_s``)), A drawn per axis at
+    start-up, N. 0 = off."""
+    thermal_tau_s: float = 300.0
+    """Time constant of that drift, s."""
 
     def __post_init__(self) -> None:
         _check("force_sensor.rate_hz", self.rate_hz, 0.0, lo_open=True)
-        for n in ("resolution_n", "noise_n", "bias_n", "drift_n_per_s"):
+        for n in ("resolution_n", "noise_n", "bias_n", "drift_n_per_s", "thermal_drift_n"):
             _check(f"force_sensor.{n}", getattr(self, n), 0.0)
+        _check("force_sensor.thermal_tau_s", self.thermal_tau_s, 0.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -312,6 +376,26 @@ def load_bench_config(path: str | Path | None = None) -> BenchConfig:
     return config_from_dict(data)
 
 
+def bench_path(name: str) -> Path:
+    """The file of the named bench configuration; ValueError listing the names if unknown."""
+    if name not in BENCHES:
+        raise ValueError(f"unknown bench {name!r} (known: {', '.join(BENCHES)})")
+    return DEFAULT_PATH if name == "default" else DEFAULT_PATH.with_name(f"bench_{name}.json")
+
+
+def load_bench(name: str) -> BenchConfig:
+    """A named bench configuration (:data:`BENCHES`): ``default`` (the Table 6.1 fit),
+    ``catheter2`` (the thesis' second catheter, ch. 5.5.2), ``fr8`` (a stiffer 8-Fr catheter),
+    ``worn`` (more play and friction, a handle map that drifts with use, Fig. 6.19)."""
+    return load_bench_config(bench_path(name))
+
+
+def differences(cfg: BenchConfig, base: BenchConfig) -> dict[str, Any]:
+    """Dotted-key overrides that turn ``base`` into ``cfg`` (``with_overrides(base, d) == cfg``)."""
+    a, b = cfg.to_dict(), base.to_dict()
+    return {f"{sec}.{k}": v for sec in _SECTIONS for k, v in a[sec].items() if b[sec].get(k) != v}
+
+
 def with_overrides(cfg: BenchConfig, overrides: Mapping[str, Any]) -> BenchConfig:
     """Copy of ``cfg`` with dotted-key overrides, e.g. ``{"tissue.stiffness": 120.0}``."""
     sections = {name: getattr(cfg, name) for name in _SECTIONS}
@@ -369,4 +453,5 @@ def save_bench_config(cfg: BenchConfig, path: str | Path, notes: Mapping[str, An
 
 __all__ = ["BenchConfig", "CatheterConfig", "ActuationConfig", "TissueConfig", "ForceSensorConfig",
            "StepConfig", "CameraConfig", "load_bench_config", "with_overrides", "config_from_dict",
-           "save_bench_config", "parse_overrides", "CONFIG_VERSION"]
+           "save_bench_config", "parse_overrides", "CONFIG_VERSION", "BENCHES", "TISSUE_MODELS", "bench_path",
+           "load_bench", "differences"]

@@ -79,8 +79,7 @@ class WallContact:
         if pen <= 0.0:
             return self._zero2, self._zero22, 0.0, pen, False
         cfg = self.cfg
-        k_eff = cfg.stiffness + cfg.damping / self.dt
-        fn = cfg.stiffness * pen + cfg.damping * (pen - max(self._p_prev, 0.0)) / self.dt
+        fn, k_eff = self._normal(pen)
         if fn <= 0.0:                                         # separating faster than the tissue recovers
             return self._zero2, self._zero22, 0.0, pen, False
         s = (px - self._c0x) * -ny + (py - self._c0y) * nx   # t = (−n_y, n_x)
@@ -96,6 +95,12 @@ class WallContact:
         force = np.array([fn * nx - f_t * ny, fn * ny + f_t * nx])
         dfdp = -k_eff * self._nn - sigma * cfg.friction * k_eff * self._tn
         return force, dfdp, fn, pen, True
+
+    def _normal(self, pen: float) -> tuple[float, float]:
+        """Normal force F_n (N) at penetration ``pen`` > 0 (m) and its derivative dF_n/dp (N/m)."""
+        cfg = self.cfg
+        return (cfg.stiffness * pen + cfg.damping * (pen - max(self._p_prev, 0.0)) / self.dt,
+                cfg.stiffness + cfg.damping / self.dt)
 
     def load(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Force on the catheter at tip point p (N) and ∂F/∂P (N/m); no state change."""

@@ -16,7 +16,9 @@ along it (spring k_δ on the axial offset δ of the base point, rest position δ
 actuation chain's shaft shortening); ``None`` clamps either.
 
 Loads act at the distal end of the rigid tip P = (δ, 0) + Σ h t(θ_i) + l_t t(θ_t): a force
-that may depend on P (contact) and a moment. Equilibrium ∇E − Jᵀ F − M e_t = 0 is solved by
+that may depend on P (contact) and a moment; optionally a second position-dependent force acts
+at the proximal end of the rigid tip Q = P − l_t t(θ_t) (the side of the tip lying on the
+tissue), entering the residual and Hessian like the first with Q's Jacobian. Equilibrium ∇E − Jᵀ F − M e_t = 0 is solved by
 Newton with the analytic Hessian
 
     H = H_bend + diag(ℓ_c F·t(c_c)) − Jᵀ (∂F/∂P) J,
@@ -48,6 +50,8 @@ class RodSolution:
     """Tip force on the rod at equilibrium, N."""
     iterations: int
     converged: bool
+    side_force: np.ndarray | None = None
+    """Force on the rod at the proximal end of the rigid tip (with a ``side_load``), N."""
 
 
 class Rod:
@@ -151,7 +155,8 @@ class Rod:
 
     def solve(self, alpha: np.ndarray, load: LoadFn | None = None, moment: float = 0.0,
               q0: np.ndarray | None = None, slip0: float = 0.0, tol: float = 1e-10, max_iter: int = 30,
-              max_step: float = 0.3, step_tol: float = 1e-9, line_search: bool = False) -> RodSolution:
+              max_step: float = 0.3, step_tol: float = 1e-9, line_search: bool = False,
+              side_load: LoadFn | None = None) -> RodSolution:
         """Static equilibrium for joint rest angles ``alpha`` (N+1, rad), a tip load (force
         function of the tip point, see :data:`LoadFn`) and a tip moment (N·m), warm-started
         from ``q0`` (default: the unloaded shape). ``slip0``: rest position of the base slip
@@ -159,9 +164,10 @@ class Rod:
         ``step_tol`` (rad or m). ``line_search``: damped Newton, each step backtracked until
         the squared residual falls (Armijo), for solves the plain iteration does not finish
         (a contact switching between stick and slip); convergence is then judged on the
-        residual alone."""
+        residual alone. ``side_load``: a force function of the proximal end of the rigid tip
+        Q (:meth:`tip_base`), like ``load`` of P."""
         if line_search:
-            return self._solve_damped(alpha, load, moment, q0, slip0, tol, max_iter, max_step)
+            return self._solve_damped(alpha, load, moment, q0, slip0, tol, max_iter, max_step, side_load)
         alpha = np.asarray(alpha, dtype=float)
         b = np.zeros(self.size)
         b[1:] = self._D.T @ (self.k_joint * alpha)
@@ -178,7 +184,7 @@ class Rod:
         it = 0
         converged = False
         for it in range(1, max_iter + 1):
-            r, hess, force = self._residual(q, b, load, moment, ell, want_hessian=True)
+            r, hess, force = self._residual(q, b, load, moment, ell, want_hessian=True, side_load=side_load)
             rf = r[free]
             res_norm = float(np.abs(rf).max())
             if res_norm < tol:
@@ -189,20 +195,26 @@ class Rod:
             big = float(np.max(np.abs(dq[1:]))) if dq.size > 1 else 0.0
             if big > max_step:
                 dq *= max_step / big
-            if res_norm > res_norm_prev and load is not None:
+            if res_norm > res_norm_prev and (load is not None or side_load is not None):
                 dq *= 0.5                                     # damped when contact switching oscillates
             q[free] += dq
             res_norm_prev = res_norm
             if float(np.abs(dq).max()) < step_tol:
                 converged = True                              # quadratic convergence: residual ~ step²
                 break
+        return self._solution(q, load, side_load, force, it, converged)
+
+    def _solution(self, q: np.ndarray, load: LoadFn | None, side_load: LoadFn | None, force: np.ndarray,
+                  it: int, converged: bool) -> RodSolution:
         tip = self.tip_pose(q)
         if load is not None:
             force = load(tip[:2])[0]
-        return RodSolution(q=q, tip=tip, force=force, iterations=it, converged=converged)
+        side = side_load(self.tip_base(q))[0] if side_load is not None else None
+        return RodSolution(q=q, tip=tip, force=force, iterations=it, converged=converged, side_force=side)
 
     def _solve_damped(self, alpha: np.ndarray, load: LoadFn | None, moment: float, q0: np.ndarray | None,
-                      slip0: float, tol: float, max_iter: int, max_step: float) -> RodSolution:
+                      slip0: float, tol: float, max_iter: int, max_step: float,
+                      side_load: LoadFn | None = None) -> RodSolution:
         """:meth:`solve` with a backtracking line search on ½|r|² (see ``line_search``)."""
         alpha = np.asarray(alpha, dtype=float)
         b = np.zeros(self.size)
@@ -214,7 +226,7 @@ class Rod:
         if self.clamped_rotation:
             q[1] = 0.0
         free, ell = self._free, self._ell
-        r, hess, force = self._residual(q, b, load, moment, ell, want_hessian=True)
+        r, hess, force = self._residual(q, b, load, moment, ell, want_hessian=True, side_load=side_load)
         rf = r[free]
         merit = float(rf @ rf)
         converged = float(np.abs(rf).max()) < tol
@@ -229,20 +241,24 @@ class Rod:
             while True:
                 trial = q.copy()
                 trial[free] += lam * dq
-                r_t, h_t, f_t = self._residual(trial, b, load, moment, ell, want_hessian=True)
+                r_t, h_t, f_t = self._residual(trial, b, load, moment, ell, want_hessian=True, side_load=side_load)
                 m_t = float(r_t[free] @ r_t[free])
                 if m_t <= (1.0 - 1e-4 * lam) * merit or lam < 0.01:
                     break
                 lam *= 0.5
             q, rf, hess, force, merit = trial, r_t[free], h_t, f_t, m_t
             converged = float(np.abs(rf).max()) < tol
-        tip = self.tip_pose(q)
-        if load is not None:
-            force = load(tip[:2])[0]
-        return RodSolution(q=q, tip=tip, force=force, iterations=it, converged=converged)
+        return self._solution(q, load, side_load, force, it, converged)
+
+    def tip_base(self, q: np.ndarray) -> np.ndarray:
+        """Proximal end Q of the rigid tip (2,), m (the joint between the section and the tip)."""
+        c = q[1:-1]
+        ell = self._ell[:-1]
+        return np.array([q[0] + ell @ np.cos(c), ell @ np.sin(c)])
 
     def _residual(self, q: np.ndarray, b: np.ndarray, load: LoadFn | None, moment: float,
-                  ell: np.ndarray, want_hessian: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  ell: np.ndarray, want_hessian: bool,
+                  side_load: LoadFn | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         c = q[1:]
         cs, sn = np.cos(c), np.sin(c)
         r = self._H0 @ q - b
@@ -261,6 +277,20 @@ class Rod:
                 jf = jac[:, self._free]
                 hess = self._H0f - jf.T @ (dfdp @ jf)
                 hess[self._diag_rows, self._diag_rows] += (ell * (force[0] * cs + force[1] * sn))[self._diag_sel]
+        if side_load is not None:
+            ell_q = ell.copy()
+            ell_q[-1] = 0.0                                   # Q: the chain without the rigid tip
+            fq, dfq = side_load(np.array([q[0] + ell_q @ cs, ell_q @ sn]))
+            if fq[0] != 0.0 or fq[1] != 0.0 or dfq.any():
+                jq = np.empty((2, self.size))
+                jq[0, 0], jq[1, 0] = 1.0, 0.0
+                jq[0, 1:] = -ell_q * sn
+                jq[1, 1:] = ell_q * cs
+                r -= jq.T @ fq
+                if want_hessian:
+                    jqf = jq[:, self._free]
+                    hess = hess - jqf.T @ (dfq @ jqf)
+                    hess[self._diag_rows, self._diag_rows] += (ell_q * (fq[0] * cs + fq[1] * sn))[self._diag_sel]
         return r, hess, force
 
 

@@ -7,7 +7,12 @@ than the handle's); its static equilibrium against the tissue is solved every
 ``cfg.sim.rod_period_s`` (2 ms) by warm-started Newton and held between solves (zero-order
 hold; the tissue damping term uses that period). Out of contact, when the unloaded shape does
 not reach the wall, the unloaded shape *is* the equilibrium and no Newton iteration is needed.
-Only the distal end of the rigid tip touches the tissue (point contact, as in the thesis).
+Only the distal end of the rigid tip touches the tissue (point contact, as in the thesis),
+unless ``tissue.side_contact`` gives its proximal end a contact too (the side of the tip lying
+on the tissue); ``tissue.model`` picks the wall's normal law (:func:`sim.soft_tissue.make_contact`).
+A rod solve that does not converge is retried (damped Newton, load stepping in substeps from the
+last converged state); one that still fails leaves the last converged state recorded, flagged
+(``Truth.converged``) and counted (``solve_stats``).
 
 In-process device twins implement :mod:`slave.devices`:
 
@@ -35,7 +40,7 @@ import numpy as np
 from sim.actuation import WireChain, joint_weights, stage_step_scalar
 from sim.camera import FrameDelay
 from sim.config import BenchConfig
-from sim.contact import WallContact
+from sim.soft_tissue import make_contact
 from sim.force_sensor import ForceSensorModel
 from sim.rod import Rod
 from slave.devices import DeviceError, StageState, TipObservation, Wrench
@@ -83,6 +88,9 @@ class Truth:
     """The recorded rod state is the equilibrium of the current inputs. False when the last
     rod solve failed even after its retries: the state is then the last converged one (an
     equilibrium of earlier inputs), not the current one."""
+    side_force: tuple[float, float] = (0.0, 0.0)
+    """Part of ``contact_force`` acting on the side of the rigid tip (its proximal end), N
+    (with ``tissue.side_contact``)."""
     rest_angles: np.ndarray | None = field(default=None, compare=False)
     """Joint rest angles α_j (rad) the recorded rod state is in equilibrium with (for checks
     of its moment balance)."""
@@ -118,7 +126,10 @@ class World:
         if not a.stage_min <= handle0 <= a.stage_max:
             raise ValueError(f"handle0 must be within the stage travel, got {handle0!r}")
         self.chain = build_chain(cfg, self.rod, d0=handle0)
-        self.contact = WallContact(cfg.tissue)
+        self.contact = make_contact(cfg.tissue)
+        self.side_contact = make_contact(cfg.tissue) if cfg.tissue.side_contact else None
+        """Contact of the proximal end of the rigid tip (its side) with the tissue, if enabled."""
+        self._side_state = None
         self._step = cfg.sim.step_s
         self._rod_every = cfg.sim.rod_every
         self._k = 0                                   # steps taken
@@ -176,26 +187,28 @@ class World:
         alpha = self.chain.alpha()
         offset = float(self.motion.position(self.t))
         dt = self._step * self._rod_every
-        self.contact.begin(offset, dt)
+        for c in self._contacts:
+            c.begin(offset, dt)
         slip0 = float(self.chain.slip0)
         q_free = self.rod.free_angles(alpha, slip0)
         free_tip = self.rod.tip_pose(q_free)
         self.solve_stats["solves"] += 1
-        was_in_contact = self._contact_state is not None and self._contact_state.in_contact
+        was_in_contact = self._in_contact()
         # Out of contact, the rest shape is the equilibrium if its tip is outside the tissue.
         # In contact, the tip cannot jump through the wall to another equilibrium: Newton from
         # the previous (warm) solution follows the branch the bench is on.
-        if not was_in_contact and self.contact.gap(free_tip[:2]) >= 0.0:
+        if not was_in_contact and self.contact.gap(free_tip[:2]) >= 0.0 and \
+                (self.side_contact is None or self.side_contact.gap(self.rod.tip_base(q_free)) >= 0.0):
             q, tip = q_free, free_tip
         else:
             q0 = self._q if was_in_contact else q_free
             sol = self.rod.solve(alpha, self.contact.load, q0=q0, slip0=slip0, tol=self.cfg.sim.newton_tol,
-                                 max_iter=self.cfg.sim.newton_max_iter)
+                                 max_iter=self.cfg.sim.newton_max_iter, side_load=self._side_load)
             self.solve_stats["newton_solves"] += 1
             self.solve_stats["iterations"] += sol.iterations
             if not sol.converged:
                 self.solve_stats["retried"] += 1
-                sol = self._retry_solve(alpha, slip0, offset, dt, q0)
+                sol = self._retry_solve(alpha, slip0, offset, dt)
             if sol is None:
                 # No equilibrium found: the recorded state stays the last converged one, flagged.
                 self.solve_stats["failed"] += 1
@@ -205,45 +218,68 @@ class World:
         self._q = q
         self._converged = True
         self._solved = (alpha, slip0, offset)
+        self._commit(q, tip)
+
+    def _commit(self, q: np.ndarray, tip: np.ndarray) -> None:
+        """Record the contact states of an equilibrium ``q`` (tip pose ``tip``)."""
         self._contact_state = self.contact.commit(tip[:2])
         self._force = self._contact_state.force
+        if self.side_contact is not None:
+            self._side_state = self.side_contact.commit(self.rod.tip_base(q))
+            self._force = self._force + self._side_state.force
+
+    def _in_contact(self) -> bool:
+        return any(cs is not None and cs.in_contact for cs in (self._contact_state, self._side_state))
+
+    @property
+    def _contacts(self) -> tuple:
+        return (self.contact,) if self.side_contact is None else (self.contact, self.side_contact)
+
+    @property
+    def _side_load(self):
+        return None if self.side_contact is None else self.side_contact.load
 
     RETRY_SUBSTEPS = (1, 4)
     """Retries of a rod solve that did not converge: the rod period cut into this many
     substeps (1: the whole period once more), damped Newton in each."""
 
-    def _retry_solve(self, alpha: np.ndarray, slip0: float, offset: float, dt: float, q0: np.ndarray):
+    def _retry_solve(self, alpha: np.ndarray, slip0: float, offset: float, dt: float):
         """Load stepping from the last converged state: the rest angles, base slip rest
         position and tissue offset go from their last converged values to the new ones in
         ``n`` substeps (each a contact step of ``dt``/n, committed), damped Newton in each
-        (:meth:`sim.rod.Rod.solve` with ``line_search``); ``n`` doubles until one sequence
-        converges throughout (each try costs as much as a plain solve: where no equilibrium
-        exists, the solves that follow fail too until the load changes). Returns the last substep's solution (its contact state
-        committed except the last, which the caller commits), or None with the contact state
-        as before the solve."""
-        saved = self.contact.save()
+        (:meth:`sim.rod.Rod.solve` with ``line_search``), for each ``n`` of
+        :data:`RETRY_SUBSTEPS` until one sequence converges throughout (each try costs about
+        a plain solve: where no equilibrium exists, the solves that follow fail too until the
+        load changes). Returns the last substep's solution (the contact states committed up to
+        the substep before it, which the caller commits), or None with the contact states as
+        before the solve."""
+        saved = [c.save() for c in self._contacts]
         a0, s0, z0 = self._solved
         sim = self.cfg.sim
         for n in self.RETRY_SUBSTEPS:
-            self.contact.restore(saved)
+            for c, st in zip(self._contacts, saved):
+                c.restore(st)
             q = self._q
             sol = None
             for i in range(1, n + 1):
                 f = i / n
-                self.contact.begin(z0 + f * (offset - z0), dt / n)
+                for c in self._contacts:
+                    c.begin(z0 + f * (offset - z0), dt / n)
                 sol = self.rod.solve(a0 + f * (alpha - a0), self.contact.load, q0=q, slip0=s0 + f * (slip0 - s0),
-                                     tol=sim.newton_tol, max_iter=sim.newton_max_iter, line_search=True)
+                                     tol=sim.newton_tol, max_iter=sim.newton_max_iter, line_search=True,
+                                     side_load=self._side_load)
                 self.solve_stats["iterations"] += sol.iterations
                 if not sol.converged:
                     break
                 q = sol.q
                 if i < n:
-                    self.contact.commit(sol.tip[:2])
+                    self._commit(sol.q, sol.tip)
             if sol is not None and sol.converged:
                 self.solve_stats["recovered"] += 1
                 return sol
-        self.contact.restore(saved)
-        self.contact.begin(offset, dt)
+        for c, st in zip(self._contacts, saved):
+            c.restore(st)
+            c.begin(offset, dt)
         return None
 
     def _sample_sensor(self) -> Wrench:
@@ -276,12 +312,14 @@ class World:
             free_tip_angle=float(self.chain.free_tip_angle()),
             contact_force=(float(self._force[0]), float(self._force[1])),
             force_magnitude=float(np.hypot(*self._force)),
-            in_contact=bool(cs is not None and cs.in_contact),
+            in_contact=self._in_contact(),
             tissue_position=float(self.motion.position(self.t)),
             centerline=self.rod.centerline(self._q), markers=self.markers(),
-            sliding=bool(cs is not None and cs.sliding),
+            sliding=any(c is not None and c.sliding for c in (cs, self._side_state)),
             base_rotation=float(self._q[1]), base_slip=float(self._q[0]),
             converged=self._converged, rest_angles=np.array(self._solved[0]),
+            side_force=(0.0, 0.0) if self._side_state is None else
+            (float(self._side_state.force[0]), float(self._side_state.force[1])),
         )
 
     @property
@@ -297,9 +335,16 @@ class World:
         """Camera frame of the current state: ``(bgr 480×640×3 uint8, sim.render.FrameTruth)``.
         ``rng`` None uses the world's own noise source."""
         from sim.render import render_frame
-        return render_frame(self.rod.centerline(self._q), self.cfg.catheter.tip_length, self.cfg.catheter.diameter,
-                            self.markers(), self.tissue_surface(), self.cfg.camera,
-                            self._render_rng if rng is None else rng, blur=blur, stamp=self.t)
+        cam = self.cfg.camera
+        point, normal = self.tissue_surface()
+        return render_frame(cam.project(self.rod.centerline(self._q)), self.cfg.catheter.tip_length,
+                            self.cfg.catheter.diameter, self.seen_markers(), (cam.project(point), cam.project_normal(normal)),
+                            cam, self._render_rng if rng is None else rng, blur=blur, stamp=self.t)
+
+    def seen_markers(self) -> dict[str, tuple[float, float]]:
+        """Marker centroids (m) in the camera's image plane (``CameraConfig.project``)."""
+        cam = self.cfg.camera
+        return {k: tuple(float(v) for v in cam.project(np.array(p))) for k, p in self.markers().items()}
 
 
 class SimActuator:
@@ -419,7 +464,7 @@ class SimTipTracker:
             prox = np.asarray(seen["proximal_mm"], dtype=float) * 1e-3
             dist = np.asarray(seen["distal_mm"], dtype=float) * 1e-3
         else:
-            m = w.markers()
+            m = w.seen_markers()
             noise = w._camera_rng.normal(0.0, cam.marker_noise_px * cam.metres_per_px, (2, 2))
             prox = np.asarray(m["proximal"]) + noise[0]
             dist = np.asarray(m["distal"]) + noise[1]
@@ -431,7 +476,7 @@ class SimTipTracker:
         tip = dist + (cath.tip_length - cath.marker_offsets[1]) * np.array([math.cos(phi), math.sin(phi)])
         tissue = float(w.motion.position(stamp)) + float(w._camera_rng.normal(0.0, cam.marker_noise_px * cam.metres_per_px))
         return TipObservation(tip=(float(tip[0]), float(tip[1]), phi), stamp=stamp, tissue=tissue,
-                              shape=w.rod.centerline(w._q))
+                              shape=cam.project(w.rod.centerline(w._q)))
 
     def latest(self) -> TipObservation | None:
         if self._closed:

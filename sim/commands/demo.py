@@ -20,6 +20,7 @@ from pathlib import Path
 from shared.cli import print_json
 
 from shared.metrics import KEYS as METRIC_KEYS
+from sim.commands._bench_args import add_bench_name_argument
 
 BASELINE_STEP = "fixed"
 """The script step whose handle value the demo sets to the measured touching knob position."""
@@ -55,12 +56,13 @@ def _toml(doc: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def touching_handle_mm(seed: int) -> float:
+def touching_handle_mm(seed: int, bench: str = "default") -> float:
     """Knob position (mm) at which the tip touches the still tissue at its rest position,
-    measured on the simulated bench as the scenarios do it (creeping the knob up, force sensor)."""
+    measured on the simulated bench (``bench``: its name) as the scenarios do it (creeping
+    the knob up, force sensor)."""
+    from sim.config import load_bench
     from sim.scenarios.moving import touch_handle
-    from sim.scenarios.setup import default_bench
-    return touch_handle(default_bench(), {"seed": seed, "handle0_mm": 14.0}) * 1e3
+    return touch_handle(load_bench(bench), {"seed": seed, "handle0_mm": 14.0}) * 1e3
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -75,6 +77,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tissue-freq-hz", type=float, default=1.0, help="heart rate of the simulated tissue, Hz")
     p.add_argument("--tissue-amplitude-mm", type=float, default=2.0)
     p.add_argument("--seed", type=int, default=0)
+    add_bench_name_argument(p)
     p.add_argument("--port", type=int, default=0, help="slave's TCP port on 127.0.0.1 (default: a free one)")
 
 
@@ -100,7 +103,9 @@ def run(args) -> int:
         raise ValueError(f"log: must end in .mcap, got {args.log!r}")
     report = Path(args.report) if args.report else log.with_name(log.stem + "_report")
     report.mkdir(parents=True, exist_ok=True)
-    fixed_mm = touching_handle_mm(args.seed)
+    from sim.config import bench_path
+    bench_file = bench_path(args.bench)
+    fixed_mm = touching_handle_mm(args.seed, args.bench)
     _log(f"baseline: the tip touches the still tissue at a {fixed_mm:.2f} mm knob position")
     script = session_script(Path(str(script)), fixed_mm, report / "session.toml")
     port = args.port or _free_port()
@@ -109,7 +114,7 @@ def run(args) -> int:
     slave_cmd = [py, "-m", "slave.cli", "run", "--sim", "--listen", endpoint, "--calibration", args.calibration,
                  "--tissue-motion", "cardiac", "--tissue-freq-hz", str(args.tissue_freq_hz),
                  "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--seed", str(args.seed),
-                 "--duration", str(end * scale + 120.0)]
+                 "--duration", str(end * scale + 120.0), "--bench-config", str(bench_file)]
     _log(f"starting the simulated slave on {endpoint}")
     slave = subprocess.Popen(slave_cmd, stdout=subprocess.PIPE, stderr=None, text=True)
     try:

@@ -146,6 +146,7 @@ def _clean_render(world: World) -> tuple[np.ndarray, Any]:
     from sim.render import render_frame
 
     t = world.truth()
-    c = world.cfg.catheter
-    return render_frame(t.centerline, c.tip_length, c.diameter, t.markers, world.tissue_surface(),
-                        world.cfg.camera, None, stamp=t.t)
+    c, cam = world.cfg.catheter, world.cfg.camera
+    point, normal = world.tissue_surface()
+    return render_frame(cam.project(t.centerline), c.tip_length, c.diameter, world.seen_markers(),
+                        (cam.project(point), cam.project_normal(normal)), cam, None, stamp=t.t)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 
 from shared.cli import print_json
+from sim.commands._bench_args import add_bench_name_argument
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -21,13 +22,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
                         help="scenario setting (setpoint_gf, feedback, compensation, tissue.freq_hz, "
                              "tissue.amplitude_mm, duration_s, seed, vision, ...), bench.<key> or slave.<key>")
+    add_bench_name_argument(parser)
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON line")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
 def run(args: argparse.Namespace) -> int:
     from sim.scenarios import run_scenario
-    out = run_scenario(args.name, args.settings, verbose=not args.quiet)
+    out = run_scenario(args.name, args.settings, verbose=not args.quiet, bench=args.bench)
     if args.json:
         print_json(out)
     else:

@@ -29,19 +29,33 @@ def defaults(name: str) -> dict[str, Any]:
     return dict(_module(name).DEFAULTS)
 
 
+def variant_overrides(bench: str) -> dict[str, Any]:
+    """The named bench as dotted-key overrides of the default one (the scenarios build on the
+    default bench and place their own wall, so the wall's pose is left to them)."""
+    from sim.config import differences, load_bench
+    if bench == "default":
+        load_bench(bench)
+        return {}
+    diff = differences(load_bench(bench), load_bench("default"))
+    return {k: v for k, v in diff.items() if k not in ("tissue.point", "tissue.normal")}
+
+
 def _module(name: str):
     if name not in SCENARIOS:
         raise ValueError(f"scenario {name!r}: unknown (known: {', '.join(SCENARIOS)})")
     return importlib.import_module(SCENARIOS[name][0])
 
 
-def run_scenario(name: str, pairs: Iterable[str] = (), verbose: bool = False) -> dict[str, Any]:
-    """Run scenario ``name`` with ``key=value`` settings; returns the metrics dict."""
+def run_scenario(name: str, pairs: Iterable[str] = (), verbose: bool = False, bench: str = "default") -> dict[str, Any]:
+    """Run scenario ``name`` with ``key=value`` settings on the named bench configuration
+    ``bench`` (:data:`sim.config.BENCHES`); returns the metrics dict."""
     from sim.scenarios.runner import collect_worlds
     mod = _module(name)
-    settings, bench, slave = parse_settings(pairs, mod.DEFAULTS)
+    variant = variant_overrides(bench)
+    settings, overrides, slave = parse_settings(pairs, mod.DEFAULTS)
+    bench_overrides = {**variant, **overrides}
     with collect_worlds() as worlds:
-        out = mod.run(settings, bench, slave, verbose=verbose)
-    out = {"scenario": name, **out, "rod_solves_failed": sum(w.solve_stats["failed"] for w in worlds),
+        out = mod.run(settings, bench_overrides, slave, verbose=verbose)
+    out = {"scenario": name, "bench": bench, **out, "rod_solves_failed": sum(w.solve_stats["failed"] for w in worlds),
            "settings": settings}
     return out
