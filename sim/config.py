@@ -230,6 +230,14 @@ class TissueConfig:
     """The side of the rigid tip touches the tissue too: the proximal end of the rigid tip
     gets its own contact with the same law (a tip lying on the tissue touches at both ends),
     besides its distal end."""
+    marker_offset: float = 0.015
+    """Where the tissue's blue disc marker sits: signed distance along the surface tangent
+    (−n_y, n_x) from ``point``, m — beside the tip's contact place, so the catheter does not
+    hide it."""
+    marker_depth: float = 0.004
+    """Depth of the marker's centre behind the surface (inside the drawn tissue slab), m."""
+    marker_diameter: float = 0.003
+    """Marker disc diameter, m."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "point", tuple(float(v) for v in self.point))
@@ -252,6 +260,10 @@ class TissueConfig:
         _check("tissue.soft_depth_mm", self.soft_depth_mm, 0.0, 20.0, lo_open=True)
         if not isinstance(self.side_contact, bool):
             raise ValueError(f"tissue.side_contact must be true or false, got {self.side_contact!r}")
+        if not math.isfinite(self.marker_offset):
+            raise ValueError(f"tissue.marker_offset must be finite, got {self.marker_offset!r}")
+        _check("tissue.marker_diameter", self.marker_diameter, 0.0, 0.02, lo_open=True)
+        _check("tissue.marker_depth", self.marker_depth, 0.5 * self.marker_diameter, 0.05)
 
 
 @dataclass(frozen=True)
