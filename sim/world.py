@@ -228,12 +228,16 @@ class World:
         self._commit(q, tip)
 
     def _commit(self, q: np.ndarray, tip: np.ndarray) -> None:
-        """Record the contact states of an equilibrium ``q`` (tip pose ``tip``)."""
-        self._contact_state = self.contact.commit(tip[:2])
+        """Record an equilibrium ``q`` (tip pose ``tip``): its contact states and force."""
+        self._contact_state, self._side_state = self._commit_contacts(q, tip)
         self._force = self._contact_state.force
-        if self.side_contact is not None:
-            self._side_state = self.side_contact.commit(self.rod.tip_base(q))
+        if self._side_state is not None:
             self._force = self._force + self._side_state.force
+
+    def _commit_contacts(self, q: np.ndarray, tip: np.ndarray) -> tuple:
+        """Commit the contacts' states at ``q`` (tip pose ``tip``): (tip end's, side's or None)."""
+        side = None if self.side_contact is None else self.side_contact.commit(self.rod.tip_base(q))
+        return self.contact.commit(tip[:2]), side
 
     def _in_contact(self) -> bool:
         return any(cs is not None and cs.in_contact for cs in (self._contact_state, self._side_state))
@@ -246,24 +250,26 @@ class World:
     def _side_load(self):
         return None if self.side_contact is None else self.side_contact.load
 
-    RETRY_SUBSTEPS = (1, 4)
-    """Retries of a rod solve that did not converge: the rod period cut into this many
-    substeps (1: the whole period once more), damped Newton in each."""
+    RETRIES = ((1, False, 4), (1, True, 1), (4, True, 1))
+    """Retries of a rod solve that did not converge, in order: (substeps the rod period is cut
+    into, damped Newton, iteration budget in multiples of ``sim.newton_max_iter``) — a longer
+    plain Newton (a deep first contact converges slowly), damped Newton, then load stepping.
+    While solves keep failing (no equilibrium near: stick-slip at the buckling load) the
+    longer plain Newton, already tried when the failures began, is skipped."""
 
     def _retry_solve(self, alpha: np.ndarray, slip0: float, offset: float, dt: float):
         """Load stepping from the last converged state: the rest angles, base slip rest
         position and tissue offset go from their last converged values to the new ones in
         ``n`` substeps (each a contact step of ``dt``/n, committed), damped Newton in each
-        (:meth:`sim.rod.Rod.solve` with ``line_search``), for each ``n`` of
-        :data:`RETRY_SUBSTEPS` until one sequence converges throughout (each try costs about
-        a plain solve: where no equilibrium exists, the solves that follow fail too until the
-        load changes). Returns the last substep's solution (the contact states committed up to
+        (:meth:`sim.rod.Rod.solve`, damped with ``line_search``), for each try of
+        :data:`RETRIES` until one sequence converges throughout (the budgets are small: where
+        no equilibrium exists, the solves that follow fail too until the load changes). Returns the last substep's solution (the contact states committed up to
         the substep before it, which the caller commits), or None with the contact states as
         before the solve."""
         saved = [c.save() for c in self._contacts]
         a0, s0, z0 = self._solved
         sim = self.cfg.sim
-        for n in self.RETRY_SUBSTEPS:
+        for n, damped, budget in (self.RETRIES if self._converged else self.RETRIES[1:]):
             for c, st in zip(self._contacts, saved):
                 c.restore(st)
             q = self._q
@@ -273,14 +279,15 @@ class World:
                 for c in self._contacts:
                     c.begin(z0 + f * (offset - z0), dt / n)
                 sol = self.rod.solve(a0 + f * (alpha - a0), self.contact.load, q0=q, slip0=s0 + f * (slip0 - s0),
-                                     tol=sim.newton_tol, max_iter=sim.newton_max_iter, line_search=True,
+                                     tol=sim.newton_tol, max_iter=budget * sim.newton_max_iter, line_search=damped,
+                                     step_tol=0.0,                # a retry converges on its residual alone
                                      side_load=self._side_load)
                 self.solve_stats["iterations"] += sol.iterations
                 if not sol.converged:
                     break
                 q = sol.q
                 if i < n:
-                    self._commit(sol.q, sol.tip)
+                    self._commit_contacts(sol.q, sol.tip)
             if sol is not None and sol.converged:
                 self.solve_stats["recovered"] += 1
                 return sol

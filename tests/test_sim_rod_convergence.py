@@ -60,7 +60,7 @@ def test_every_recorded_state_keeps_the_moment_balance_in_the_buckling_region(wa
     world = _press_world(cfg, 0.012, wall_angle_deg, pen_mm * 1e-3, seed=1014)
     period = cfg.sim.rod_period_s
     worst, flagged, peak = 0.0, 0, 0.0
-    for k in range(1, int(round(0.6 / period)) + 1):
+    for k in range(1, int(round(0.8 / period)) + 1):
         world.advance(k * period)
         tr = world.truth()
         flagged += not tr.converged
