@@ -377,6 +377,9 @@ def _main(argv: Sequence[str] | None = None) -> int:
     rec.add_argument("out_dir")
     rec.add_argument("--samples-per-handle", type=int, default=SessionPlan.samples_per_handle)
     rec.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="bench parameter override")
+    from sim.config import BENCHES
+    rec.add_argument("--bench", default="default", metavar="NAME",
+                     help=f"named bench configuration: {', '.join(BENCHES)} (default: default)")
     fis = sub.add_parser("force-index", help="force-range classification (tip-compliance index and eq 5.10) and "
                                              "sensor placement, two catheters (Tables 5.3-5.4, Fig. 5.18)")
     fis.add_argument("--samples-per-handle", type=int, default=EXPERIMENT_PLAN.samples_per_handle)
@@ -394,7 +397,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
 
     from sim.config import parse_overrides
     if args.cmd == "record":
-        cfg = with_overrides(load_bench_config(), parse_overrides(args.set))
+        from sim.config import load_bench
+        cfg = with_overrides(load_bench(args.bench), parse_overrides(args.set))
         path = generate_session(args.out_dir, cfg, SessionPlan(samples_per_handle=args.samples_per_handle), args.seed,
                                 progress=progress)
         print(file=sys.stderr)
