@@ -372,13 +372,21 @@ class World:
         """Camera frame of the current state: ``(bgr 480×640×3 uint8, sim.render.FrameTruth)``.
         ``rng`` None uses the world's own noise source."""
         from sim.render import render_frame
-        cam = self.cfg.camera
+        return render_frame(**self.scene(), camera=self.cfg.camera, rng=self._render_rng if rng is None else rng,
+                            blur=blur)
+
+    def scene(self) -> dict[str, Any]:
+        """What a camera frame of the current state shows: the keyword arguments of
+        :func:`sim.render.render_frame` other than the camera, noise and blur (a snapshot, so a
+        frame can be drawn while the world moves on), in the camera's image plane
+        (``CameraConfig.project``: the bending plane seen foreshortened when it is tilted)."""
+        cath, cam = self.cfg.catheter, self.cfg.camera
         point, normal = self.tissue_surface()
         centre, diameter = self.tissue_marker()
-        return render_frame(cam.project(self.rod.centerline(self._q)), self.cfg.catheter.tip_length,
-                            self.cfg.catheter.diameter, self.seen_markers(), (cam.project(point), cam.project_normal(normal)),
-                            cam, self._render_rng if rng is None else rng, blur=blur, stamp=self.t,
-                            tissue_marker=(cam.project(centre), diameter))
+        return {"centerline": cam.project(self.rod.centerline(self._q)), "tip_length": cath.tip_length,
+                "diameter": cath.diameter, "markers": self.seen_markers(),
+                "tissue": (cam.project(point), cam.project_normal(normal)),
+                "tissue_marker": (cam.project(centre), diameter), "stamp": self.t}
 
     def seen_markers(self) -> dict[str, tuple[float, float]]:
         """Marker centroids (m) in the camera's image plane (``CameraConfig.project``)."""
