@@ -10,7 +10,9 @@ Tangentially the tip sticks to a material point of the wall (anchor a along t = 
 through a penalty spring, F_t = −k_t (s − a) with s = (P − c₀)·t, and slides when that exceeds
 the Coulomb cone, F_t = σ μ F_n (σ the sign of the stuck trial force). :meth:`WallContact.load`
 gives the force and its analytic Jacobian ∂F/∂P for the rod's Newton solve; :meth:`commit`
-records the converged state (penetration, anchor) at the end of each solve.
+records the converged state (penetration, anchor) at the end of each solve; :meth:`save` and
+:meth:`restore` take it back when a solve tried in substeps is abandoned. The normal law is
+one method (``_normal``), so another tissue (:mod:`sim.soft_tissue`) changes only that.
 """
 from __future__ import annotations
 
