@@ -3,12 +3,16 @@
 Holds the geometry (flexing length, rigid tip length, diameter), the flexural rigidity EI,
 the PRB 3R parameters, the handle → free-space angle map (push and pull branches, eq 3.12),
 and optionally the optical strain-sensor maps (eqs 4.1, 4.2), a free-space curvature
-reference and the force-index class Gaussians (chapter 5). ``load_calibration`` validates
-everything and raises ValueError naming the offending key (``calibration.geometry.ei`` …).
+reference and the force-index class Gaussians (chapter 5), and what the slave's controllers and
+contact estimation need (version 2): the handle → tip lag/creep response, the measured delay
+τ_d(f), the tip-tissue wall friction and the free tip's position against its angle.
+``load_calibration`` validates everything and raises ValueError naming the offending key
+(``calibration.geometry.ei`` …). ``catheter-slave calibrate`` writes the file; the slave is
+built from it alone.
 
-Layout (version 1)::
+Layout (version 2; ``?`` marks an optional key, ``null`` an absent section)::
 
-    {"version": 1, "catheter_id": "cath0", "source": "...",
+    {"version": 2, "catheter_id": "cath0", "source": "...",
      "geometry": {"flex_length": 0.065, "tip_length": 0.015, "diameter": 0.00233},
      "ei": 5.9e-4,
      "prb": {"gamma": [g0, g1, g2, g3], "k_theta": [k1, k2, k3],
@@ -18,7 +22,32 @@ Layout (version 1)::
      "free_curvature_ref": null | {"handle_m": [...], "mean_curvature_per_m": [...]},
      "force_index": null | {"labels": [...], "means": [...], "stds": [...]},
      "tip_compliance"?: null | {"slip_m_per_n", "rotation_rad_per_nm", "bending_per_nm2",
-                                "ranges": {"labels": [...], "means": [...], "stds": [...]}}}
+                                "ranges": {"labels": [...], "means": [...], "stds": [...]}},
+     "response": {"lag_s", "creep_frac", "creep_s", "dead_time_s", "fit_rmse"?},
+     "delay": {"freqs_hz": [...], "delays_s": [...]},
+     "wall_friction": mu,
+     "free_tip": {"phi_free": [...], "x": [...], "y": [...]}}
+
+* ``response`` (§6.3.2): the effective handle the static map sees follows the knob d as
+  y' = (d − y)/lag_s, z' = (y − z)/creep_s, d_eff = (1 − creep_frac)·y + creep_frac·z, delayed
+  by dead_time_s (s); ``fit_rmse`` is the fit's tip-angle RMSE (rad). The slave's actuation
+  inverse cancels the creep share and its controllers look ahead by the phase delay of what
+  is left.
+* ``delay`` (Table 6.1, eq 6.1): the measured free-space phase delay τ_d (s) of the tip angle
+  behind a sinusoidal knob motion at each frequency (Hz, strictly increasing) of the
+  calibration's frequency sweep: the plant's handle → tip delay as a table, interpolated
+  linearly and held beyond its ends.
+* ``wall_friction``: Coulomb coefficient μ of the tip on the tissue (the lean of the measured
+  force about the wall normal while the tip slides).
+* ``free_tip``: the free tip's position (x, y in m, as the camera sees it, the body's slip in
+  the sheath included) against its angle φ (rad, strictly increasing) on the push branch of
+  the free-space sweep; the slave's position channel of contact detection projects it on the
+  contact direction.
+
+Sections other branches add (e.g. ``strain``) are optional: a file without them loads. A
+version-1 file (no response, delay, wall_friction or free_tip) loads with a warning naming
+what it lacks; the slave then runs without those models (no lag/creep, no delay look-ahead
+from the response, no friction, no position channel of contact detection).
 """
 from __future__ import annotations
 
@@ -36,7 +65,10 @@ from shared.models import prb3r
 from shared.models._check import finite_array, non_negative, positive
 from shared.models.maps import HandleAngleMap, HysteresisMap, StrainFiber, _keys
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+V2_SECTIONS = ("response", "delay", "wall_friction", "free_tip")
+"""What version 2 added: a version-1 file lacks these."""
 
 _ROOT = "calibration"
 
@@ -294,6 +326,113 @@ class TipComplianceModel:
 
 
 @dataclass(frozen=True)
+class ResponseParams:
+    """Handle → tip lag/creep response (see the module docstring): seconds and a share."""
+
+    lag_s: float
+    creep_frac: float
+    creep_s: float
+    dead_time_s: float = 0.0
+    fit_rmse: float | None = None
+    """Tip-angle RMSE of the fit, rad."""
+
+    def __post_init__(self) -> None:
+        for name in ("lag_s", "creep_s", "dead_time_s"):
+            non_negative(name, getattr(self, name))
+        if not (isinstance(self.creep_frac, (int, float)) and 0.0 <= self.creep_frac < 1.0):
+            raise ValueError(f"creep_frac must be in [0, 1), got {self.creep_frac!r}")
+        if self.fit_rmse is not None:
+            non_negative("fit_rmse", self.fit_rmse)
+
+    def to_dict(self) -> dict:
+        return {"lag_s": self.lag_s, "creep_frac": self.creep_frac, "creep_s": self.creep_s,
+                "dead_time_s": self.dead_time_s, "fit_rmse": self.fit_rmse}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str) -> ResponseParams:
+        _keys(d, {"lag_s", "creep_frac", "creep_s", "dead_time_s"}, where, {"fit_rmse"})
+        return _wrap(where, lambda: cls(float(d["lag_s"]), float(d["creep_frac"]), float(d["creep_s"]),
+                                        float(d["dead_time_s"]),
+                                        None if d.get("fit_rmse") is None else float(d["fit_rmse"])))
+
+
+@dataclass(frozen=True)
+class DelayTable:
+    """Measured τ_d(f): frequencies (Hz, strictly increasing) and phase delays (s, ≥ 0)."""
+
+    freqs_hz: tuple[float, ...]
+    delays_s: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        f = finite_array("freqs_hz", self.freqs_hz)
+        d = finite_array("delays_s", self.delays_s)
+        if f.ndim != 1 or f.size < 1 or f.shape != d.shape:
+            raise ValueError("freqs_hz and delays_s must be equal-length, non-empty lists")
+        if np.any(f <= 0) or np.any(np.diff(f) <= 0):
+            raise ValueError("freqs_hz must be positive and strictly increasing")
+        if np.any(d < 0):
+            raise ValueError("delays_s must be >= 0")
+        object.__setattr__(self, "freqs_hz", tuple(float(v) for v in f))
+        object.__setattr__(self, "delays_s", tuple(float(v) for v in d))
+
+    def delay(self, freq_hz: float | None) -> float:
+        """τ_d (s) at ``freq_hz`` (linear, held beyond the ends; the lowest-frequency delay when
+        the frequency is unknown)."""
+        if freq_hz is None or not np.isfinite(freq_hz):
+            return self.delays_s[0]
+        return float(np.interp(freq_hz, self.freqs_hz, self.delays_s))
+
+    def to_dict(self) -> dict:
+        return {"freqs_hz": list(self.freqs_hz), "delays_s": list(self.delays_s)}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str) -> DelayTable:
+        _keys(d, {"freqs_hz", "delays_s"}, where)
+        return _wrap(where, lambda: cls(tuple(d["freqs_hz"]), tuple(d["delays_s"])))
+
+
+@dataclass(frozen=True)
+class FreeTipTable:
+    """The free tip's position (x, y in m, camera view) against its angle (rad, increasing)
+    on the push branch of the free-space sweep."""
+
+    phi_free: tuple[float, ...]
+    x: tuple[float, ...]
+    y: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        phi = finite_array("phi_free", self.phi_free)
+        x = finite_array("x", self.x)
+        y = finite_array("y", self.y)
+        if phi.ndim != 1 or phi.size < 2 or x.shape != phi.shape or y.shape != phi.shape:
+            raise ValueError("phi_free, x and y must be equal-length lists of >= 2 values")
+        if np.any(np.diff(phi) <= 0):
+            raise ValueError("phi_free must be strictly increasing")
+        for name, v in (("phi_free", phi), ("x", x), ("y", y)):
+            object.__setattr__(self, name, tuple(float(a) for a in v))
+
+    def along(self, phi_free, direction: float):
+        """Free tip position (m) along the unit vector at ``direction`` (rad) at the free angle(s)
+        ``phi_free`` (rad): linear between rows, extended linearly beyond the ends."""
+        phi = np.asarray(self.phi_free)
+        p = np.cos(direction) * np.asarray(self.x) + np.sin(direction) * np.asarray(self.y)
+        q = np.asarray(phi_free, dtype=float)
+        out = np.interp(q, phi, p)
+        lo_slope = (p[1] - p[0]) / (phi[1] - phi[0])
+        hi_slope = (p[-1] - p[-2]) / (phi[-1] - phi[-2])
+        out = out + np.where(q < phi[0], (q - phi[0]) * lo_slope, 0.0) + np.where(q > phi[-1], (q - phi[-1]) * hi_slope, 0.0)
+        return float(out) if out.ndim == 0 else out
+
+    def to_dict(self) -> dict:
+        return {"phi_free": list(self.phi_free), "x": list(self.x), "y": list(self.y)}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str) -> FreeTipTable:
+        _keys(d, {"phi_free", "x", "y"}, where)
+        return _wrap(where, lambda: cls(tuple(d["phi_free"]), tuple(d["x"]), tuple(d["y"])))
+
+
+@dataclass(frozen=True)
 class Calibration:
     """Everything the slave needs to know about one catheter."""
 
@@ -309,6 +448,14 @@ class Calibration:
     force_index: ForceIndexModel | None = None
     tip_compliance: TipComplianceModel | None = None
     """Compliances and range Gaussians of the tip-compliance force index."""
+    response: ResponseParams | None = None
+    """Handle → tip lag/creep response (None: a version-1 file)."""
+    delay: DelayTable | None = None
+    """Measured free-space τ_d(f) (None: a version-1 file)."""
+    wall_friction: float | None = None
+    """Coulomb friction coefficient μ of the tip on the tissue (None: a version-1 file)."""
+    free_tip: FreeTipTable | None = None
+    """Push-branch free tip position against its angle (None: a version-1 file)."""
     source: str = ""
     """Free text: where the numbers came from."""
     version: int = field(default=SCHEMA_VERSION)
@@ -330,9 +477,19 @@ class Calibration:
             raise ValueError("force_index must be a ForceIndexModel")
         if self.tip_compliance is not None and not isinstance(self.tip_compliance, TipComplianceModel):
             raise ValueError("tip_compliance must be a TipComplianceModel")
-        if self.version != SCHEMA_VERSION:
+        for name, typ in (("response", ResponseParams), ("delay", DelayTable), ("free_tip", FreeTipTable)):
+            if getattr(self, name) is not None and not isinstance(getattr(self, name), typ):
+                raise ValueError(f"{name} must be a {typ.__name__}")
+        if self.wall_friction is not None:
+            non_negative("wall_friction", self.wall_friction)
+        if self.version not in READABLE_VERSIONS:
             raise ValueError(f"version: unsupported calibration version {self.version!r} "
-                             f"(this code reads {SCHEMA_VERSION})")
+                             f"(this code reads {', '.join(map(str, READABLE_VERSIONS))})")
+
+    @property
+    def missing(self) -> tuple[str, ...]:
+        """The version-2 sections this calibration lacks (empty for a complete file)."""
+        return tuple(k for k in V2_SECTIONS if getattr(self, k) is None)
 
     @cached_property
     def model(self) -> prb3r.PRB3R:
@@ -363,14 +520,29 @@ class Calibration:
             "free_curvature_ref": None if self.free_curvature_ref is None else self.free_curvature_ref.to_dict(),
             "force_index": None if self.force_index is None else self.force_index.to_dict(),
             "tip_compliance": None if self.tip_compliance is None else self.tip_compliance.to_dict(),
+            "response": None if self.response is None else self.response.to_dict(),
+            "delay": None if self.delay is None else self.delay.to_dict(),
+            "wall_friction": self.wall_friction,
+            "free_tip": None if self.free_tip is None else self.free_tip.to_dict(),
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> Calibration:
-        _keys(d, {"version", "catheter_id", "geometry", "ei", "prb", "handle_map"}, _ROOT,
-              {"source", "strain", "free_curvature_ref", "force_index", "tip_compliance"})
-        if d["version"] != SCHEMA_VERSION or isinstance(d["version"], bool):
-            raise ValueError(f"{_ROOT}.version: unsupported version {d['version']!r} (this code reads {SCHEMA_VERSION})")
+        if not isinstance(d, dict):
+            raise ValueError(f"{_ROOT} must be an object, got {type(d).__name__}")
+        version = d.get("version")
+        if version not in READABLE_VERSIONS or isinstance(version, bool):
+            raise ValueError(f"{_ROOT}.version: unsupported version {version!r} "
+                             f"(this code reads {', '.join(map(str, READABLE_VERSIONS))})")
+        required = {"version", "catheter_id", "geometry", "ei", "prb", "handle_map"}
+        optional = {"source", "strain", "free_curvature_ref", "force_index", "tip_compliance"}
+        if version == SCHEMA_VERSION:
+            required |= set(V2_SECTIONS)
+        _keys(d, required, _ROOT, optional | set(V2_SECTIONS))
+        if version < SCHEMA_VERSION:
+            warnings.warn(f"{_ROOT}: a version-{version} file has no {', '.join(V2_SECTIONS)}; the slave runs "
+                          "without them (no lag/creep response, no friction, no position channel of contact "
+                          "detection): recalibrate with `catheter-slave calibrate SESSION -o FILE`", stacklevel=2)
         if not isinstance(d["catheter_id"], str) or not d["catheter_id"]:
             raise ValueError(f"{_ROOT}.catheter_id must be a non-empty string")
         if not isinstance(d.get("source", ""), str):
@@ -385,6 +557,9 @@ class Calibration:
         fcr = d.get("free_curvature_ref")
         fi = d.get("force_index")
         tcm = d.get("tip_compliance")
+        resp, delay, free_tip, mu = (d.get(k) for k in ("response", "delay", "free_tip", "wall_friction"))
+        if mu is not None:
+            mu = _wrap(f"{_ROOT}.wall_friction", non_negative, "wall_friction", mu)
         return cls(
             catheter_id=d["catheter_id"],
             geometry=Geometry.from_dict(d["geometry"], f"{_ROOT}.geometry"),
@@ -395,7 +570,12 @@ class Calibration:
             free_curvature_ref=None if fcr is None else CurvatureReference.from_dict(fcr, f"{_ROOT}.free_curvature_ref"),
             force_index=None if fi is None else ForceIndexModel.from_dict(fi, f"{_ROOT}.force_index"),
             tip_compliance=None if tcm is None else TipComplianceModel.from_dict(tcm, f"{_ROOT}.tip_compliance"),
+            response=None if resp is None else ResponseParams.from_dict(resp, f"{_ROOT}.response"),
+            delay=None if delay is None else DelayTable.from_dict(delay, f"{_ROOT}.delay"),
+            wall_friction=None if mu is None else float(mu),
+            free_tip=None if free_tip is None else FreeTipTable.from_dict(free_tip, f"{_ROOT}.free_tip"),
             source=d.get("source", ""),
+            version=int(version),
         )
 
 
@@ -465,6 +645,8 @@ def default_calibration(catheter_id: str = "cath0") -> Calibration:
     )
 
 
-__all__ = ["SCHEMA_VERSION", "Geometry", "RestTable", "PRBParams", "CurvatureReference", "ForceIndexModel",
+__all__ = ["SCHEMA_VERSION", "READABLE_VERSIONS", "V2_SECTIONS", "Geometry", "RestTable", "PRBParams",
+           "CurvatureReference", "ForceIndexModel", "TipComplianceModel", "ResponseParams", "DelayTable",
+           "FreeTipTable",
            "Calibration", "load_calibration", "save_calibration", "default_calibration",
            "to_json", "from_json"]

@@ -11,17 +11,37 @@ The procedure follows the bench of thesis ch. 5-6 and is run on :class:`sim.worl
    (tilted by ``wall_angle_deg`` from the tip axis) until it would reach ``penetration_mm``
    past the free tip; once settled the force sensor is averaged and a frame taken. A press
    above ``max_force_gf`` is done again less deep.
+3. *Frequency sweep* (``response_record``): in free space the knob holds, steps, then follows
+   sinusoids at ``sweep_freqs_hz`` (0.1-2 Hz, the amplitude cut where the stage's speed or
+   acceleration limit would clip it); the camera's tip tracker and the stage read-back are
+   logged at every fresh frame. ``catheter-slave calibrate`` fits the lag/creep response to the
+   whole record and reads τ_d(f) off each sinusoid.
+4. *Sliding presses* (``wall_presses``): on each wall of ``sim.scenarios.walls.CALIBRATION_WALLS``
+   the knob creeps up to contact, backs off past the play, then steps up through contact and
+   back down, settling at every step (a frame and the averaged force sensor per step). Going
+   up and coming down the tip slides both ways along the wall, so the force leans to both
+   edges of the friction cone about the wall's normal (known from the set-up and recorded).
 
-Session file (JSON, ``"format": "catheter-calibration-session"``, ``"version": 1``; SI units)::
+Session file (JSON, ``"format": "catheter-calibration-session"``, ``"version": 2``; SI units)::
 
-    {"format": "catheter-calibration-session", "version": 1, "catheter_id": "cath0",
+    {"format": "catheter-calibration-session", "version": 2, "catheter_id": "cath0",
      "source": "...",
      "geometry": {"flex_length", "tip_length", "diameter", "marker_offsets": [proximal, distal]},
      "camera": {"mm_per_px", "base_px": [u, v]},
      "free_space": [{"handle", "direction": "push" | "pull", "frame": "frames/free_000.png"}, ...],
      "loaded": [{"handle", "direction", "frame", "free_frame", "force": [fx, fy]}, ...],
+     "response_record": {"t": [...], "handle": [...], "tip": [[x, y, phi], ...],
+                         "segments": [{"freq_hz", "t0", "t1"}, ...]},
+     "wall_presses": [{"normal": [nx, ny], "rows": [{"handle", "direction", "force", "frame"}, ...]}, ...],
      "truth": {"free_space": [{"tip": [x, y, phi], "free_tip_angle"}, ...],
-               "loaded": [{"tip", "force", "free_tip"}, ...]}}
+               "loaded": [{"tip", "force", "free_tip"}, ...],
+               "wall_presses": [[{"tip", "force"}, ...], ...]}}
+
+``response_record``: the time of each camera frame (s, the tracker's stamp), the stage position
+read back at it (m) and the tracker's tip pose (m, m, rad); ``segments`` mark each sinusoid
+(its frequency, Hz, and span, s). ``wall_presses[i].rows[j].direction`` is the knob's motion
+into that row (``push`` going up, ``pull`` coming down). Version 1 sessions have neither
+section; they calibrate, without a response, delay, friction or free-tip model.
 
 ``force`` is the force *on the catheter tip* in the base frame (N), i.e. minus the biased
 sensor reading; ``handle`` the stage position read back (m); ``frame`` paths are relative to
@@ -47,7 +67,7 @@ from sim.config import BenchConfig, load_bench_config, with_overrides
 from sim.world import World
 
 SESSION_FORMAT = "catheter-calibration-session"
-SESSION_VERSION = 1
+SESSION_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -78,6 +98,18 @@ class SessionPlan:
     step_s: float = 0.002
     """Bench integration step for the session: the recorded states are static, so a coarser
     step than the closed-loop default changes nothing but the run time."""
+    sweep_freqs_hz: tuple[float, ...] = (0.1, 0.25, 0.4, 0.63, 1.0, 1.5, 2.0)
+    """Frequencies of the free-space frequency sweep (Table 6.1's range, then up to 2 Hz)."""
+    sweep_cycles: int = 4
+    """Cycles recorded per sweep frequency (at least 8 s of record at the low ones)."""
+    sweep_center_mm: float = 15.5
+    sweep_amplitude_mm: float = 3.0
+    """Largest sinusoid amplitude; cut at high frequency to 80 % of the stage's speed and
+    acceleration limits."""
+    press_settle_s: float = 3.0
+    press_step_mm: float = 0.5
+    press_depth_mm: float = 4.5
+    """How far past first contact the sliding presses step the knob."""
 
 
 class _Approach:
@@ -171,6 +203,114 @@ def loaded_sample(cfg: BenchConfig, handle: float, wall_angle: float, penetratio
     return sample, truth, free_imgs, imgs
 
 
+def _tracker_log(world: World, seconds: float, target, log: list) -> None:
+    """Advance ``world`` by ``seconds`` commanding ``target`` (m, or a function of t) about four
+    times per camera frame; append (stamp, handle read back at it, x, y, phi) per fresh frame."""
+    step = world.cfg.sim.step_s
+    sub = max(1, int(round(1.0 / (4 * world.cfg.camera.fps * step))))
+    n = int(round(seconds / (sub * step)))
+    hist_t, hist_d = [world.t], [world.actuator.read().position]
+    last = log[-1][0] if log else None
+    for _ in range(n):
+        goal = target(world.t) if callable(target) else target
+        world.actuator.command(float(goal), world.cfg.actuation.max_speed)
+        world.advance(world.t + sub * step)
+        hist_t.append(world.t)
+        hist_d.append(world.actuator.read().position)
+        obs = world.tracker.latest()
+        if obs is None or obs.tip is None or (last is not None and obs.stamp <= last):
+            continue
+        last = obs.stamp
+        log.append((obs.stamp, float(np.interp(obs.stamp, hist_t, hist_d)), *map(float, obs.tip)))
+
+
+def response_record(cfg: BenchConfig, plan: SessionPlan, seed: int = 0,
+                    progress: Callable[[str], None] | None = None) -> dict:
+    """Step 3: the free-space frequency sweep as the tracker and the stage log it."""
+    a = cfg.actuation
+    c = plan.sweep_center_mm * 1e-3
+    world = World(with_overrides(cfg, FAR_WALL), seed=seed + 500, handle0=c)
+    log: list[tuple] = []
+    _tracker_log(world, 3.0, c, log)
+    for d in (c + 1.5e-3, c - 2.5e-3, c + 2.5e-3, c):
+        _tracker_log(world, 3.0, d, log)
+    segments = []
+    for f in plan.sweep_freqs_hz:
+        w = 2 * math.pi * f
+        amp = min(plan.sweep_amplitude_mm * 1e-3, 0.8 * a.max_speed / w, 0.8 * a.max_accel / w ** 2)
+        t0 = world.t
+        _tracker_log(world, plan.sweep_cycles / f, lambda t, t0=t0, w=w, amp=amp: c + amp * math.sin(w * (t - t0)), log)
+        segments.append({"freq_hz": f, "t0": t0, "t1": world.t})
+        if progress:
+            progress(f"frequency sweep {f:g} Hz")
+    arr = np.asarray(log, dtype=float)
+    return {"t": arr[:, 0].tolist(), "handle": arr[:, 1].tolist(), "tip": arr[:, 2:5].tolist(),
+            "segments": segments}
+
+
+def _settled(world: World, target: float, seconds: float, average_s: float) -> tuple[float, np.ndarray]:
+    """Move to ``target`` (m), settle ``seconds``, then average the biased sensor over
+    ``average_s``: (handle read back, force on the tip (N), minus the sensor's reading)."""
+    world.actuator.command(float(target), world.cfg.actuation.max_speed)
+    world.advance(world.t + seconds)
+    readings = []
+    t_end = world.t + average_s
+    while world.t < t_end - 1e-9:
+        world.advance(world.t + 0.005)
+        r = world.force_sensor.read()
+        readings.append((r.fx, r.fy))
+    force = -np.mean(readings, axis=0) if readings else np.full(2, math.nan)
+    return world.actuator.read().position, force
+
+
+def wall_presses(cfg: BenchConfig, plan: SessionPlan, out_dir: Path, seed: int = 0,
+                 progress: Callable[[str], None] | None = None) -> tuple[list[dict], list[list[dict]]]:
+    """Step 4: sliding presses on each calibration wall, frames into ``out_dir/frames``."""
+    from sim.scenarios.walls import CALIBRATION_WALLS
+    a = cfg.actuation
+    presses, truths = [], []
+    for wi, wall in enumerate(CALIBRATION_WALLS):
+        world = World(with_overrides(cfg, wall.overrides(cfg.tissue.point[0])), seed=seed + 700 + wi, handle0=0.010)
+        world.advance(0.2)
+        world.force_sensor.bias()                   # the tip is in free space: zero the sensor
+        d = 0.010
+        while d < a.stage_max:                      # creep up to first contact
+            _, f = _settled(world, d, 0.2, 0.02)
+            if math.hypot(*f) > 3 * GF:
+                break
+            d += 0.2e-3
+        d_contact = d - 0.5e-3
+        world.actuator.command(max(d_contact - 5e-3, a.stage_min), a.max_speed)     # back past the play
+        world.advance(world.t + plan.press_settle_s)
+        up = np.arange(d_contact - 2e-3, min(d_contact + plan.press_depth_mm * 1e-3, a.stage_max) + 1e-9,
+                       plan.press_step_mm * 1e-3)
+        rows, truth = [], []
+
+        def take(target: float, direction: str) -> float:
+            handle, force = _settled(world, target, plan.press_settle_s, plan.force_average_s)
+            img, _ = world.render()
+            tr = world.truth()
+            rows.append({"handle": handle, "direction": direction, "force": force.tolist(),
+                         "frame": _save(img, out_dir, f"press_{wi}_{len(rows):03d}.png")})
+            truth.append({"tip": list(tr.tip), "force": list(tr.contact_force)})
+            return float(math.hypot(*force))
+
+        top = up[0]
+        for target in up:
+            top = float(target)
+            if take(top, "push") > plan.max_force_gf * GF:
+                break
+        for target in np.arange(top - plan.press_step_mm * 1e-3, d_contact - 3e-3, -plan.press_step_mm * 1e-3):
+            if take(float(target), "pull") < 1 * GF:
+                break
+        n = wall.normal()
+        presses.append({"normal": [float(n[0]), float(n[1])], "rows": rows})
+        truths.append(truth)
+        if progress:
+            progress(f"sliding presses, wall {wi + 1}/{len(CALIBRATION_WALLS)}")
+    return presses, truths
+
+
 def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: SessionPlan = SessionPlan(),
                      seed: int = 0, catheter_id: str = "cath0",
                      progress: Callable[[str], None] | None = None) -> Path:
@@ -199,6 +339,8 @@ def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: 
             loaded_truth.append(truth)
             if progress:
                 progress(f"force-deflection {k + 1}/{total}")
+    record = response_record(cfg, plan, seed, progress)
+    presses, press_truth = wall_presses(cfg, plan, out, seed, progress)
     c = cfg.catheter
     session = {
         "format": SESSION_FORMAT, "version": SESSION_VERSION, "catheter_id": catheter_id,
@@ -206,8 +348,8 @@ def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: 
         "geometry": {"flex_length": c.flex_length, "tip_length": c.tip_length, "diameter": c.diameter,
                      "marker_offsets": list(c.marker_offsets)},
         "camera": {"mm_per_px": cfg.camera.mm_per_px, "base_px": list(cfg.camera.base_px)},
-        "free_space": free, "loaded": loaded,
-        "truth": {"free_space": free_truth, "loaded": loaded_truth},
+        "free_space": free, "loaded": loaded, "response_record": record, "wall_presses": presses,
+        "truth": {"free_space": free_truth, "loaded": loaded_truth, "wall_presses": press_truth},
     }
     path = out / "session.json"
     path.write_text(json.dumps(session, indent=1, allow_nan=False) + "\n")

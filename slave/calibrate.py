@@ -54,10 +54,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from shared.calibration import Calibration, CurvatureReference, Geometry, PRBParams, RestTable, TipComplianceModel
+from shared.calibration import (Calibration, CurvatureReference, DelayTable, FreeTipTable, Geometry, PRBParams,
+                                ResponseParams, RestTable, TipComplianceModel)
 from shared.models import prb3r
 from shared.models.maps import HandleAngleMap, HysteresisMap
 from shared.units import GF
+from slave.estimation.response import HandleResponse
 from slave.vision.centerline import Centerline, extract_centerline_detailed
 from slave.vision.force_index import (LABELS, WINDOW_MM, ForceRangeClassifier, confusion_matrix, force_index,
                                       force_range_of_newtons, window_mean_curvature)
@@ -65,7 +67,8 @@ from slave.vision.markers import track_markers_detailed
 from slave.vision.tip_compliance import ShapeView, compliance_basis, fit_force_ranges
 
 SESSION_FORMAT = "catheter-calibration-session"
-SESSION_VERSION = 1
+SESSION_VERSION = 2
+SESSION_VERSIONS = (1, 2)
 EI_WINDOW_MM = (22.0, 55.0)
 """Arc-length range (mm) used for the EI moment balance: the mid-section, away from the base
 (where the body may slip in the sheath) and from the rigid tip."""
@@ -125,8 +128,9 @@ def load_session(path: str | Path) -> dict:
     where = "session"
     if not isinstance(data, dict) or data.get("format") != SESSION_FORMAT:
         raise ValueError(f"{p}: not a calibration session (format must be {SESSION_FORMAT!r})")
-    if data.get("version") != SESSION_VERSION:
-        raise ValueError(f"{p}: unsupported session version {data.get('version')!r} (this code reads {SESSION_VERSION})")
+    if data.get("version") not in SESSION_VERSIONS or isinstance(data.get("version"), bool):
+        raise ValueError(f"{p}: unsupported session version {data.get('version')!r} "
+                         f"(this code reads {', '.join(map(str, SESSION_VERSIONS))})")
     geo = _require(data, "geometry", where)
     for k in ("flex_length", "tip_length", "diameter"):
         _number(_require(geo, k, f"{where}.geometry"), f"{where}.geometry.{k}", positive=(k != "tip_length"))
@@ -149,6 +153,27 @@ def load_session(path: str | Path) -> dict:
                 _vector(_require(row, "force", w), 2, f"{w}.force")
                 if "frame" in row and "free_frame" not in row:
                     raise ValueError(f"{w}.free_frame is missing (the free-space frame at the same handle)")
+    rec = data.get("response_record")
+    if rec is not None:
+        w = f"{where}.response_record"
+        n = len(_require(rec, "t", w)) if isinstance(rec.get("t"), list) else -1
+        for k in ("t", "handle", "tip"):
+            v = _require(rec, k, w)
+            if not isinstance(v, list) or len(v) != n:
+                raise ValueError(f"{w}.{k} must be a list as long as {w}.t")
+        if n < 20:
+            raise ValueError(f"{w} needs at least 20 frames, got {n}")
+        for i, seg in enumerate(_require(rec, "segments", w)):
+            for k in ("freq_hz", "t0", "t1"):
+                _number(_require(seg, k, f"{w}.segments[{i}]"), f"{w}.segments[{i}].{k}", positive=(k == "freq_hz"))
+    for i, press in enumerate(data.get("wall_presses") or []):
+        w = f"{where}.wall_presses[{i}]"
+        _vector(_require(press, "normal", w), 2, f"{w}.normal")
+        for j, row in enumerate(_require(press, "rows", w)):
+            _number(_require(row, "handle", f"{w}.rows[{j}]"), f"{w}.rows[{j}].handle")
+            _vector(_require(row, "force", f"{w}.rows[{j}]"), 2, f"{w}.rows[{j}].force")
+            if "frame" not in row and "tip" not in row:
+                raise ValueError(f"{w}.rows[{j}] needs a 'frame' or a measured 'tip'")
     if len(data["free_space"]) < 4:
         raise ValueError(f"{where}.free_space needs at least 4 samples for the handle map, got {len(data['free_space'])}")
     data["_dir"] = str(p.parent)
@@ -215,20 +240,194 @@ def measure_session(session: dict, window_mm=WINDOW_MM, progress: Progress | Non
     return free, loaded
 
 
+@dataclass(frozen=True)
+class Press:
+    """One sliding press after vision: the wall's normal (rad, as the set-up gives it) and its
+    settled rows (``Measured`` with the force, no free frame)."""
+
+    normal: float
+    rows: list[Measured]
+
+
+def sweep_free_pose(free: list[Measured], phi_free: float) -> np.ndarray:
+    """The free pose (x from the slipped base, y, φ; m, rad) the push branch of the sweep shows
+    at free angle ``phi_free`` (rad), interpolated between its frames: the free frame of a row
+    pressed on a wall, which has none of its own."""
+    rows = sorted((m for m in free if m.direction == "push" and m.force is None), key=lambda m: m.tip[2])
+    phi = np.array([m.tip[2] for m in rows])
+    keep = np.concatenate([[True], np.diff(phi) > 1e-6])
+    pose = np.array([(m.tip[0] - m.slip, m.tip[1], m.tip[2]) for m in rows])[keep]
+    return np.array([np.interp(phi_free, pose[:, 2], pose[:, i]) for i in (0, 1)] + [phi_free])
+
+
+def measure_presses(session: dict, free: list[Measured], hmap: HysteresisMap,
+                    progress: Progress | None = None) -> list[Press]:
+    """Vision on the sliding presses' frames (slip against the sweep's first frame); each row's
+    free frame is the sweep's push branch at the handle map's angle (``sweep_free_pose``)."""
+    ref = free[0].shape.length_mm * 1e-3 if free and free[0].shape is not None else None
+    presses = session.get("wall_presses") or []
+    total = sum(len(p["rows"]) for p in presses)
+    out, done = [], 0
+    for i, press in enumerate(presses):
+        rows = []
+        for j, row in enumerate(press["rows"]):
+            where = f"session.wall_presses[{i}].rows[{j}]"
+            force = np.asarray(row["force"], dtype=float)
+            if "frame" in row:
+                tip, shape = _see(session, row["frame"], where)
+                slip = 0.0 if ref is None else shape.length_mm * 1e-3 - ref
+                direction = row.get("direction", "push")
+                free_tip = sweep_free_pose(free, float(hmap.angle(float(row["handle"]), direction)))
+                rows.append(Measured(float(row["handle"]), direction, tip, _window(shape, WINDOW_MM),
+                                     force, free_tip=free_tip, shape=shape, slip=slip))
+            else:
+                rows.append(Measured(float(row["handle"]), row.get("direction", "push"),
+                                     _vector(row["tip"], 3, f"{where}.tip"), None, force))
+            done += 1
+            if progress:
+                progress(done, total, "presses")
+        nx, ny = press["normal"]
+        out.append(Press(math.atan2(ny, nx), rows))
+    return out
+
+
 # ------------------------------------------------------------------------- the fits
 
+HANDLE_MAP_D0_GRID = (0.5e-3, 1e-3, 1.5e-3, 2e-3, 3e-3, 4e-3, 5e-3)
+"""Offsets d0 (m) of the eq 3.12 form tried per branch (the pull branch is roughly the push
+branch shifted by the play, which one shared d0 = 1 mm cannot follow)."""
+PLAY_EXIT_RAD = math.radians(2.0)
+"""After the knob reverses at full travel the tip holds its angle until the play is taken up:
+the pull branch starts where the angle has fallen this far below the top."""
+
+
+def _best_branch(handle: np.ndarray, angle: np.ndarray) -> HandleAngleMap:
+    fits = []
+    for d0 in HANDLE_MAP_D0_GRID:
+        try:
+            fits.append(HandleAngleMap.fit(handle, angle, d0))
+        except ValueError:
+            continue
+    if not fits:
+        raise ValueError("session.free_space: no eq 3.12 fit for a branch of the handle map")
+    return min(fits, key=lambda m: m.report.rmse if m.report else math.inf)
+
+
 def fit_handle_map(free: list[Measured]) -> HysteresisMap:
-    """Eq 3.12 map per knob direction from the free-space tip angles."""
+    """Eq 3.12 map per knob direction from the free-space tip angles (the hysteresis map): each
+    branch with its own offset d0; the pull branch without the steps still in the play."""
     branches = {}
     for direction in ("push", "pull"):
         rows = [m for m in free if m.direction == direction]
+        if direction == "pull" and rows:
+            top = max(m.tip[2] for m in free)
+            rows = [m for m in rows if m.tip[2] < top - PLAY_EXIT_RAD]
         if len(rows) >= 4:
-            branches[direction] = HandleAngleMap.fit([m.handle for m in rows], [m.tip[2] for m in rows])
+            branches[direction] = _best_branch(np.array([m.handle for m in rows]), np.array([m.tip[2] for m in rows]))
     if not branches:
         raise ValueError("session.free_space: need at least 4 samples of one direction for the handle map")
     if len(branches) == 1:
         return HysteresisMap.single(next(iter(branches.values())))
     return HysteresisMap(push=branches["push"], pull=branches["pull"])
+
+
+def play_angles(hmap: HysteresisMap, d_eff: np.ndarray, phi0: float) -> np.ndarray:
+    """Free-space angles (rad) along an effective-handle record (m), from angle ``phi0`` (rad):
+    the hysteresis map followed as a play operator."""
+    out = np.empty(len(d_eff))
+    lo, hi = hmap.handle_range
+    phi = phi0
+    for i, d in enumerate(np.clip(d_eff, lo, hi)):
+        phi = float(hmap.step(d, phi))
+        out[i] = phi
+    return out
+
+
+def fit_response(session: dict, hmap: HysteresisMap) -> ResponseParams | None:
+    """The lag/creep response (``HandleResponse.fit``) of the whole free-space frequency-sweep
+    record through the hysteresis map; None without a record."""
+    rec = session.get("response_record")
+    if rec is None:
+        return None
+    t, d = np.asarray(rec["t"], dtype=float), np.asarray(rec["handle"], dtype=float)
+    phi = np.asarray(rec["tip"], dtype=float)[:, 2]
+    r = HandleResponse.fit(t, d, phi, lambda de: play_angles(hmap, de, float(phi[0])))
+    return ResponseParams(r.lag_s, r.creep_frac, r.creep_s, r.dead_time_s, r.fit_rmse)
+
+
+def _sine(t: np.ndarray, y: np.ndarray, freq_hz: float) -> tuple[float, float]:
+    """Amplitude and phase (rad) of the ``freq_hz`` sinusoid in y(t), least squares with an offset
+    and a linear drift."""
+    w = 2 * math.pi * freq_hz
+    A = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t), t - t.mean()])
+    c, *_ = np.linalg.lstsq(A, y, rcond=None)
+    return float(math.hypot(c[0], c[1])), float(math.atan2(c[1], c[0]))
+
+
+def fit_delay(session: dict) -> tuple[DelayTable | None, list[dict]]:
+    """τ_d(f) from each sinusoid of the frequency sweep (Table 6.1's delay): the phase lag of the
+    tip angle behind the stage position, first cycle left out (transient), as a delay (s); with
+    per-frequency rows (gain in rad of tip angle per m of handle). None without a record."""
+    rec = session.get("response_record")
+    if rec is None:
+        return None, []
+    t, d = np.asarray(rec["t"], dtype=float), np.asarray(rec["handle"], dtype=float)
+    phi = np.asarray(rec["tip"], dtype=float)[:, 2]
+    rows = []
+    for seg in rec["segments"]:
+        f = float(seg["freq_hz"])
+        sel = (t >= seg["t0"] + 1.0 / f) & (t <= seg["t1"])
+        if np.count_nonzero(sel) < 10:
+            continue
+        ad, pd = _sine(t[sel], d[sel], f)
+        ap, pp = _sine(t[sel], phi[sel], f)
+        lag = (pd - pp) % (2 * math.pi)
+        rows.append({"freq_hz": f, "delay_s": lag / (2 * math.pi * f), "gain_rad_per_m": ap / ad if ad > 0 else None,
+                     "handle_amplitude_mm": ad * 1e3})
+    if not rows:
+        return None, rows
+    rows.sort(key=lambda r: r["freq_hz"])
+    return DelayTable(tuple(r["freq_hz"] for r in rows), tuple(r["delay_s"] for r in rows)), rows
+
+
+WALL_FRICTION_MIN_FORCE_GF = 5.0
+"""Rows below this force (gf) are left out of the friction fit: the lean of a small force is
+mostly the sensor's noise."""
+
+
+def fit_wall_friction(presses: list[Press]) -> float | None:
+    """Coulomb coefficient μ of the tip on the wall: while the tip slides the force on it leans
+    by atan μ from the normal, to one side or the other with the sliding direction; rows taken
+    while it sticks lie inside that cone. μ is the tangent of the median lean of the rows above
+    ``WALL_FRICTION_MIN_FORCE_GF``: most settled rows of a push-then-release press lie on the
+    cone's edges. None without presses."""
+    lean = []
+    for press in presses:
+        for m in press.rows:
+            if np.hypot(*m.force) > WALL_FRICTION_MIN_FORCE_GF * GF:
+                lean.append(abs(math.remainder(math.atan2(m.force[1], m.force[0]) - press.normal, 2 * math.pi)))
+    if not presses:
+        return None
+    if len(lean) < 4:
+        raise ValueError("session.wall_presses: need at least 4 rows above "
+                         f"{WALL_FRICTION_MIN_FORCE_GF:g} gf to fit the wall friction")
+    return float(math.tan(float(np.median(lean))))
+
+
+def fit_free_tip(free: list[Measured]) -> FreeTipTable | None:
+    """The free tip (x, y as the camera sees it) against its angle on the push branch of the
+    sweep, rows closer than ``REST_MERGE_RAD`` in angle averaged; None with fewer than 2."""
+    rows = sorted((m for m in free if m.direction == "push" and m.force is None), key=lambda m: m.tip[2])
+    groups: list[list[np.ndarray]] = []
+    for m in rows:
+        if groups and m.tip[2] - np.mean([g[2] for g in groups[-1]]) < REST_MERGE_RAD:
+            groups[-1].append(m.tip)
+        else:
+            groups.append([m.tip])
+    if len(groups) < 2:
+        return None
+    mean = np.array([np.mean(g, axis=0) for g in groups])
+    return FreeTipTable(tuple(mean[:, 2]), tuple(mean[:, 0]), tuple(mean[:, 1]))
 
 
 @dataclass(frozen=True)
@@ -525,12 +724,20 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
     geometry = Geometry(float(geo["flex_length"]), float(geo["tip_length"]), float(geo["diameter"]))
     free, loaded = measure_session(session, progress=progress)
     hmap = fit_handle_map(free)
+    presses = measure_presses(session, free, hmap, progress)
+    response = fit_response(session, hmap)
+    delay, delay_rows = fit_delay(session)
+    mu = fit_wall_friction(presses)
+    free_tip = fit_free_tip(free)
+    # the sliding presses load the tip across its axis, as the scenarios' walls do; their
+    # rows going up (push branch) join the PRB fit
+    press_rows = [m for p in presses for m in p.rows if m.direction == "push" and np.hypot(*m.force) > 2 * GF]
     ei_fit = fit_ei(loaded)
     # EI from the tip compliance, which separates the bending from the body's rotation and
     # slip in the sheath; the curvature moment balance is reported beside it
     tcm, tc_report = fit_tip_compliance(loaded, geometry)
     ei = tc_report["ei_n_m2"]
-    model, tables = fit_prb(free, loaded, hmap, geometry, ei, progress, prb_objective)
+    model, tables = fit_prb(free, loaded + press_rows, hmap, geometry, ei, progress, prb_objective)
     ref = fit_curvature_reference(free, loaded)
     clf, fi_report = fit_force_index(loaded, ref)
     cal = Calibration(
@@ -538,6 +745,7 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
         geometry=geometry, ei=ei,
         prb=PRBParams(tuple(model.gamma), tuple(model.k_theta), tables),
         handle_map=hmap, free_curvature_ref=ref, force_index=clf.to_model(), tip_compliance=tcm,
+        response=response, delay=delay, wall_friction=mu, free_tip=free_tip,
         source=f"catheter-slave calibrate {Path(path).name}: {session.get('source', '')}".strip(),
     )
     report = {
@@ -559,6 +767,12 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
         "force_index": {"means": np.asarray(clf.means).tolist(), "stds": np.asarray(clf.stds).tolist(),
                         "labels": list(LABELS), **fi_report},
         "tip_compliance": tc_report,
+        "response": None if response is None else response.to_dict(),
+        "delay": delay_rows,
+        "wall_friction": mu,
+        "presses": {"walls": len(presses), "rows": sum(len(p.rows) for p in presses), "prb_rows": len(press_rows),
+                    **({"prb": prb_pose_errors(cal.model, press_rows, online_rest(cal, press_rows))} if press_rows else {})},
+        "missing": list(cal.missing),
     }
     return cal, report
 
@@ -599,6 +813,19 @@ def format_report(report: dict) -> str:
         P = np.array(t["confusion_training"])
         lines.append("  force range from |F| (training): " + ", ".join(f"{lab} {P[i, i]:.2f}"
                                                                      for i, lab in enumerate(t["labels"])))
+    r = report.get("response")
+    if r:
+        lines.append(f"response: lag {r['lag_s']:.3f} s, creep {r['creep_frac']:.2f} over {r['creep_s']:.2f} s, "
+                     f"dead time {r['dead_time_s'] * 1e3:.0f} ms (tip-angle RMSE {math.degrees(r['fit_rmse'] or 0):.2f}°)")
+    if report.get("delay"):
+        lines.append("delay τ_d(f): " + ", ".join(f"{d['freq_hz']:g} Hz {d['delay_s'] * 1e3:.0f} ms" for d in report["delay"]))
+    if report.get("wall_friction") is not None:
+        pr = report["presses"]
+        lines.append(f"wall friction μ {report['wall_friction']:.3f} ({pr['rows']} rows on {pr['walls']} walls; "
+                     f"{pr['prb_rows']} of them in the PRB fit"
+                     + (f", tip RMSE {pr['prb']['tip_rmse_mm']:.2f} mm" if "prb" in pr else "") + ")")
+    if report.get("missing"):
+        lines.append("not in the session, so not in the file: " + ", ".join(report["missing"]))
     return "\n".join(lines)
 
 

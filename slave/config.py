@@ -106,17 +106,12 @@ class Estimation:
 
     contact_direction: float = math.radians(-90.0)
     """Direction (rad, base frame) of the tissue's force on the tip when it presses: the wall's
-    outward normal; for a wall on the bending side (+y) this is -90°."""
-    wall_friction: float = 0.0
-    """Coulomb friction coefficient μ of the tip on the tissue (from the bench calibration):
-    the force on a sliding tip leans by atan μ from ``contact_direction``, against the sliding."""
+    outward normal as the operator gives it (an approximate normal of the set-up); for a wall
+    on the bending side (+y) this is -90°. The catheter's own models (response, wall friction,
+    free-tip curve) come from the calibration file, never from here."""
     friction_play: float = 0.3e-3
     """Tip travel along the wall (m) that turns the friction from one cone edge to the other
     (a play operator on the camera's tip position: above its noise, ~0.1 mm)."""
-    free_tip_curve: tuple[float, ...] = ()
-    """Free-space tip position along ``contact_direction`` (m) against the tip angle (rad) on
-    the push branch: polynomial coefficients, highest power first (bench calibration); empty
-    turns the position channel of contact detection off."""
     position_contact_threshold: float = 0.5e-3
     """Tip displacement along ``contact_direction`` off the free-space curve, beyond its
     free-space baseline, that signals contact (m): the camera's position noise is ~0.1 mm."""

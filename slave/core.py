@@ -37,7 +37,6 @@ from slave.devices import Actuator, DeviceError, ForceSensor, TipObservation, Ti
 from slave.estimation.bands import force_band
 from slave.estimation.force import ForceEstimate, ForceEstimator
 from slave.estimation.model import CatheterModel
-from slave.estimation.response import HandleResponse
 from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
 
 
@@ -121,8 +120,7 @@ class SlaveCore:
 
     def __init__(self, actuator: Actuator, tracker: TipTracker | None,
                  force_sensor: ForceSensor | None = None, calibration: Any = None,
-                 config: SlaveConfig | None = None, delay_model: Any = None,
-                 response: HandleResponse | None = None) -> None:
+                 config: SlaveConfig | None = None, delay_model: Any = None) -> None:
         self.config = config or SlaveConfig()
         self.actuator = actuator
         self.tracker = tracker
@@ -154,15 +152,18 @@ class SlaveCore:
         self._sensor_ok = True
         self._created: float | None = None
         # estimation
-        self.model: CatheterModel | None = (CatheterModel(calibration, response)
-                                            if calibration is not None else None)
+        # everything the estimators and controllers know of the catheter comes from the file
+        self.model: CatheterModel | None = CatheterModel(calibration) if calibration is not None else None
         self.force_estimator: ForceEstimator | None = (
             ForceEstimator(self.model, self.config.estimation) if self.model is not None else None)
         self.tissue_estimator = TissueMotionEstimator(self.config.estimation)
         self._force_est: ForceEstimate | None = None
         self._tissue_est: TissueEstimate | None = None
         # control
-        self.delay_model = delay_model if delay_model is not None else getattr(calibration, "delay", None)
+        # the controllers look ahead by what the actuation inverse leaves of the identified
+        # response (its creep share is cancelled), unless given a delay table explicitly;
+        # the file's measured τ_d(f) (``calibration.delay``) is the uncancelled plant's
+        self.delay_model = delay_model
         self.actuation: ActuationInverse | None = (ActuationInverse(self.model)
                                                    if self.model is not None else None)
         angle_range = self.model.angle_range if self.model is not None else (-0.2, 2.6)

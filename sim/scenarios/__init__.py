@@ -34,10 +34,17 @@ def _module(name: str):
     return importlib.import_module(SCENARIOS[name][0])
 
 
-def run_scenario(name: str, pairs: Iterable[str] = (), verbose: bool = False) -> dict[str, Any]:
-    """Run scenario ``name`` with ``key=value`` settings; returns the metrics dict."""
+def run_scenario(name: str, pairs: Iterable[str] = (), verbose: bool = False,
+                 calibration: str | None = None) -> dict[str, Any]:
+    """Run scenario ``name`` with ``key=value`` settings; returns the metrics dict. The slave runs
+    on the calibration file at ``calibration``, else on the bench's own (recorded, fitted)."""
+    from sim.scenarios.setup import use_calibration_file
     mod = _module(name)
     settings, bench, slave = parse_settings(pairs, mod.DEFAULTS)
-    out = mod.run(settings, bench, slave, verbose=verbose)
+    use_calibration_file(calibration)
+    try:
+        out = mod.run(settings, bench, slave, verbose=verbose)
+    finally:
+        use_calibration_file(None)
     out = {"scenario": name, **out, "settings": settings}
     return out

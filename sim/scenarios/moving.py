@@ -8,7 +8,9 @@ top). The fixed-handle baseline (Table 6.2's "d = 0" column) is a second run on 
 and motion with the handle held still where the thesis placed its sensor: "such that the
 pattern of the contact force matches the intermittent contact" — the knob position at which
 the tip just touches (1 gf) the wall standing at its mean position, found by creeping the knob
-up against the still wall. Metrics over the window [duration − eval_s, duration].
+up against the still wall. The wall stands at ``wall_y_mm``, its normal tilted by
+``tissue.tilt_deg``; the slave is given that normal turned by ``normal_error_deg``. Metrics over
+the window [duration − eval_s, duration].
 """
 from __future__ import annotations
 
@@ -25,7 +27,8 @@ from sim.scenarios.setup import bench_with_wall, build_slave, calibration_for, d
 from sim.world import World
 
 COMMON = {"setpoint_gf": 20.0, "feedback": "measured", "compensation": True, "seed": 0, "vision": False,
-          "wall_y_mm": 26.0, "handle0_mm": 14.0, "hold_s": 0.5, "baseline": True}
+          "wall_y_mm": 26.0, "tissue.tilt_deg": 0.0, "normal_error_deg": 0.0, "handle0_mm": 14.0, "hold_s": 0.5,
+          "baseline": True}
 
 
 def _check(s: dict) -> None:
@@ -41,7 +44,7 @@ def run_moving(s: dict, motion: Any, bench_overrides: dict, slave_overrides: dic
                verbose: bool = False) -> tuple[dict, Record]:
     """Compensated (or not) force-control run + baseline; returns (metrics, compensated record)."""
     _check(s)
-    cfg = bench_with_wall(default_bench(), s["wall_y_mm"] * 1e-3)
+    cfg = bench_with_wall(default_bench(), s["wall_y_mm"] * 1e-3, s["tissue.tilt_deg"])
     if bench_overrides:
         cfg = with_overrides(cfg, bench_overrides)
     cal = calibration_for(cfg, verbose=verbose)
@@ -50,7 +53,8 @@ def run_moving(s: dict, motion: Any, bench_overrides: dict, slave_overrides: dic
 
     world = World(cfg, seed=s["seed"], motion=motion, vision=s["vision"], handle0=s["handle0_mm"] * 1e-3)
     world.force_sensor.bias()
-    core = build_slave(world, cfg, feedback=s["feedback"], overrides=overrides, calibration=cal)
+    core = build_slave(world, cfg, feedback=s["feedback"], overrides=overrides, calibration=cal,
+                       normal_error_deg=s["normal_error_deg"])
     loop = ClosedLoop(world, core, verbose=verbose)
     loop.command(CommandKind.ENABLE)
     loop.run(s["hold_s"], lambda t: (Mode.HOLD, 0.0, False), "hold")

@@ -1,9 +1,11 @@
 """Putting a scenario together: the bench configuration, the wall placement, the calibrated
 slave on the simulated devices, and ``--set`` settings.
 
-The slave gets only what a real set-up would give it: the calibration measured on the bench
-(``sim.scenarios.calibration``), the wall's normal (the set-up geometry, as the thesis placed
-its force sensor) and its own configuration. It never sees the simulator's parameters.
+The slave gets only what a real set-up would give it: a calibration file (recorded on the
+bench and fitted by ``catheter-slave calibrate``'s code, ``sim.scenarios.calibration``, or one
+given with ``--calibration FILE``), the wall's normal as the operator gives it (the set-up's
+normal, turned by ``normal_error_deg`` to model an operator's misjudgement) and its own
+configuration. It never sees the simulator's parameters.
 """
 from __future__ import annotations
 
@@ -11,8 +13,10 @@ import math
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from shared.calibration import Calibration, load_calibration
 from sim.config import BenchConfig, with_overrides
-from sim.scenarios.calibration import BenchCalibration, bench_calibration
+from sim.scenarios.calibration import bench_calibration
+from sim.scenarios.walls import Wall
 from sim.world import World
 from slave.config import SlaveConfig
 from slave.config import with_overrides as slave_overrides
@@ -32,41 +36,52 @@ def default_bench() -> BenchConfig:
         return BenchConfig()
 
 
-def bench_with_wall(cfg: BenchConfig, wall_y: float) -> BenchConfig:
-    """``cfg`` with the tissue wall's rest point at height ``wall_y`` (m)."""
-    return with_overrides(cfg, {"tissue.point": [cfg.tissue.point[0], float(wall_y)]})
+def bench_with_wall(cfg: BenchConfig, wall_y: float, tilt_deg: float = 0.0) -> BenchConfig:
+    """``cfg`` with the tissue wall's rest point at height ``wall_y`` (m), its normal −y turned by
+    ``tilt_deg`` (``sim.scenarios.walls.Wall``)."""
+    return with_overrides(cfg, Wall(wall_y * 1e3, tilt_deg).overrides(cfg.tissue.point[0]))
 
 
-def calibration_for(cfg: BenchConfig, verbose: bool = True) -> BenchCalibration:
-    """The bench calibration (independent of where the wall is placed)."""
-    return bench_calibration(bench_with_wall(cfg, 0.060), verbose=verbose)
+_FILES: dict[str, Calibration] = {}
+
+
+def use_calibration_file(path: str | None) -> None:
+    """Make every slave the scenarios build run on the calibration file at ``path`` (None: the
+    bench's own, recorded and fitted)."""
+    _FILES.pop("given", None)
+    if path is not None:
+        _FILES["given"] = load_calibration(path)
+
+
+def calibration_for(cfg: BenchConfig, verbose: bool = True) -> Calibration:
+    """The calibration file the slave runs on: the one given (``use_calibration_file``), else a
+    session recorded on this bench and fitted (cached; independent of where the wall stands)."""
+    return _FILES.get("given") or bench_calibration(cfg, verbose=verbose)
+
+
+def operator_normal(cfg: BenchConfig, error_deg: float = 0.0) -> float:
+    """The contact direction (rad) the operator gives the slave: the wall's normal of the
+    set-up, turned by ``error_deg`` (a misjudged normal)."""
+    nx, ny = cfg.tissue.normal
+    return math.atan2(ny, nx) + math.radians(error_deg)
 
 
 def slave_config(cfg: BenchConfig, feedback: str = "measured", rate_hz: float = 500.0,
-                 overrides: Mapping[str, Any] | None = None) -> SlaveConfig:
-    """Slave configuration for this set-up: contact direction = the wall's normal."""
-    nx, ny = cfg.tissue.normal
-    base = {"feedback": feedback, "rate_hz": rate_hz, "estimation.contact_direction": math.atan2(ny, nx)}
+                 overrides: Mapping[str, Any] | None = None, normal_error_deg: float = 0.0) -> SlaveConfig:
+    """Slave configuration for this set-up: contact direction = the operator's wall normal."""
+    base = {"feedback": feedback, "rate_hz": rate_hz,
+            "estimation.contact_direction": operator_normal(cfg, normal_error_deg)}
     base.update(overrides or {})
     return slave_overrides(SlaveConfig(), base)
 
 
-def calibration_overrides(bc: BenchCalibration) -> dict[str, Any]:
-    """Slave-config settings (dotted keys) that come from the bench calibration rather than
-    the set-up: the tip-tissue friction and the push-branch free-tip curve of the force
-    estimator. Any slave built on ``bc`` should take them (``build_slave`` does)."""
-    return {"estimation.wall_friction": bc.wall_friction, "estimation.free_tip_curve": list(bc.free_tip_curve)}
-
-
 def build_slave(world: World, cfg: BenchConfig, feedback: str = "measured", rate_hz: float = 500.0,
-                overrides: Mapping[str, Any] | None = None, calibration: BenchCalibration | None = None,
-                verbose: bool = True) -> SlaveCore:
-    """A SlaveCore on the world's device twins with the bench calibration."""
-    bc = calibration or calibration_for(cfg, verbose=verbose)
-    overrides = {**calibration_overrides(bc), **(overrides or {})}
-    return SlaveCore(world.actuator, world.tracker, force_sensor=world.force_sensor,
-                     calibration=bc.calibration, config=slave_config(cfg, feedback, rate_hz, overrides),
-                     response=bc.response)
+                overrides: Mapping[str, Any] | None = None, calibration: Calibration | None = None,
+                verbose: bool = True, normal_error_deg: float = 0.0) -> SlaveCore:
+    """A SlaveCore on the world's device twins, built from a calibration file alone."""
+    cal = calibration or calibration_for(cfg, verbose=verbose)
+    return SlaveCore(world.actuator, world.tracker, force_sensor=world.force_sensor, calibration=cal,
+                     config=slave_config(cfg, feedback, rate_hz, overrides, normal_error_deg))
 
 
 def moving_wall_bench(freq_hz: float = 0.37, amplitude: float = 0.005, wall_y: float = WALL_Y,

@@ -4,6 +4,8 @@ The tip starts in free space below the wall; at t = ``hold_s`` the master asks f
 ``setpoint_gf`` in force mode; the slave seeks the wall, detects contact from the tip angle
 departing from its free-space value and regulates the force through the handle with
 ``feedback`` = ``measured`` (force sensor) or ``estimated`` (sensorless, from the camera).
+The wall stands at ``wall_y_mm`` with its normal tilted by ``tissue.tilt_deg``; the slave is
+given that normal turned by ``normal_error_deg`` (an operator's misjudged normal).
 Metrics over the last ``eval_s`` seconds; settling and overshoot from the first contact.
 Extra keys: ``settling_s``, ``overshoot_gf``, ``contact_detect_force_gf`` (true force when the
 slave first flagged contact), ``mean_force_gf``.
@@ -21,7 +23,8 @@ from sim.scenarios.setup import bench_with_wall, build_slave, default_bench
 from sim.world import World
 
 DEFAULTS = {"setpoint_gf": 15.0, "feedback": "measured", "duration_s": 8.0, "seed": 0, "vision": False,
-            "wall_y_mm": 26.0, "handle0_mm": 14.0, "hold_s": 0.5, "eval_s": 2.0}
+            "wall_y_mm": 26.0, "tissue.tilt_deg": 0.0, "normal_error_deg": 0.0, "handle0_mm": 14.0,
+            "hold_s": 0.5, "eval_s": 2.0}
 
 
 def run(settings: dict, bench_overrides: dict, slave_overrides: dict, verbose: bool = False) -> dict:
@@ -30,13 +33,14 @@ def run(settings: dict, bench_overrides: dict, slave_overrides: dict, verbose: b
         raise ValueError(f"--set feedback={s['feedback']}: expected measured or estimated")
     if not 0.0 < s["setpoint_gf"] <= 40.0:
         raise ValueError("--set setpoint_gf: expected a force in (0, 40] gf")
-    cfg = bench_with_wall(default_bench(), s["wall_y_mm"] * 1e-3)
+    cfg = bench_with_wall(default_bench(), s["wall_y_mm"] * 1e-3, s["tissue.tilt_deg"])
     if bench_overrides:
         from sim.config import with_overrides
         cfg = with_overrides(cfg, bench_overrides)
     world = World(cfg, seed=s["seed"], vision=s["vision"], handle0=s["handle0_mm"] * 1e-3)
     world.force_sensor.bias()  # the bench operator zeroes the sensor with the tip in free space
-    core = build_slave(world, cfg, feedback=s["feedback"], overrides=slave_overrides, verbose=verbose)
+    core = build_slave(world, cfg, feedback=s["feedback"], overrides=slave_overrides, verbose=verbose,
+                       normal_error_deg=s["normal_error_deg"])
     loop = ClosedLoop(world, core, verbose=verbose)
     loop.command(CommandKind.ENABLE)
     sp = s["setpoint_gf"] * GF

@@ -32,7 +32,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="SlaveConfig override, dotted key (limits.watchdog_timeout=0.1); repeatable")
     p.add_argument("--calibration", default="auto", metavar="FILE|auto|none",
-                   help="calibration JSON; 'auto' = the simulated bench's own calibration with --sim")
+                   help="calibration file (catheter-slave calibrate); 'auto' = with --sim, the simulated "
+                        "bench's own: a session recorded on it and fitted (cached)")
     p.add_argument("--max-age", type=float, help="reject targets older than this, s (default: watchdog timeout)")
     p.add_argument("--acl-master-cn", help="access control: only the peer whose TLS certificate has this "
                                            "common name may publish on master/*")
@@ -83,20 +84,19 @@ def _slave_config(args, defaults: dict | None = None):
 
 
 def _load_calibration(spec: str, bench_cfg=None):
-    """(calibration, handle response, slave-config defaults) from ``--calibration``: ``none``;
-    ``auto`` = measured on the simulated bench ``bench_cfg`` (``sim.scenarios`` calibration,
-    cached; the same one the scenarios use, with the slave settings that come from it); else a
-    calibration file (no handle response: the core's default)."""
+    """The calibration from ``--calibration``: ``none`` (None); ``auto`` = the simulated bench
+    ``bench_cfg``'s own (a calibration session recorded on it and fitted by ``catheter-slave
+    calibrate``'s code, cached; the file the scenarios use); else a calibration file. The slave
+    is built from it alone."""
     if spec == "none":
-        return None, None, {}
+        return None
     if spec == "auto":
         if bench_cfg is None:
-            return None, None, {}
-        from sim.scenarios.setup import calibration_for, calibration_overrides
-        bc = calibration_for(bench_cfg, verbose=True)
-        return bc.calibration, bc.response, calibration_overrides(bc)
+            return None
+        from sim.scenarios.setup import calibration_for
+        return calibration_for(bench_cfg, verbose=True)
     from shared.calibration import load_calibration
-    return load_calibration(spec), None, {}
+    return load_calibration(spec)
 
 
 def build_sim(args):
@@ -167,17 +167,16 @@ def run(args) -> int:
     scene = None
     if args.sim:
         world, actuator, tracker, sensor, scene, calib_bench = build_sim(args)
-        calibration, response, from_calibration = _load_calibration(args.calibration, calib_bench)
+        calibration = _load_calibration(args.calibration, calib_bench)
         # the set-up geometry, as the operator knows it: the force acts along the wall's normal
         nx, ny = scene["tissue"]["normal"]
-        cfg = _slave_config(args, {"estimation.contact_direction": math.atan2(ny, nx), **from_calibration})
+        cfg = _slave_config(args, {"estimation.contact_direction": math.atan2(ny, nx)})
     else:
         actuator, tracker, sensor = build_hardware(args, cfg.limits)
-        calibration, response, _ = _load_calibration(args.calibration if args.calibration != "auto" else "none")
+        calibration = _load_calibration(args.calibration if args.calibration != "auto" else "none")
     if sensor is not None:
         sensor.bias()  # zero the force sensor with the catheter unloaded, before anything moves
-    core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
-                     response=response)
+    core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg)
     session = open_session(topts)
     validator = InboundValidator(max_age=args.max_age or cfg.limits.watchdog_timeout)
     endpoint = SlaveEndpoint(session, core, keys, validator=validator, scene=scene)

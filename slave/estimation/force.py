@@ -146,10 +146,11 @@ class ForceEstimator:
         """Direction (rad) of the tissue's force on the tip for this frame: the normal leaned
         along the friction cone by the sliding state."""
         cfg = self.config
-        if not (cfg.wall_friction > 0 and finite(float(obs.tip[0]), float(obs.tip[1]))):
+        mu = self.model.wall_friction
+        if not (mu > 0 and finite(float(obs.tip[0]), float(obs.tip[1]))):
             return cfg.contact_direction
         s = self.friction_state(float(obs.tip[0]), float(obs.tip[1]))
-        return cfg.contact_direction - math.atan(cfg.wall_friction * s)
+        return cfg.contact_direction - math.atan(mu * s)
 
     def _position_contact(self, obs: TipObservation, phi_free: float, phi_free_prev: float) -> bool | None:
         """Position channel: True while the tip sits beyond the free curve by more than the
@@ -157,7 +158,7 @@ class ForceEstimator:
         and the tip is on its free curve; None when it has no say."""
         cfg = self.config
         ch = self._pos
-        if not cfg.free_tip_curve or not finite(float(obs.tip[0]), float(obs.tip[1])):
+        if self.model.free_tip_table is None or not finite(float(obs.tip[0]), float(obs.tip[1])):
             return None
         dt = obs.stamp - ch.stamp if ch.stamp is not None else 0.0
         ch.stamp = obs.stamp
@@ -165,7 +166,7 @@ class ForceEstimator:
         n = cfg.contact_direction
         # displacement along the contact direction off the free tip at phi_free (m)
         resid = (math.cos(n) * float(obs.tip[0]) + math.sin(n) * float(obs.tip[1])
-                 - float(np.polyval(cfg.free_tip_curve, phi_free)))
+                 - self.model.measured_free_position(phi_free, n))
         if 0.0 < rate < cfg.position_gate_rate:
             ch.run += 1
         else:

@@ -15,7 +15,10 @@ the same units (m, rad, N, N·m, s):
 * ``force(phi, phi_free, direction)`` — the sensorless force of ch. 3/4/6 (signed: < 0 when
   the observed angle would need a pull);
 * ``free_tip(phi_free)`` — free-space tip pose, and ``angle_for_normal_shift`` — the free
-  angle that moves the free tip by a given distance along a direction (motion compensation).
+  angle that moves the free tip by a given distance along a direction (motion compensation);
+* ``measured_free_position(phi_free, direction)`` — where the camera saw the free tip along a
+  direction at that angle (the calibration's free-tip table), for contact detection;
+* ``wall_friction`` — the tip-tissue friction coefficient of the calibration.
 """
 from __future__ import annotations
 
@@ -28,9 +31,10 @@ from slave.estimation.response import HandleResponse
 
 
 class CatheterModel:
-    """Calibrated PRB 3R + hysteresis map + handle response."""
+    """Calibrated PRB 3R + hysteresis map + handle response, all from one calibration
+    (``shared.calibration.Calibration``)."""
 
-    def __init__(self, calibration: Any, response: HandleResponse | dict | None = None) -> None:
+    def __init__(self, calibration: Any) -> None:
         # shared.calibration.Calibration: ``model`` is the PRB3R, ``prb`` its parameters
         prb = getattr(calibration, "model", None)
         if not hasattr(prb, "force_from_angle"):
@@ -47,10 +51,13 @@ class CatheterModel:
             self._rest = {1: prb.moment_rest_angles, -1: prb.moment_rest_angles}
         self.hmap = hmap
         self.has_branches = hasattr(hmap, "push") and hasattr(hmap, "pull")
-        resp = response if response is not None else getattr(calibration, "response", None)
-        if isinstance(resp, dict):
-            resp = HandleResponse.from_dict(resp)
-        self.response: HandleResponse = resp if isinstance(resp, HandleResponse) else HandleResponse()
+        resp = getattr(calibration, "response", None)
+        # no response in the file (version 1): the tip follows the map at once
+        self.response = HandleResponse() if resp is None else HandleResponse.from_dict(resp.to_dict())
+        self.wall_friction = float(getattr(calibration, "wall_friction", None) or 0.0)
+        """Coulomb coefficient μ of the tip on the tissue (0 when the calibration has none)."""
+        self.free_tip_table = getattr(calibration, "free_tip", None)
+        """Measured push-branch free tip position against angle (``FreeTipTable``), or None."""
         rng = getattr(hmap, "handle_range", (0.0, 0.021))
         self.handle_range = (float(rng[0]), float(rng[1]))
         self._normal_tables: dict[float, tuple[np.ndarray, np.ndarray]] = {}
@@ -114,6 +121,13 @@ class CatheterModel:
     def free_tip(self, phi_free: float) -> np.ndarray:
         """Free-space tip pose [x (m), y (m), phi (rad)] for free angle ``phi_free`` (rad)."""
         return np.asarray(self.prb.pose(self.free_configuration(phi_free)), dtype=float)
+
+    def measured_free_position(self, phi_free: float, direction: float) -> float | None:
+        """Free tip position (m) along ``direction`` (rad) at free angle ``phi_free`` (rad) as the
+        calibration's sweep measured it, or None without a free-tip table."""
+        if self.free_tip_table is None:
+            return None
+        return float(self.free_tip_table.along(phi_free, direction))
 
     def _normal_table(self, axis_angle: float) -> tuple[np.ndarray, np.ndarray]:
         key = round(axis_angle, 6)
