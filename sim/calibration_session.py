@@ -99,13 +99,17 @@ class SessionPlan:
     """Bench integration step for the session: the recorded states are static, so a coarser
     step than the closed-loop default changes nothing but the run time."""
     sweep_freqs_hz: tuple[float, ...] = (0.1, 0.25, 0.4, 0.63, 1.0, 1.5, 2.0)
-    """Frequencies of the free-space frequency sweep (Table 6.1's range, then up to 2 Hz)."""
+    """Frequencies of the free-space frequency sweep (Table 6.1's range, then up to 2 Hz); ()
+    records no sweep (the session then gives no response or delay model)."""
     sweep_cycles: int = 4
     """Cycles recorded per sweep frequency (at least 8 s of record at the low ones)."""
     sweep_center_mm: float = 15.5
     sweep_amplitude_mm: float = 3.0
     """Largest sinusoid amplitude; cut at high frequency to 80 % of the stage's speed and
     acceleration limits."""
+    press_walls: tuple | None = None
+    """Walls of the sliding presses (``sim.scenarios.walls.Wall``); None: ``CALIBRATION_WALLS``,
+    () records none."""
     press_settle_s: float = 3.0
     press_step_mm: float = 0.5
     press_depth_mm: float = 4.5
@@ -268,8 +272,9 @@ def wall_presses(cfg: BenchConfig, plan: SessionPlan, out_dir: Path, seed: int =
     """Step 4: sliding presses on each calibration wall, frames into ``out_dir/frames``."""
     from sim.scenarios.walls import CALIBRATION_WALLS
     a = cfg.actuation
+    walls = CALIBRATION_WALLS if plan.press_walls is None else plan.press_walls
     presses, truths = [], []
-    for wi, wall in enumerate(CALIBRATION_WALLS):
+    for wi, wall in enumerate(walls):
         world = World(with_overrides(cfg, wall.overrides(cfg.tissue.point[0])), seed=seed + 700 + wi, handle0=0.010)
         world.advance(0.2)
         world.force_sensor.bias()                   # the tip is in free space: zero the sensor
@@ -307,7 +312,7 @@ def wall_presses(cfg: BenchConfig, plan: SessionPlan, out_dir: Path, seed: int =
         presses.append({"normal": [float(n[0]), float(n[1])], "rows": rows})
         truths.append(truth)
         if progress:
-            progress(f"sliding presses, wall {wi + 1}/{len(CALIBRATION_WALLS)}")
+            progress(f"sliding presses, wall {wi + 1}/{len(walls)}")
     return presses, truths
 
 
@@ -339,7 +344,7 @@ def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: 
             loaded_truth.append(truth)
             if progress:
                 progress(f"force-deflection {k + 1}/{total}")
-    record = response_record(cfg, plan, seed, progress)
+    record = response_record(cfg, plan, seed, progress) if plan.sweep_freqs_hz else None
     presses, press_truth = wall_presses(cfg, plan, out, seed, progress)
     c = cfg.catheter
     session = {
@@ -348,7 +353,8 @@ def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: 
         "geometry": {"flex_length": c.flex_length, "tip_length": c.tip_length, "diameter": c.diameter,
                      "marker_offsets": list(c.marker_offsets)},
         "camera": {"mm_per_px": cfg.camera.mm_per_px, "base_px": list(cfg.camera.base_px)},
-        "free_space": free, "loaded": loaded, "response_record": record, "wall_presses": presses,
+        "free_space": free, "loaded": loaded, **({"response_record": record} if record else {}),
+        "wall_presses": presses,
         "truth": {"free_space": free_truth, "loaded": loaded_truth, "wall_presses": press_truth},
     }
     path = out / "session.json"

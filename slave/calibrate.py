@@ -364,10 +364,18 @@ def _sine(t: np.ndarray, y: np.ndarray, freq_hz: float) -> tuple[float, float]:
     return float(math.hypot(c[0], c[1])), float(math.atan2(c[1], c[0]))
 
 
+DELAY_TIP_AMPLITUDE_MIN_RAD = math.radians(1.0)
+"""A sinusoid that moves the tip less than this (amplitude, rad) gives no delay: the knob's
+motion is lost in the play (at high frequency the stage's speed and acceleration limits keep
+its amplitude small), and the phase of what is left is the camera's noise."""
+
+
 def fit_delay(session: dict) -> tuple[DelayTable | None, list[dict]]:
     """τ_d(f) from each sinusoid of the frequency sweep (Table 6.1's delay): the phase lag of the
-    tip angle behind the stage position, first cycle left out (transient), as a delay (s); with
-    per-frequency rows (gain in rad of tip angle per m of handle). None without a record."""
+    tip angle behind the stage position, first cycle left out (transient), as a delay (s). The
+    rows (all frequencies, JSON-ready: delay, gain in rad of tip angle per m of handle, ``valid``
+    and the ``reason`` when not) are returned beside the table of the valid ones; None without a
+    record or without a valid row."""
     rec = session.get("response_record")
     if rec is None:
         return None, []
@@ -382,12 +390,15 @@ def fit_delay(session: dict) -> tuple[DelayTable | None, list[dict]]:
         ad, pd = _sine(t[sel], d[sel], f)
         ap, pp = _sine(t[sel], phi[sel], f)
         lag = (pd - pp) % (2 * math.pi)
+        valid = ap >= DELAY_TIP_AMPLITUDE_MIN_RAD
         rows.append({"freq_hz": f, "delay_s": lag / (2 * math.pi * f), "gain_rad_per_m": ap / ad if ad > 0 else None,
-                     "handle_amplitude_mm": ad * 1e3})
-    if not rows:
-        return None, rows
+                     "handle_amplitude_mm": ad * 1e3, "tip_amplitude_deg": math.degrees(ap), "valid": bool(valid),
+                     **({} if valid else {"reason": "the tip hardly moved (knob amplitude within the play)"})})
     rows.sort(key=lambda r: r["freq_hz"])
-    return DelayTable(tuple(r["freq_hz"] for r in rows), tuple(r["delay_s"] for r in rows)), rows
+    good = [r for r in rows if r["valid"]]
+    if not good:
+        return None, rows
+    return DelayTable(tuple(r["freq_hz"] for r in good), tuple(r["delay_s"] for r in good)), rows
 
 
 WALL_FRICTION_MIN_FORCE_GF = 5.0
@@ -818,7 +829,9 @@ def format_report(report: dict) -> str:
         lines.append(f"response: lag {r['lag_s']:.3f} s, creep {r['creep_frac']:.2f} over {r['creep_s']:.2f} s, "
                      f"dead time {r['dead_time_s'] * 1e3:.0f} ms (tip-angle RMSE {math.degrees(r['fit_rmse'] or 0):.2f}°)")
     if report.get("delay"):
-        lines.append("delay τ_d(f): " + ", ".join(f"{d['freq_hz']:g} Hz {d['delay_s'] * 1e3:.0f} ms" for d in report["delay"]))
+        lines.append("delay τ_d(f): " + ", ".join(
+            f"{d['freq_hz']:g} Hz " + (f"{d['delay_s'] * 1e3:.0f} ms" if d["valid"] else
+                                       f"invalid (tip moved {d['tip_amplitude_deg']:.2f}°)") for d in report["delay"]))
     if report.get("wall_friction") is not None:
         pr = report["presses"]
         lines.append(f"wall friction μ {report['wall_friction']:.3f} ({pr['rows']} rows on {pr['walls']} walls; "

@@ -18,7 +18,10 @@ pytest.importorskip("sim.world")
 from sim.calibration_session import SessionPlan, generate_session  # noqa: E402
 from sim.config import load_bench_config  # noqa: E402
 
-PLAN = SessionPlan(sweep_step_mm=3.0, settle_s=12.0, loaded_handles_mm=(12.0, 15.0, 18.0, 21.0), samples_per_handle=4)
+from sim.scenarios.walls import CALIBRATION_WALLS  # noqa: E402
+
+PLAN = SessionPlan(sweep_step_mm=3.0, settle_s=12.0, loaded_handles_mm=(12.0, 15.0, 18.0, 21.0), samples_per_handle=4,
+                   sweep_freqs_hz=(0.4, 1.0, 2.0), sweep_cycles=3, press_walls=CALIBRATION_WALLS[:1], press_settle_s=2.0)
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +40,15 @@ def calibrated(session, tmp_path_factory):
 
 def test_session_file_is_complete(session):
     data = json.loads(session.read_text())
-    assert data["format"] == "catheter-calibration-session" and data["version"] == 1
+    assert data["format"] == "catheter-calibration-session" and data["version"] == 2
     assert len(data["free_space"]) == 15 and len(data["loaded"]) == 16
+    rec = data["response_record"]
+    assert len(rec["t"]) == len(rec["handle"]) == len(rec["tip"]) > 100
+    assert [s["freq_hz"] for s in rec["segments"]] == [0.4, 1.0, 2.0]
+    (press,) = data["wall_presses"]
+    assert press["normal"] == pytest.approx(list(CALIBRATION_WALLS[0].normal()))
+    assert {r["direction"] for r in press["rows"]} == {"push", "pull"}
+    assert all((session.parent / r["frame"]).is_file() for r in press["rows"])
     assert {r["direction"] for r in data["free_space"]} == {"push", "pull"}
     assert all((session.parent / r["frame"]).is_file() for r in data["free_space"] + data["loaded"])
     forces = np.array([np.hypot(*r["force"]) for r in data["loaded"]])
@@ -67,6 +77,19 @@ def test_calibration_file_loads_and_matches_the_bench(calibrated, session):
     assert cal.free_curvature_ref is not None and len(cal.free_curvature_ref.handle_m) >= 4
     assert cal.force_index is not None and list(cal.force_index.labels) == ["insufficient", "safe", "excessive"]
     assert "vision" in stderr and "PRB search" in stderr                     # progress bar on stderr
+    # version 2: the response, τ_d(f) up to 2 Hz, the wall friction and the free-tip table
+    assert not cal.missing and cal.version == 2
+    # 2 Hz is recorded, but there the stage's limits keep the knob within the play: counted invalid
+    assert [r["freq_hz"] for r in report["delay"]] == [0.4, 1.0, 2.0]
+    assert cal.delay.freqs_hz[:2] == (0.4, 1.0) and all(0.05 < d < 1.0 for d in cal.delay.delays_s)
+    assert all(r["valid"] == (r["tip_amplitude_deg"] >= 1.0) for r in report["delay"])
+    assert cal.wall_friction == pytest.approx(bench.tissue.friction, rel=0.2)
+    assert cal.response.lag_s > 0 and 0 < cal.response.creep_frac < 1
+    # the free-tip table against the simulator's free tip on the push branch
+    push_tips = np.array([t["tip"] for r, t in zip(data["free_space"], data["truth"]["free_space"])
+                          if r["direction"] == "push" and t["tip"][2] > 0.2])
+    along = cal.free_tip.along(push_tips[:, 2], -math.pi / 2)
+    assert np.max(np.abs(along + push_tips[:, 1])) < 0.3e-3
 
 
 def _truth(session) -> np.ndarray:

@@ -4,8 +4,9 @@ import json
 import numpy as np
 import pytest
 
-from shared.calibration import (Calibration, CurvatureReference, ForceIndexModel, default_calibration,
-                                from_json, load_calibration, save_calibration, to_json)
+from shared.calibration import (V2_SECTIONS, Calibration, CurvatureReference, DelayTable, ForceIndexModel,
+                                FreeTipTable, ResponseParams, default_calibration, from_json, load_calibration,
+                                save_calibration, to_json)
 from shared.models.maps import HandleVoltageMap, StrainFiber, VoltageAngleMap
 
 
@@ -18,6 +19,10 @@ def _full():
         strain=strain,
         free_curvature_ref=CurvatureReference(handle_m=(0.0, 0.01, 0.02), mean_curvature_per_m=(0.0, 9.5, 24.0)),
         force_index=ForceIndexModel(labels=("I", "S", "E"), means=(0.1, 0.4, 0.8), stds=(0.05, 0.1, 0.1)),
+        response=ResponseParams(lag_s=0.12, creep_frac=0.45, creep_s=2.2, dead_time_s=0.03, fit_rmse=0.01),
+        delay=DelayTable(freqs_hz=(0.1, 0.63, 2.0), delays_s=(1.2, 0.3, 0.25)),
+        wall_friction=0.3,
+        free_tip=FreeTipTable(phi_free=(0.2, 0.6, 1.0), x=(0.07, 0.066, 0.058), y=(0.012, 0.034, 0.052)),
         source="test")
 
 
@@ -28,7 +33,11 @@ def test_round_trip_through_file(tmp_path):
     back = load_calibration(path)
     assert back == cal
     doc = json.loads(path.read_text())
-    assert doc["version"] == 1 and doc["geometry"]["flex_length"] == 0.065
+    assert doc["version"] == 2 and doc["geometry"]["flex_length"] == 0.065
+    assert doc["delay"] == {"freqs_hz": [0.1, 0.63, 2.0], "delays_s": [1.2, 0.3, 0.25]} and doc["wall_friction"] == 0.3
+    assert back.delay.delay(0.365) == pytest.approx(0.75) and back.delay.delay(5.0) == pytest.approx(0.25)
+    assert back.free_tip.along(0.4, -np.pi / 2) == pytest.approx(-0.023)   # -y, interpolated
+    assert back.free_tip.along(1.2, 0.0) == pytest.approx(0.054)           # extended linearly past the end
     assert back.free_curvature_ref.at(0.015) == pytest.approx(16.75)
     assert not list(tmp_path.glob(".cal.json.*"))            # atomic write left no temp file
 
@@ -93,7 +102,12 @@ def test_force_index_vector_means():
 @pytest.mark.parametrize("mutate, needle", [
     (lambda d: d.pop("ei"), "calibration: missing ei"),
     (lambda d: d.update(ei=-1.0), "calibration.ei"),
-    (lambda d: d.update(version=2), "calibration.version"),
+    (lambda d: d.update(version=7), "calibration.version"),
+    (lambda d: d.pop("delay"), "calibration: missing delay"),
+    (lambda d: d["response"].update(creep_frac=1.5), "calibration.response: creep_frac"),
+    (lambda d: d["delay"].update(freqs_hz=[0.1, 0.1, 2.0]), "calibration.delay: freqs_hz"),
+    (lambda d: d.update(wall_friction=-0.1), "calibration.wall_friction"),
+    (lambda d: d["free_tip"].update(y=[0.0]), "calibration.free_tip"),
     (lambda d: d.update(colour="red"), "calibration: unknown colour"),
     (lambda d: d["geometry"].update(diameter=0.0), "calibration.geometry: diameter"),
     (lambda d: d["prb"].update(k_theta=[1.0, 2.0]), "calibration.prb: k_theta"),
@@ -153,3 +167,28 @@ def test_a_file_with_the_earlier_pull_link_set_still_loads():
     with pytest.warns(UserWarning, match="calibration.prb.pull .* ignored"):
         cal = Calibration.from_dict(d)
     assert cal.prb.rest is None and "pull" not in cal.to_dict()["prb"]
+
+
+def test_an_older_file_loads_and_names_what_it_lacks(tmp_path):
+    d = _full().to_dict()
+    for k in V2_SECTIONS:
+        d.pop(k)
+    d["version"] = 1
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(d))
+    with pytest.warns(UserWarning, match="version-1 file has no response, delay, wall_friction, free_tip"):
+        cal = load_calibration(path)
+    assert cal.version == 1 and cal.missing == V2_SECTIONS and cal.prb == _full().prb
+    # the slave runs on it, without those models
+    from slave.estimation.model import CatheterModel
+    m = CatheterModel(cal)
+    assert m.response.lag_s == 0.0 and m.wall_friction == 0.0 and m.measured_free_position(0.5, 0.0) is None
+
+
+def test_a_current_file_must_name_every_section():
+    d = _full().to_dict()
+    d.pop("free_tip")
+    with pytest.raises(ValueError, match="calibration: missing free_tip"):
+        Calibration.from_dict(d)
+    d["free_tip"] = None                                  # present but null: no such model
+    assert Calibration.from_dict(d).free_tip is None

@@ -70,13 +70,13 @@ def test_force_pid_anti_windup_takes_back_rejected_increments():
 
 def test_compensator_moves_the_free_tip_with_the_tissue(free_bench):
     cfg, bc = free_bench
-    model = CatheterModel(bc.calibration, bc.response)
+    model = CatheterModel(bc)
 
     class Pred:
         def predict(self, t):
             return 0.002 * math.sin(2 * math.pi * 0.37 * t)
 
-    comp = MotionCompensator(Compensation(), model, bc.response, contact_direction=-math.pi / 2)
+    comp = MotionCompensator(Compensation(), model, model.response, contact_direction=-math.pi / 2)
     est = TissueEstimate(0.0, 0.0, 0.0, 0.37, 0.0, 0.002, 0.37, 1.0)
     base = math.radians(55)
     offs = [comp.feedforward(est, t, base, Pred()) for t in np.linspace(0, 2.7, 200)]

@@ -1,5 +1,6 @@
 """``catheter-sim demo``: the main job, end to end (slave process + master process over Zenoh),
-shortened; the slave calibrates the simulated bench first (cached per bench configuration)."""
+shortened; the slave runs on the bench's calibration file (a session recorded on it and fitted,
+cached per bench configuration and code)."""
 import json
 import subprocess
 import sys

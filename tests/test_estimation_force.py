@@ -1,8 +1,9 @@
 """Sensorless force estimation and contact detection against the simulated bench's truth.
 
-The catheter model comes from the bench calibration (measured through the bench's sensors,
-``sim.scenarios.calibration``; cached per configuration), never from the simulator's
-parameters; the reference is the World's ground-truth contact force.
+The catheter model comes from the bench's calibration file (a session recorded through the
+bench's sensors and fitted by ``catheter-slave calibrate``'s code, ``sim.scenarios.calibration``;
+cached), never from the simulator's parameters; the reference is the World's ground-truth
+contact force.
 """
 import math
 
@@ -23,14 +24,14 @@ def bench():
 
 
 def test_calibration_is_fitted_from_bench_data(bench):
-    cfg, bc = bench
-    rep = bc.report
-    assert rep["prb_force_rmse_gf"] < 1.0
+    cfg, cal = bench
+    assert cal.source.startswith("catheter-slave calibrate") and not cal.missing
     # tip-tissue friction from the lean of the measured force, against the simulator's truth
-    assert bc.wall_friction == pytest.approx(cfg.tissue.friction, rel=0.15)
-    assert len(bc.free_tip_curve) == 4
-    assert max(rep["handle_map_rmse_deg"].values()) < 2.5  # the pull branch of the eq 3.12 form is the rougher one
-    assert bc.response.lag_s > 0 and bc.calibration.source.startswith("fitted")
+    assert cal.wall_friction == pytest.approx(cfg.tissue.friction, rel=0.15)
+    assert len(cal.free_tip.phi_free) >= 8
+    assert max(b.report.rmse for b in (cal.handle_map.push, cal.handle_map.pull)) < math.radians(2.5)
+    assert cal.response.lag_s > 0 and 0 < cal.response.creep_frac < 1
+    assert cal.delay.freqs_hz[0] == 0.1 and cal.delay.freqs_hz[-1] >= 1.0
 
 
 @pytest.mark.parametrize("seed", [3, 4, 7])
@@ -98,8 +99,9 @@ def test_friction_cone_direction_follows_the_sliding(bench):
     from slave.devices import TipObservation
     from slave.estimation.force import ForceEstimator
     from slave.config import Estimation
-    cfg, bc = bench
-    est = ForceEstimator(bc.calibration, Estimation(wall_friction=0.3, friction_play=0.3e-3, friction_smoothing=1.0))
+    from dataclasses import replace
+    cfg, cal = bench
+    est = ForceEstimator(replace(cal, wall_friction=0.3), Estimation(friction_play=0.3e-3, friction_smoothing=1.0))
     lean = math.atan(0.3)
     obs = lambda x: TipObservation(stamp=0.0, tip=(x, 0.03, 0.7))  # noqa: E731
     assert est.force_direction(obs(0.060)) == pytest.approx(math.radians(-90.0))

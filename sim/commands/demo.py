@@ -70,7 +70,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="last line: one JSON object with the scenario metrics")
     p.add_argument("--view", action="store_true", help="meshcat viewer (prints its address)")
     p.add_argument("--calibration", default="auto", metavar="auto|none|FILE",
-                   help="slave calibration: 'auto' calibrates the simulated bench once (cached), 'none' skips "
+                   help="slave calibration: a catheter-slave calibrate FILE; 'auto' records a calibration session "
+                        "on the simulated bench and fits it (once, cached), 'none' skips "
                         "the sensorless estimate")
     p.add_argument("--tissue-freq-hz", type=float, default=1.0, help="heart rate of the simulated tissue, Hz")
     p.add_argument("--tissue-amplitude-mm", type=float, default=2.0)
