@@ -138,8 +138,11 @@ class Estimation:
     """Per-frame weight of the new departure in its running average (1 = no averaging)."""
     contact_release_ratio: float = 0.5
     """Contact clears when the departure falls below this share of the threshold."""
-    contact_frames: int = 2
-    """Consecutive frames above threshold before contact is declared."""
+    contact_frames: int = 3
+    """Consecutive frames above threshold before contact is declared: with a free-angle
+    prediction of little bias (the calibration file's handle map and response) the averaged
+    departure's camera noise reaches the threshold on two frames now and then in free space;
+    three keep it quiet at one more frame (33 ms at 30 fps) of latency."""
     startup_frames: int = 10
     """Frames averaged at start-up to place the hysteresis (play) state, assuming free space."""
     free_angle_lag: float = -1.0
