@@ -42,7 +42,8 @@ def test_static_wall_estimated_feedback_on_held_out_walls(cal_file, wall: Wall):
 
 
 def test_moving_wall_on_the_file(cal_file):
-    out = run_scenario("moving-wall", ["feedback=estimated", "tissue.amplitude_mm=5", "tissue.freq_hz=0.37"],
+    out = run_scenario("moving-wall", ["feedback=estimated", "tissue.amplitude_mm=5", "tissue.freq_hz=0.37",
+                                       "duration_s=20", "eval_s=12"],
                        calibration=str(cal_file))
     assert not out["faults"]
     assert out["fti_ratio"] >= 2.0 and out["in_band_frac"] >= 0.9
