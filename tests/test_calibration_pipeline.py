@@ -77,3 +77,16 @@ def test_cli_flags_on_bad_input_exit_2(tmp_path):
         proc = subprocess.run([sys.executable, "-m", "sim.cli", *argv], capture_output=True, text=True, timeout=120)
         assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_cache_keeps_only_the_recent_sessions(tmp_path):
+    import os
+
+    import sim.scenarios.calibration as C
+    for i in range(5):
+        d = tmp_path / f"s{i}"
+        d.mkdir()
+        os.utime(d, (1000 + i, 1000 + i))
+    (tmp_path / ".s9.tmp").mkdir()                         # another process still recording
+    C._prune(tmp_path, 3)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".s9.tmp", "s2", "s3", "s4"]

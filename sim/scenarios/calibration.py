@@ -13,7 +13,8 @@ does not matter, the session places its own), the seed and a hash of the recordi
 source (the plant and the recorder); the fit keyed on the session's content (its JSON and
 every frame) and a hash of the fitting code's source. An edited recorder or fitter never
 reuses a stale result. Entries are written to a temporary name and renamed into place, so
-concurrent processes at worst both compute the same entry.
+concurrent processes at worst both compute the same entry. A session with its frames is large
+(~100 MB), so only the ``KEEP_SESSIONS`` most recently used are kept.
 """
 from __future__ import annotations
 
@@ -37,6 +38,9 @@ RECORDER_SOURCES = ("sim/*.py", "sim/scenarios/walls.py")
 FITTER_SOURCES = ("slave/calibrate.py", "slave/estimation/response.py", "slave/vision/*.py",
                   "shared/calibration.py", "shared/models/*.py", "shared/units.py")
 """The fitting code of ``catheter-slave calibrate`` and everything it computes with."""
+
+KEEP_SESSIONS = 3
+"""Recorded sessions kept in the cache (most recently used first)."""
 
 _MEMO: dict[str, Calibration] = {}
 
@@ -97,6 +101,7 @@ def recorded_session(cfg: BenchConfig, seed: int = 0, verbose: bool = True) -> P
     target = cache_dir() / "sessions" / _bench_key(cfg, seed)
     path = target / "session.json"
     if path.exists():
+        os.utime(target)                                  # most recently used
         return path
     _say("recording a calibration session on the simulated bench (cached for next time)", verbose)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -114,7 +119,16 @@ def recorded_session(cfg: BenchConfig, seed: int = 0, verbose: bool = True) -> P
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+    _prune(target.parent, KEEP_SESSIONS)
     return path
+
+
+def _prune(sessions: Path, keep: int) -> None:
+    """Remove all but the ``keep`` most recently used session directories (not temporary ones)."""
+    done = sorted((d for d in sessions.iterdir() if d.is_dir() and not d.name.startswith(".")),
+                  key=lambda d: d.stat().st_mtime, reverse=True)
+    for old in done[keep:]:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def fitted_calibration(session_path: str | os.PathLike, verbose: bool = True) -> Calibration:
