@@ -7,8 +7,8 @@ tip, ``sim.calibration_session``); the scenarios run on ``SCENARIO_WALLS`` and t
 out-of-sample check on ``HELD_OUT_WALLS``. No wall of one set is a wall of the other
 (``tests/test_calibration_pipeline.py`` checks it), so the closed-loop figures are earned on
 walls the calibration never touched. The session's head-on samples are no scenario walls
-either: each faces the free tip within 25° of its axis (normals 145-215° away from the tip's
-direction), where the scenarios' walls lie across the tip's path (normal near −y).
+either: each faces the free tip head-on (its normal within 25° of the tip axis reversed),
+where the scenarios' walls lie across the tip's path (normal near −y).
 """
 from __future__ import annotations
 
