@@ -183,3 +183,18 @@ def test_missing_key_is_named(tmp_path, session):
     bad.write_text(json.dumps(data))
     with pytest.raises(ValueError, match="session.geometry.marker_offsets"):
         load_session(bad)
+
+
+def test_a_version_1_session_calibrates_without_the_version_2_models(tmp_path, session):
+    data = json.loads(session.read_text())
+    data["version"] = 1
+    for k in ("response_record", "wall_presses"):
+        data.pop(k)
+    old = session.parent / "session_v1.json"                 # beside its frames
+    old.write_text(json.dumps(data))
+    from slave.calibrate import calibrate_session
+    cal, report = calibrate_session(old)
+    assert cal.missing == ("response", "delay", "wall_friction") and report["missing"] == list(cal.missing)
+    assert cal.free_tip is not None                           # from the free-space sweep, which v1 has
+    back = from_json(to_json(cal))                            # a current file with those sections null
+    assert back.version == 2 and back.response is None

@@ -1,7 +1,8 @@
 """Closed-loop scenarios: the slave's own code against the simulated bench, faster than real time.
 
 ``run_scenario(name, pairs)`` runs one by name with ``key=value`` settings and returns its
-metrics (DESIGN.md keys, plus scenario-specific ones). Settings common to all: ``duration_s``,
+metrics (DESIGN.md keys, plus scenario-specific ones); the slave runs on a calibration file
+(``calibration=FILE``, else the bench's own, ``sim.scenarios.calibration``). Settings common to all: ``duration_s``,
 ``seed``, ``vision`` (``on``: the camera path runs ``slave.vision.track_markers`` on rendered
 frames instead of ground-truth marker positions); ``bench.<key>`` and ``slave.<key>`` override
 the bench's and the slave's configuration.

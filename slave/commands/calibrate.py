@@ -1,9 +1,11 @@
 """``catheter-slave calibrate SESSION -o CAL.json``: fit a catheter's calibration file from a
-recorded calibration session (format: ``sim/calibration_session.py``; ``python -m
-sim.calibration_session record DIR`` records one on the simulated bench).
+recorded calibration session (format: ``sim/calibration_session.py``; ``catheter-sim
+calibration-session record DIR`` records one on the simulated bench). The project's only
+fitter: the scenarios, the demo and ``catheter-slave run --sim`` run on what it writes.
 
-Prints the fit quality (handle map, EI, PRB 3R tip error, force-index classes) on stdout, or
-one JSON object with ``--json``; a progress bar on stderr while the frames are processed.
+Prints the fit quality (handle map, EI, PRB 3R tip error, force-index classes, response, τ_d(f),
+wall friction) on stdout, or one JSON object with ``--json``; a progress bar on stderr while the
+frames are processed.
 """
 from __future__ import annotations
 
