@@ -79,9 +79,11 @@ def build_slave(world: World, cfg: BenchConfig, feedback: str = "measured", rate
                 overrides: Mapping[str, Any] | None = None, calibration: Calibration | None = None,
                 verbose: bool = True, normal_error_deg: float = 0.0) -> SlaveCore:
     """A SlaveCore on the world's device twins, built from a calibration file alone."""
+    from sim.scenarios.devices import tip_tracker
     cal = calibration or calibration_for(cfg, verbose=verbose)
-    return SlaveCore(world.actuator, world.tracker, force_sensor=world.force_sensor, calibration=cal,
-                     config=slave_config(cfg, feedback, rate_hz, overrides, normal_error_deg))
+    config = slave_config(cfg, feedback, rate_hz, overrides, normal_error_deg)
+    return SlaveCore(world.actuator, tip_tracker(world, config.estimation.contact_direction),
+                     force_sensor=world.force_sensor, calibration=cal, config=config)
 
 
 def moving_wall_bench(freq_hz: float = 0.37, amplitude: float = 0.005, wall_y: float = WALL_Y,
