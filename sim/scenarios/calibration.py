@@ -27,14 +27,26 @@ import tempfile
 from pathlib import Path
 
 from shared.calibration import Calibration, load_calibration, save_calibration
+from sim import PLANT
 from sim.config import BenchConfig
 
 CACHE_ENV = "CATHETER_CACHE_DIR"
 """Environment variable that, when set, names the cache directory outright."""
 
 _ROOT = Path(__file__).resolve().parents[2]
-RECORDER_SOURCES = ("sim/*.py", "sim/scenarios/walls.py")
-"""The recording code: the plant (``sim/*.py``, the recorder among it) and the wall sets."""
+def _module_paths(modules: tuple[str, ...]) -> tuple[str, ...]:
+    """Source paths (relative to the project root) of dotted module names (a package: its
+    ``__init__.py``)."""
+    out = []
+    for m in modules:
+        rel = m.replace(".", "/")
+        out.append(f"{rel}.py" if (_ROOT / f"{rel}.py").exists() else f"{rel}/__init__.py")
+    return tuple(out)
+
+
+RECORDER_SOURCES = _module_paths(PLANT) + ("sim/calibration_session.py", "sim/scenarios/walls.py", "shared/*.py")
+"""The recording code: the plant (``sim.PLANT``), the recorder and its wall sets, and the
+``shared`` modules the plant imports."""
 FITTER_SOURCES = ("slave/calibrate.py", "slave/estimation/response.py", "slave/vision/*.py",
                   "shared/calibration.py", "shared/models/*.py", "shared/units.py")
 """The fitting code of ``catheter-slave calibrate`` and everything it computes with."""
