@@ -25,10 +25,15 @@ pytestmark = pytest.mark.skipif(os.geteuid() != 0 or shutil.which("ip") is None,
                                 reason="needs root and iproute2 for network namespaces")
 OP_IP, RT_OP_IP = "10.199.81.2", "10.199.81.1"
 CA_IP, RT_CA_IP = "10.199.82.2", "10.199.82.1"
-WATCHDOG_S = 0.1  # the slave's default limits.watchdog_timeout
+WATCHDOG_S = 0.25
+"""The slave's watchdog (and target age limit) for this link: its 0.1 s loopback default leaves
+35 ms for a 65 ms worst one-way delay, less than a loaded machine's scheduling stalls."""
 DELAY_MS, JITTER_MS = 50.0, 15.0
+MARGIN_S = 0.2
+"""Windows end this long before a scripted command: the test knows the master's clock only
+through the slave's first enabled state (± the link's jitter)."""
 # script times (s from the master's start); the test acts at its own marks around them
-T_FORCE, T_CUT, CUT_S, T_RESET1, T_RESTART, T_RESET2, T_END = 2.0, 6.0, 1.0, 8.0, 11.0, 18.0, 22.0
+T_FORCE, T_CUT, CUT_S, T_RESET1, T_RESTART, T_RESET2, T_END = 2.0, 7.0, 1.0, 9.0, 12.5, 19.5, 23.5
 
 
 def ip(*args):
@@ -100,7 +105,8 @@ def test_session_through_a_router_link_cut_and_router_restart(sites, tmp_path):
         router = Proc(sites["rt"], *router_args)
         procs.append(router)
         slave = Proc(sites["ca"], "-m", "slave.cli", "run", "--sim", "--calibration", "auto", "--tissue-motion",
-                     "fixed", *to_router, *auth("slave"), "--duration", "90")
+                     "fixed", *to_router, *auth("slave"), "--duration", "90",
+                     "--set", f"limits.watchdog_timeout={WATCHDOG_S}")
         procs.append(slave)
         procs.append(Proc(sites["ca"], "-m", "tests._observe", str(observed), *to_router, *auth("viewer")))
         procs.append(Proc(sites["op"], "-m", "sim.linkproxy", "--listen", "127.0.0.1:7450", "--target",
@@ -124,14 +130,20 @@ def test_session_through_a_router_link_cut_and_router_restart(sites, tmp_path):
 
             def at(t):
                 time.sleep(max(t0 + t - time.time(), 0.0))
+            # a running `ip -batch` takes the cut at once (a new `ip` would first have to start)
+            link_ctl = subprocess.Popen(["ip", "-n", sites["op"], "-batch", "-"], stdin=subprocess.PIPE, text=True)
             at(T_CUT)
             marks["cut"] = time.time()
-            ip("-n", sites["op"], "link", "set", sites["op_dev"], "down")
+            link_ctl.stdin.write(f"link set {sites['op_dev']} down\n")
+            link_ctl.stdin.flush()
             at(T_CUT + CUT_S)
-            ip("-n", sites["op"], "link", "set", sites["op_dev"], "up")
+            link_ctl.stdin.write(f"link set {sites['op_dev']} up\n")
+            link_ctl.stdin.close()
+            link_ctl.wait(timeout=10)
             at(T_RESTART)
             marks["restart"] = time.time()
-            router.stop()
+            router.p.kill()  # the router dies (a crash, a power cut) and comes back
+            router.p.communicate(timeout=15)
             procs[0] = Proc(sites["rt"], *router_args)
             marks["router_back"] = time.time()
         actor = threading.Thread(target=act)
@@ -149,8 +161,8 @@ def test_session_through_a_router_link_cut_and_router_restart(sites, tmp_path):
         return [r for r in rows if t0 + a <= r["stamp"] < t0 + b]
 
     # 1. the session holds 20 gf through the router (operator hop 50 ± 15 ms each way)
-    held = window(T_FORCE + 2.5, T_CUT)
-    assert held and all(r["mode"] == "force" for r in held)
+    held = window(T_FORCE + 3.0, T_CUT)
+    assert held and all(r["mode"] == "force" for r in held), [r for r in held if r["mode"] != "force"][:3]
     mean_gf = sum(r["force_measured"] for r in held) / len(held) / GF
     assert abs(mean_gf - 20.0) < 3.0, mean_gf
     assert 2 * (DELAY_MS - JITTER_MS) * 1e3 < summary["rtt_p50_us"] < 2 * (DELAY_MS + JITTER_MS) * 1e3 + 30e3
@@ -159,17 +171,19 @@ def test_session_through_a_router_link_cut_and_router_restart(sites, tmp_path):
     assert hold["mode"] == "hold"
     cut_to_hold = hold["stamp"] - marks["cut"]
     assert cut_to_hold <= WATCHDOG_S + 0.05, cut_to_hold
-    latched = window(hold["stamp"] - t0, T_RESET1)
-    assert latched and all(r["mode"] == "hold" and r["faults"] for r in latched)
+    latched = window(hold["stamp"] - t0, T_RESET1 - MARGIN_S)
+    assert latched and all(r["mode"] == "hold" and r["faults"] for r in latched), \
+        [r for r in latched if not (r["mode"] == "hold" and r["faults"])][:3]
     # 3. reset + enable: back to 20 gf
-    again = window(T_RESET1 + 2.0, T_RESTART)
+    again = window(T_RESET1 + 2.5, T_RESTART)
     assert again and all(r["mode"] == "force" for r in again)
     assert abs(sum(r["force_measured"] for r in again) / len(again) / GF - 20.0) < 3.0
     # 4. router restart: the slave drops to safe hold and stays there, though targets flow again,
     #    until the operator resets and enables it
-    after = [r for r in rows if marks["restart"] < r["stamp"] < t0 + T_RESET2]
+    after = [r for r in rows if marks["restart"] < r["stamp"] < t0 + T_RESET2 - MARGIN_S]
     assert after, "the observer saw nothing of the slave after the router came back"
-    assert all(r["mode"] == "hold" and r["faults"] for r in after)
+    assert all(r["mode"] == "hold" and r["faults"] for r in after), \
+        [r for r in after if not (r["mode"] == "hold" and r["faults"])][:3]
     back = [r for r in after if r["master_alive"]]
     assert back and back[-1]["servo_received"] > back[0]["servo_received"]  # targets flowed again, unheeded
     final = window(T_RESET2 + 1.5, T_END)
