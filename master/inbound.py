@@ -18,9 +18,10 @@ Access control (only the slave's certificate or user may publish on ``slave/*``)
 such a peer out; this check catches a second publisher that does not forge (a stray viewer, a
 second simulator, a stale slave), and a forger still shows: its sequence numbers interleave
 with the slave's, and the slave's own messages then fail step 3. A burst of invalid
-``slave/feedback`` from the followed session (``burst_count`` within ``burst_window`` s) marks the
-feedback *suspect* for ``hold`` s: the console renders it as stale (zero force) and warns,
-rather than trusting the next value that passes.
+``slave/feedback`` from the followed session (``burst_count`` within ``burst_window`` s), or a
+single one out of order (one publisher's ordered stream never goes back: that is a second
+writer under its id), marks the feedback *suspect* for ``hold`` s: the console renders it as
+stale (zero force) and warns, rather than trusting the next value that passes.
 """
 from __future__ import annotations
 
@@ -132,7 +133,8 @@ class InboundGuard:
                 q.append(now)
                 while q and now - q[0] > self.burst_window:
                     q.popleft()
-                if len(q) >= self.burst_count:
+                # one publisher's ordered stream never goes back: a second writer under its id
+                if len(q) >= self.burst_count or reason == "out_of_order":
                     self._suspect_until = now + self.hold
 
     # ------------------------------------------------------------------ reading

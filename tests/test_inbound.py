@@ -81,10 +81,15 @@ def test_a_burst_of_invalid_feedback_from_the_followed_slave_marks_feedback_susp
     assert g.feedback_suspect()
     clock.t = 0.81
     assert not g.feedback_suspect()
+    assert g.check("slave/feedback", SLAVE, _fb(10))["seq"] == 10
+    with pytest.raises(Rejected, match="out_of_order"):  # one step back is a second writer: at once
+        g.check("slave/feedback", SLAVE, _fb(9))
+    assert g.feedback_suspect()
 
 
 # ------------------------------------------------------------------ a real session under a flood
 N_FLOOD = 10_000
+SESSION_S = 7.0
 
 
 def _flood(endpoint: str, keys: Keys, n: int, seconds: float, counts: dict) -> None:
@@ -95,6 +100,11 @@ def _flood(endpoint: str, keys: Keys, n: int, seconds: float, counts: dict) -> N
     from shared.contract.transport import TransportOptions, open_session
     s = open_session(TransportOptions(mode="client", connect=(endpoint,)))
     try:
+        master_seen = threading.Event()  # flood while the master's session runs
+        watch = s.liveliness().declare_subscriber(keys.alive_master, lambda sample: master_seen.set(), history=True)
+        master_seen.wait(30.0)
+        watch.undeclare()
+        counts["start"] = time.monotonic()
         token = s.liveliness().declare_token(keys.alive_slave_session(str(s.zid())))  # claims the catheter too
         pubs = {ch: s.declare_publisher(f"{keys.prefix}/{ch}", congestion_control=zenoh.CongestionControl.BLOCK)
                 for ch in ("slave/feedback", "slave/measured", "slave/event", "slave/shape")}
@@ -125,6 +135,7 @@ def _flood(endpoint: str, keys: Keys, n: int, seconds: float, counts: dict) -> N
                 rest = t0 + seconds * (k + 1) / n - time.monotonic()
                 if rest > 0:
                     time.sleep(rest)
+        counts["end"] = time.monotonic()
         time.sleep(0.5)
         token.undeclare()
     finally:
@@ -135,18 +146,21 @@ def test_a_rogue_flooding_slave_keys_through_a_router_changes_nothing_and_is_cou
     router = f"tcp/127.0.0.1:{free_port()}"
     keys = Keys()
     script = tmp_path / "s.toml"
-    script.write_text('end = 5.0\n[[step]]\nat = 0.0\ncommand = "enable"\n'
+    script.write_text(f'end = {SESSION_S}\n[[step]]\nat = 0.0\ncommand = "enable"\n'
                       '[[step]]\nat = 0.1\nmode = "handle"\nvalue_mm = 3.0\n')
     log = tmp_path / "s.mcap"
     with RouterProc(router), SlaveProc(None, "--mode", "client", "--connect", router) as slave:
         counts: dict = {}
-        rogue = threading.Thread(target=lambda: (time.sleep(1.5), _flood(router, keys, N_FLOOD, 2.5, counts)))
+        rogue = threading.Thread(target=_flood, args=(router, keys, N_FLOOD, 2.5, counts))
         rogue.start()
         out = subprocess.run([sys.executable, "-m", "master.cli", "console", "--mode", "client", "--connect", router,
                               "--script", str(script), "--no-console", "--json", "--rate", "250", "--log", str(log)],
                              capture_output=True, text=True, timeout=90, cwd=os.getcwd())
+        t_master_end = time.monotonic()
         rogue.join()
     assert out.returncode == 0, out.stderr[-2000:]
+    assert counts["end"] < t_master_end - 0.3, "the flood outlasted the session (machine too slow)"
+    times = {k: counts.pop(k) for k in ("start", "end")}
     summary = json.loads(out.stdout.strip().splitlines()[-1])
     rejected = summary["inbound_rejected"]
     # every rogue message was dropped and counted, by channel and reason (its session is not the slave's)
@@ -177,9 +191,10 @@ def test_a_rogue_flooding_slave_keys_through_a_router_changes_nothing_and_is_cou
     faults = [e for e in msgs["slave/event"] if e["kind"] == "fault"]
     assert all(e["_log_time"] > msgs["master/servo"][-1]["_log_time"] for e in faults)  # only its end's watchdog
     assert abs(summary["final"]["handle_mm"] - 3.0) < 0.2
-    assert summary["servo_sent"] >= 0.8 * 250 * 5.0, summary["servo_sent"]
-    print(json.dumps({k: summary[k] for k in ("servo_sent", "steps", "overruns", "measured_received", "measured_gaps",
-                                              "rtt_p50_us", "inbound_rejected")}))
+    assert summary["servo_sent"] >= 0.8 * 250 * SESSION_S, summary["servo_sent"]
+    print(json.dumps({"flood_s": times["end"] - times["start"],
+                      **{k: summary[k] for k in ("servo_sent", "steps", "overruns", "measured_received", "measured_gaps",
+                                                 "rtt_p50_us", "inbound_rejected")}}))
 
 
 class RecordingDevice:
