@@ -54,8 +54,11 @@ def run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] != ["run"]:  # one command: its options are the program's (``--help`` included)
+        argv.insert(0, "run")
     return run_cli("catheter-router", "Zenoh router for catheter masters and slaves (sites, access control).",
-                   {"run": ("router.cli", "run the router")}, argv, default="run")
+                   {"run": ("router.cli", "run the router")}, argv)
 
 
 if __name__ == "__main__":

@@ -14,9 +14,10 @@ def test_unknown_command_exits_2_with_one_line(capsys):
     assert err.count("\n") == 1 and "invalid choice" in err
 
 
-@pytest.mark.parametrize("prog", ["catheter-sim", "catheter-slave", "catheter-master"])
+@pytest.mark.parametrize("prog", ["catheter-sim", "catheter-slave", "catheter-master", "catheter-router"])
 def test_entry_points_reject_bad_input_without_traceback(prog):
-    mod = {"catheter-sim": "sim.cli", "catheter-slave": "slave.cli", "catheter-master": "master.cli"}[prog]
+    mod = {"catheter-sim": "sim.cli", "catheter-slave": "slave.cli", "catheter-master": "master.cli",
+           "catheter-router": "router.cli"}[prog]
     out = subprocess.run([sys.executable, "-m", mod, "--no-such-flag"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert "Traceback" not in out.stderr
