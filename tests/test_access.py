@@ -28,6 +28,10 @@ def test_rules_file_makes_one_policy_per_catheter_side_with_the_relays():
     assert rules["cath0_slave_owns"]["flows"] == ["ingress"]
     assert set(rules["cath0_slave_owns"]["messages"]) >= {"put", "liveliness_token", "declare_queryable", "reply"}
     assert "put" not in rules["reads"]["messages"]  # reading is open, speaking is not
+    # anyone may ask the public queryables; any other question to the slave is its master's
+    assert rules["public_queries"]["key_exprs"] == ["catheter/*/slave/config", "catheter/*/slave/calibration", "@/**"]
+    assert rules["cath0_master_asks"]["key_exprs"] == ["catheter/cath0/slave/**"]
+    assert "cath0_master_asks" in pol["cath0_master_speaks"]["rules"]
     zenoh_config(TransportOptions(acl=AccessPolicy.from_dict(RULES)))  # Zenoh takes it
 
 

@@ -73,6 +73,31 @@ def nothing_from_the_rogue(link) -> None:
     assert (link.snapshot().get("feedback") or {}).get("force") != ROGUE_FORCE
 
 
+def only_its_master_asks_the_slave(pki, endpoint, keys):
+    """Anyone may ask ``slave/config``; a question that claims the slave (a lease) only its master:
+    a queryable under the slave's identity answers cath0's operator, never cath1's nor a rogue."""
+    extra = open_session(TransportOptions(mode="client", connect=(endpoint,), tls=tls(pki, "slave0")))
+    asked = []
+    q = extra.declare_queryable(f"{keys.prefix}/slave/lease", lambda query: (asked.append(1),
+                                                                             query.reply(query.key_expr, b"{}")))
+    try:
+        time.sleep(0.5)
+        for name, answered in (("op0", True), ("op1", False), ("rogue", False)):
+            s = open_session(TransportOptions(mode="client", connect=(endpoint,), tls=tls(pki, name)))
+            try:
+                time.sleep(0.3)
+                config = [r for r in s.get(keys.config, timeout=2.0) if r.ok is not None]
+                lease = [r for r in s.get(f"{keys.prefix}/slave/lease", timeout=1.0) if r.ok is not None]
+                assert config, name  # the public queryable answers everyone
+                assert bool(lease) is answered, name
+            finally:
+                s.close()
+        assert len(asked) == 1  # the others' questions never reached it
+    finally:
+        q.undeclare()
+        extra.close()
+
+
 def test_through_a_router_each_operator_commands_only_its_catheter(pki):
     """cath0's slave and operator run without rules of their own: the router's alone keep
     cath1's operator and the rogue out."""
@@ -121,6 +146,7 @@ def test_through_a_router_each_operator_commands_only_its_catheter(pki):
                 rs.close()
             nothing_from_the_rogue(op0)
             assert op0.inbound.accepted > 0
+            only_its_master_asks_the_slave(pki, r, k0)
         finally:
             for link, s in ((op0, s0), (op1, s1)):
                 link.close()

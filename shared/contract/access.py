@@ -8,6 +8,10 @@ subscribe, query and watch liveliness. *Relays* (the routers between sites) may 
 side's messages: a router checks the identities of the sessions it terminates, and the next
 hop trusts the router's identity for what it forwards.
 
+Queries: anyone may ask the slave's public queryables (``slave/config``, ``slave/calibration``);
+any other query under ``slave/`` (the lease a master takes, anything that claims or changes
+the slave) only the catheter's master.
+
 An identity is a TLS certificate common name or a Zenoh user name (either matches). A side
 that names nobody is open to the relays only: a slave's own session need not name the slave,
 since no other session ever has to send it ``slave/*`` messages, and a master's need not name
@@ -34,7 +38,10 @@ from shared.contract.keys import Keys
 
 _OWNED = ["put", "delete", "liveliness_token", "declare_queryable", "reply"]
 """Messages only a side's identity (or a relay) may send on its keys."""
-_READS = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
+_READS = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
+PUBLIC_QUERIES = ("slave/config", "slave/calibration")
+"""Slave queryables anyone connected may ask; every other query under ``slave/`` (the lease,
+anything that changes or claims the slave) is the catheter's master's."""
 
 
 @dataclass(frozen=True)
@@ -146,13 +153,15 @@ def zenoh_rules(policy: AccessPolicy) -> dict:
     rules: list[dict] = [
         {"id": "reads", "messages": _READS, "flows": ["ingress", "egress"], "permission": "allow",
          "key_exprs": ["catheter/**", "@/**"]},
-        {"id": "egress", "messages": _OWNED, "flows": ["egress"], "permission": "allow",
+        {"id": "egress", "messages": [*_OWNED, "query"], "flows": ["egress"], "permission": "allow",
          "key_exprs": ["catheter/**", "@/**"]},
+        {"id": "public_queries", "messages": ["query"], "flows": ["ingress"], "permission": "allow",
+         "key_exprs": [*(f"catheter/*/{q}" for q in PUBLIC_QUERIES), "@/**"]},
         {"id": "admin_replies", "messages": ["reply"], "flows": ["ingress"], "permission": "allow",
          "key_exprs": ["@/**"]},
     ]
     subjects: list[dict] = [{"id": "anyone"}]
-    policies: list[dict] = [{"id": "everyone_reads", "rules": ["reads", "egress", "admin_replies"],
+    policies: list[dict] = [{"id": "everyone_reads", "rules": ["reads", "egress", "public_queries", "admin_replies"],
                              "subjects": ["anyone"]}]
     relays = _subjects("relay", policy.relays)
     subjects += relays
@@ -168,6 +177,11 @@ def zenoh_rules(policy: AccessPolicy) -> dict:
             rule_id = f"{cid}_{side}_owns"
             rules.append({"id": rule_id, "messages": _OWNED, "flows": ["ingress"], "permission": "allow",
                           "key_exprs": side_keys(keys, side)})
-            policies.append({"id": f"{cid}_{side}_speaks", "rules": [rule_id], "subjects": ids})
+            own_rules = [rule_id]
+            if side == "master":  # the master may ask the slave anything (its lease included)
+                rules.append({"id": f"{cid}_master_asks", "messages": ["query"], "flows": ["ingress"],
+                              "permission": "allow", "key_exprs": [keys.slave_all]})
+                own_rules.append(f"{cid}_master_asks")
+            policies.append({"id": f"{cid}_{side}_speaks", "rules": own_rules, "subjects": ids})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
