@@ -30,12 +30,13 @@ def wait_for(pred, timeout: float, step: float = 0.01):
 
 class SlaveProc:
     """``python -m slave.cli run --sim`` with ``args``; ``prefix`` runs it through another
-    command (``ip netns exec NS``)."""
+    command (``ip netns exec NS``). ``listen`` None: no ``--listen`` (a client of a router)."""
 
-    def __init__(self, listen: str | None, *args: str, prefix: tuple[str, ...] = (), duration: float = 120.0):
+    def __init__(self, listen: str | None, *args: str, prefix: tuple[str, ...] = (), duration: float = 120.0,
+                 calibration: str = "none"):
         """``listen``: endpoint, or None (a client: pass ``--mode client --connect ...`` in ``args``)."""
         where = ["--listen", listen] if listen else []
-        cmd = [*prefix, sys.executable, "-m", "slave.cli", "run", "--sim", "--calibration", "none",
+        cmd = [*prefix, sys.executable, "-m", "slave.cli", "run", "--sim", "--calibration", calibration,
                "--tissue-motion", "fixed", *where, "--duration", str(duration), "--stats", *args]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         line = self.proc.stdout.readline()
@@ -115,3 +116,9 @@ def stream(link, seconds: float, mode: str = "hold", value=0.0, rate: float = 20
 
 def measured(link) -> dict:
     return link.snapshot().get("measured") or {}
+
+
+def console(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    """``python -m master.cli console ARGS`` to completion."""
+    return subprocess.run([sys.executable, "-m", "master.cli", "console", *args], capture_output=True, text=True,
+                          timeout=timeout)

@@ -79,7 +79,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="last line: one JSON object with the scenario metrics")
     p.add_argument("--view", action="store_true", help="meshcat viewer (prints its address)")
     p.add_argument("--calibration", default="auto", metavar="auto|none|FILE",
-                   help="slave calibration: 'auto' calibrates the simulated bench once (cached), 'none' skips "
+                   help="slave calibration: a catheter-slave calibrate FILE; 'auto' records a calibration session "
+                        "on the simulated bench and fits it (once, cached), 'none' skips "
                         "the sensorless estimate")
     p.add_argument("--tissue-freq-hz", type=float, default=1.0, help="heart rate of the simulated tissue, Hz")
     p.add_argument("--tissue-amplitude-mm", type=float, default=2.0)
@@ -110,15 +111,16 @@ def _sim_slave(args, endpoint: str, run_s: float) -> list[str]:
 
 
 def hardware_calibration(spec: str, out: Path, bench: str = "default") -> str:
-    """The calibration file the hardware slave runs on: ``auto`` = the bench calibration the
-    in-process slave uses (measured on the simulated bench through its sensors, cached), written
-    to ``out``; else ``spec`` as given (a file, or ``none``). The one place the hardware demo
-    chooses it."""
+    """The calibration file the hardware slave runs on: ``auto`` = the file the in-process slave
+    uses (a calibration session recorded on the simulated bench ``bench`` (its name) through its
+    sensors and fitted by ``catheter-slave calibrate``'s code, cached), written to ``out``; else
+    ``spec`` as given (a file, or ``none``). The one place the hardware demo chooses it."""
     if spec != "auto":
         return spec
+    from shared.calibration import save_calibration
     from sim.config import load_bench
     from sim.scenarios.setup import calibration_for
-    out.write_text(json.dumps(calibration_for(load_bench(bench), verbose=True).to_dict()))
+    save_calibration(calibration_for(load_bench(bench), verbose=True), out)
     return str(out)
 
 

@@ -2,11 +2,13 @@
 
 ``run_scenario(name, pairs)`` runs one by name with ``key=value`` settings and returns its
 metrics (DESIGN.md keys, plus scenario-specific ones, and ``rod_solves_failed``: rod solves of
-its closed-loop benches that found no equilibrium, whose recorded states are flagged).
-Settings common to all: ``duration_s``,
-``seed``, ``vision`` (``on``: the simulated camera renders frames and the slave's frame path
-measures the tip markers and the tissue's marker in them; ``off``: the camera's fast measurement
-model of that vision); ``bench.<key>`` and ``slave.<key>`` override
+its closed-loop benches that found no equilibrium, whose recorded states are flagged); the
+slave runs on a calibration file (``calibration=FILE``, else the bench's own,
+``sim.scenarios.calibration``), the bench is a named one (``bench``, :data:`sim.config.BENCHES`).
+Settings common to all: ``duration_s``, ``seed``, ``vision`` (``on``: the simulated camera
+renders frames and the slave's frame path measures the tip markers and the tissue's marker in
+them; ``off``: the camera's fast measurement model of that vision); ``bench.<key>`` and
+``slave.<key>`` override
 the bench's and the slave's configuration.
 """
 from __future__ import annotations
@@ -48,16 +50,23 @@ def _module(name: str):
     return importlib.import_module(SCENARIOS[name][0])
 
 
-def run_scenario(name: str, pairs: Iterable[str] = (), verbose: bool = False, bench: str = "default") -> dict[str, Any]:
+def run_scenario(name: str, pairs: Iterable[str] = (), verbose: bool = False,
+                 calibration: str | None = None, bench: str = "default") -> dict[str, Any]:
     """Run scenario ``name`` with ``key=value`` settings on the named bench configuration
-    ``bench`` (:data:`sim.config.BENCHES`); returns the metrics dict."""
+    ``bench`` (:data:`sim.config.BENCHES`); returns the metrics dict. The slave runs on the
+    calibration file at ``calibration``, else on the bench's own (recorded, fitted)."""
     from sim.scenarios.runner import collect_worlds
+    from sim.scenarios.setup import use_calibration_file
     mod = _module(name)
     variant = variant_overrides(bench)
     settings, overrides, slave = parse_settings(pairs, mod.DEFAULTS)
     bench_overrides = {**variant, **overrides}
-    with collect_worlds() as worlds:
-        out = mod.run(settings, bench_overrides, slave, verbose=verbose)
+    use_calibration_file(calibration)
+    try:
+        with collect_worlds() as worlds:
+            out = mod.run(settings, bench_overrides, slave, verbose=verbose)
+    finally:
+        use_calibration_file(None)
     out = {"scenario": name, "bench": bench, **out, "rod_solves_failed": sum(w.solve_stats["failed"] for w in worlds),
            "settings": settings}
     return out
