@@ -36,7 +36,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="SlaveConfig override, dotted key (limits.watchdog_timeout=0.1); repeatable")
     p.add_argument("--calibration", default="auto", metavar="FILE|auto|none",
-                   help="calibration JSON; 'auto' = the simulated bench's own calibration with --sim")
+                   help="calibration file (catheter-slave calibrate); 'auto' = with --sim, the simulated "
+                        "bench's own: a session recorded on it and fitted (cached)")
     p.add_argument("--max-age", type=float, help="reject targets older than this, s (default: watchdog timeout)")
     p.add_argument("--insecure", action="store_true",
                    help="run even when listening on / connecting to a non-loopback endpoint without mutual TLS "
@@ -102,38 +103,23 @@ def _slave_config(args, defaults: dict | None = None):
 
 
 def _load_calibration(spec: str, bench_cfg=None):
-    """(calibration, handle response, slave-config defaults) from ``--calibration``: ``none``;
-    ``auto`` = measured on the simulated bench ``bench_cfg`` (``sim.scenarios`` calibration,
-    cached; the same one the scenarios use, with the slave settings that come from it); else a
-    file: a bench calibration as the scenarios measure it (``{"calibration", "response",
-    "wall_friction", "free_tip_curve", ...}``, what ``catheter-sim demo --hardware`` hands the
-    slave) or a calibration file (no handle response: the core's default). The one place where
-    the slave's calibration is chosen."""
+    """The calibration from ``--calibration``: ``none`` (None); ``auto`` = the simulated bench
+    ``bench_cfg``'s own (a calibration session recorded on it and fitted by ``catheter-slave
+    calibrate``'s code, cached; the file the scenarios use); else a calibration file (what
+    ``catheter-sim demo --hardware`` hands the slave too). The slave is built from it alone; the
+    one place where its calibration is chosen."""
     if spec == "none":
-        return None, None, {}
+        return None
     if spec == "auto":
         if bench_cfg is None:
-            return None, None, {}
-        from sim.scenarios.setup import calibration_for, calibration_overrides
-        bc = calibration_for(bench_cfg, verbose=True)
-        return bc.calibration, bc.response, calibration_overrides(bc)
-    from shared.calibration import from_json, load_calibration
+            return None
+        from sim.scenarios.setup import calibration_for
+        return calibration_for(bench_cfg, verbose=True)
+    from shared.calibration import load_calibration
     try:
-        with open(spec) as f:
-            doc = json.load(f)
+        return load_calibration(spec)
     except OSError as exc:
         raise UsageError(f"--calibration {spec}: {exc.strerror}") from None
-    except json.JSONDecodeError:
-        doc = None
-    if isinstance(doc, dict) and {"calibration", "response", "wall_friction", "free_tip_curve"} <= set(doc):
-        from slave.estimation.response import HandleResponse
-        try:
-            overrides = {"estimation.wall_friction": float(doc["wall_friction"]),
-                         "estimation.free_tip_curve": [float(c) for c in doc["free_tip_curve"]]}
-            return (from_json(json.dumps(doc["calibration"])), HandleResponse.from_dict(doc["response"]), overrides)
-        except (TypeError, ValueError, KeyError) as exc:
-            raise UsageError(f"--calibration {spec}: not a valid bench calibration ({exc})") from None
-    return load_calibration(spec), None, {}
 
 
 def build_sim(args):
@@ -221,14 +207,12 @@ def run(args) -> int:
     session = open_session(topts)
     if args.sim:
         world, actuator, tracker, sensor, scene, calib_bench = build_sim(args)
-        calibration, response, from_calibration = _load_calibration(args.calibration, calib_bench)
+        calibration = _load_calibration(args.calibration, calib_bench)
         # the set-up geometry, as the operator knows it: the force acts along the wall's normal
         nx, ny = scene["tissue"]["normal"]
-        cfg = _slave_config(args, {"estimation.contact_direction": math.atan2(ny, nx), **from_calibration})
+        cfg = _slave_config(args, {"estimation.contact_direction": math.atan2(ny, nx)})
     else:
-        calibration, response, from_calibration = _load_calibration(
-            args.calibration if args.calibration != "auto" else "none")
-        cfg = _slave_config(args, from_calibration)
+        calibration = _load_calibration(args.calibration if args.calibration != "auto" else "none")
         from shared.devices import DeviceError
         try:
             actuator, tracker, sensor = build_hardware(args, cfg)
@@ -236,8 +220,7 @@ def run(args) -> int:
             raise UsageError(f"hardware: {exc}") from None
     if sensor is not None:
         sensor.bias()  # zero the force sensor with the catheter unloaded, before anything moves
-    core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
-                     response=response)
+    core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg)
     blackbox = None
     if args.record:
         from slave.blackbox import BlackBox
