@@ -80,6 +80,7 @@ def test_ten_thousand_hostile_messages_per_key_are_counted_reported_and_never_ac
     try:
         link_events = link.events
         link.events = type(link_events)(maxlen=100_000)
+        link.acquire()  # the slave acts only on its lease holder's messages
         servo = link.send_servo("hold", 0.0, False)          # legit: sets the last accepted sequence numbers
         cmd = link.send_command("disable")
         time.sleep(0.3)
