@@ -229,8 +229,8 @@ class RecordingDevice:
 
 
 def test_invalid_feedback_from_the_followed_slave_is_rendered_as_stale_never_as_a_force():
-    """A slave session (here a stand-in on real Zenoh: the contract's tokens, source info on
-    every sample) sends good feedback, then a burst of corrupt feedback, then good again."""
+    """A slave session (here a stand-in on real Zenoh: its session token, source info on every
+    sample) sends good feedback, then a burst of corrupt feedback, then good again."""
     import zenoh
 
     from master.app import MasterApp
@@ -239,8 +239,9 @@ def test_invalid_feedback_from_the_followed_slave_is_rendered_as_stale_never_as_
     ep = f"tcp/127.0.0.1:{free_port()}"
     keys = Keys()
     slave = open_session(TransportOptions(listen=(ep,)))
-    tokens = [slave.liveliness().declare_token(keys.alive_slave),
-              slave.liveliness().declare_token(keys.alive_slave_session(str(slave.zid())))]
+    # its session token only: without the contract's alive/slave the console asks no lease
+    # (nobody here would answer), the feedback path is the same
+    tokens = [slave.liveliness().declare_token(keys.alive_slave_session(str(slave.zid())))]
     pub = slave.declare_publisher(keys.feedback)
     phases = []  # (monotonic start, phase name)
 
