@@ -10,7 +10,8 @@ The procedure follows the bench of thesis ch. 5-6 and is run on :class:`sim.worl
    (the reference at exactly that handle state); then the wall moves in along its normal
    (tilted by ``wall_angle_deg`` from the tip axis) until it would reach ``penetration_mm``
    past the free tip; once settled the force sensor is averaged and a frame taken. A press
-   above ``max_force_gf`` is done again less deep.
+   above ``max_force_gf``, or whose final state is not a rod equilibrium (the rod solve found
+   none, :attr:`sim.world.Truth.converged`), is done again less deep.
 3. *Frequency sweep* (``response_record``): in free space the knob holds, steps, then follows
    sinusoids at ``sweep_freqs_hz`` (0.1-2 Hz, the amplitude cut where the stage's speed or
    acceleration limit would clip it); the camera's tip tracker and the stage read-back are
@@ -34,8 +35,11 @@ Session file (JSON, ``"format": "catheter-calibration-session"``, ``"version": 2
                          "segments": [{"freq_hz", "t0", "t1"}, ...]},
      "wall_presses": [{"normal": [nx, ny], "rows": [{"handle", "direction", "force", "frame"}, ...]}, ...],
      "truth": {"free_space": [{"tip": [x, y, phi], "free_tip_angle"}, ...],
-               "loaded": [{"tip", "force", "free_tip"}, ...],
-               "wall_presses": [[{"tip", "force"}, ...], ...]}}
+               "loaded": [{"tip", "force", "free_tip", "in_contact", "converged",
+                           "rod_solves_failed"}, ...],
+               "wall_presses": [[{"tip", "force", "converged"}, ...], ...],
+               "rod_solves_failed", "redone_unconverged", "redone_force", "unconverged_kept",
+               "press_rows_dropped"}}
 
 ``response_record``: the time of each camera frame (s, the tracker's stamp), the stage position
 read back at it (m) and the tracker's tip pose (m, m, rad); ``segments`` mark each sinusoid
@@ -201,10 +205,44 @@ def loaded_sample(cfg: BenchConfig, handle: float, wall_angle: float, penetratio
     force = -np.mean(readings, axis=0)                     # the sensor feels minus the force on the tip
     sample = {"handle": world.actuator.read().position, "direction": "push", "force": force.tolist()}
     truth = {"tip": list(tr.tip), "force": list(tr.contact_force), "free_tip": list(free_tip),
-             "in_contact": tr.in_contact}
+             "in_contact": tr.in_contact, "converged": tr.converged,
+             "rod_solves_failed": world.solve_stats["failed"]}
     if frames == 1:
         return sample, truth, free_imgs[0], imgs[0]
     return sample, truth, free_imgs, imgs
+
+
+@dataclass
+class PressCounts:
+    """What it took to record a session's loaded samples."""
+
+    rod_solves_failed: int = 0
+    """Rod solves without an equilibrium, over every press tried (sim.world.World.solve_stats)."""
+    redone_unconverged: int = 0
+    """Presses done again less deep because the recorded state was not an equilibrium."""
+    redone_force: int = 0
+    """Presses done again less deep because they exceeded the force limit."""
+
+
+def press(cfg: BenchConfig, handle: float, wall_angle: float, penetration: float, plan: SessionPlan, seed: int,
+          counts: PressCounts, frames: int = 1, max_force_gf: float | None = None, tries: int = 8):
+    """:func:`loaded_sample`, done again with the wall advanced ``plan.backoff`` times as far
+    while the recorded state is not a converged rod equilibrium (the rod found none at that
+    load: an almost straight tip loaded near its axis, stick-slip on the tissue) or, with
+    ``max_force_gf``, the sensor reads more than that. ``counts`` is updated. A sample still
+    unconverged after ``tries`` presses is returned as it is (its truth says so)."""
+    for _ in range(tries):
+        got = loaded_sample(cfg, handle, wall_angle, penetration, plan, seed, frames=frames)
+        sample, truth = got[0], got[1]
+        counts.rod_solves_failed += truth["rod_solves_failed"]
+        if not truth["converged"]:
+            counts.redone_unconverged += 1
+        elif max_force_gf is not None and math.hypot(*sample["force"]) > max_force_gf * GF:
+            counts.redone_force += 1
+        else:
+            break
+        penetration *= plan.backoff
+    return got
 
 
 def _tracker_log(world: World, seconds: float, target, log: list) -> None:
@@ -295,9 +333,10 @@ def wall_presses(cfg: BenchConfig, plan: SessionPlan, out_dir: Path, seed: int =
             handle, force = _settled(world, target, plan.press_settle_s, plan.force_average_s)
             img, _ = world.render()
             tr = world.truth()
-            rows.append({"handle": handle, "direction": direction, "force": force.tolist(),
-                         "frame": _save(img, out_dir, f"press_{wi}_{len(rows):03d}.png")})
-            truth.append({"tip": list(tr.tip), "force": list(tr.contact_force)})
+            truth.append({"tip": list(tr.tip), "force": list(tr.contact_force), "converged": tr.converged})
+            if tr.converged:                        # a state that is no rod equilibrium is left out
+                rows.append({"handle": handle, "direction": direction, "force": force.tolist(),
+                             "frame": _save(img, out_dir, f"press_{wi}_{len(truth) - 1:03d}.png")})
             return float(math.hypot(*force))
 
         top = up[0]
@@ -327,17 +366,15 @@ def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: 
     free, free_truth = free_space_sweep(cfg, plan, out, seed, progress)
     rng = np.random.default_rng(seed)
     loaded, loaded_truth = [], []
+    counts = PressCounts()
     total = len(plan.loaded_handles_mm) * plan.samples_per_handle
     for h_mm in plan.loaded_handles_mm:
         for _ in range(plan.samples_per_handle):
             k = len(loaded)
             angle = math.radians(rng.uniform(*plan.wall_angle_deg))
             pen = 1e-3 * rng.uniform(*plan.penetration_mm)
-            for _ in range(8):
-                sample, truth, free_img, img = loaded_sample(cfg, h_mm * 1e-3, angle, pen, plan, seed + 1000 + k)
-                if math.hypot(*sample["force"]) <= plan.max_force_gf * GF:
-                    break
-                pen *= plan.backoff
+            sample, truth, free_img, img = press(cfg, h_mm * 1e-3, angle, pen, plan, seed + 1000 + k, counts,
+                                                 max_force_gf=plan.max_force_gf)
             sample["free_frame"] = _save(free_img, out, f"loaded_{k:03d}_free.png")
             sample["frame"] = _save(img, out, f"loaded_{k:03d}.png")
             loaded.append(sample)
@@ -355,7 +392,11 @@ def generate_session(out_dir: str | Path, cfg: BenchConfig | None = None, plan: 
         "camera": {"mm_per_px": cfg.camera.mm_per_px, "base_px": list(cfg.camera.base_px)},
         "free_space": free, "loaded": loaded, **({"response_record": record} if record else {}),
         "wall_presses": presses,
-        "truth": {"free_space": free_truth, "loaded": loaded_truth, "wall_presses": press_truth},
+        "truth": {"free_space": free_truth, "loaded": loaded_truth, "wall_presses": press_truth,
+                  "rod_solves_failed": counts.rod_solves_failed, "redone_unconverged": counts.redone_unconverged,
+                  "redone_force": counts.redone_force,
+                  "unconverged_kept": sum(not t["converged"] for t in loaded_truth),
+                  "press_rows_dropped": sum(not t["converged"] for p in press_truth for t in p)},
     }
     path = out / "session.json"
     path.write_text(json.dumps(session, indent=1, allow_nan=False) + "\n")
@@ -399,18 +440,20 @@ def force_index_samples(cfg: BenchConfig | None = None, plan: SessionPlan = EXPE
     cfg = with_overrides(cfg, {"sim.step_s": plan.step_s, "sim.rod_period_s": 2 * plan.step_s})
     rng = np.random.default_rng(seed)
     out = []
+    counts = PressCounts()
     total = len(plan.loaded_handles_mm) * plan.samples_per_handle
     for h_mm in plan.loaded_handles_mm:
         for _ in range(plan.samples_per_handle):
             angle = math.radians(rng.uniform(*plan.wall_angle_deg))
             pen = 1e-3 * rng.uniform(*plan.penetration_mm)
-            sample, truth, free_imgs, imgs = loaded_sample(cfg, h_mm * 1e-3, angle, pen, plan, seed + 1000 + len(out),
-                                                           frames=frames)
+            sample, truth, free_imgs, imgs = press(cfg, h_mm * 1e-3, angle, pen, plan, seed + 1000 + len(out),
+                                                   counts, frames=frames)
             c = _see_state(imgs if frames > 1 else [imgs], cfg, method)
             f = _see_state(free_imgs if frames > 1 else [free_imgs], cfg, method)
             out.append({"handle": sample["handle"], "force": sample["force"], "truth_force": truth["force"],
                         "s_mm": c["s_mm"], "kappa_per_mm": c["kappa_per_mm"], "view": c["view"],
-                        "free_s_mm": f["s_mm"], "free_kappa_per_mm": f["kappa_per_mm"], "free_view": f["view"]})
+                        "free_s_mm": f["s_mm"], "free_kappa_per_mm": f["kappa_per_mm"], "free_view": f["view"],
+                        "converged": truth["converged"]})
             if progress:
                 progress(f"force-index samples {len(out)}/{total}")
     return out
@@ -486,6 +529,9 @@ def _main(argv: Sequence[str] | None = None) -> int:
     rec.add_argument("out_dir")
     rec.add_argument("--samples-per-handle", type=int, default=SessionPlan.samples_per_handle)
     rec.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="bench parameter override")
+    from sim.config import BENCHES
+    rec.add_argument("--bench", default="default", metavar="NAME",
+                     help=f"named bench configuration: {', '.join(BENCHES)} (default: default)")
     fis = sub.add_parser("force-index", help="force-range classification (tip-compliance index and eq 5.10) and "
                                              "sensor placement, two catheters (Tables 5.3-5.4, Fig. 5.18)")
     fis.add_argument("--samples-per-handle", type=int, default=EXPERIMENT_PLAN.samples_per_handle)
@@ -503,7 +549,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
 
     from sim.config import parse_overrides
     if args.cmd == "record":
-        cfg = with_overrides(load_bench_config(), parse_overrides(args.set))
+        from sim.config import load_bench
+        cfg = with_overrides(load_bench(args.bench), parse_overrides(args.set))
         path = generate_session(args.out_dir, cfg, SessionPlan(samples_per_handle=args.samples_per_handle), args.seed,
                                 progress=progress)
         print(file=sys.stderr)

@@ -12,6 +12,7 @@ import json
 import sys
 
 from shared.cli import UsageError, print_json
+from sim.commands._bench_args import add_bench_name_argument
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -23,6 +24,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     rec.add_argument("--samples-per-handle", type=int, help="force-deflection samples per knob position")
     rec.add_argument("--bench-set", action="append", default=[], metavar="KEY=VALUE",
                      help="bench parameter override, dotted key; repeatable")
+    add_bench_name_argument(rec)
     rec.add_argument("--json", action="store_true", help="print a summary as one JSON object")
 
 
@@ -30,13 +32,13 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from sim.calibration_session import SessionPlan, generate_session
-    from sim.config import load_bench_config, parse_overrides, with_overrides
+    from sim.config import load_bench, parse_overrides, with_overrides
     plan = SessionPlan()
     if args.samples_per_handle is not None:
         if args.samples_per_handle < 1:
             raise UsageError(f"--samples-per-handle: expected >= 1, got {args.samples_per_handle}")
         plan = replace(plan, samples_per_handle=args.samples_per_handle)
-    cfg = with_overrides(load_bench_config(), parse_overrides(args.bench_set))
+    cfg = with_overrides(load_bench(args.bench), parse_overrides(args.bench_set))
 
     def progress(msg: str) -> None:
         print(f"\r{msg}   ", end="", file=sys.stderr, flush=True)

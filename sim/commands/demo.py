@@ -26,6 +26,8 @@ from pathlib import Path
 from shared.cli import print_json
 
 from shared.metrics import KEYS as METRIC_KEYS
+from sim.commands._bench_args import add_bench_name_argument
+from sim.config import bench_path
 
 BASELINE_STEP = "fixed"
 """The script step whose handle value the demo sets to the measured touching knob position."""
@@ -61,12 +63,13 @@ def _toml(doc: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def touching_handle_mm(seed: int) -> float:
+def touching_handle_mm(seed: int, bench: str = "default") -> float:
     """Knob position (mm) at which the tip touches the still tissue at its rest position,
-    measured on the simulated bench as the scenarios do it (creeping the knob up, force sensor)."""
+    measured on the simulated bench (``bench``: its name) as the scenarios do it (creeping
+    the knob up, force sensor)."""
+    from sim.config import load_bench
     from sim.scenarios.moving import touch_handle
-    from sim.scenarios.setup import default_bench
-    return touch_handle(default_bench(), {"seed": seed, "handle0_mm": 14.0}) * 1e3
+    return touch_handle(load_bench(bench), {"seed": seed, "handle0_mm": 14.0}) * 1e3
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -82,6 +85,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tissue-freq-hz", type=float, default=1.0, help="heart rate of the simulated tissue, Hz")
     p.add_argument("--tissue-amplitude-mm", type=float, default=2.0)
     p.add_argument("--seed", type=int, default=0)
+    add_bench_name_argument(p)
     p.add_argument("--port", type=int, default=0, help="slave's TCP port on 127.0.0.1 (default: a free one)")
     p.add_argument("--hardware", action="store_true",
                    help="the slave on its real drivers against `catheter-sim bench` (pty, UDP, camera stream)")
@@ -102,19 +106,21 @@ def _sim_slave(args, endpoint: str, run_s: float) -> list[str]:
     return [sys.executable, "-m", "slave.cli", "run", "--sim", "--listen", endpoint, "--calibration", args.calibration,
             "--tissue-motion", "cardiac", "--tissue-freq-hz", str(args.tissue_freq_hz),
             "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--seed", str(args.seed),
-            "--duration", str(run_s)]
+            "--duration", str(run_s), "--bench-config",
+            str(bench_path(getattr(args, "bench", "default")))]
 
 
-def hardware_calibration(spec: str, out: Path) -> str:
+def hardware_calibration(spec: str, out: Path, bench: str = "default") -> str:
     """The calibration file the hardware slave runs on: ``auto`` = the file the in-process slave
-    uses (a calibration session recorded on the simulated bench through its sensors and fitted by
-    ``catheter-slave calibrate``'s code, cached), written to ``out``; else ``spec`` as given (a
-    file, or ``none``). The one place the hardware demo chooses it."""
+    uses (a calibration session recorded on the simulated bench ``bench`` (its name) through its
+    sensors and fitted by ``catheter-slave calibrate``'s code, cached), written to ``out``; else
+    ``spec`` as given (a file, or ``none``). The one place the hardware demo chooses it."""
     if spec != "auto":
         return spec
     from shared.calibration import save_calibration
-    from sim.scenarios.setup import calibration_for, default_bench
-    save_calibration(calibration_for(default_bench(), verbose=True), out)
+    from sim.config import load_bench
+    from sim.scenarios.setup import calibration_for
+    save_calibration(calibration_for(load_bench(bench), verbose=True), out)
     return str(out)
 
 
@@ -123,7 +129,8 @@ def start_bench(args, link_dir: Path, control: bool = False) -> tuple[subprocess
     cmd = [sys.executable, "-m", "sim.cli", "bench", "--json", "--link-dir", str(link_dir), "--force-from", "ascii",
            "--rdt-rate", "500",
            "--tissue-motion", "cardiac", "--tissue-freq-hz", str(args.tissue_freq_hz),
-           "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--seed", str(args.seed)]
+           "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--seed", str(args.seed),
+           "--bench", getattr(args, "bench", "default")]
     if control:
         cmd.append("--control")
     bench = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.PIPE if control else subprocess.DEVNULL,
@@ -186,7 +193,7 @@ def run(args) -> int:
         raise ValueError(f"log: must end in .mcap, got {args.log!r}")
     report = Path(args.report) if args.report else log.with_name(log.stem + "_report")
     report.mkdir(parents=True, exist_ok=True)
-    fixed_mm = touching_handle_mm(args.seed)
+    fixed_mm = touching_handle_mm(args.seed, args.bench)
     _log(f"baseline: the tip touches the still tissue at a {fixed_mm:.2f} mm knob position")
     script = session_script(Path(str(script)), fixed_mm, report / "session.toml")
     port = args.port or _free_port()
@@ -196,7 +203,7 @@ def run(args) -> int:
     bench = slave = None
     try:
         if args.hardware:
-            calibration = hardware_calibration(args.calibration, report / "calibration.json")
+            calibration = hardware_calibration(args.calibration, report / "calibration.json", args.bench)
             bench, endpoints = start_bench(args, report)
             _log(f"emulated bench: stage {endpoints['links']['zaber_ascii']}, Net F/T {endpoints['netft']}, "
                  f"camera {endpoints['camera']}")

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 
 from shared.cli import print_json
+from sim.commands._bench_args import add_bench_name_argument
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -23,6 +24,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
                         help="scenario setting (setpoint_gf, feedback, compensation, tissue.freq_hz, "
                              "tissue.amplitude_mm, duration_s, seed, vision, ...), bench.<key> or slave.<key>")
+    add_bench_name_argument(parser)
     parser.add_argument("--calibration", metavar="FILE",
                         help="calibration file the slave runs on (default: record and fit the bench's own, cached)")
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON line")
@@ -31,7 +33,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from sim.scenarios import run_scenario
-    out = run_scenario(args.name, args.settings, verbose=not args.quiet, calibration=args.calibration)
+    out = run_scenario(args.name, args.settings, verbose=not args.quiet, calibration=args.calibration,
+                       bench=args.bench)
     if args.json:
         print_json(out)
     else:
