@@ -21,7 +21,8 @@ BAND_GF = (10.0, 40.0)
 """Clinical working band for in_band_frac, gf."""
 
 KEYS = ("fti_gfs", "fti_fixed_handle_gfs", "fti_ratio", "in_band_frac", "rms_error_gf", "steady_state_error_gf",
-        "max_force_gf", "contact_loss_frac", "freq_est_hz", "resync_cycles", "force_est_rmse_gf")
+        "max_force_gf", "contact_loss_frac", "freq_est_hz", "resync_cycles", "force_est_rmse_gf",
+        "force_est_valid_frac", "fti_ratio_equal_mean")
 
 
 def empty() -> dict[str, float | None]:
@@ -112,6 +113,13 @@ def estimate_rmse_gf(t: np.ndarray, force_n: np.ndarray, est_n: np.ndarray, est_
     return float(np.sqrt(np.mean((est_n[ok] - truth_then) ** 2)) / GF)
 
 
+def estimate_valid_frac(est_n: np.ndarray) -> float:
+    """Share of the samples that carry a valid estimate (finite; NaN marks one flagged invalid
+    or missing): the estimates ``estimate_rmse_gf`` leaves out are counted here, not dropped."""
+    est_n = np.asarray(est_n, float)
+    return float(np.mean(np.isfinite(est_n))) if est_n.size else math.nan
+
+
 def late_mean(values: np.ndarray, share: float = 0.25) -> float | None:
     """Mean of the finite values in the last ``share`` of a record (a settled estimate), or None."""
     values = np.asarray(values, float)
@@ -130,26 +138,29 @@ def force_control_metrics(t: np.ndarray, force_n: np.ndarray, setpoint_n: float,
     the sensorless estimate and its frame time; ``freq_hz``: the tissue-frequency estimate;
     ``reference``: (t, force) record to read the truth at the frame times from (default the
     window itself). Returns ``fti_gfs``, ``in_band_frac``, ``contact_loss_frac``,
-    ``rms_error_gf``, ``steady_state_error_gf``, ``mean_force_gf``, ``force_est_rmse_gf``,
-    ``freq_est_hz`` (None where not applicable)."""
+    ``rms_error_gf``, ``steady_state_error_gf``, ``mean_force_gf``, ``max_force_gf``,
+    ``force_est_rmse_gf``, ``force_est_valid_frac``, ``freq_est_hz`` (None where not applicable)."""
     t, force_n = np.asarray(t, float), np.asarray(force_n, float)
     out: dict[str, float | None] = {
         "fti_gfs": fti(t, force_n), "in_band_frac": in_band_frac(force_n),
         "contact_loss_frac": contact_loss_frac(force_n), "rms_error_gf": rms_error_gf(force_n, setpoint_n),
         "steady_state_error_gf": steady_state_error_gf(force_n, setpoint_n),
         "mean_force_gf": float(np.mean(force_n)) / GF if len(force_n) else None,
-        "force_est_rmse_gf": None, "freq_est_hz": None}
+        "max_force_gf": float(np.max(force_n)) / GF if len(force_n) else None,
+        "force_est_rmse_gf": None, "force_est_valid_frac": None, "freq_est_hz": None}
     if est_n is not None and est_stamp is not None:
         rt, rf = reference if reference is not None else (t, force_n)
         out["force_est_rmse_gf"] = estimate_rmse_gf(np.asarray(rt, float), np.asarray(rf, float),
                                                     np.asarray(est_n, float), np.asarray(est_stamp, float))
+        out["force_est_valid_frac"] = estimate_valid_frac(est_n)
     if freq_hz is not None:
         out["freq_est_hz"] = late_mean(freq_hz)
     return out
 
 
 def fti_ratio(fti_gfs: float | None, fti_fixed_handle_gfs: float | None) -> float | None:
-    """FTI with force control over the FTI with the handle held fixed (Table 6.2's ratio)."""
+    """FTI with force control over the FTI with the handle held fixed (Table 6.2's ratio; with
+    the baseline whose fixed handle gives the same mean force, ``fti_ratio_equal_mean``)."""
     if fti_gfs is None or not fti_fixed_handle_gfs or fti_fixed_handle_gfs <= 0:
         return None
     return fti_gfs / fti_fixed_handle_gfs

@@ -28,7 +28,9 @@ motion                     parameters
                            sinus arrhythmia: heart rate rises during inspiration),
                            ``n_harmonics`` [8]; ``frequency`` is the heart's
 ``FrequencyStep``          ``f0``, ``f1`` Hz, ``t_step`` s, ``amplitude`` m, ``waveform``
-                           [``"sine"`` | ``"cardiac"``]: the rate jumps from f0 to f1 at t_step
+                           [``"sine"`` | ``"cardiac"``]: the rate jumps from f0 to f1 at t_step;
+                           ``beat_spread`` [0] (each beat's length varies by up to ±that share),
+                           ``seed`` [0]
 ``HeartRateVariability``   ``amplitude`` m, ``mean_hz``, ``rsa_depth_hz`` [0.06] at ``rsa_freq_hz``
                            [0.25], ``lf_depth_hz`` [0.04] at ``lf_freq_hz`` [0.1] (Mayer waves),
                            ``seed`` [0] (phases of the two modulations), ``waveform`` [``"cardiac"``]
@@ -220,6 +222,36 @@ class ModulatedRate(RateProfile):
         return c
 
 
+class BeatToBeatRate(RateProfile):
+    """A base rate whose beats each last a random ``1 + ε_n`` of the base's cycles, ε_n uniform
+    in ±``spread`` (beat-to-beat heart-rate variability): the phase is the base's cycle count
+    warped piecewise linearly, so it stays continuous and beat n runs at f_base/(1 + ε_n)."""
+
+    MAX_BEATS = 4096
+
+    def __init__(self, base: RateProfile, spread: float, seed: int = 0) -> None:
+        self.base = base
+        self.spread = _non_negative("spread", spread)
+        if self.spread >= 0.5:
+            raise ValueError(f"spread must be below 0.5, got {spread!r}")
+        if not isinstance(seed, (int, np.integer)):
+            raise ValueError(f"seed must be an integer, got {seed!r}")
+        self.seed = int(seed)
+        eps = np.random.default_rng(self.seed).uniform(-self.spread, self.spread, self.MAX_BEATS)
+        self._u = np.concatenate([[0.0], np.cumsum(1.0 + eps)])   # base cycles at each beat start
+        self._n = np.arange(self._u.size, dtype=float)             # beats
+        self._slope = 1.0 / (1.0 + eps)
+
+    def cycles(self, t: np.ndarray) -> np.ndarray:
+        u = self.base.cycles(t)
+        return np.interp(u, self._u, self._n)
+
+    def frequency(self, t: np.ndarray) -> np.ndarray:
+        u = np.asarray(self.base.cycles(t), dtype=float)
+        i = np.clip(np.searchsorted(self._u, u, side="right") - 1, 0, self._slope.size - 1)
+        return self.base.frequency(t) * self._slope[i]
+
+
 # -- motions -------------------------------------------------------------------------------
 
 class Motion(ABC):
@@ -350,17 +382,24 @@ class Cardiac(PeriodicMotion):
 
 
 class FrequencyStep(PeriodicMotion):
-    """A periodic wall whose rate jumps from ``f0`` to ``f1`` (Hz) at ``t_step`` (s)."""
+    """A periodic wall whose rate jumps from ``f0`` to ``f1`` (Hz) at ``t_step`` (s); with
+    ``beat_spread`` > 0 each beat's length varies by up to that share (``BeatToBeatRate``)."""
 
     def __init__(self, f0: float, f1: float, t_step: float, amplitude: float, waveform: str = "sine",
-                 offset: float = 0.0) -> None:
+                 offset: float = 0.0, beat_spread: float = 0.0, seed: int = 0) -> None:
         self.waveform_name = waveform
-        super().__init__(amplitude, _named_waveform(waveform), StepRate(f0, f1, t_step), offset)
+        self.step_rate = StepRate(f0, f1, t_step)
+        self.beat_spread = _non_negative("beat_spread", beat_spread)
+        self.seed = seed
+        rate: RateProfile = (BeatToBeatRate(self.step_rate, beat_spread, seed) if beat_spread > 0
+                             else self.step_rate)
+        super().__init__(amplitude, _named_waveform(waveform), rate, offset)
 
     def to_spec(self) -> dict[str, Any]:
-        r: StepRate = self.rate  # type: ignore[assignment]
+        r = self.step_rate
         return {"kind": "frequency_step", "f0": r.f0, "f1": r.f1, "t_step": r.t_step,
-                "amplitude": self.amplitude, "waveform": self.waveform_name, "offset": self.offset}
+                "amplitude": self.amplitude, "waveform": self.waveform_name, "offset": self.offset,
+                "beat_spread": self.beat_spread, "seed": self.seed}
 
 
 class HeartRateVariability(PeriodicMotion):
@@ -491,7 +530,7 @@ def _non_negative(name: str, value: Any) -> float:
 
 
 __all__ = [
-    "CARDIAC_KEYPOINTS", "Cardiac", "ConstantRate", "Fixed", "Ramp", "FrequencyStep", "HeartRateVariability", "MOTIONS",
+    "BeatToBeatRate", "CARDIAC_KEYPOINTS", "Cardiac", "ConstantRate", "Fixed", "Ramp", "FrequencyStep", "HeartRateVariability", "MOTIONS",
     "ModulatedRate", "Motion", "PeriodicMotion", "RateProfile", "RespirationHeartbeat", "SINE", "Sinusoid",
     "StepRate", "Waveform", "cardiac_waveform", "motion_from_spec",
 ]

@@ -98,6 +98,31 @@ class Compensation:
     """Force-trim integral gain while compensating, m/(N·s) (0 = use ForceGains)."""
     min_confidence: float = 0.5
     """The tissue estimate must be at least this confident (0..1) before feed-forward starts."""
+    mean_feedforward: bool = True
+    """Also feed forward the slow drift of the tissue's mean position (respiration), referred
+    to where it was when compensation started."""
+    repetitive_harmonics: int = 4
+    """Harmonics of the phase-indexed repetitive correction (0 = off)."""
+    repetitive_gain: float = math.radians(0.6) / GF
+    """Its adaptation gain γ, rad/(N·s) (0.6° of free angle per gf·s of error)."""
+    repetitive_leak: float = 0.02
+    """Its leak λ, 1/s."""
+    repetitive_max_hz: float = 4.0
+    """Highest harmonic frequency it corrects, Hz."""
+    repetitive_max_deg: float = 20.0
+    """Bound on the correction's summed harmonic amplitudes, degrees of free angle."""
+    reference_s: float = 3.0
+    """After lock, the force ripple is first measured this long with the PID alone (s): the
+    reference compensation must beat."""
+    review_s: float = 4.0
+    """The compensated ripple is compared with that reference over windows this long (s)."""
+    review_margin: float = 0.05
+    """Scale the feed-forward down when the compensated ripple exceeds the reference by this share."""
+    ramp_s: float = 1.0
+    """Feed-forward scale ramp time (s), up or down."""
+    min_residual_gain: float = 0.35
+    """Below this amplitude ratio of the residual handle response at the tissue frequency the
+    actuator is taken not to follow: feed-forward scales with the ratio."""
 
 
 @dataclass(frozen=True)

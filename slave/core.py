@@ -41,10 +41,16 @@ from slave.estimation.response import HandleResponse
 from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
 
 
+CLAMP_HOLD_S = 0.1
+"""After the safety envelope clamped a force-mode command, the repetitive correction does not
+learn for this long (s): the error then is the actuator's limit."""
+
+
 @dataclass(frozen=True)
 class Event:
-    """Something for ``slave/event``: ``kind`` is ``rejected``, ``fault``, ``cleared``, ``command``
-    or ``mode``; ``reason`` says why; ``stamp`` on the core's clock (s)."""
+    """Something for ``slave/event``: ``kind`` is ``rejected``, ``fault``, ``cleared``, ``command``,
+    ``mode`` or ``compensation`` (the feed-forward's scale and why); ``reason`` says why;
+    ``stamp`` on the core's clock (s)."""
 
     kind: str
     reason: str
@@ -173,6 +179,8 @@ class SlaveCore:
                                        self.config.estimation.contact_direction, self.delay_model)
         self._last_state: SlaveState | None = None
         self._fb_filt: float | None = None
+        self._last_clamp: float | None = None
+        self._comp_est_stamp: float | None = None
 
     # ------------------------------------------------------------------ operator input
     def submit_target(self, target: ServoTarget, now: float) -> bool:
@@ -312,8 +320,10 @@ class SlaveCore:
             # anti-windup against every limit the envelope applied
             if backoff > 0.0:
                 self._force_ctl.back_calculate(self._free_angle_now(cmd.position))
+                self._last_clamp = now
             elif abs(cmd.position - desired) > 1e-9:
                 self._force_ctl.reject_last()
+                self._last_clamp = now
         self._setpoint = cmd.position
 
         # -- actuate
@@ -368,7 +378,11 @@ class SlaveCore:
         base = self._force_ctl.base
         offset, centre, gain = 0.0, None, 1.0
         if tgt.motion_compensation:
+            self._observe_compensation_error(now, float(tgt.value), feedback)
             offset = self._comp.feedforward(self._tissue_est, now, base, self.tissue_estimator)
+            change = self._comp.take_reason_change()
+            if change is not None:
+                self._event("compensation", change, now)
             if offset != 0.0:
                 centre, gain = base, 1.0  # the compensator already scaled the excursion
         filtered = self._filter_feedback(feedback, dt)
@@ -377,6 +391,23 @@ class SlaveCore:
         phi_cmd = self._force_ctl.step(float(tgt.value), filtered, contact, dt, offset,
                                        kp=g.kp * scale, ki=g.ki * scale)
         return self.actuation.handle_for(phi_cmd, centre, gain)
+
+    def _observe_compensation_error(self, now: float, target: float, feedback: float | None) -> None:
+        """Hand the compensator the force error at the instant it refers to: each new valid
+        sensorless estimate at its camera frame's time, or the sensor's force at ``now``."""
+        if self._feedback_is_estimate():
+            est = self._force_est
+            if est is None or not est.valid or est.stamp == self._comp_est_stamp:
+                return
+            self._comp_est_stamp = est.stamp
+            t_obs, force = est.stamp, est.force
+        else:
+            if feedback is None:
+                return
+            t_obs, force = now, feedback
+        tissue = self.tissue_estimator.estimate(t_obs) if self._tissue_est is not None else None
+        clamped = self._last_clamp is not None and now - self._last_clamp < CLAMP_HOLD_S
+        self._comp.observe_error(t_obs, target - force, tissue, clamped)
 
     def _filter_feedback(self, force: float | None, dt: float) -> float | None:
         """First-order low-pass of the fed-back force (N) for the PID."""

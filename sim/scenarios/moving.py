@@ -8,7 +8,12 @@ top). The fixed-handle baseline (Table 6.2's "d = 0" column) is a second run on 
 and motion with the handle held still where the thesis placed its sensor: "such that the
 pattern of the contact force matches the intermittent contact" — the knob position at which
 the tip just touches (1 gf) the wall standing at its mean position, found by creeping the knob
-up against the still wall. Metrics over the window [duration − eval_s, duration].
+up against the still wall. That baseline loses contact for much of each cycle, so next to its
+ratio (``fti_ratio``) stands a fairer one, ``fti_ratio_equal_mean``: against the fixed handle
+whose force has the same mean as the controlled run's (found by a secant search on short
+fixed-handle runs, then measured over the evaluation window). Metrics over the window
+[duration − eval_s, duration]; ``force_est_valid_frac`` counts the samples there whose
+sensorless estimate was flagged invalid (``force_est_rmse_gf`` is over the valid ones).
 """
 from __future__ import annotations
 
@@ -26,6 +31,9 @@ from sim.world import World
 
 COMMON = {"setpoint_gf": 20.0, "feedback": "measured", "compensation": True, "seed": 0, "vision": False,
           "wall_y_mm": 26.0, "handle0_mm": 14.0, "hold_s": 0.5, "baseline": True}
+
+EQUAL_MEAN_TOL_GF = 0.3
+"""The equal-mean baseline's mean force is matched to within this, gf."""
 
 
 def _check(s: dict) -> None:
@@ -71,7 +79,51 @@ def run_moving(s: dict, motion: Any, bench_overrides: dict, slave_overrides: dic
         out["fixed_handle_mm"] = handle_fixed * 1e3
         out["fti_fixed_handle_gfs"] = _baseline(cfg, cal, s, motion, handle_fixed, t_eval, verbose)
         out["fti_ratio"] = M.fti_ratio(out["fti_gfs"], out["fti_fixed_handle_gfs"])
+        h_eq, f_eq = equal_mean_handle(cfg, s, motion, out["mean_force_gf"] * GF, handle_fixed, t_eval)
+        out["equal_mean_handle_mm"] = h_eq * 1e3
+        out["fti_equal_mean_gfs"] = M.fti(f_eq[0], f_eq[1])
+        out["rms_error_equal_mean_gf"] = M.rms_error_gf(f_eq[1], sp)
+        out["fti_ratio_equal_mean"] = M.fti_ratio(out["fti_gfs"], out["fti_equal_mean_gfs"])
     return out, rec
+
+
+def fixed_handle_force(cfg, s: dict, motion: Any, handle: float, t0: float, t1: float,
+                       sample_s: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    """True contact force (N) sampled every ``sample_s`` over [t0, t1] (s) with the knob held at
+    ``handle`` (m) from t = 0 (the chain settled there) on the moving wall: no slave in the loop."""
+    world = World(cfg, seed=s["seed"], motion=motion, handle0=handle)
+    world.actuator.command(handle, cfg.actuation.max_speed)
+    world.advance(t0)
+    ts = np.arange(t0, t1 + 1e-9, sample_s)
+    f = np.empty(ts.size)
+    for i, t in enumerate(ts):
+        world.advance(float(t))
+        f[i] = world.truth().force_magnitude
+    return ts, f
+
+
+def equal_mean_handle(cfg, s: dict, motion: Any, mean_n: float, handle0: float, t_eval: float,
+                      search_s: float = 10.0) -> tuple[float, tuple[np.ndarray, np.ndarray]]:
+    """Fixed knob position (m) whose force on the moving wall has mean ``mean_n`` (N) over the
+    evaluation window, and that window's (t, force). Secant steps on the mean over the first
+    ``search_s`` of the window, bracketed by the stage travel; the last run covers it all."""
+    lo, hi = cfg.actuation.stage_min, cfg.actuation.stage_max
+    t_end = s["duration_s"]
+    t_search = min(t_end, t_eval + search_s)
+
+    def mean_at(h: float) -> float:
+        return float(np.mean(fixed_handle_force(cfg, s, motion, h, t_eval, t_search)[1]))
+
+    h0, m0 = handle0, mean_at(handle0)
+    h1 = min(hi, handle0 + 1.0e-3)
+    m1 = mean_at(h1)
+    for _ in range(6):
+        if abs(m1 - mean_n) <= EQUAL_MEAN_TOL_GF * GF or m1 == m0:
+            break
+        h2 = float(np.clip(h1 + (mean_n - m1) * (h1 - h0) / (m1 - m0), lo, hi))
+        h0, m0, h1 = h1, m1, h2
+        m1 = mean_at(h1)
+    return h1, fixed_handle_force(cfg, s, motion, h1, t_eval, t_end)
 
 
 def touch_handle(cfg, s: dict, touch_gf: float = 1.0) -> float:

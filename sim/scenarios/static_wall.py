@@ -58,6 +58,7 @@ def metrics(rec, sp: float, t_eval: float, t_force: float) -> dict:
     out["in_band_frac"] = M.in_band_frac(active["force"])
     out["contact_loss_frac"] = M.contact_loss_frac(active["force"])
     out["force_est_rmse_gf"] = M.estimate_rmse_gf(t, f, rec["force_est"], rec["force_est_stamp"])
+    out["force_est_valid_frac"] = M.estimate_valid_frac(active["force_est"])
     out["mean_force_gf"] = float(np.mean(ev["force"])) / GF
     out["settling_s"] = M.settling(active["t"], active["force"], sp, max(1.0 * GF, 0.05 * sp))
     out["overshoot_gf"] = M.overshoot_gf(active["force"], sp)
