@@ -76,14 +76,14 @@ def session_metrics(s: dict[str, np.ndarray], phases: dict[str, float], setpoint
     comp = _window(t, phases, "compensation", SETTLE_S) & np.isfinite(force)
     fixed = _window(t, phases, "fixed", SETTLE_S) & np.isfinite(force)
     out = M.empty()
-    if np.isfinite(force).any():
-        out["max_force_gf"] = float(np.nanmax(force)) / GF
     if comp.sum() >= 2:
         est = s["force_estimate"][comp] if has_sensor[comp].all() else None
         ref = (t[has_sensor], s["force_measured"][has_sensor])
         win = M.force_control_metrics(t[comp], force[comp], setpoint_gf * GF, est, (t - s["tip_age"])[comp],
                                       s["tissue_frequency"][comp], reference=ref)
         out.update({k: v for k, v in win.items() if k in out})
+    if np.isfinite(force).any():  # over the whole session, not one window
+        out["max_force_gf"] = float(np.nanmax(force)) / GF
         if fixed.sum() >= 2:
             dur_c = float(t[comp][-1] - t[comp][0])
             dur_f = float(t[fixed][-1] - t[fixed][0])
@@ -91,6 +91,29 @@ def session_metrics(s: dict[str, np.ndarray], phases: dict[str, float], setpoint
                 out["fti_fixed_handle_gfs"] = M.fti(t[fixed], force[fixed]) * dur_c / dur_f
                 out["fti_ratio"] = M.fti_ratio(out["fti_gfs"], out["fti_fixed_handle_gfs"])
     return M.clean(out)
+
+
+WINDOW_KEYS = ("rms_error_gf", "mean_force_gf", "max_force_gf", "in_band_frac")
+
+
+def phase_windows(s: dict[str, np.ndarray], phases: dict[str, float], setpoint_gf: float,
+                  labels: tuple[str, ...] | None = None) -> dict[str, dict]:
+    """Per script step (label → start, s): the force metrics of its window (from its start +
+    ``SETTLE_S`` to the next step): ``rms_error_gf`` (against the session setpoint),
+    ``mean_force_gf``, ``max_force_gf``, ``in_band_frac``, ``duration_s``. Steps without a
+    force in their window are left out. Force as in ``session_metrics``."""
+    t = s["t"]
+    force = np.where(np.isfinite(s["force_measured"]), s["force_measured"], s["force_estimate"])
+    out: dict[str, dict] = {}
+    for label in (labels or tuple(phases)):
+        m = _window(t, phases, label, SETTLE_S) & np.isfinite(force)
+        if m.sum() < 2:
+            continue
+        w = M.force_control_metrics(t[m], force[m], setpoint_gf * GF)
+        row = {k: w[k] for k in WINDOW_KEYS}
+        row["duration_s"] = float(t[m][-1] - t[m][0])
+        out[label] = M.clean(row)
+    return out
 
 
 def sequence_check(msgs: list[dict]) -> dict:
@@ -121,6 +144,7 @@ def write_report(path: str | Path, out_dir: str | Path) -> dict:
     phases = {p["label"]: float(p["t"]) for p in json.loads(meta.get("phases", "[]"))}
     setpoint_gf = float(meta.get("setpoint_gf", 20.0))
     metrics = session_metrics(s, phases, setpoint_gf)
+    metrics["windows"] = phase_windows(s, phases, setpoint_gf)
     t = s["t"]
     fm, fe = s["force_measured"] / GF, s["force_estimate"] / GF
     plots = []
@@ -145,6 +169,8 @@ def write_report(path: str | Path, out_dir: str | Path) -> dict:
     ax.set(xlabel="time (s)", ylabel="contact force (gf)", title="Contact force and bands")
     ax.legend(fontsize=7, loc="upper left")
     save(fig, "force.png")
+
+    ripple_figure(s, phases, setpoint_gf, save, plt)
 
     f_gf = np.where(np.isfinite(fm), fm, fe)
     ok = np.isfinite(f_gf)
@@ -176,3 +202,42 @@ def write_report(path: str | Path, out_dir: str | Path) -> dict:
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False))
     return summary
+
+
+RIPPLE_WINDOWS = (("contact", "PID alone"), ("compensation", "with motion compensation"))
+"""The windows the ripple figure puts side by side: (script label, legend)."""
+
+
+def ripple_figure(s: dict[str, np.ndarray], phases: dict[str, float], setpoint_gf: float, save, plt) -> None:
+    """``ripple.png``: the force in the uncompensated and the compensated window over the same
+    time span from their settled start (left), and the amplitude spectrum of its ripple (right)."""
+    t = s["t"]
+    force = np.where(np.isfinite(s["force_measured"]), s["force_measured"], s["force_estimate"]) / GF
+    fig, (ax_t, ax_f) = plt.subplots(1, 2, figsize=(11, 3.5))
+    spans = []
+    for label, _ in RIPPLE_WINDOWS:
+        m = _window(t, phases, label, SETTLE_S) & np.isfinite(force)
+        spans.append(float(t[m][-1] - t[m][0]) if m.sum() > 1 else 0.0)
+    span = min(spans) if spans and min(spans) > 0 else None
+    for (label, legend), _ in zip(RIPPLE_WINDOWS, spans):
+        m = _window(t, phases, label, SETTLE_S) & np.isfinite(force)
+        if span is None or m.sum() < 8:
+            continue
+        tw, fw = t[m] - t[m][0], force[m]
+        keep = tw <= span
+        tw, fw = tw[keep], fw[keep]
+        rms = float(np.sqrt(np.mean((fw - setpoint_gf) ** 2)))
+        ax_t.plot(tw, fw, lw=0.8, label=f"{legend}: {rms:.1f} gf RMS")
+        # the samples arrive at the loop rate with jitter: resample on a uniform grid first
+        dt = float(np.median(np.diff(tw)))
+        grid = np.arange(tw[0], tw[-1], dt)
+        e = np.interp(grid, tw, fw) - setpoint_gf
+        amp = np.abs(np.fft.rfft(e - e.mean())) * 2.0 / max(grid.size, 1)
+        ax_f.plot(np.fft.rfftfreq(grid.size, dt), amp, lw=0.8, label=legend)
+    ax_t.axhline(setpoint_gf, color="k", lw=0.5, ls="--")
+    ax_t.set(xlabel="time in the window (s)", ylabel="contact force (gf)", title="Force ripple")
+    ax_f.set(xlabel="frequency (Hz)", ylabel="ripple amplitude (gf)", xlim=(0, 6), title="Ripple spectrum")
+    for ax in (ax_t, ax_f):
+        if ax.lines:
+            ax.legend(fontsize=7)
+    save(fig, "ripple.png")

@@ -98,7 +98,7 @@ class Compensation:
     """Force-trim integral gain while compensating, m/(N·s) (0 = use ForceGains)."""
     min_confidence: float = 0.5
     """The tissue estimate must be at least this confident (0..1) before feed-forward starts."""
-    mean_feedforward: bool = True
+    mean_feedforward: bool = False
     """Also feed forward the slow drift of the tissue's mean position (respiration), referred
     to where it was when compensation started."""
     repetitive_harmonics: int = 4
@@ -109,6 +109,8 @@ class Compensation:
     """Its leak λ, 1/s."""
     repetitive_max_hz: float = 4.0
     """Highest harmonic frequency it corrects, Hz."""
+    repetitive_pause_on_clamp: bool = True
+    """The repetitive correction does not learn while the safety envelope clamps the command."""
     repetitive_max_deg: float = 20.0
     """Bound on the correction's summed harmonic amplitudes, degrees of free angle."""
     reference_s: float = 3.0

@@ -32,7 +32,7 @@ from slave.config import SlaveConfig
 from slave.control.angle import AngleController
 from slave.control.actuation import ActuationInverse
 from slave.control.force import ForceController
-from slave.control.compensation import MotionCompensator
+from slave.control.compensation import MotionCompensator, RippleMeter
 from slave.devices import Actuator, DeviceError, ForceSensor, TipObservation, TipTracker, Wrench
 from slave.estimation.bands import force_band
 from slave.estimation.force import ForceEstimate, ForceEstimator
@@ -181,6 +181,9 @@ class SlaveCore:
         self._fb_filt: float | None = None
         self._last_clamp: float | None = None
         self._comp_est_stamp: float | None = None
+        self._pid_ripple = RippleMeter(self.config.compensation.reference_s)
+        """Force-error ripple in force mode without compensation: the reference compensation
+        must beat when it is switched on next."""
 
     # ------------------------------------------------------------------ operator input
     def submit_target(self, target: ServoTarget, now: float) -> bool:
@@ -377,8 +380,18 @@ class SlaveCore:
             self.actuation.reset(self._force_ctl.base)
         base = self._force_ctl.base
         offset, centre, gain = 0.0, None, 1.0
+        if not tgt.motion_compensation and not self._force_ctl.seeking:
+            obs = self._force_error_sample(now, float(tgt.value), feedback)
+            if obs is not None:
+                self._pid_ripple.add(*obs)
         if tgt.motion_compensation:
-            self._observe_compensation_error(now, float(tgt.value), feedback)
+            obs = self._force_error_sample(now, float(tgt.value), feedback)
+            if obs is not None:
+                t_obs, error = obs
+                tissue = self.tissue_estimator.estimate(t_obs) if self._tissue_est is not None else None
+                clamped = (self.config.compensation.repetitive_pause_on_clamp and self._last_clamp is not None
+                           and now - self._last_clamp < CLAMP_HOLD_S)
+                self._comp.observe_error(t_obs, error, tissue, clamped)
             offset = self._comp.feedforward(self._tissue_est, now, base, self.tissue_estimator)
             change = self._comp.take_reason_change()
             if change is not None:
@@ -392,22 +405,19 @@ class SlaveCore:
                                        kp=g.kp * scale, ki=g.ki * scale)
         return self.actuation.handle_for(phi_cmd, centre, gain)
 
-    def _observe_compensation_error(self, now: float, target: float, feedback: float | None) -> None:
-        """Hand the compensator the force error at the instant it refers to: each new valid
-        sensorless estimate at its camera frame's time, or the sensor's force at ``now``."""
+    def _force_error_sample(self, now: float, target: float, feedback: float | None) -> tuple[float, float] | None:
+        """(time, force error F_ref − F in N) for the instant the feedback refers to: each new
+        valid sensorless estimate at its camera frame's time, or the sensor's force at ``now``;
+        None when there is nothing new."""
         if self._feedback_is_estimate():
             est = self._force_est
             if est is None or not est.valid or est.stamp == self._comp_est_stamp:
-                return
+                return None
             self._comp_est_stamp = est.stamp
-            t_obs, force = est.stamp, est.force
-        else:
-            if feedback is None:
-                return
-            t_obs, force = now, feedback
-        tissue = self.tissue_estimator.estimate(t_obs) if self._tissue_est is not None else None
-        clamped = self._last_clamp is not None and now - self._last_clamp < CLAMP_HOLD_S
-        self._comp.observe_error(t_obs, target - force, tissue, clamped)
+            return est.stamp, target - est.force
+        if feedback is None:
+            return None
+        return now, target - feedback
 
     def _filter_feedback(self, force: float | None, dt: float) -> float | None:
         """First-order low-pass of the fed-back force (N) for the PID."""
@@ -463,6 +473,9 @@ class SlaveCore:
         if self.actuation is not None:
             self.actuation.reset(phi)
         self._comp.reset()
+        if mode is Mode.FORCE and compensation and self._pid_ripple.span >= 0.9 * self._pid_ripple.window_s:
+            self._comp.supervisor.seed_reference(self._pid_ripple.rms)
+        self._pid_ripple.clear()
         self._event("mode", f"{mode.value}{' +compensation' if compensation and mode is Mode.FORCE else ''}", now)
 
     def _supervise(self, now: float, force_meas: float | None, force_est: float | None) -> None:

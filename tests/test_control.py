@@ -76,7 +76,9 @@ def test_compensator_moves_the_free_tip_with_the_tissue(free_bench):
         def predict(self, t):
             return 0.002 * math.sin(2 * math.pi * 0.37 * t)
 
-    comp = MotionCompensator(Compensation(), model, bc.response, contact_direction=-math.pi / 2)
+    # no PID-only reference measurement and no ramp: the feed-forward itself from the start
+    comp = MotionCompensator(Compensation(reference_s=0.0, ramp_s=0.0, repetitive_harmonics=0), model,
+                             bc.response, contact_direction=-math.pi / 2)
     est = TissueEstimate(0.0, 0.0, 0.0, 0.37, 0.0, 0.002, 0.37, 1.0)
     base = math.radians(55)
     offs = [comp.feedforward(est, t, base, Pred()) for t in np.linspace(0, 2.7, 200)]

@@ -3,7 +3,9 @@ a master process running the scripted demo session over Zenoh on loopback: enabl
 contact, hold 20 gf on beating tissue without and with motion compensation, the handle held
 fixed (for the FTI ratio), release. Prints the summary, writes the MCAP log and the report
 (plots + summary.json); with ``--json`` the last line of output is one JSON object holding
-DESIGN.md's scenario metrics; with ``--view`` the master serves a meshcat view and prints
+DESIGN.md's scenario metrics and ``windows`` (per script step: force RMS error, mean, max,
+in-band share); the default tissue is a 1.2 Hz cardiac waveform of 5 mm with 2 mm of
+respiration; with ``--view`` the master serves a meshcat view and prints
 its address.
 """
 from __future__ import annotations
@@ -72,8 +74,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--calibration", default="auto", metavar="auto|none|FILE",
                    help="slave calibration: 'auto' calibrates the simulated bench once (cached), 'none' skips "
                         "the sensorless estimate")
-    p.add_argument("--tissue-freq-hz", type=float, default=1.0, help="heart rate of the simulated tissue, Hz")
-    p.add_argument("--tissue-amplitude-mm", type=float, default=2.0)
+    p.add_argument("--tissue-freq-hz", type=float, default=1.2, help="heart rate of the simulated tissue, Hz")
+    p.add_argument("--tissue-amplitude-mm", type=float, default=5.0, help="heartbeat half excursion, mm")
+    p.add_argument("--tissue-resp-mm", type=float, default=2.0, help="respiration half excursion, mm (0: none)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--port", type=int, default=0, help="slave's TCP port on 127.0.0.1 (default: a free one)")
 
@@ -108,7 +111,8 @@ def run(args) -> int:
     py = sys.executable
     slave_cmd = [py, "-m", "slave.cli", "run", "--sim", "--listen", endpoint, "--calibration", args.calibration,
                  "--tissue-motion", "cardiac", "--tissue-freq-hz", str(args.tissue_freq_hz),
-                 "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--seed", str(args.seed),
+                 "--tissue-amplitude-mm", str(args.tissue_amplitude_mm),
+                 "--tissue-resp-mm", str(args.tissue_resp_mm), "--seed", str(args.seed),
                  "--duration", str(end * scale + 120.0)]
     _log(f"starting the simulated slave on {endpoint}")
     slave = subprocess.Popen(slave_cmd, stdout=subprocess.PIPE, stderr=None, text=True)
@@ -137,15 +141,19 @@ def run(args) -> int:
                 slave.wait()
     metrics = summary.get("metrics", {})
     result = {k: metrics.get(k) for k in METRIC_KEYS}
+    result["windows"] = metrics.get("windows", {})
     result.update(log=str(log), report=str(report), fixed_handle_mm=fixed_mm, servo_sent=summary["servo_sent"],
                   measured_received=summary["measured_received"], measured_gaps=summary["measured_gaps"],
                   rtt_p50_us=summary["rtt_p50_us"], rtt_p99_us=summary["rtt_p99_us"],
                   rejected=summary["final"]["rejected"], faults=summary["final"]["faults"])
-    lines = [f"session log: {log}", f"report: {report}/ (force.png, fti.png, tip_angle.png, handle.png, "
-             "frequency.png, summary.json)"]
+    lines = [f"session log: {log}", f"report: {report}/ (force.png, ripple.png, fti.png, tip_angle.png, "
+             "handle.png, frequency.png, summary.json)"]
     for k in METRIC_KEYS:
         v = result[k]
         lines.append(f"  {k:24s} {'--' if v is None else format(v, '.3f')}")
+    for label, w in result["windows"].items():
+        lines.append(f"  window {label:16s} " + ", ".join(
+            f"{k} {'--' if v is None else format(v, '.2f')}" for k, v in w.items()))
     print("\n".join(lines), flush=True)
     if args.json:
         print_json(result)

@@ -40,6 +40,8 @@ from slave.config import Limits
 SLAVE_RATE_HZ = 500.0
 SAMPLE_S = 0.01
 """Force sampling of the cost, s."""
+FD_STEP = 0.15 * MM
+"""Finite-difference step on every trajectory coefficient, m."""
 
 
 class _Shifted:
@@ -182,9 +184,29 @@ def optimise(cfg: BenchConfig, motion: Any, setpoint_n: float, t_eval: float, t_
         xs = np.r_[1.0, np.full(b.size - 1, 0.5)] * MM
         blo = np.r_[0.0, np.full(b.size - 1, -10.0 * MM)]
         bhi = np.r_[21.0 * MM, np.full(b.size - 1, 10.0 * MM)]
+        cache: dict[bytes, np.ndarray] = {}
+
+        def fun(p: np.ndarray) -> np.ndarray:
+            key = np.asarray(p, float).tobytes()
+            if key not in cache:
+                cache[key] = residual(b, p)
+            return cache[key]
+
+        def jac(p: np.ndarray) -> np.ndarray:
+            # forward differences with an absolute step: the speed clamp makes the cost kinked,
+            # and relative steps on coefficients near zero would fall below the bench's resolution
+            r0 = fun(p)
+            J = np.empty((r0.size, p.size))
+            for i in range(p.size):
+                q = np.array(p, float)
+                h = FD_STEP if q[i] + FD_STEP <= bhi[i] else -FD_STEP
+                q[i] += h
+                J[:, i] = (fun(q) - r0) / h
+            return J
+
         try:
-            least_squares(lambda p: residual(b, p), np.clip(p0, blo + 1e-9, bhi - 1e-9), x_scale=xs,
-                          bounds=(blo, bhi), diff_step=0.05, method="trf")
+            least_squares(fun, np.clip(p0, blo + 1e-9, bhi - 1e-9), jac=jac, x_scale=xs,
+                          bounds=(blo, bhi), method="trf")
         except _Budget:
             pass
         cost, p = best_seen[b.size]
@@ -202,7 +224,7 @@ def optimise(cfg: BenchConfig, motion: Any, setpoint_n: float, t_eval: float, t_
     if not inits:
         raise ValueError("oracle: needs at least one starting trajectory")
     # every start gets one Jacobian and a step or two; the best one gets as much again
-    first = basis.size + 3
+    first = basis.size + 2
     reached: dict[str, float] = {}
     results: dict[str, tuple[np.ndarray, float]] = {}
     for name, p0 in inits.items():

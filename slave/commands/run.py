@@ -48,6 +48,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    choices=("fixed", "sinusoid", "cardiac"), help="tissue motion of the simulated heart")
     g.add_argument("--tissue-freq-hz", type=float, default=1.0)
     g.add_argument("--tissue-amplitude-mm", type=float, default=2.0)
+    g.add_argument("--tissue-resp-mm", type=float, default=0.0,
+                   help="respiration added to the cardiac motion: half excursion, mm (0: none)")
+    g.add_argument("--tissue-resp-hz", type=float, default=0.2, help="breathing rate, Hz")
     h = p.add_argument_group("hardware")
     h.add_argument("--zaber-binary", metavar="PORT", help="Zaber stage, binary protocol, on this serial port")
     h.add_argument("--zaber-ascii", metavar="PORT", help="Zaber stage, ASCII protocol, on this serial port")
@@ -102,7 +105,7 @@ def _load_calibration(spec: str, bench_cfg=None):
 def build_sim(args):
     """Simulated bench devices: (world, actuator, tracker, force_sensor, scene, bench config to calibrate on)."""
     from sim.config import load_bench_config, with_overrides
-    from sim.tissue import Cardiac, Fixed, Sinusoid
+    from sim.tissue import Cardiac, Fixed, RespirationHeartbeat, Sinusoid
     from sim.world import World
     base = load_bench_config(args.bench_config)
     overrides = _overrides(args.bench_set, "--bench-set")
@@ -113,6 +116,9 @@ def build_sim(args):
     amp = args.tissue_amplitude_mm * MM
     motion = {"fixed": lambda: Fixed(), "sinusoid": lambda: Sinusoid(amp, args.tissue_freq_hz),
               "cardiac": lambda: Cardiac(amplitude=amp, freq_hz=args.tissue_freq_hz)}[args.tissue_motion]()
+    if args.tissue_motion == "cardiac" and args.tissue_resp_mm > 0:
+        motion = RespirationHeartbeat(heart_amplitude=amp, heart_hz=args.tissue_freq_hz,
+                                      resp_amplitude=args.tissue_resp_mm * MM, resp_hz=args.tissue_resp_hz)
     world = World(bench, seed=args.seed, motion=motion)
     point, normal = world.tissue_surface()
     scene = {"tip_length": bench.catheter.tip_length,

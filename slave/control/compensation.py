@@ -80,9 +80,11 @@ class RippleMeter:
 class CompensationSupervisor:
     """Decides the feed-forward scale σ: lock, what the actuator follows, and measured benefit.
 
-    States: ``waiting`` (no lock) → ``reference`` (PID alone, its ripple measured for
+    States: ``waiting`` (no lock yet) → ``reference`` (PID alone, its ripple measured for
     ``reference_s``) → ``on`` (σ up to its cap; every ``review_s`` the compensated ripple is
-    compared with the reference and σ halved when it is worse)."""
+    compared with the reference and σ halved when it is worse). ``seed_reference`` skips the
+    measurement when the PID alone has just run in force mode (``seeded``). A lost lock sets σ to 0
+    until it is back; the reference is kept (``reset`` on a mode change starts afresh)."""
 
     def __init__(self, config: Compensation) -> None:
         self.config = config
@@ -96,6 +98,12 @@ class CompensationSupervisor:
 
     def reset(self) -> None:
         self.__init__(self.config)
+
+    def seed_reference(self, rms: float) -> None:
+        """Take the PID-only ripple (N RMS) measured just before compensation was asked for."""
+        if math.isfinite(rms):
+            self.reference_rms = rms
+            self.state = "seeded"
 
     def observe(self, t: float, error: float) -> None:
         """One force-error sample (N) at time t (s), while in force mode with compensation asked."""
@@ -120,13 +128,19 @@ class CompensationSupervisor:
     def decide(self, t: float, locked: bool, residual_gain: float) -> ScaleDecision:
         cfg = self.config
         if not locked:
-            if self.state != "waiting":
+            if self.state == "reference":  # the reference is measured on a locked motion
                 self.state = "waiting"
                 self._meter.clear()
             return ScaleDecision(0.0, "no lock on the tissue motion")
+        if self.state == "seeded":
+            self.state = "on"
+            self._since = t
+            self._review.clear()
         if self.state == "waiting":
             self.state = "reference"
             self._meter.clear()
+        if self.state == "reference" and cfg.reference_s <= 0:
+            self.state, self._since = "on", t
         if self.state == "reference":
             return ScaleDecision(0.0, "measuring the force ripple with the PID alone")
         follow = min(1.0, residual_gain / cfg.min_residual_gain) if cfg.min_residual_gain > 0 else 1.0
