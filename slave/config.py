@@ -103,13 +103,14 @@ class Compensation:
     to where it was when compensation started."""
     repetitive_harmonics: int = 4
     """Harmonics of the phase-indexed repetitive correction (0 = off)."""
-    repetitive_gain: float = math.radians(0.6) / GF
-    """Its adaptation gain γ, rad/(N·s) (0.6° of free angle per gf·s of error)."""
+    repetitive_gain: float = 0.04
+    """Its adaptation gain γ, rad/(N·s) (about 0.02° of free angle per gf·s of error: an order
+    below where the 30 fps estimate's delay makes the learning loop ring)."""
     repetitive_leak: float = 0.02
     """Its leak λ, 1/s."""
     repetitive_max_hz: float = 4.0
     """Highest harmonic frequency it corrects, Hz."""
-    repetitive_pause_on_clamp: bool = True
+    repetitive_pause_on_clamp: bool = False
     """The repetitive correction does not learn while the safety envelope clamps the command."""
     repetitive_max_deg: float = 20.0
     """Bound on the correction's summed harmonic amplitudes, degrees of free angle."""

@@ -91,8 +91,9 @@ class CompensationSupervisor:
         self.state = "waiting"
         self.reference_rms: float | None = None
         self.benefit_cap = 1.0
-        self._meter = RippleMeter(config.reference_s)
-        self._review = RippleMeter(config.review_s)
+        # the meters hold a little more than they must span (samples arrive at frame times)
+        self._meter = RippleMeter(1.1 * config.reference_s)
+        self._review = RippleMeter(1.1 * config.review_s)
         self._since: float | None = None
         self.last_review_rms: float | None = None
 
