@@ -103,13 +103,17 @@ class Compensation:
     to where it was when compensation started."""
     repetitive_harmonics: int = 4
     """Harmonics of the phase-indexed repetitive correction (0 = off)."""
-    repetitive_gain: float = 0.04
-    """Its adaptation gain γ, rad/(N·s) (about 0.02° of free angle per gf·s of error: an order
-    below where the 30 fps estimate's delay makes the learning loop ring)."""
+    repetitive_gain: float = 0.1
+    """Its adaptation gain γ, rad/(N·s), before each harmonic's division by the residual
+    response's amplitude ratio (about 0.06° of free angle per gf·s of error: a quarter of
+    where the 30 fps estimate's delay makes the learning loop ring on the bench)."""
     repetitive_leak: float = 0.02
     """Its leak λ, 1/s."""
     repetitive_max_hz: float = 4.0
     """Highest harmonic frequency it corrects, Hz."""
+    repetitive_extra_delay_s: float = 0.0
+    """Lag (s) the correction assumes on top of τ_d(f) between a command and the force it
+    sees: the force estimate's own lag behind the frame it is stamped with."""
     repetitive_pause_on_clamp: bool = False
     """The repetitive correction does not learn while the safety envelope clamps the command."""
     repetitive_max_deg: float = 20.0

@@ -20,8 +20,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--feedback", choices=("estimated", "measured"), default="estimated")
     parser.add_argument("--duration-s", type=float, help="scenario length, s (default: the scenario's)")
     parser.add_argument("--harmonics", type=int, default=4, help="heartbeat harmonics of the oracle's trajectory")
-    parser.add_argument("--runs", type=int, default=40, help="bench runs the oracle's search may take per frequency")
-    parser.add_argument("--quick", action="store_true", help="a smaller search: 3 harmonics, 20 runs, no refinement")
+    parser.add_argument("--runs", type=int, default=30, help="bench runs the oracle's search may take per frequency")
+    parser.add_argument("--quick", action="store_true", help="a smaller search: 3 harmonics, 14 bench runs, no refinement")
     parser.add_argument("--png", default="limits.png", metavar="FILE", help="plot of the three curves (default %(default)s)")
     parser.add_argument("--json", action="store_true", help='print {"rows": [...]}')
 
@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--duration-s must be in [8, 600], got {args.duration_s}")
     if not 1 <= args.harmonics <= 12 or not 2 <= args.runs <= 1000:
         raise ValueError("--harmonics must be in 1..12 and --runs in 2..1000")
-    harmonics, runs, refine = (3, 20, 0) if args.quick else (args.harmonics, args.runs, 2)
+    harmonics, runs, refine = (3, 14, 0) if args.quick else (args.harmonics, args.runs, 2)
     rows = []
     for f in sorted(args.freq):
         print(f"limits: {f:g} Hz ...", file=sys.stderr, flush=True)

@@ -44,7 +44,7 @@ def scenario_for(freq_hz: float, waveform: str, amplitude_mm: float, feedback: s
 
 
 def limits_row(freq_hz: float, waveform: str = "cardiac", amplitude_mm: float = 5.0, feedback: str = "estimated",
-               duration_s: float | None = None, harmonics: int = 4, refine: int = 2, max_runs: int = 60,
+               duration_s: float | None = None, harmonics: int = 4, refine: int = 2, max_runs: int = 30,
                bench_overrides: dict | None = None, verbose: bool = False) -> dict[str, Any]:
     """One row: oracle, PID-only and compensated RMS error (gf) and their details."""
     s, motion = scenario_for(freq_hz, waveform, amplitude_mm, feedback, duration_s)

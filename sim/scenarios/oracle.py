@@ -11,11 +11,13 @@ and reaches the bench as the slave's would: through the slave's safety envelope
 (``slave.safety.limit_handle``: 0-21 mm, 20 mm/s, at the slave's 500 Hz) into the stage,
 which adds its acceleration limit, then the whole simulated actuation chain (play, creep,
 wire drag) and the rod against the moving wall. The cost is the true force's RMS error from
-the setpoint over an evaluation window; ``scipy.optimize.least_squares`` (trust region,
-finite-difference Jacobian) minimises it from several starts — the handle trajectories the
-PID-only and the compensated slave actually commanded, projected onto the basis — within a
-budget of bench runs, continues from the best, and that is then refined with more harmonics (``refine_harmonics``): how much
-that refinement still gains says how close the K-harmonic optimum is to the bound.
+the setpoint over an evaluation window. Levenberg-Marquardt minimises it — a forward-difference
+Jacobian once, then kept current by Broyden's rank-one updates, so each further step costs one
+bench run — from the best of several starts (the handle trajectories the PID-only and the
+compensated slave actually commanded, projected onto the basis), within a budget of bench
+runs; the result is then refined with more harmonics
+(``refine_harmonics``): how much that refinement still gains says how close the K-harmonic
+optimum is to the bound.
 
 The optimisation window is short (``opt_window_s``, one breath); the bound reported is the
 optimised trajectory's RMS error over the scenario's own evaluation window, so it compares
@@ -29,7 +31,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from shared.units import GF, MM
 from sim.config import BenchConfig
@@ -84,6 +85,11 @@ class Basis:
                 cols += [np.cos(k * ph), np.sin(k * ph)]
         return np.stack(cols, axis=1)
 
+    def positions_in(self, other: "Basis") -> list[int]:
+        """Where each of this basis' coefficients sits in the larger basis ``other``."""
+        head = 1 + 2 * self.K
+        return list(range(head)) + [1 + 2 * other.K + i for i in range(2 * self.J)]
+
     def widen(self, p: np.ndarray, K: int, J: int) -> np.ndarray:
         """Coefficients ``p`` of this basis in a larger one (the new harmonics zero)."""
         out = np.zeros(1 + 2 * (K + J))
@@ -119,10 +125,6 @@ def simulate(cfg: BenchConfig, motion: Any, handle: np.ndarray, t0: float, t_eva
     return np.asarray(ts), np.asarray(fs), np.asarray(hs)
 
 
-class _Budget(Exception):
-    """The optimiser's run budget is spent."""
-
-
 @dataclass
 class OracleResult:
     rms_gf: float
@@ -147,10 +149,10 @@ class OracleResult:
 def optimise(cfg: BenchConfig, motion: Any, setpoint_n: float, t_eval: float, t_end: float,
              starts: dict[str, tuple[np.ndarray, np.ndarray]], K: int = 4, J: int = 1,
              refine_harmonics: int = 2, warmup_s: float = 2.0, opt_window_s: float = 5.0,
-             max_runs: int = 60, seed: int = 0, verbose: bool = False) -> OracleResult:
+             max_runs: int = 40, seed: int = 0, verbose: bool = False) -> OracleResult:
     """Best periodic handle trajectory (see the module docstring). ``starts``: name → (t, handle m)
     records to project onto the basis as starting points; ``max_runs``: bench runs for the
-    K-harmonic search (the refinement takes one Jacobian more)."""
+    K-harmonic search (the refinement takes about half as many again)."""
     from shared.metrics import in_band_frac
     phases = motion_phases(motion)
     J = J if len(phases) > 1 else 0
@@ -164,88 +166,80 @@ def optimise(cfg: BenchConfig, motion: Any, setpoint_n: float, t_eval: float, t_
         t = t0 + dt * np.arange(int(round((t1 - t0) / dt)) + 1)
         return b.matrix(t, phases) @ p
 
-    best_seen: dict[int, tuple[float, np.ndarray]] = {}
-
     def residual(b: Basis, p: np.ndarray) -> np.ndarray:
-        if evals[0] >= budget[0]:
-            raise _Budget
         evals[0] += 1
         _, f, _ = simulate(cfg, motion, traj(b, p, t_opt), t0, t_eval, t_opt, seed)
-        r = (f - setpoint_n) / GF
-        cost = float(np.sqrt(np.mean(r ** 2)))
-        if b.size not in best_seen or cost < best_seen[b.size][0]:
-            best_seen[b.size] = (cost, np.array(p, float))
-        return r
-
-    def solve(b: Basis, p0: np.ndarray, runs: int) -> tuple[np.ndarray, float]:
-        """least_squares from p0 within ``runs`` bench runs; the best point seen if cut short."""
-        best_seen.pop(b.size, None)
-        budget[0] = evals[0] + max(runs, 1)
-        xs = np.r_[1.0, np.full(b.size - 1, 0.5)] * MM
-        blo = np.r_[0.0, np.full(b.size - 1, -10.0 * MM)]
-        bhi = np.r_[21.0 * MM, np.full(b.size - 1, 10.0 * MM)]
-        cache: dict[bytes, np.ndarray] = {}
-
-        def fun(p: np.ndarray) -> np.ndarray:
-            key = np.asarray(p, float).tobytes()
-            if key not in cache:
-                cache[key] = residual(b, p)
-            return cache[key]
-
-        def jac(p: np.ndarray) -> np.ndarray:
-            # forward differences with an absolute step: the speed clamp makes the cost kinked,
-            # and relative steps on coefficients near zero would fall below the bench's resolution
-            r0 = fun(p)
-            J = np.empty((r0.size, p.size))
-            for i in range(p.size):
-                q = np.array(p, float)
-                h = FD_STEP if q[i] + FD_STEP <= bhi[i] else -FD_STEP
-                q[i] += h
-                J[:, i] = (fun(q) - r0) / h
-            return J
-
-        try:
-            least_squares(fun, np.clip(p0, blo + 1e-9, bhi - 1e-9), jac=jac, x_scale=xs,
-                          bounds=(blo, bhi), method="trf")
-        except _Budget:
-            pass
-        cost, p = best_seen[b.size]
-        return p, cost
+        return (f - setpoint_n) / GF
 
     def rms(r: np.ndarray) -> float:
         return float(np.sqrt(np.mean(r ** 2)))
 
-    budget = [0]
-    inits: dict[str, np.ndarray] = {}
-    for name, (t, h) in starts.items():
-        m = (np.asarray(t) >= t_eval) & (np.asarray(t) <= t_end)
-        A = basis.matrix(np.asarray(t)[m], phases)
-        inits[name], *_ = np.linalg.lstsq(A, np.asarray(h)[m], rcond=None)
-    if not inits:
+    def bounded(b: Basis, p: np.ndarray) -> np.ndarray:
+        lo = np.r_[0.0, np.full(b.size - 1, -10.0 * MM)]
+        hi = np.r_[21.0 * MM, np.full(b.size - 1, 10.0 * MM)]
+        return np.clip(p, lo, hi)
+
+    def jacobian(b: Basis, p: np.ndarray, r0: np.ndarray, columns: range, Jac: np.ndarray | None) -> np.ndarray:
+        # forward differences with an absolute step: the speed clamp makes the cost kinked, and
+        # relative steps on coefficients near zero would fall below the bench's resolution
+        out = np.zeros((r0.size, b.size)) if Jac is None else Jac
+        for i in columns:
+            q = np.array(p, float)
+            q[i] += FD_STEP
+            out[:, i] = (residual(b, q) - r0) / FD_STEP
+        return out
+
+    def search(b: Basis, p: np.ndarray, r: np.ndarray, Jac: np.ndarray, runs: int, tag: str
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Levenberg-Marquardt steps on a Jacobian kept current by Broyden's rank-one update:
+        one bench run per step; a step that does not lower the cost raises the damping."""
+        lam = 1e-2
+        stop = evals[0] + runs
+        while evals[0] < stop:
+            JtJ = Jac.T @ Jac
+            step = -np.linalg.solve(JtJ + lam * np.diag(np.diag(JtJ) + 1e-12), Jac.T @ r)
+            q = bounded(b, p + step)
+            r_new = residual(b, q)
+            dp = q - p
+            if dp @ dp > 0:  # Broyden: J ← J + (Δr − JΔp)Δpᵀ/ΔpᵀΔp
+                Jac = Jac + np.outer(r_new - r - Jac @ dp, dp) / (dp @ dp)
+            if rms(r_new) < rms(r):
+                p, r, lam = q, r_new, max(lam / 3.0, 1e-4)
+            else:
+                lam *= 4.0
+            if verbose:
+                print(f"  oracle {tag}: {rms(r):.2f} gf RMS ({evals[0]} runs)", file=sys.stderr, flush=True)
+        return p, r, Jac
+
+    if not starts:
         raise ValueError("oracle: needs at least one starting trajectory")
-    # every start gets one Jacobian and a step or two; the best one gets as much again
-    first = basis.size + 2
     reached: dict[str, float] = {}
-    results: dict[str, tuple[np.ndarray, float]] = {}
-    for name, p0 in inits.items():
-        results[name] = solve(basis, p0, first)
-        reached[name] = results[name][1]
-        if verbose:
-            print(f"  oracle: from the {name} trajectory: {reached[name]:.2f} gf RMS ({evals[0]} runs)",
-                  file=sys.stderr, flush=True)
-    best_name = min(results, key=lambda n: results[n][1])
-    best_p, best_r = solve(basis, results[best_name][0], max_runs - first * len(inits))
-    if verbose:
-        print(f"  oracle: continued from {best_name}: {best_r:.2f} gf RMS ({evals[0]} runs)", file=sys.stderr, flush=True)
+    tried: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name, (t, h) in starts.items():  # each recorded trajectory, projected onto the basis
+        m = (np.asarray(t) >= t_eval) & (np.asarray(t) <= t_end)
+        p0 = bounded(basis, np.linalg.lstsq(basis.matrix(np.asarray(t)[m], phases), np.asarray(h)[m], rcond=None)[0])
+        r0 = residual(basis, p0)
+        tried[name] = (p0, r0)
+        reached[name] = rms(r0)
+    best = min(tried, key=lambda n: reached[n])
+    p, r = tried[best]
+    Jac = jacobian(basis, p, r, range(basis.size), None)
+    p, r, Jac = search(basis, p, r, Jac, max(1, max_runs - evals[0]), f"K={K} from {best}")
+    best_p, best_r = p, rms(r)
     refined_r = None
     final_basis, final_p = basis, best_p
     if refine_harmonics > 0:
         fine = Basis(K + refine_harmonics, J)
-        p_fine, refined_r = solve(fine, basis.widen(best_p, fine.K, fine.J), fine.size + 3)
-        if verbose:
-            print(f"  oracle: refined with {fine.K} harmonics: {refined_r:.2f} gf RMS", file=sys.stderr, flush=True)
+        pf = fine.size
+        p_f = basis.widen(p, fine.K, fine.J)
+        J_f = np.zeros((r.size, pf))
+        mapped = basis.positions_in(fine)
+        J_f[:, mapped] = Jac  # the known columns; difference only the new harmonics
+        J_f = jacobian(fine, p_f, r, [j for j in range(pf) if j not in set(mapped)], J_f)
+        p_f, r_f, _ = search(fine, p_f, r, J_f, max(2, max_runs // 3), f"refined K={fine.K}")
+        refined_r = rms(r_f)
         if refined_r < best_r:
-            final_basis, final_p = fine, p_fine
+            final_basis, final_p = fine, p_f
     t, f, h = simulate(cfg, motion, traj(final_basis, final_p, t_end), t0, t_eval, t_end, seed)
     lim = Limits()
     v = np.abs(np.diff(h)) / SAMPLE_S

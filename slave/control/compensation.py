@@ -229,7 +229,9 @@ class MotionCompensator:
         if clamped or self.scale <= 0.0:
             c.pause(t)
             return
-        c.update(t, error, tissue.phase, tissue.frequency_hz, self.delay, self.scale)
+        extra = self.config.repetitive_extra_delay_s
+        c.update(t, error, tissue.phase, tissue.frequency_hz, lambda f: self.delay(f) + extra, self.scale,
+                 self.residual.gain if self.residual is not None else None)
 
     def _locked(self, tissue: TissueEstimate | None) -> bool:
         return (tissue is not None and math.isfinite(tissue.frequency_hz)

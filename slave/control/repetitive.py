@@ -7,12 +7,12 @@ actuator's own distortion. This module learns a free-angle correction that is pe
 tissue phase θ (rad, from ``TissueMotionEstimator``) and cancels that error:
 
     u(θ) = Re Σ_k C_k e^{ikθ},   k = 1..K                          (the correction, rad)
-    C_k ← (1 − λ·Δt) C_k + γ·Δt·e·e^{−i(kθ_f − ψ_k)}                (LMS with phase advance)
+    C_k ← (1 − λ·Δt) C_k + γ·Δt·e·e^{−i(kθ_f − ψ_k)} / |G_r(k·f)|     (LMS with phase advance)
 
 with e = F_ref − F the force error (N) observed at the phase θ_f of the instant it refers to
 (the camera frame's time for a sensorless estimate), ψ_k = 2π·k·f·τ_d(k·f) the phase lag of
 the handle→tip response at the k-th harmonic (so each update acts where the command reaches
-the force), γ the adaptation gain, λ a leak that forgets what the loop no longer needs. This
+the force) and |G_r| its amplitude ratio, γ the adaptation gain, λ a leak that forgets what the loop no longer needs. This
 is the adaptive feed-forward cancellation of Bodson, Sacks and Khosla (1994), the
 harmonic-domain form of repetitive control: stable while the assumed lag ψ_k is within 90° of
 the true one, which the identified τ_d(f) gives for the harmonics below ``max_harmonic_hz``.
@@ -73,9 +73,12 @@ class PhaseCorrection:
         return float(np.real(np.sum(self.C[:n] * np.exp(1j * k * theta))))
 
     def update(self, t: float, error: float, theta: float, freq_hz: float,
-               delay: Callable[[float], float], scale: float = 1.0) -> None:
+               delay: Callable[[float], float], scale: float = 1.0,
+               gain: Callable[[float], float] | None = None) -> None:
         """One LMS step with the force error ``error`` (N) observed at time ``t`` (s) and tissue
-        phase ``theta`` (rad); ``delay(f)`` gives τ_d (s) at frequency f; ``scale`` (0..1)
+        phase ``theta`` (rad); ``delay(f)`` gives τ_d (s) at frequency f, ``gain(f)`` the
+        response's amplitude ratio there (each harmonic's step is divided by it, floored at
+        0.2, so the harmonics the lag attenuates learn as fast as the others); ``scale`` (0..1)
         shrinks the step (e.g. while the feed-forward is scaled down)."""
         dt = 0.0 if self._t is None else min(max(t - self._t, 0.0), 0.2)
         self._t = t
@@ -88,7 +91,8 @@ class PhaseCorrection:
             k = i + 1
             fk = k * freq_hz
             psi = TWO_PI * fk * float(delay(fk))  # lag of the k-th harmonic through the handle
-            self.C[i] += self.gain * scale * dt * error * cmath.exp(-1j * (k * theta - psi))
+            norm = 1.0 / max(float(gain(fk)), 0.2) if gain is not None else 1.0
+            self.C[i] += self.gain * norm * scale * dt * error * cmath.exp(-1j * (k * theta - psi))
         total = float(np.sum(np.abs(self.C)))
         if total > self.max_amplitude > 0:
             self.C *= self.max_amplitude / total
