@@ -28,7 +28,13 @@ def test_demo_runs_the_session_writes_log_and_report_and_prints_metrics(tmp_path
     # the sensorless estimate against the bench sensor at the camera frame's time
     assert result["force_est_rmse_gf"] is not None and result["force_est_rmse_gf"] < 6.0
     assert result["faults"] == []
-    assert result["freq_est_hz"] is None or abs(result["freq_est_hz"] - 1.0) < 0.2
+    assert result["freq_est_hz"] is None or abs(result["freq_est_hz"] - 1.2) < 0.2  # the default 1.2 Hz heart
+    # per-step windows: the uncompensated and compensated holds, and the fixed handle
+    for label in ("contact", "compensation", "fixed"):
+        w = result["windows"][label]
+        assert {"rms_error_gf", "mean_force_gf", "max_force_gf", "in_band_frac"} <= set(w), label
+        assert w["max_force_gf"] <= result["max_force_gf"] + 1e-9
+    assert abs(result["windows"]["compensation"]["mean_force_gf"] - 20.0) < 6.0
     # the log holds every channel with its schema and no measured message the master did not log
     summary = session_summary(log)
     topics = set(summary["channels"])
@@ -39,7 +45,7 @@ def test_demo_runs_the_session_writes_log_and_report_and_prints_metrics(tmp_path
     assert sequence_check(msgs["slave/measured"])["missing"] == result["measured_gaps"]
     assert len(msgs["slave/measured"]) >= result["measured_received"]  # the log closes a little later
     report = tmp_path / "demo_report"
-    for name in ("force.png", "fti.png", "tip_angle.png", "handle.png", "frequency.png", "summary.json"):
+    for name in ("force.png", "ripple.png", "fti.png", "tip_angle.png", "handle.png", "frequency.png", "summary.json"):
         assert (report / name).stat().st_size > 1000, name
     rep = json.loads((report / "summary.json").read_text())
     assert rep["metrics"]["fti_gfs"] == result["fti_gfs"]

@@ -114,3 +114,19 @@ def test_limits_cli_rejects_bad_input_with_one_line():
     p = subprocess.run([sys.executable, "-m", "sim.cli", "limits", "--freq", "0", "--json"],
                        capture_output=True, text=True)
     assert p.returncode == 2 and "--freq" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_report_windows_per_script_step_against_analytic_forces():
+    from master.report import SETTLE_S, phase_windows
+    t = np.arange(0.0, 30.0, 0.002)
+    phases = {"contact": 3.0, "compensation": 9.0, "fixed": 19.0, "release": 24.0}
+    f = np.where(t < 9.0, 20.0 + 6.0 * np.sin(2 * np.pi * 1.2 * t),
+                 np.where(t < 19.0, 20.0 + 2.0 * np.sin(2 * np.pi * 1.2 * t), np.where(t < 24.0, 5.0, 0.0)))
+    s = {"t": t, "force_measured": f * GF, "force_estimate": np.full_like(t, np.nan)}
+    w = phase_windows(s, phases, 20.0)
+    assert w["contact"]["rms_error_gf"] == pytest.approx(6.0 / math.sqrt(2), rel=1e-2)
+    assert w["compensation"]["rms_error_gf"] == pytest.approx(2.0 / math.sqrt(2), rel=1e-2)
+    assert w["contact"]["max_force_gf"] == pytest.approx(26.0, abs=0.01)
+    assert w["compensation"]["in_band_frac"] == 1.0 and w["compensation"]["mean_force_gf"] == pytest.approx(20.0, abs=0.05)
+    assert w["fixed"]["mean_force_gf"] == pytest.approx(5.0) and w["fixed"]["in_band_frac"] == 0.0
+    assert w["fixed"]["duration_s"] == pytest.approx(5.0 - SETTLE_S, abs=0.01)

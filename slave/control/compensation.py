@@ -155,7 +155,7 @@ class CompensationSupervisor:
         if follow < 1.0:
             return ScaleDecision(follow, f"scaled to {follow:.2f}: the actuator follows only {residual_gain:.2f} "
                                          "of the motion at the tissue frequency")
-        return ScaleDecision(1.0, "full")
+        return ScaleDecision(1.0, "feed-forward at full scale")
 
 
 def _gf(v: float | None) -> str:
