@@ -72,6 +72,7 @@ class SlaveEndpoint:
                  clock: Callable[[], float] = time.monotonic) -> None:
         import zenoh
 
+        self._zenoh = zenoh
         self.session = session
         self.core = core
         self.keys = keys
@@ -89,6 +90,7 @@ class SlaveEndpoint:
         self.inputs_rejected = 0
         self._last_servo: tuple[int, float] | None = None  # (seq, receipt time on clock)
         self.master_alive = False
+        self._notices: list[dict] = []
         self.validate_outgoing = False
         """Check every published message against its schema (slow: tests and debugging)."""
 
@@ -111,6 +113,10 @@ class SlaveEndpoint:
             session.declare_queryable(keys.calibration, self._on_calibration_query),
         ]
         self._token = session.liveliness().declare_token(keys.alive_slave)
+        # which session speaks for the catheter: masters drop slave/* from any other (master.inbound)
+        self._session_token = session.liveliness().declare_token(keys.alive_slave_session(str(session.zid())))
+        self._source_sn: dict[int, int] = {}
+        self._source_ids: dict[int, Any] = {}
 
     # ------------------------------------------------------------ Zenoh callbacks (other threads)
     def _on_servo(self, sample) -> None:
@@ -144,6 +150,12 @@ class SlaveEndpoint:
             self._inbox.append(("master_lost",))
         else:
             self._inbox.append(("master_seen",))
+
+    def add_notice(self, event: dict) -> None:
+        """A standing ``slave/event`` (``kind``, ``reason``): published now and again whenever a
+        master appears, so a console that attaches later still learns it (e.g. ``insecure``)."""
+        self._notices.append(dict(event))
+        self._events.append(dict(event))
 
     def _reply_json(self, query, key: str, body: Any) -> None:
         try:
@@ -180,6 +192,7 @@ class SlaveEndpoint:
                 core.master_lost(now)
             elif kind == "master_seen":
                 self.master_alive = True
+                self._events.extend(dict(n) for n in self._notices)
 
     def _queue_events(self, events) -> None:
         """Faults and commands go out one by one; the rejections of one tick go out as one
@@ -207,7 +220,14 @@ class SlaveEndpoint:
             payload = encode(name, msg, validate=self.validate_outgoing)
         except ValueError:  # a NaN/inf somewhere: walk the message only then (hot path)
             payload = encode(name, _clean(msg), validate=self.validate_outgoing)
-        pub.put(payload)
+        # the source info names this session on every sample (Zenoh sets none by itself)
+        key = id(pub)
+        sn = self._source_sn.get(key, 0) + 1
+        self._source_sn[key] = sn
+        gid = self._source_ids.get(key)
+        if gid is None:
+            gid = self._source_ids[key] = pub.id
+        pub.put(payload, source_info=self._zenoh.SourceInfo(gid, sn))
 
     def tick(self, now: float):
         """One loop iteration: inputs → core.tick → publish. Returns the core's state."""
@@ -244,5 +264,6 @@ class SlaveEndpoint:
         for s in self._subs:
             s.undeclare()
         self._token.undeclare()
+        self._session_token.undeclare()
         for p in (self._pub_measured, self._pub_feedback, self._pub_shape, self._pub_event):
             p.undeclare()

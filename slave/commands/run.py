@@ -19,7 +19,8 @@ import time
 
 from shared.cli import UsageError
 from shared.contract.keys import Keys
-from shared.contract.transport import AclOptions, add_transport_args, open_session, options_from_args
+from shared.contract.exposure import LOOPBACK_DEFAULT_LISTEN, default_listen, refuse_or_warn
+from shared.contract.transport import add_transport_args, open_session, options_from_args
 
 MM = 1e-3
 
@@ -34,9 +35,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--calibration", default="auto", metavar="FILE|auto|none",
                    help="calibration JSON; 'auto' = the simulated bench's own calibration with --sim")
     p.add_argument("--max-age", type=float, help="reject targets older than this, s (default: watchdog timeout)")
-    p.add_argument("--acl-master-cn", help="access control: only the peer whose TLS certificate has this "
-                                           "common name may publish on master/*")
-    p.add_argument("--acl-master-user", help="access control: only this authenticated user may publish on master/*")
+    p.add_argument("--insecure", action="store_true",
+                   help="run even when listening on / connecting to a non-loopback endpoint without mutual TLS "
+                        "or user/password (says so on stderr and in a slave/event)")
     p.add_argument("--stats", action="store_true", help="print loop statistics as JSON on exit")
     p.add_argument("--spin-us", type=float, default=100.0, help="busy-wait this long before each tick, µs")
     g = p.add_argument_group("simulated bench (--sim)")
@@ -55,10 +56,17 @@ def configure(p: argparse.ArgumentParser) -> None:
     h.add_argument("--zaber-binary", metavar="PORT", help="Zaber stage, binary protocol, on this serial port")
     h.add_argument("--zaber-ascii", metavar="PORT", help="Zaber stage, ASCII protocol, on this serial port")
     h.add_argument("--microstep-um", type=float, default=0.1905, help="stage travel per microstep, µm")
+    h.add_argument("--stage-poll-hz", type=float, default=20.0, help="stage position polls per second")
+    h.add_argument("--stage-timeout-s", type=float, default=0.5,
+                   help="a stage reply slower than this (or no position for this long) is a lost stage, s")
     h.add_argument("--netft", metavar="HOST:PORT", help="ATI Net F/T sensor (RDT over UDP)")
     h.add_argument("--camera", metavar="INDEX|URL|FILE", help="camera for tip tracking")
     h.add_argument("--mm-per-px", type=float, help="camera scale, mm per pixel")
     h.add_argument("--base-px", type=float, nargs=2, metavar=("U", "V"), help="base point pixel")
+    h.add_argument("--tip-offset-mm", type=float, default=0.0,
+                   help="distal tip marker to the distal end of the rigid tip, mm (the catheter's geometry)")
+    h.add_argument("--centerline", action="store_true", help="extract the catheter's centerline from every frame "
+                                                             "(published on slave/shape)")
 
 
 def _overrides(items: list[str], flag: str) -> dict:
@@ -89,7 +97,10 @@ def _load_calibration(spec: str, bench_cfg=None):
     """(calibration, handle response, slave-config defaults) from ``--calibration``: ``none``;
     ``auto`` = measured on the simulated bench ``bench_cfg`` (``sim.scenarios`` calibration,
     cached; the same one the scenarios use, with the slave settings that come from it); else a
-    calibration file (no handle response: the core's default)."""
+    file: a bench calibration as the scenarios measure it (``{"calibration", "response",
+    "wall_friction", "free_tip_curve", ...}``, what ``catheter-sim demo --hardware`` hands the
+    slave) or a calibration file (no handle response: the core's default). The one place where
+    the slave's calibration is chosen."""
     if spec == "none":
         return None, None, {}
     if spec == "auto":
@@ -98,14 +109,29 @@ def _load_calibration(spec: str, bench_cfg=None):
         from sim.scenarios.setup import calibration_for, calibration_overrides
         bc = calibration_for(bench_cfg, verbose=True)
         return bc.calibration, bc.response, calibration_overrides(bc)
-    from shared.calibration import load_calibration
+    from shared.calibration import from_json, load_calibration
+    try:
+        with open(spec) as f:
+            doc = json.load(f)
+    except OSError as exc:
+        raise UsageError(f"--calibration {spec}: {exc.strerror}") from None
+    except json.JSONDecodeError:
+        doc = None
+    if isinstance(doc, dict) and {"calibration", "response", "wall_friction", "free_tip_curve"} <= set(doc):
+        from slave.estimation.response import HandleResponse
+        try:
+            overrides = {"estimation.wall_friction": float(doc["wall_friction"]),
+                         "estimation.free_tip_curve": [float(c) for c in doc["free_tip_curve"]]}
+            return (from_json(json.dumps(doc["calibration"])), HandleResponse.from_dict(doc["response"]), overrides)
+        except (TypeError, ValueError, KeyError) as exc:
+            raise UsageError(f"--calibration {spec}: not a valid bench calibration ({exc})") from None
     return load_calibration(spec), None, {}
 
 
 def build_sim(args):
     """Simulated bench devices: (world, actuator, tracker, force_sensor, scene, bench config to calibrate on)."""
+    from sim.commands.bench import tissue_motion
     from sim.config import load_bench_config, with_overrides
-    from sim.tissue import Cardiac, Fixed, RespirationHeartbeat, Sinusoid
     from sim.world import World
     base = load_bench_config(args.bench_config)
     overrides = _overrides(args.bench_set, "--bench-set")
@@ -113,12 +139,8 @@ def build_sim(args):
     # the calibration is the catheter's: moving the tissue does not call for a new one
     catheter_only = {k: v for k, v in overrides.items() if not k.startswith("tissue.")}
     calib_bench = with_overrides(base, catheter_only) if catheter_only else base
-    amp = args.tissue_amplitude_mm * MM
-    motion = {"fixed": lambda: Fixed(), "sinusoid": lambda: Sinusoid(amp, args.tissue_freq_hz),
-              "cardiac": lambda: Cardiac(amplitude=amp, freq_hz=args.tissue_freq_hz)}[args.tissue_motion]()
-    if args.tissue_motion == "cardiac" and args.tissue_resp_mm > 0:
-        motion = RespirationHeartbeat(heart_amplitude=amp, heart_hz=args.tissue_freq_hz,
-                                      resp_amplitude=args.tissue_resp_mm * MM, resp_hz=args.tissue_resp_hz)
+    motion = tissue_motion(args.tissue_motion, args.tissue_amplitude_mm, args.tissue_freq_hz,
+                           args.tissue_resp_mm, args.tissue_resp_hz)
     world = World(bench, seed=args.seed, motion=motion)
     point, normal = world.tissue_surface()
     scene = {"tip_length": bench.catheter.tip_length,
@@ -126,13 +148,16 @@ def build_sim(args):
     return world, world.actuator, world.tracker, world.force_sensor, scene, calib_bench
 
 
-def build_hardware(args, limits):
-    """Drivers from the device options: (actuator, tracker, force_sensor)."""
+def build_hardware(args, cfg):
+    """Drivers from the device options: (actuator, tracker, force_sensor). The camera's tissue
+    axis is the contact direction of the slave's configuration ``cfg``."""
+    limits = cfg.limits
     from slave.drivers.stage import StageConfig
     if bool(args.zaber_binary) == bool(args.zaber_ascii):
         raise UsageError("hardware: give exactly one of --zaber-binary PORT / --zaber-ascii PORT (or --sim)")
     scfg = StageConfig(port=args.zaber_binary or args.zaber_ascii, microstep_m=args.microstep_um * 1e-6,
-                       handle_min=limits.handle_min, handle_max=limits.handle_max, max_speed=limits.speed_max)
+                       handle_min=limits.handle_min, handle_max=limits.handle_max, max_speed=limits.speed_max,
+                       poll_hz=args.stage_poll_hz, timeout=args.stage_timeout_s)
     if args.zaber_binary:
         from slave.drivers.zaber_binary import ZaberBinaryStage
         actuator = ZaberBinaryStage(scfg)
@@ -145,14 +170,18 @@ def build_hardware(args, limits):
         host, _, port = args.netft.rpartition(":")
         if not host or not port.isdigit():
             raise UsageError(f"--netft: expected HOST:PORT, got {args.netft!r}")
-        sensor = NetFTSensor(NetFTConfig(host=host, port=int(port)))
+        # the driver's own staleness limit is the slave's force-sensor timeout
+        sensor = NetFTSensor(NetFTConfig(host=host, port=int(port), stale_after=limits.force_sensor_timeout))
     tracker = None
     if args.camera is not None:
         if args.mm_per_px is None or args.base_px is None:
             raise UsageError("--camera needs --mm-per-px and --base-px")
         from slave.drivers.camera import Camera, CameraTipTracker, CaptureConfig
         source: int | str = int(args.camera) if args.camera.isdigit() else args.camera
-        tracker = CameraTipTracker(Camera(CaptureConfig(source=source)), args.mm_per_px, tuple(args.base_px))
+        camera = Camera(CaptureConfig(source=source, stale_after=limits.camera_timeout))
+        tracker = CameraTipTracker(camera, args.mm_per_px, tuple(args.base_px),
+                                   tip_offset=args.tip_offset_mm * MM,
+                                   tissue_axis=cfg.estimation.contact_direction, centerline=args.centerline)
     return actuator, tracker, sensor
 
 
@@ -164,13 +193,14 @@ def run(args) -> int:
 
     sys.setswitchinterval(1e-4)  # Zenoh callback threads must get the GIL quickly from the spinning loop thread
     keys = Keys(args.id)
-    acl = None
-    if args.acl_master_cn or args.acl_master_user:
-        acl = AclOptions(args.id, master_cert_cn=args.acl_master_cn, master_user=args.acl_master_user)
-    topts = options_from_args(args, acl=acl)
+    topts = default_listen(options_from_args(args), LOOPBACK_DEFAULT_LISTEN)
+    insecure = refuse_or_warn(topts, args.insecure, "catheter-slave")  # before any device moves
     cfg = _slave_config(args)
     world = None
     scene = None
+    # the session first: opening it stalls the process for a moment, which streaming devices
+    # opened before it would see as a lost device
+    session = open_session(topts)
     if args.sim:
         world, actuator, tracker, sensor, scene, calib_bench = build_sim(args)
         calibration, response, from_calibration = _load_calibration(args.calibration, calib_bench)
@@ -178,15 +208,22 @@ def run(args) -> int:
         nx, ny = scene["tissue"]["normal"]
         cfg = _slave_config(args, {"estimation.contact_direction": math.atan2(ny, nx), **from_calibration})
     else:
-        actuator, tracker, sensor = build_hardware(args, cfg.limits)
-        calibration, response, _ = _load_calibration(args.calibration if args.calibration != "auto" else "none")
+        calibration, response, from_calibration = _load_calibration(
+            args.calibration if args.calibration != "auto" else "none")
+        cfg = _slave_config(args, from_calibration)
+        from shared.devices import DeviceError
+        try:
+            actuator, tracker, sensor = build_hardware(args, cfg)
+        except DeviceError as exc:
+            raise UsageError(f"hardware: {exc}") from None
     if sensor is not None:
         sensor.bias()  # zero the force sensor with the catheter unloaded, before anything moves
     core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
                      response=response)
-    session = open_session(topts)
     validator = InboundValidator(max_age=args.max_age or cfg.limits.watchdog_timeout)
     endpoint = SlaveEndpoint(session, core, keys, validator=validator, scene=scene)
+    for reason in insecure:
+        endpoint.add_notice({"kind": "insecure", "reason": reason})
 
     t0 = time.monotonic()
     if world is not None:
