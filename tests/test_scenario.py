@@ -39,6 +39,11 @@ def test_moving_wall_keeps_contact_and_raises_the_fti():
     assert out["max_force_gf"] <= 60.0
     assert out["fti_ratio"] >= 2.0
     assert out["freq_est_hz"] == pytest.approx(0.37, rel=0.03)
+    # the fair baseline: a fixed handle with the same mean force gives the same FTI (a mean
+    # times a duration) but a less steady force than the controlled run
+    assert out["fti_ratio_equal_mean"] == pytest.approx(1.0, abs=0.05)
+    assert out["rms_error_equal_mean_gf"] > out["rms_error_gf"]
+    assert 0.99 <= out["force_est_valid_frac"] <= 1.0 or out["force_est_valid_frac"] is None
 
 
 def test_moving_wall_on_rendered_frames_measures_the_tissue_and_compensation_still_helps():

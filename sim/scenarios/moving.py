@@ -11,7 +11,11 @@ the tip just touches (1 gf) the wall standing at its mean position, found by cre
 up against the still wall. That baseline loses contact for much of each cycle, so next to its
 ratio (``fti_ratio``) stands a fairer one, ``fti_ratio_equal_mean``: against the fixed handle
 whose force has the same mean as the controlled run's (found by a secant search on short
-fixed-handle runs, then measured over the evaluation window). Metrics over the window
+fixed-handle runs, then measured over the evaluation window). An FTI is a mean force times a
+duration, so that ratio is close to 1 by construction: what force control buys over a well
+placed fixed handle is steadiness, which ``rms_error_equal_mean_gf``,
+``in_band_frac_equal_mean`` and ``max_force_equal_mean_gf`` (the same baseline's) show beside
+the controlled run's own figures. Metrics over the window
 [duration − eval_s, duration]; ``force_est_valid_frac`` counts the samples there whose
 sensorless estimate was flagged invalid (``force_est_rmse_gf`` is over the valid ones).
 """
@@ -83,6 +87,8 @@ def run_moving(s: dict, motion: Any, bench_overrides: dict, slave_overrides: dic
         out["equal_mean_handle_mm"] = h_eq * 1e3
         out["fti_equal_mean_gfs"] = M.fti(f_eq[0], f_eq[1])
         out["rms_error_equal_mean_gf"] = M.rms_error_gf(f_eq[1], sp)
+        out["in_band_frac_equal_mean"] = M.in_band_frac(f_eq[1])
+        out["max_force_equal_mean_gf"] = float(np.max(f_eq[1])) / GF
         out["fti_ratio_equal_mean"] = M.fti_ratio(out["fti_gfs"], out["fti_equal_mean_gfs"])
     return out, rec
 
