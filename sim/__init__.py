@@ -12,7 +12,7 @@ the demo, the command lines); it may import anything.
 
 PLANT = (
     "sim.actuation", "sim.camera", "sim.config", "sim.contact", "sim.force_sensor", "sim.render",
-    "sim.rod", "sim.tissue", "sim.world",
+    "sim.rod", "sim.soft_tissue", "sim.tissue", "sim.world",
     "sim.emulators", "sim.emulators.force_source", "sim.emulators.netft", "sim.emulators.pty_port",
     "sim.emulators.stage", "sim.emulators.zaber_ascii", "sim.emulators.zaber_binary",
     "sim.emulators.video",

@@ -13,6 +13,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("sim.commands.demo", "the main job: simulated slave + scripted master over Zenoh; log, report, metrics"),
     "scenario": ("sim.commands.scenario", "closed-loop scenario (static-wall, angle-track, moving-wall, freq-step, cardiac) -> metrics"),
     "limits": ("sim.commands.limits", "per heart rate: the actuator's own force limit (optimised handle) beside PID-only and compensated"),
+    "calibration-session": ("sim.commands.calibration_session",
+                            "record a calibration session on the simulated bench (for catheter-slave calibrate)"),
     "bench": ("sim.commands.bench", "device emulators (Zaber binary/ASCII on ptys, Net F/T RDT on UDP) until SIGINT/SIGTERM"),
 }
 

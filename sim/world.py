@@ -7,7 +7,12 @@ than the handle's); its static equilibrium against the tissue is solved every
 ``cfg.sim.rod_period_s`` (2 ms) by warm-started Newton and held between solves (zero-order
 hold; the tissue damping term uses that period). Out of contact, when the unloaded shape does
 not reach the wall, the unloaded shape *is* the equilibrium and no Newton iteration is needed.
-Only the distal end of the rigid tip touches the tissue (point contact, as in the thesis).
+Only the distal end of the rigid tip touches the tissue (point contact, as in the thesis),
+unless ``tissue.side_contact`` gives its proximal end a contact too (the side of the tip lying
+on the tissue); ``tissue.model`` picks the wall's normal law (:func:`sim.soft_tissue.make_contact`).
+A rod solve that does not converge is retried (damped Newton, load stepping in substeps from the
+last converged state); one that still fails leaves the last converged state recorded, flagged
+(``Truth.converged``) and counted (``solve_stats``).
 
 This module is part of the plant: it imports only :mod:`shared` and the plant's own modules
 (see :mod:`sim`). Its in-process device twins deliver the data types of :mod:`shared.devices`
@@ -42,7 +47,7 @@ from shared.devices import DeviceError, Frame, StageState, TipObservation, Wrenc
 from sim.actuation import WireChain, joint_weights, stage_step_scalar
 from sim.camera import CameraConfig, FrameDelay
 from sim.config import BenchConfig
-from sim.contact import WallContact
+from sim.soft_tissue import make_contact
 from sim.force_sensor import ForceSensorModel
 from sim.rod import Rod
 
@@ -85,6 +90,16 @@ class Truth:
     """Rotation of the body in the sheath, rad."""
     base_slip: float = 0.0
     """Axial slip of the body in the sheath, m."""
+    converged: bool = True
+    """The recorded rod state is the equilibrium of the current inputs. False when the last
+    rod solve failed even after its retries: the state is then the last converged one (an
+    equilibrium of earlier inputs), not the current one."""
+    side_force: tuple[float, float] = (0.0, 0.0)
+    """Part of ``contact_force`` acting on the side of the rigid tip (its proximal end), N
+    (with ``tissue.side_contact``)."""
+    rest_angles: np.ndarray | None = field(default=None, compare=False)
+    """Joint rest angles α_j (rad) the recorded rod state is in equilibrium with (for checks
+    of its moment balance)."""
 
 
 def build_rod(cfg: BenchConfig) -> Rod:
@@ -117,7 +132,10 @@ class World:
         if not a.stage_min <= handle0 <= a.stage_max:
             raise ValueError(f"handle0 must be within the stage travel, got {handle0!r}")
         self.chain = build_chain(cfg, self.rod, d0=handle0)
-        self.contact = WallContact(cfg.tissue)
+        self.contact = make_contact(cfg.tissue)
+        self.side_contact = make_contact(cfg.tissue) if cfg.tissue.side_contact else None
+        """Contact of the proximal end of the rigid tip (its side) with the tissue, if enabled."""
+        self._side_state = None
         self._step = cfg.sim.step_s
         self._rod_every = cfg.sim.rod_every
         self._k = 0                                   # steps taken
@@ -129,7 +147,14 @@ class World:
         self._q = self.rod.free_angles(self.chain.alpha(), float(self.chain.slip0))
         self._force = np.zeros(2)
         self._contact_state = None
-        self.solve_stats = {"solves": 0, "newton_solves": 0, "iterations": 0, "not_converged": 0}
+        self.solve_stats = {"solves": 0, "newton_solves": 0, "iterations": 0, "retried": 0, "recovered": 0,
+                            "failed": 0}
+        """Rod solves: all, those needing Newton, its iterations; solves that did not converge
+        at first (``retried``), of which converged by a retry (``recovered``) or not
+        (``failed``: the recorded state is then the last converged one, ``Truth.converged``
+        False)."""
+        self._converged = True
+        self._solved = (self.chain.alpha(), float(self.chain.slip0), float(self.motion.position(0.0)))
         # the draws' order is fixed: every seeded run reproduces its noise
         sensor_rng = np.random.default_rng(self._rng.integers(2**63))
         camera_rng = np.random.default_rng(self._rng.integers(2**63))
@@ -168,30 +193,108 @@ class World:
     def _solve_rod(self) -> None:
         alpha = self.chain.alpha()
         offset = float(self.motion.position(self.t))
-        self.contact.begin(offset, self._step * self._rod_every)
+        dt = self._step * self._rod_every
+        for c in self._contacts:
+            c.begin(offset, dt)
         slip0 = float(self.chain.slip0)
         q_free = self.rod.free_angles(alpha, slip0)
         free_tip = self.rod.tip_pose(q_free)
         self.solve_stats["solves"] += 1
-        was_in_contact = self._contact_state is not None and self._contact_state.in_contact
+        was_in_contact = self._in_contact()
         # Out of contact, the rest shape is the equilibrium if its tip is outside the tissue.
         # In contact, the tip cannot jump through the wall to another equilibrium: Newton from
         # the previous (warm) solution follows the branch the bench is on.
-        if not was_in_contact and self.contact.gap(free_tip[:2]) >= 0.0:
-            self._q = q_free
-            tip = free_tip
+        if not was_in_contact and self.contact.gap(free_tip[:2]) >= 0.0 and \
+                (self.side_contact is None or self.side_contact.gap(self.rod.tip_base(q_free)) >= 0.0):
+            q, tip = q_free, free_tip
         else:
             q0 = self._q if was_in_contact else q_free
             sol = self.rod.solve(alpha, self.contact.load, q0=q0, slip0=slip0, tol=self.cfg.sim.newton_tol,
-                                 max_iter=self.cfg.sim.newton_max_iter)
+                                 max_iter=self.cfg.sim.newton_max_iter, side_load=self._side_load)
             self.solve_stats["newton_solves"] += 1
             self.solve_stats["iterations"] += sol.iterations
             if not sol.converged:
-                self.solve_stats["not_converged"] += 1
-            self._q = sol.q
-            tip = sol.tip
-        self._contact_state = self.contact.commit(tip[:2])
+                self.solve_stats["retried"] += 1
+                sol = self._retry_solve(alpha, slip0, offset, dt)
+            if sol is None:
+                # No equilibrium found: the recorded state stays the last converged one, flagged.
+                self.solve_stats["failed"] += 1
+                self._converged = False
+                return
+            q, tip = sol.q, sol.tip
+        self._q = q
+        self._converged = True
+        self._solved = (alpha, slip0, offset)
+        self._commit(q, tip)
+
+    def _commit(self, q: np.ndarray, tip: np.ndarray) -> None:
+        """Record an equilibrium ``q`` (tip pose ``tip``): its contact states and force."""
+        self._contact_state, self._side_state = self._commit_contacts(q, tip)
         self._force = self._contact_state.force
+        if self._side_state is not None:
+            self._force = self._force + self._side_state.force
+
+    def _commit_contacts(self, q: np.ndarray, tip: np.ndarray) -> tuple:
+        """Commit the contacts' states at ``q`` (tip pose ``tip``): (tip end's, side's or None)."""
+        side = None if self.side_contact is None else self.side_contact.commit(self.rod.tip_base(q))
+        return self.contact.commit(tip[:2]), side
+
+    def _in_contact(self) -> bool:
+        return any(cs is not None and cs.in_contact for cs in (self._contact_state, self._side_state))
+
+    @property
+    def _contacts(self) -> tuple:
+        return (self.contact,) if self.side_contact is None else (self.contact, self.side_contact)
+
+    @property
+    def _side_load(self):
+        return None if self.side_contact is None else self.side_contact.load
+
+    RETRIES = ((1, False, 4), (1, True, 1), (4, True, 1))
+    """Retries of a rod solve that did not converge, in order: (substeps the rod period is cut
+    into, damped Newton, iteration budget in multiples of ``sim.newton_max_iter``) — a longer
+    plain Newton (a deep first contact converges slowly), damped Newton, then load stepping.
+    While solves keep failing (no equilibrium near: stick-slip at the buckling load) the
+    longer plain Newton, already tried when the failures began, is skipped."""
+
+    def _retry_solve(self, alpha: np.ndarray, slip0: float, offset: float, dt: float):
+        """Load stepping from the last converged state: the rest angles, base slip rest
+        position and tissue offset go from their last converged values to the new ones in
+        ``n`` substeps (each a contact step of ``dt``/n, committed), damped Newton in each
+        (:meth:`sim.rod.Rod.solve`, damped with ``line_search``), for each try of
+        :data:`RETRIES` until one sequence converges throughout (the budgets are small: where
+        no equilibrium exists, the solves that follow fail too until the load changes). Returns the last substep's solution (the contact states committed up to
+        the substep before it, which the caller commits), or None with the contact states as
+        before the solve."""
+        saved = [c.save() for c in self._contacts]
+        a0, s0, z0 = self._solved
+        sim = self.cfg.sim
+        for n, damped, budget in (self.RETRIES if self._converged else self.RETRIES[1:]):
+            for c, st in zip(self._contacts, saved):
+                c.restore(st)
+            q = self._q
+            sol = None
+            for i in range(1, n + 1):
+                f = i / n
+                for c in self._contacts:
+                    c.begin(z0 + f * (offset - z0), dt / n)
+                sol = self.rod.solve(a0 + f * (alpha - a0), self.contact.load, q0=q, slip0=s0 + f * (slip0 - s0),
+                                     tol=sim.newton_tol, max_iter=budget * sim.newton_max_iter, line_search=damped,
+                                     step_tol=0.0,                # a retry converges on its residual alone
+                                     side_load=self._side_load)
+                self.solve_stats["iterations"] += sol.iterations
+                if not sol.converged:
+                    break
+                q = sol.q
+                if i < n:
+                    self._commit_contacts(sol.q, sol.tip)
+            if sol is not None and sol.converged:
+                self.solve_stats["recovered"] += 1
+                return sol
+        for c, st in zip(self._contacts, saved):
+            c.restore(st)
+            c.begin(offset, dt)
+        return None
 
     def _expose(self) -> None:
         stamp = self._next_frame_k / self.cfg.camera.fps if self._k else 0.0
@@ -242,11 +345,14 @@ class World:
             free_tip_angle=float(self.chain.free_tip_angle()),
             contact_force=(float(self._force[0]), float(self._force[1])),
             force_magnitude=float(np.hypot(*self._force)),
-            in_contact=bool(cs is not None and cs.in_contact),
+            in_contact=self._in_contact(),
             tissue_position=float(self.motion.position(self.t)),
             centerline=self.rod.centerline(self._q), markers=self.markers(),
-            sliding=bool(cs is not None and cs.sliding),
+            sliding=any(c is not None and c.sliding for c in (cs, self._side_state)),
             base_rotation=float(self._q[1]), base_slip=float(self._q[0]),
+            converged=self._converged, rest_angles=np.array(self._solved[0]),
+            side_force=(0.0, 0.0) if self._side_state is None else
+            (float(self._side_state.force[0]), float(self._side_state.force[1])),
         )
 
     def truth_centerline(self) -> np.ndarray:
@@ -272,11 +378,20 @@ class World:
     def scene(self) -> dict[str, Any]:
         """What a camera frame of the current state shows: the keyword arguments of
         :func:`sim.render.render_frame` other than the camera, noise and blur (a snapshot, so a
-        frame can be drawn while the world moves on)."""
-        cath = self.cfg.catheter
-        return {"centerline": self.rod.centerline(self._q), "tip_length": cath.tip_length,
-                "diameter": cath.diameter, "markers": self.markers(), "tissue": self.tissue_surface(),
-                "tissue_marker": self.tissue_marker(), "stamp": self.t}
+        frame can be drawn while the world moves on), in the camera's image plane
+        (``CameraConfig.project``: the bending plane seen foreshortened when it is tilted)."""
+        cath, cam = self.cfg.catheter, self.cfg.camera
+        point, normal = self.tissue_surface()
+        centre, diameter = self.tissue_marker()
+        return {"centerline": cam.project(self.rod.centerline(self._q)), "tip_length": cath.tip_length,
+                "diameter": cath.diameter, "markers": self.seen_markers(),
+                "tissue": (cam.project(point), cam.project_normal(normal)),
+                "tissue_marker": (cam.project(centre), diameter), "stamp": self.t}
+
+    def seen_markers(self) -> dict[str, tuple[float, float]]:
+        """Marker centroids (m) in the camera's image plane (``CameraConfig.project``)."""
+        cam = self.cfg.camera
+        return {k: tuple(float(v) for v in cam.project(np.array(p))) for k, p in self.markers().items()}
 
 
 class SimActuator:
@@ -436,7 +551,7 @@ class SimTipTracker:
         cath = w.cfg.catheter
         self.frames += 1
         sigma = cam.marker_noise_px * cam.metres_per_px
-        m = w.markers()
+        m = w.seen_markers()                                 # as the camera sees them (CameraConfig.project)
         noise = self._rng.normal(0.0, sigma, (2, 2))
         prox = np.asarray(m["proximal"]) + noise[0]
         dist = np.asarray(m["distal"]) + noise[1]
@@ -447,12 +562,13 @@ class SimTipTracker:
         phi = math.atan2(d[1], d[0])
         tip = dist + (cath.tip_length - cath.marker_offsets[1]) * np.array([math.cos(phi), math.sin(phi)])
         centre, diameter = w.tissue_marker()
+        centre = cam.project(centre)
         _, n = w.tissue_surface()
         along_n = float(centre @ n) + float(self._rng.normal(0.0, sigma))
         reason = _tissue_marker_hidden(centre, diameter, w, cam)
         tissue = along_n if reason is None else None
         return TipObservation(tip=(float(tip[0]), float(tip[1]), phi), stamp=stamp, tissue=tissue,
-                              shape=w.truth_centerline(), tissue_reason=reason)
+                              shape=cam.project(w.truth_centerline()), tissue_reason=reason)
 
     def latest(self) -> TipObservation | None:
         if self._closed:
@@ -475,7 +591,7 @@ def _tissue_marker_hidden(centre: np.ndarray, diameter: float, w: World, cam: Ca
     u, v = cam.to_px(centre)
     if not (r_px <= u <= cam.width - 1 - r_px and r_px <= v <= cam.height - 1 - r_px):
         return "tissue marker outside the image"
-    line = w.truth_centerline()
+    line = cam.project(w.truth_centerline())                 # centre is in the image plane too
     seg = line[1:] - line[:-1]
     f = np.clip(((centre - line[:-1]) * seg).sum(axis=1) / np.maximum((seg * seg).sum(axis=1), 1e-18), 0.0, 1.0)
     gap = np.hypot(*(line[:-1] + f[:, None] * seg - centre).T).min()

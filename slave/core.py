@@ -37,7 +37,6 @@ from slave.devices import Actuator, DeviceError, ForceSensor, TipObservation, Ti
 from slave.estimation.bands import force_band
 from slave.estimation.force import ForceEstimate, ForceEstimator
 from slave.estimation.model import CatheterModel
-from slave.estimation.response import HandleResponse
 from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
 from slave.estimation.tissue_source import TissueSample, TissueSource
 
@@ -45,6 +44,8 @@ from slave.estimation.tissue_source import TissueSample, TissueSource
 CLAMP_HOLD_S = 0.1
 """After the safety envelope clamped a force-mode command, the repetitive correction does not
 learn for this long (s): the error then is the actuator's limit."""
+BUSY_TOLERANCE = 0.05e-3
+"""Handle lag behind its setpoint (m) above which the slave reports itself busy (CRTK ``is_busy``)."""
 
 
 @dataclass(frozen=True)
@@ -96,11 +97,28 @@ class SlaveState:
     tip's motion in contact) or None (no measurement: see ``tissue_reason``)."""
     tissue_reason: str | None = None
     """Why the last frame gave no tissue measurement (None when it gave one)."""
+    is_homed: bool = False
+    """The handle actuator's position is known (it answers and reports no fault)."""
+    is_busy: bool = False
+    """The handle is on its way to a setpoint (the stage reports motion, or lags the setpoint)."""
+
+    @property
+    def operating_state(self) -> str:
+        """CRTK operating state: ``FAULT`` (a fault latched), ``DISABLED``, ``PAUSED`` (enabled,
+        holding the handle: no target being followed) or ``ENABLED`` (following targets)."""
+        if self.faults:
+            return "FAULT"
+        if not self.enabled:
+            return "DISABLED"
+        return "PAUSED" if self.mode == "hold" else "ENABLED"
 
     def measured(self) -> dict[str, Any]:
         """The ``slave/measured`` body (the endpoint adds ``v``/``seq``/``stamp``)."""
         tis = self.tissue
         return {
+            "operating_state": self.operating_state,
+            "is_homed": self.is_homed,
+            "is_busy": self.is_busy,
             "mode": self.mode,
             "enabled": self.enabled,
             "motion_compensation": self.motion_compensation,
@@ -135,8 +153,7 @@ class SlaveCore:
 
     def __init__(self, actuator: Actuator, tracker: TipTracker | None,
                  force_sensor: ForceSensor | None = None, calibration: Any = None,
-                 config: SlaveConfig | None = None, delay_model: Any = None,
-                 response: HandleResponse | None = None) -> None:
+                 config: SlaveConfig | None = None, delay_model: Any = None) -> None:
         self.config = config or SlaveConfig()
         self.actuator = actuator
         self.tracker = tracker
@@ -168,8 +185,8 @@ class SlaveCore:
         self._sensor_ok = True
         self._created: float | None = None
         # estimation
-        self.model: CatheterModel | None = (CatheterModel(calibration, response)
-                                            if calibration is not None else None)
+        # everything the estimators and controllers know of the catheter comes from the file
+        self.model: CatheterModel | None = CatheterModel(calibration) if calibration is not None else None
         self.force_estimator: ForceEstimator | None = (
             ForceEstimator(self.model, self.config.estimation) if self.model is not None else None)
         self.tissue_estimator = TissueMotionEstimator(self.config.estimation)
@@ -178,7 +195,10 @@ class SlaveCore:
         self._force_est: ForceEstimate | None = None
         self._tissue_est: TissueEstimate | None = None
         # control
-        self.delay_model = delay_model if delay_model is not None else getattr(calibration, "delay", None)
+        # the controllers look ahead by what the actuation inverse leaves of the identified
+        # response (its creep share is cancelled), unless given a delay table explicitly;
+        # the file's measured τ_d(f) (``calibration.delay``) is the uncancelled plant's
+        self.delay_model = delay_model
         self.actuation: ActuationInverse | None = (ActuationInverse(self.model)
                                                    if self.model is not None else None)
         angle_range = self.model.angle_range if self.model is not None else (-0.2, 2.6)
@@ -194,6 +214,9 @@ class SlaveCore:
         self._pid_ripple = RippleMeter(self.config.compensation.reference_s)
         """Force-error ripple in force mode without compensation: the reference compensation
         must beat when it is switched on next."""
+        self._stage_moving = False
+        self.last_rejection: str | None = None
+        """The reason of the newest rejection (the black box records it with the input)."""
 
     # ------------------------------------------------------------------ operator input
     def submit_target(self, target: ServoTarget, now: float) -> bool:
@@ -220,14 +243,14 @@ class SlaveCore:
             self._angle_ctl.observe_target(target.value, now)
         return True
 
-    def submit_command(self, cmd: Command, now: float) -> None:
-        """Act on a validated discrete command."""
+    def submit_command(self, cmd: Command, now: float) -> str | None:
+        """Act on a validated discrete command; returns why it was refused, or None."""
         kind = CommandKind(cmd.command)
         if kind is CommandKind.ENABLE:
             if self._faults.active():
-                self._event("rejected", f"enable refused: faults latched ({', '.join(self._faults.names())})", now)
-                self._rejected += 1
-                return
+                reason = f"enable refused: faults latched ({', '.join(self._faults.names())})"
+                self.note_rejected(reason, now)
+                return reason
             if not self._enabled:
                 self._enabled = True
                 self._enabled_since = now
@@ -243,11 +266,21 @@ class SlaveCore:
             self._enabled = False
         elif kind is CommandKind.RESET:
             self._reset(now)
+        return None
 
     def note_rejected(self, reason: str, now: float) -> None:
         """The transport (or the core) refused a message: count it and report why."""
         self._rejected += 1
+        self.last_rejection = str(reason)
         self._event("rejected", str(reason), now)
+
+    def note_event(self, kind: str, reason: str, now: float) -> None:
+        """Report something the transport decided (a lease granted or dropped) on ``slave/event``."""
+        self._event(kind, reason, now)
+
+    def forget_sequence(self) -> None:
+        """A new master commands: its targets' sequence numbers start afresh."""
+        self._last_target_seq = None
 
     def master_lost(self, now: float) -> None:
         """The master's liveliness token went away: safe hold until reset."""
@@ -365,6 +398,9 @@ class SlaveCore:
             shape=obs.shape if obs is not None else None,
             tissue_source=self._tissue_sample.source if self._tissue_sample is not None else None,
             tissue_reason=self._tissue_sample.reason if self._tissue_sample is not None else "no frame yet",
+            is_homed=self._actuator_ok and stage_pos is not None,
+            is_busy=bool(self._stage_moving or (stage_pos is not None
+                                                and abs(cmd.position - stage_pos) > BUSY_TOLERANCE)),
         )
         self._last_state = state
         return state
@@ -578,6 +614,7 @@ class SlaveCore:
             self._actuator_failed("non-finite position reading", now)
             return None
         self._actuator_ok = True
+        self._stage_moving = bool(st.moving)
         self._handle = float(st.position)
         return self._handle
 

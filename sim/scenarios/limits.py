@@ -54,7 +54,7 @@ def limits_row(freq_hz: float, waveform: str = "cardiac", amplitude_mm: float = 
             print(f"limits {freq_hz:g} Hz: the slave, {name} ...", file=sys.stderr, flush=True)
         out, rec = run_moving({**s, "compensation": comp}, motion, bench_overrides or {}, {})
         runs[name] = (out, rec)
-    cfg = bench_with_wall(default_bench(), s["wall_y_mm"] * 1e-3)
+    cfg = bench_with_wall(default_bench(), s["wall_y_mm"] * 1e-3, s["tissue.tilt_deg"])
     if bench_overrides:
         cfg = with_overrides(cfg, bench_overrides)
     t_eval = s["duration_s"] - s["eval_s"]

@@ -8,14 +8,15 @@ top). The fixed-handle baseline (Table 6.2's "d = 0" column) is a second run on 
 and motion with the handle held still where the thesis placed its sensor: "such that the
 pattern of the contact force matches the intermittent contact" — the knob position at which
 the tip just touches (1 gf) the wall standing at its mean position, found by creeping the knob
-up against the still wall. That baseline loses contact for much of each cycle, so next to its
-ratio (``fti_ratio``) stands a fairer one, ``fti_ratio_equal_mean``: against the fixed handle
-whose force has the same mean as the controlled run's (found by a secant search on short
-fixed-handle runs, then measured over the evaluation window). An FTI is a mean force times a
-duration, so that ratio is close to 1 by construction: what force control buys over a well
-placed fixed handle is steadiness, which ``rms_error_equal_mean_gf``,
-``in_band_frac_equal_mean`` and ``max_force_equal_mean_gf`` (the same baseline's) show beside
-the controlled run's own figures. Metrics over the window
+up against the still wall. The wall stands at ``wall_y_mm``, its normal tilted by
+``tissue.tilt_deg``; the slave is given that normal turned by ``normal_error_deg``. That
+baseline loses contact for much of each cycle, so next to its ratio (``fti_ratio``) stands a
+fairer one, ``fti_ratio_equal_mean``: against the fixed handle whose force has the same mean
+as the controlled run's (found by a secant search on short fixed-handle runs, then measured
+over the evaluation window). An FTI is a mean force times a duration, so that ratio is close
+to 1 by construction: what force control buys over a well placed fixed handle is steadiness,
+which ``rms_error_equal_mean_gf``, ``in_band_frac_equal_mean`` and ``max_force_equal_mean_gf``
+(the same baseline's) show beside the controlled run's own figures. Metrics over the window
 [duration − eval_s, duration]; ``force_est_valid_frac`` counts the samples there whose
 sensorless estimate was flagged invalid (``force_est_rmse_gf`` is over the valid ones).
 """
@@ -34,7 +35,8 @@ from sim.scenarios.setup import bench_with_wall, build_slave, calibration_for, d
 from sim.world import World
 
 COMMON = {"setpoint_gf": 20.0, "feedback": "measured", "compensation": True, "seed": 0, "vision": False,
-          "wall_y_mm": 26.0, "handle0_mm": 14.0, "hold_s": 0.5, "baseline": True}
+          "wall_y_mm": 26.0, "tissue.tilt_deg": 0.0, "normal_error_deg": 0.0, "handle0_mm": 14.0, "hold_s": 0.5,
+          "baseline": True}
 
 EQUAL_MEAN_TOL_GF = 0.3
 """The equal-mean baseline's mean force is matched to within this, gf."""
@@ -53,7 +55,7 @@ def run_moving(s: dict, motion: Any, bench_overrides: dict, slave_overrides: dic
                verbose: bool = False) -> tuple[dict, Record]:
     """Compensated (or not) force-control run + baseline; returns (metrics, compensated record)."""
     _check(s)
-    cfg = bench_with_wall(default_bench(), s["wall_y_mm"] * 1e-3)
+    cfg = bench_with_wall(default_bench(), s["wall_y_mm"] * 1e-3, s["tissue.tilt_deg"])
     if bench_overrides:
         cfg = with_overrides(cfg, bench_overrides)
     cal = calibration_for(cfg, verbose=verbose)
@@ -62,7 +64,8 @@ def run_moving(s: dict, motion: Any, bench_overrides: dict, slave_overrides: dic
 
     world = World(cfg, seed=s["seed"], motion=motion, vision=s["vision"], handle0=s["handle0_mm"] * 1e-3)
     world.force_sensor.bias()
-    core = build_slave(world, cfg, feedback=s["feedback"], overrides=overrides, calibration=cal)
+    core = build_slave(world, cfg, feedback=s["feedback"], overrides=overrides, calibration=cal,
+                       normal_error_deg=s["normal_error_deg"])
     loop = ClosedLoop(world, core, verbose=verbose)
     loop.command(CommandKind.ENABLE)
     loop.run(s["hold_s"], lambda t: (Mode.HOLD, 0.0, False), "hold")
