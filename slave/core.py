@@ -32,7 +32,7 @@ from slave.config import SlaveConfig
 from slave.control.angle import AngleController
 from slave.control.actuation import ActuationInverse
 from slave.control.force import ForceController
-from slave.control.compensation import MotionCompensator
+from slave.control.compensation import MotionCompensator, RippleMeter
 from slave.devices import Actuator, DeviceError, ForceSensor, TipObservation, TipTracker, Wrench
 from slave.estimation.bands import force_band
 from slave.estimation.force import ForceEstimate, ForceEstimator
@@ -41,14 +41,18 @@ from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
 from slave.estimation.tissue_source import TissueSample, TissueSource
 
 
+CLAMP_HOLD_S = 0.1
+"""After the safety envelope clamped a force-mode command, the repetitive correction does not
+learn for this long (s): the error then is the actuator's limit."""
 BUSY_TOLERANCE = 0.05e-3
 """Handle lag behind its setpoint (m) above which the slave reports itself busy (CRTK ``is_busy``)."""
 
 
 @dataclass(frozen=True)
 class Event:
-    """Something for ``slave/event``: ``kind`` is ``rejected``, ``fault``, ``cleared``, ``command``
-    or ``mode``; ``reason`` says why; ``stamp`` on the core's clock (s)."""
+    """Something for ``slave/event``: ``kind`` is ``rejected``, ``fault``, ``cleared``, ``command``,
+    ``mode`` or ``compensation`` (the feed-forward's scale and why); ``reason`` says why;
+    ``stamp`` on the core's clock (s)."""
 
     kind: str
     reason: str
@@ -205,6 +209,11 @@ class SlaveCore:
                                        self.config.estimation.contact_direction, self.delay_model)
         self._last_state: SlaveState | None = None
         self._fb_filt: float | None = None
+        self._last_clamp: float | None = None
+        self._comp_est_stamp: float | None = None
+        self._pid_ripple = RippleMeter(self.config.compensation.reference_s)
+        """Force-error ripple in force mode without compensation: the reference compensation
+        must beat when it is switched on next."""
         self._stage_moving = False
         self.last_rejection: str | None = None
         """The reason of the newest rejection (the black box records it with the input)."""
@@ -356,8 +365,10 @@ class SlaveCore:
             # anti-windup against every limit the envelope applied
             if backoff > 0.0:
                 self._force_ctl.back_calculate(self._free_angle_now(cmd.position))
+                self._last_clamp = now
             elif abs(cmd.position - desired) > 1e-9:
                 self._force_ctl.reject_last()
+                self._last_clamp = now
         self._setpoint = cmd.position
 
         # -- actuate
@@ -416,8 +427,22 @@ class SlaveCore:
             self.actuation.reset(self._force_ctl.base)
         base = self._force_ctl.base
         offset, centre, gain = 0.0, None, 1.0
+        if not tgt.motion_compensation and not self._force_ctl.seeking:
+            obs = self._force_error_sample(now, float(tgt.value), feedback)
+            if obs is not None:
+                self._pid_ripple.add(*obs)
         if tgt.motion_compensation:
+            obs = self._force_error_sample(now, float(tgt.value), feedback)
+            if obs is not None:
+                t_obs, error = obs
+                tissue = self.tissue_estimator.estimate(t_obs) if self._tissue_est is not None else None
+                clamped = (self.config.compensation.repetitive_pause_on_clamp and self._last_clamp is not None
+                           and now - self._last_clamp < CLAMP_HOLD_S)
+                self._comp.observe_error(t_obs, error, tissue, clamped)
             offset = self._comp.feedforward(self._tissue_est, now, base, self.tissue_estimator)
+            change = self._comp.take_reason_change()
+            if change is not None:
+                self._event("compensation", change, now)
             if offset != 0.0:
                 centre, gain = base, 1.0  # the compensator already scaled the excursion
         filtered = self._filter_feedback(feedback, dt)
@@ -426,6 +451,20 @@ class SlaveCore:
         phi_cmd = self._force_ctl.step(float(tgt.value), filtered, contact, dt, offset,
                                        kp=g.kp * scale, ki=g.ki * scale)
         return self.actuation.handle_for(phi_cmd, centre, gain)
+
+    def _force_error_sample(self, now: float, target: float, feedback: float | None) -> tuple[float, float] | None:
+        """(time, force error F_ref − F in N) for the instant the feedback refers to: each new
+        valid sensorless estimate at its camera frame's time, or the sensor's force at ``now``;
+        None when there is nothing new."""
+        if self._feedback_is_estimate():
+            est = self._force_est
+            if est is None or not est.valid or est.stamp == self._comp_est_stamp:
+                return None
+            self._comp_est_stamp = est.stamp
+            return est.stamp, target - est.force
+        if feedback is None:
+            return None
+        return now, target - feedback
 
     def _measure_tissue(self, obs: TipObservation, now: float) -> None:
         """Feed the tissue filter from the frame's tissue marker, else (in contact) the tip's motion;
@@ -497,6 +536,9 @@ class SlaveCore:
         if self.actuation is not None:
             self.actuation.reset(phi)
         self._comp.reset()
+        if mode is Mode.FORCE and compensation and self._pid_ripple.span >= 0.9 * self._pid_ripple.window_s:
+            self._comp.supervisor.seed_reference(self._pid_ripple.rms)
+        self._pid_ripple.clear()
         self._event("mode", f"{mode.value}{' +compensation' if compensation and mode is Mode.FORCE else ''}", now)
 
     def _supervise(self, now: float, force_meas: float | None, force_est: float | None) -> None:
