@@ -3,8 +3,10 @@ a master process running the scripted demo session over Zenoh on loopback: enabl
 contact, hold 20 gf on beating tissue without and with motion compensation, the handle held
 fixed (for the FTI ratio), release. Prints the summary, writes the MCAP log and the report
 (plots + summary.json); with ``--json`` the last line of output is one JSON object holding
-the scenario metrics (plus ``measured_gaps`` and ``faults``); with ``--view`` the master serves
-a meshcat view and prints its address.
+DESIGN.md's scenario metrics (plus ``measured_gaps``, ``faults`` and ``windows``: per script
+step the force RMS error, mean, max and in-band share); the default tissue is a 1.2 Hz cardiac
+waveform of 5 mm with 2 mm of respiration; with ``--view`` the master serves a meshcat view and
+prints its address.
 
 ``--hardware``: the slave process runs on its real drivers against the emulated bench instead —
 ``catheter-sim bench`` in a third process (one simulated World behind the Zaber stage on a pty,
@@ -82,8 +84,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="slave calibration: a catheter-slave calibrate FILE; 'auto' records a calibration session "
                         "on the simulated bench and fits it (once, cached), 'none' skips "
                         "the sensorless estimate")
-    p.add_argument("--tissue-freq-hz", type=float, default=1.0, help="heart rate of the simulated tissue, Hz")
-    p.add_argument("--tissue-amplitude-mm", type=float, default=2.0)
+    p.add_argument("--tissue-freq-hz", type=float, default=1.2, help="heart rate of the simulated tissue, Hz")
+    p.add_argument("--tissue-amplitude-mm", type=float, default=5.0, help="heartbeat half excursion, mm")
+    p.add_argument("--tissue-resp-mm", type=float, default=2.0, help="respiration half excursion, mm (0: none)")
     p.add_argument("--seed", type=int, default=0)
     add_bench_name_argument(p)
     p.add_argument("--port", type=int, default=0, help="slave's TCP port on 127.0.0.1 (default: a free one)")
@@ -105,8 +108,8 @@ def _sim_slave(args, endpoint: str, run_s: float) -> list[str]:
     """``catheter-slave run --sim``: the slave on the in-process simulated bench."""
     return [sys.executable, "-m", "slave.cli", "run", "--sim", "--listen", endpoint, "--calibration", args.calibration,
             "--tissue-motion", "cardiac", "--tissue-freq-hz", str(args.tissue_freq_hz),
-            "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--seed", str(args.seed),
-            "--duration", str(run_s), "--bench-config",
+            "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--tissue-resp-mm", str(args.tissue_resp_mm),
+            "--seed", str(args.seed), "--duration", str(run_s), "--bench-config",
             str(bench_path(getattr(args, "bench", "default")))]
 
 
@@ -129,8 +132,8 @@ def start_bench(args, link_dir: Path, control: bool = False) -> tuple[subprocess
     cmd = [sys.executable, "-m", "sim.cli", "bench", "--json", "--link-dir", str(link_dir), "--force-from", "ascii",
            "--rdt-rate", "500",
            "--tissue-motion", "cardiac", "--tissue-freq-hz", str(args.tissue_freq_hz),
-           "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--seed", str(args.seed),
-           "--bench", getattr(args, "bench", "default")]
+           "--tissue-amplitude-mm", str(args.tissue_amplitude_mm), "--tissue-resp-mm", str(args.tissue_resp_mm),
+           "--seed", str(args.seed), "--bench", getattr(args, "bench", "default")]
     if control:
         cmd.append("--control")
     bench = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.PIPE if control else subprocess.DEVNULL,
@@ -232,16 +235,20 @@ def run(args) -> int:
         _stop(bench)
     metrics = summary.get("metrics", {})
     result = {k: metrics.get(k) for k in METRIC_KEYS}
+    result["windows"] = metrics.get("windows", {})
     result.update(log=str(log), report=str(report), fixed_handle_mm=fixed_mm, servo_sent=summary["servo_sent"],
                   measured_received=summary["measured_received"], measured_gaps=summary["measured_gaps"],
                   rtt_p50_us=summary["rtt_p50_us"], rtt_p99_us=summary["rtt_p99_us"],
                   rejected=summary["final"]["rejected"], faults=summary["final"]["faults"],
                   hardware=bool(args.hardware))
-    lines = [f"session log: {log}", f"report: {report}/ (force.png, fti.png, tip_angle.png, handle.png, "
-             "frequency.png, summary.json)"]
+    lines = [f"session log: {log}", f"report: {report}/ (force.png, ripple.png, fti.png, tip_angle.png, "
+             "handle.png, frequency.png, summary.json)"]
     for k in METRIC_KEYS:
         v = result[k]
         lines.append(f"  {k:24s} {'--' if v is None else format(v, '.3f')}")
+    for label, w in result["windows"].items():
+        lines.append(f"  window {label:16s} " + ", ".join(
+            f"{k} {'--' if v is None else format(v, '.2f')}" for k, v in w.items()))
     print("\n".join(lines), flush=True)
     if args.json:
         print_json(result)

@@ -61,6 +61,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    choices=("fixed", "sinusoid", "cardiac"), help="tissue motion of the simulated heart")
     g.add_argument("--tissue-freq-hz", type=float, default=1.0)
     g.add_argument("--tissue-amplitude-mm", type=float, default=2.0)
+    g.add_argument("--tissue-resp-mm", type=float, default=0.0,
+                   help="respiration added to the cardiac motion: half excursion, mm (0: none)")
+    g.add_argument("--tissue-resp-hz", type=float, default=0.2, help="breathing rate, Hz")
     h = p.add_argument_group("hardware")
     h.add_argument("--zaber-binary", metavar="PORT", help="Zaber stage, binary protocol, on this serial port")
     h.add_argument("--zaber-ascii", metavar="PORT", help="Zaber stage, ASCII protocol, on this serial port")
@@ -133,7 +136,8 @@ def build_sim(args):
     # the calibration is the catheter's: moving the tissue does not call for a new one
     catheter_only = {k: v for k, v in overrides.items() if not k.startswith("tissue.")}
     calib_bench = with_overrides(base, catheter_only) if catheter_only else base
-    motion = tissue_motion(args.tissue_motion, args.tissue_amplitude_mm, args.tissue_freq_hz)
+    motion = tissue_motion(args.tissue_motion, args.tissue_amplitude_mm, args.tissue_freq_hz,
+                           args.tissue_resp_mm, args.tissue_resp_hz)
     world = World(bench, seed=args.seed, motion=motion)
     point, normal = world.tissue_surface()
     scene = {"tip_length": bench.catheter.tip_length,
