@@ -15,6 +15,8 @@ In-process device twins implement :mod:`slave.devices`:
 * ``world.force_sensor`` — Nano17-like, under the tissue: it reads the force the catheter
   exerts *on the tissue* (= −contact force on the catheter), base frame, with offset, drift,
   noise and ~0.3 gf quantisation,
+* ``world.strain_sensor`` — the optical strain sensor of ch. 4 (:mod:`sim.strain_sensor`): two
+  fibre voltages from the rod's bending at the proximal end of the rigid tip, 1 kHz DAQ,
 * ``world.tracker`` — the camera path at ``cfg.camera.fps`` with 1-2 frames of delivery
   latency: tip pose from the ground-truth marker centroids plus pixel noise, or (``vision=True``)
   from rendered frames through ``slave.vision.track_markers``.
@@ -38,6 +40,8 @@ from sim.config import BenchConfig
 from sim.contact import WallContact
 from sim.force_sensor import ForceSensorModel
 from sim.rod import Rod
+from sim.strain_sensor import FIBRES, StrainSensorConfig, StrainSensorModel
+from shared.analog import AnalogSample
 from slave.devices import DeviceError, StageState, TipObservation, Wrench
 
 
@@ -101,7 +105,8 @@ class World:
     and settled (wire chain at rest)."""
 
     def __init__(self, cfg: BenchConfig, seed: int = 0, motion: MotionLike | None = None,
-                 vision: bool = False, handle0: float = 0.0) -> None:
+                 vision: bool = False, handle0: float = 0.0,
+                 strain: StrainSensorConfig | None = None) -> None:
         self.cfg = cfg
         self.motion = motion if motion is not None else _Still()
         self.vision = bool(vision)
@@ -133,6 +138,8 @@ class World:
         self.actuator = SimActuator(self)
         self.force_sensor = SimForceSensor(self)
         self.tracker = SimTipTracker(self)
+        self.strain_sensor = SimStrainSensor(self, strain or StrainSensorConfig(),
+                                             np.random.default_rng(self._rng.integers(2**63)))
         self._solve_rod()
         self._expose()
 
@@ -327,6 +334,38 @@ class SimForceSensor:
         self._fault = reason
 
 
+class SimStrainSensor:
+    """Optical strain sensor twin (implements :class:`slave.devices.AnalogSource`): the newest
+    DAQ sample of the fibre voltages (V), on the sensor's sample grid at or before now."""
+
+    channels = FIBRES
+
+    def __init__(self, world: World, cfg: StrainSensorConfig, rng: np.random.Generator) -> None:
+        self._w = world
+        self.model = StrainSensorModel(cfg, rng, world.rod.h)
+        self._period = 1.0 / cfg.rate_hz
+        self._latest: AnalogSample | None = None
+        self._fault: str | None = None
+        self._closed = False
+
+    def read(self) -> AnalogSample | None:
+        if self._closed:
+            raise DeviceError("strain sensor closed")
+        if self._fault is not None:
+            raise DeviceError(f"strain sensor: {self._fault}")
+        stamp = math.floor(self._w.t / self._period + 1e-9) * self._period
+        if self._latest is None or stamp > self._latest.stamp + 1e-12:
+            v = self.model.sample(self._w._q, stamp)
+            self._latest = AnalogSample(volts=(float(v[0]), float(v[1])), stamp=stamp)
+        return self._latest
+
+    def close(self) -> None:
+        self._closed = True
+
+    def fail(self, reason: str = "device lost") -> None:
+        self._fault = reason
+
+
 class SimTipTracker:
     """Camera + marker tracking twin (implements :class:`slave.devices.TipTracker`).
 
@@ -414,5 +453,5 @@ def _inside(px: np.ndarray, width: int, height: int) -> bool:
     return bool(np.all((px[:, 0] >= 0) & (px[:, 0] <= width - 1) & (px[:, 1] >= 0) & (px[:, 1] <= height - 1)))
 
 
-__all__ = ["World", "Truth", "SimActuator", "SimForceSensor", "SimTipTracker", "build_rod", "build_chain",
+__all__ = ["World", "Truth", "SimActuator", "SimForceSensor", "SimStrainSensor", "SimTipTracker", "build_rod", "build_chain",
            "free_tip_pose", "tissue_across_tip_path"]

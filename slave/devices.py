@@ -15,6 +15,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from shared.analog import AnalogSample
+
 
 class DeviceError(RuntimeError):
     """A device failed (timeout, protocol error, lost connection). The slave goes to safe hold."""
@@ -105,6 +107,20 @@ class TipTracker(Protocol):
     def latest(self) -> TipObservation | None:
         """Newest observation, or None when no frame has been processed yet or a marker
         is lost; raises DeviceError when the camera is gone."""
+        ...
+
+    def close(self) -> None: ...
+
+
+@runtime_checkable
+class AnalogSource(Protocol):
+    """Analog voltages with named ``channels`` (the optical strain sensor's fibres, V):
+    a serial ADC or a DAQ card (``slave.drivers.analog``), or the simulator's twin."""
+
+    channels: tuple[str, ...]
+
+    def read(self) -> AnalogSample | None:
+        """Newest sample, or None when none has arrived yet; raises DeviceError on failure."""
         ...
 
     def close(self) -> None: ...
