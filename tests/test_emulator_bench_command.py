@@ -12,6 +12,7 @@ import time
 import pytest
 
 from sim.emulators.stage import T_SERIES_STAGE
+from slave.drivers.analog import SerialAdc, SerialAdcConfig
 from slave.drivers.netft import NetFTConfig, NetFTSensor
 from slave.drivers.stage import StageConfig
 from slave.drivers.zaber_ascii import ZaberAsciiStage
@@ -34,7 +35,8 @@ def bench_process():
 def test_bench_serves_all_devices_and_stops_cleanly_on_sigterm(bench_process):
     line = bench_process.stdout.readline()
     endpoints = json.loads(line)
-    assert list(endpoints) == ["zaber_binary", "zaber_ascii", "netft"]
+    assert list(endpoints) == ["zaber_binary", "zaber_ascii", "netft", "strain_adc"]
+    assert re.fullmatch(r"/dev/pts/\d+", endpoints["strain_adc"])
     assert re.fullmatch(r"/dev/pts/\d+", endpoints["zaber_binary"])
     assert re.fullmatch(r"/dev/pts/\d+", endpoints["zaber_ascii"])
     host, port = endpoints["netft"].rsplit(":", 1)
@@ -50,7 +52,9 @@ def test_bench_serves_all_devices_and_stops_cleanly_on_sigterm(bench_process):
     stage = ZaberBinaryStage(StageConfig(port=endpoints["zaber_binary"], microstep_m=T_SERIES_STAGE.microstep_m))
     ascii_stage = ZaberAsciiStage(StageConfig(port=endpoints["zaber_ascii"], microstep_m=T_SERIES_STAGE.microstep_m))
     sensor = NetFTSensor(NetFTConfig(host=host, port=int(port), stale_after=0.2))
+    adc = SerialAdc(SerialAdcConfig(port=endpoints["strain_adc"], channels=("top", "bottom")))
     try:
+        v_relaxed = adc.read() or _first_sample(adc)
         sensor.bias()
         time.sleep(0.1)
         assert sensor.read().planar_magnitude < 0.01  # biased: only noise left (N)
@@ -62,8 +66,12 @@ def test_bench_serves_all_devices_and_stops_cleanly_on_sigterm(bench_process):
             time.sleep(0.05)
         assert force >= 0.03, f"no contact force seen through RDT ({force} N)"
         assert stage.read().position == pytest.approx(0.021, abs=2e-4)
+        # the tip bent: both fibres' voltages fell (eq 4.1: angle up, voltage down)
+        v_bent = adc.read()
+        assert v_bent.volts[0] < v_relaxed.volts[0] - 0.5 and v_bent.volts[1] < v_relaxed.volts[1] - 0.2
         assert ascii_stage.read().position == pytest.approx(0.003, abs=T_SERIES_STAGE.microstep_m)
     finally:
+        adc.close()
         sensor.close()
         stage.close()
         ascii_stage.close()
@@ -71,6 +79,16 @@ def test_bench_serves_all_devices_and_stops_cleanly_on_sigterm(bench_process):
     bench_process.send_signal(signal.SIGTERM)
     assert bench_process.wait(timeout=5) == 0
     assert "stopped" in bench_process.stderr.read()
+
+
+def _first_sample(adc, timeout=1.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        s = adc.read()
+        if s is not None:
+            return s
+        time.sleep(0.01)
+    raise AssertionError("no strain ADC sample")
 
 
 def test_bench_bad_arguments_exit_2_with_one_line():

@@ -2,16 +2,18 @@
 
 Starts a Zaber T-Series stage on the binary protocol (pty, paced at 9600 baud), a Zaber
 A/X-Series stage on the ASCII protocol (pty) — both 0.1905 µm per microstep, ≈ 25 mm of
-travel, position 0 at the handle's rest — and an ATI Net F/T box on RDT (UDP on
-loopback), prints where they are, then serves until SIGINT or SIGTERM.
-First line of output (``--json``)::
+travel, position 0 at the handle's rest — an ATI Net F/T box on RDT (UDP on loopback) and the
+optical strain sensor's serial ADC (pty, :mod:`sim.emulators.strain_adc`), prints where they
+are, then serves until SIGINT or SIGTERM. First line of output (``--json``)::
 
-    {"zaber_binary": "/dev/pts/N", "zaber_ascii": "/dev/pts/M", "netft": "127.0.0.1:PORT"}
+    {"zaber_binary": "/dev/pts/N", "zaber_ascii": "/dev/pts/M", "netft": "127.0.0.1:PORT",
+     "strain_adc": "/dev/pts/K"}
 
 The force box reads the simulated bench (``sim.world.World``, ``--force world``, the
 default): the handle of the World follows the stage chosen by ``--force-from`` and the
-wrench is what the World's force sensor measures. ``--force spring`` replaces the World
-by a spring wall on that stage's position (``--wall-mm``, ``--wall-stiffness``).
+wrench is what the World's force sensor measures, the ADC's voltages what its strain sensor
+reads. ``--force spring`` replaces the World by a spring wall on that stage's position
+(``--wall-mm``, ``--wall-stiffness``) and the voltages by the thesis' eq 4.2 of that position.
 Details about the stages (microstep sizes, travel) go to stderr.
 """
 from __future__ import annotations
@@ -29,6 +31,7 @@ from sim.emulators.force_source import ForceSource, SpringWall, WorldWrench
 from sim.emulators.netft import NetFTConfig, NetFTEmulator
 from sim.emulators.pty_port import SerialEmulator
 from sim.emulators.stage import T_SERIES_STAGE, StageModel
+from sim.emulators.strain_adc import HandleVoltages, StrainAdcDevice, WorldVoltages
 from sim.emulators.zaber_ascii import ZaberAsciiDevice
 from sim.emulators.zaber_binary import ZaberBinaryDevice
 
@@ -46,6 +49,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rdt-rate", type=float, default=1000.0, help="RDT records per second (default 1000)")
     parser.add_argument("--counts-per-force", type=float, default=1e6, help="force box calibration, counts/N")
     parser.add_argument("--counts-per-torque", type=float, default=1e6, help="force box calibration, counts/N·m")
+    parser.add_argument("--adc-rate", type=int, default=500, help="strain ADC samples per second at start-up (default 500)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until signalled)")
 
@@ -65,6 +69,8 @@ def _force_source(args: argparse.Namespace, stage: StageModel) -> tuple[ForceSou
 def run(args: argparse.Namespace) -> int:
     if not 0 <= args.netft_port < 65536:
         raise ValueError(f"--netft-port must be 0..65535, got {args.netft_port}")
+    if not 1 <= args.adc_rate <= 2000:
+        raise ValueError(f"--adc-rate must be 1..2000, got {args.adc_rate}")
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0, got {args.duration}")
     netft_config = NetFTConfig(counts_per_force=args.counts_per_force, counts_per_torque=args.counts_per_torque,
@@ -84,7 +90,12 @@ def run(args: argparse.Namespace) -> int:
         opened.append(ascii_)
         netft = NetFTEmulator(source, port=args.netft_port, config=netft_config)
         opened.append(netft)
-        endpoints = {"zaber_binary": binary.path, "zaber_ascii": ascii_.path, "netft": netft.endpoint}
+        stage = binary_stage if args.force_from == "binary" else ascii_stage
+        volts = WorldVoltages(source) if args.force == "world" else HandleVoltages(stage)
+        adc = SerialEmulator(StrainAdcDevice(volts, rate_hz=args.adc_rate), baud=None)
+        opened.append(adc)
+        endpoints = {"zaber_binary": binary.path, "zaber_ascii": ascii_.path, "netft": netft.endpoint,
+                     "strain_adc": adc.path}
         if args.json:
             print_json(endpoints)
         else:
