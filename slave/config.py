@@ -151,6 +151,14 @@ class Estimation:
     """First-order lag (s) of the tip behind the handle map; <0 = take from the calibration."""
     free_angle_dead_time: float = -1.0
     """Dead time (s) of the tip behind the handle; <0 = take from the calibration."""
+    strain_window: int = 10
+    """Strain-sensor samples averaged into one tip angle (at 500 Hz: 20 ms)."""
+    strain_period: float = 0.01
+    """Interval of the strain-only force estimate while the camera is off or stale, s."""
+    strain_takeover_s: float = 0.1
+    """The strain sensor alone drives the estimate once the newest camera frame is this old, s."""
+    camera_angle_sigma: float = math.radians(0.1)
+    """Standard deviation of the camera's tip angle, rad (weights the camera/strain fusion)."""
     tissue_harmonics: int = 1
     """Fourier harmonics in the quasi-periodic tissue-motion model (1 keeps the frequency lock
     most robust on near-sinusoidal motion; raise for cardiac waveforms)."""

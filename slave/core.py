@@ -33,11 +33,12 @@ from slave.control.angle import AngleController
 from slave.control.actuation import ActuationInverse
 from slave.control.force import ForceController
 from slave.control.compensation import MotionCompensator
-from slave.devices import Actuator, DeviceError, ForceSensor, TipObservation, TipTracker, Wrench
+from slave.devices import Actuator, AnalogSource, DeviceError, ForceSensor, TipObservation, TipTracker, Wrench
 from slave.estimation.bands import force_band
 from slave.estimation.force import ForceEstimate, ForceEstimator
 from slave.estimation.model import CatheterModel
 from slave.estimation.response import HandleResponse
+from slave.estimation.strain import StrainAngle, StrainHistory, StrainReading, fuse_angles
 from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
 
 
@@ -84,6 +85,10 @@ class SlaveState:
     loop_period: float
     loop_overruns: int
     shape: np.ndarray | None = field(default=None, compare=False)
+    strain_angle: float | None = None
+    """Tip angle from the optical strain sensor, rad (None without one)."""
+    force_source: str | None = None
+    """What the force estimate came from: ``camera``, ``strain`` or ``camera+strain``."""
 
     def measured(self) -> dict[str, Any]:
         """The ``slave/measured`` body (the endpoint adds ``v``/``seq``/``stamp``)."""
@@ -108,6 +113,8 @@ class SlaveState:
             "tissue_phase": tis.phase if tis is not None else None,
             "loop_period": self.loop_period,
             "loop_overruns": self.loop_overruns,
+            "strain_angle": self.strain_angle,
+            "force_source": self.force_source,
         }
 
     def feedback(self) -> dict[str, Any]:
@@ -122,7 +129,7 @@ class SlaveCore:
     def __init__(self, actuator: Actuator, tracker: TipTracker | None,
                  force_sensor: ForceSensor | None = None, calibration: Any = None,
                  config: SlaveConfig | None = None, delay_model: Any = None,
-                 response: HandleResponse | None = None) -> None:
+                 response: HandleResponse | None = None, strain: AnalogSource | None = None) -> None:
         self.config = config or SlaveConfig()
         self.actuator = actuator
         self.tracker = tracker
@@ -153,6 +160,19 @@ class SlaveCore:
         self._wrench: Wrench | None = None
         self._sensor_ok = True
         self._created: float | None = None
+        # optical strain sensor (ch. 4): a tip angle without the camera
+        self.strain_source = strain
+        self.strain: StrainAngle | None = None
+        if strain is not None:
+            fibres = getattr(calibration, "strain", None)
+            if not fibres:
+                raise ValueError("strain: a strain sensor needs a calibration with strain maps (its 'strain' section)")
+            self.strain = StrainAngle(fibres, strain.channels, window=self.config.estimation.strain_window)
+        self._strain_hist = StrainHistory()
+        self._strain_reading: StrainReading | None = None
+        self._strain_ok = True
+        self._next_strain_est: float | None = None
+        self._force_source: str | None = None
         # estimation
         self.model: CatheterModel | None = (CatheterModel(calibration, response)
                                             if calibration is not None else None)
@@ -268,6 +288,7 @@ class SlaveCore:
         stage_pos = self._read_actuator(now)
         new_obs = self._read_tracker(now)
         self._read_force_sensor(now)
+        strain = self._read_strain(now)
 
         # -- estimate
         if self.force_estimator is not None and stage_pos is not None:
@@ -276,9 +297,15 @@ class SlaveCore:
             self.actuation.observe_handle(now, stage_pos)
         if new_obs is not None:
             if self.force_estimator is not None:
-                self._force_est = self.force_estimator.update(new_obs)
+                self._force_est = self.force_estimator.update(self._with_strain(new_obs))
             if new_obs.tissue is not None and math.isfinite(new_obs.tissue):
                 self._tissue_est = self.tissue_estimator.update(new_obs.tissue, new_obs.stamp)
+        elif strain is not None and self.force_estimator is not None and self._camera_stale(now):
+            if self._next_strain_est is None or now >= self._next_strain_est - 1e-9:
+                self._next_strain_est = now + self.config.estimation.strain_period
+                obs = TipObservation(tip=(math.nan, math.nan, strain.angle), stamp=strain.stamp)
+                self._force_est = self.force_estimator.update(obs)
+                self._force_source = "strain"
         if self._tissue_est is not None:
             self._tissue_est = self.tissue_estimator.estimate(now)
         force_meas = self._wrench.planar_magnitude if self._wrench is not None else None
@@ -341,6 +368,8 @@ class SlaveCore:
             rejected=self._rejected, tissue=self._tissue_est,
             loop_period=self._period, loop_overruns=self._overruns,
             shape=obs.shape if obs is not None else None,
+            strain_angle=self._strain_reading.angle if self._strain_reading is not None else None,
+            force_source=self._force_source if est is not None else None,
         )
         self._last_state = state
         return state
@@ -441,10 +470,14 @@ class SlaveCore:
             if ref is not None and now - ref > lim.watchdog_timeout:
                 self._fault(safety.WATCHDOG, f"no valid target for {now - ref:.3f} s "
                                              f"(> {lim.watchdog_timeout:.3f} s)", now)
-            if self.tracker is not None:
+            if self.tracker is not None and not self._strain_fresh(now):
                 seen = self._last_obs_time if self._last_obs_time is not None else self._enabled_since
                 if seen is not None and now - seen > lim.camera_timeout:
                     self._fault(safety.CAMERA, f"camera stale: no tip observation for {now - seen:.3f} s", now)
+            if self.strain is not None and self.tracker is None and not self._strain_fresh(now):
+                r = self._strain_reading
+                self._fault(safety.STRAIN, "strain sensor stale: " + (
+                    "no sample" if r is None else f"last sample {now - r.stamp:.3f} s old"), now)
             if (self._mode is Mode.FORCE and self.config.feedback == "measured"
                     and self.force_sensor is not None):
                 w = self._wrench
@@ -477,6 +510,8 @@ class SlaveCore:
             persisting.add(safety.CAMERA)
         if not self._sensor_ok:
             persisting.add(safety.FORCE_SENSOR)
+        if not self._strain_ok:
+            persisting.add(safety.STRAIN)
         st = self._last_state
         if st is not None and (safety.over_hard_limit(st.force_measured, lim)
                                or safety.over_hard_limit(st.force_estimate, lim)):
@@ -544,6 +579,46 @@ class SlaveCore:
         self._sensor_ok = True
         if w is not None and all(math.isfinite(v) for v in (w.fx, w.fy, w.fz)):
             self._wrench = w
+
+    def _read_strain(self, now: float) -> StrainReading | None:
+        """The strain sensor's windowed tip angle (None without a sensor or a sample yet)."""
+        if self.strain is None:
+            return None
+        try:
+            sample = self.strain_source.read()
+        except DeviceError as exc:
+            self._strain_ok = False
+            self._fault(safety.STRAIN, f"strain sensor error: {exc}", now)
+            return None
+        self._strain_ok = True
+        if sample is not None and len(sample.volts) != len(self.strain_source.channels):
+            sample = None
+        r = self.strain.update(sample)
+        if r is not None:
+            self._strain_reading = r
+            self._strain_hist.push(r)
+        return r
+
+    def _strain_fresh(self, now: float) -> bool:
+        r = self._strain_reading
+        return bool(self._strain_ok and r is not None and now - r.stamp <= self.config.limits.camera_timeout)
+
+    def _camera_stale(self, now: float) -> bool:
+        """No camera, or its newest frame is older than ``strain_takeover_s``."""
+        if self.tracker is None or self._obs is None:
+            return True
+        return now - self._obs.stamp > self.config.estimation.strain_takeover_s
+
+    def _with_strain(self, obs: TipObservation) -> TipObservation:
+        """The camera frame with its tip angle fused with the strain angle at its exposure time."""
+        got = self._strain_hist.at(obs.stamp) if self.strain is not None and self._strain_ok else None
+        if got is None:
+            self._force_source = "camera"
+            return obs
+        phi, _ = fuse_angles(float(obs.tip[2]), self.config.estimation.camera_angle_sigma, *got)
+        self._force_source = "camera+strain"
+        return TipObservation(tip=(float(obs.tip[0]), float(obs.tip[1]), phi), stamp=obs.stamp,
+                              tissue=obs.tissue, shape=obs.shape)
 
     def _event(self, kind: str, reason: str, now: float) -> None:
         self._events.append(Event(kind=kind, reason=reason, stamp=float(now)))

@@ -27,6 +27,7 @@ MASTER_LOST = "master_lost"
 CAMERA = "camera"
 ACTUATOR = "actuator"
 FORCE_SENSOR = "force_sensor"
+STRAIN = "strain_sensor"
 HARD_FORCE = "hard_force"
 ESTIMATOR = "estimator"
 

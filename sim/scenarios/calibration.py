@@ -44,6 +44,8 @@ import numpy as np
 from shared.calibration import Calibration, Geometry, PRBParams, from_json, to_json
 from sim.config import BenchConfig, with_overrides
 from sim.world import World
+from shared.models.maps import StrainFiber
+from slave.estimation.strain import fit_strain
 from slave.estimation.calibrate import fit_free_tip_curve, fit_handle_map, fit_prb, fit_wall_friction, play_angles
 from slave.estimation.response import HandleResponse
 
@@ -51,7 +53,7 @@ NOMINAL_GEOMETRY = Geometry(flex_length=0.065, tip_length=0.015, diameter=7.0 / 
 """7-Fr ablation catheter: 65 mm flexing section + 15 mm rigid tip (thesis ch. 5)."""
 FAR_WALL = 0.5
 """Tissue height (m) out of reach: free space."""
-CACHE_VERSION = 7
+CACHE_VERSION = 8
 
 
 @dataclass(frozen=True)
@@ -84,11 +86,12 @@ class _Bench:
         self.w = World(cfg, seed=seed, handle0=handle0)
         self.fps = cfg.camera.fps
         self.w.force_sensor.bias()
-        self.log: list[tuple[float, float, float, float, float, float, float]] = []
+        self.log: list[tuple[float, ...]] = []
 
     def run(self, seconds: float, target: Callable[[float], float] | float) -> None:
         """Advance frame by frame, commanding ``target`` (m, or a function of t), logging
-        (t_frame, handle_at_frame, x, y, phi, fx, fy) for every fresh camera frame."""
+        (t_frame, handle_at_frame, x, y, phi, fx, fy, v_top, v_bottom) for every fresh camera
+        frame (the strain sensor's voltages read then)."""
         w = self.w
         step = w.cfg.sim.step_s
         sub = max(1, int(round(1.0 / (4 * self.fps * step))))  # ~4 commands per camera frame
@@ -111,7 +114,8 @@ class _Bench:
             last_stamp = obs.stamp
             d_at = float(np.interp(obs.stamp, hist_t, hist_d))
             fx, fy = (-wr.fx, -wr.fy) if wr is not None else (math.nan, math.nan)
-            self.log.append((obs.stamp, d_at, *obs.tip, fx, fy))
+            sv = w.strain_sensor.read()
+            self.log.append((obs.stamp, d_at, *obs.tip, fx, fy, *(sv.volts if sv is not None else (math.nan,) * 2)))
 
     def window(self, seconds: float) -> np.ndarray:
         """Log rows of the last ``seconds``."""
@@ -127,16 +131,18 @@ def _progress(msg: str, enabled: bool) -> None:
 def measure_handle_map(cfg: BenchConfig, seed: int = 0, settle_s: float = 5.0, verbose: bool = False
                        ) -> tuple[Any, dict[str, Any], np.ndarray]:
     """Push/pull branches from a settled free-space step sweep (camera angles); also returns
-    the free-space rows (0, 0, φ, x, y, φ) of the bent steps for the PRB fit."""
+    the free-space rows (0, 0, φ, x, y, φ) of the bent steps for the PRB fit. The report's
+    ``strain`` entry holds the sweep's settled strain voltages (``strain_maps`` fits them)."""
     free = with_overrides(cfg, {"tissue.point": [cfg.tissue.point[0], FAR_WALL]})
     bench = _Bench(free, seed)
     lo, hi = cfg.actuation.stage_min, cfg.actuation.stage_max
     up = np.concatenate([[lo], np.arange(max(lo, 0.006), hi - 1e-9, 0.001), [hi]])
     steps = [(d, 1) for d in up] + [(d, -1) for d in up[-2::-1]]
-    d_all, phi_all, dir_all, free_rows = [], [], [], []
+    d_all, phi_all, dir_all, free_rows, volts = [], [], [], [], []
     for i, (d, sign) in enumerate(steps):
         bench.run(settle_s, d)
         rows = bench.window(0.5)
+        volts.append(np.mean(rows[:, 7:9], axis=0))
         d_all.append(float(np.mean(rows[:, 1])))
         phi_all.append(float(np.mean(rows[:, 4])))
         dir_all.append(sign)
@@ -165,8 +171,21 @@ def measure_handle_map(cfg: BenchConfig, seed: int = 0, settle_s: float = 5.0, v
     report = {"handle_map_rmse_deg": {
         "push": math.degrees(hmap.push.report.rmse) if hmap.push.report else None,
         "pull": math.degrees(hmap.pull.report.rmse) if hmap.pull.report else None},
-        "handle_map_width_deg": math.degrees(hmap.width())}
+        "handle_map_width_deg": math.degrees(hmap.width()),
+        "strain": {"handle": d_all, "angle": phi_all, "direction": dir_all, "volts": np.asarray(volts).tolist()}}
     return hmap, report, np.asarray(free_rows, float)
+
+
+def strain_maps(sweep: dict[str, Any]) -> dict:
+    """The strain sensor's eq 4.1 maps from every settled step of the free-space sweep
+    (camera angle against voltage), and eq 4.2 from the push branch (handle against voltage)."""
+    v = np.asarray(sweep["volts"], float)
+    phi = np.asarray(sweep["angle"], float)
+    d = np.asarray(sweep["handle"], float)
+    push = np.asarray(sweep["direction"]) > 0
+    fibres = fit_strain(v, phi, None)
+    with_handle = fit_strain(v[push], phi[push], d[push])
+    return {k: StrainFiber(fibres[k].angle_of_voltage, with_handle[k].voltage_of_handle) for k in fibres}
 
 
 def measure_response(cfg: BenchConfig, hmap: Any, seed: int = 1, verbose: bool = False
@@ -249,8 +268,10 @@ def calibrate(cfg: BenchConfig, seed: int = 0, verbose: bool = False) -> BenchCa
     # the free rows run up the push branch to the largest angle, then down the pull branch
     curve = fit_free_tip_curve(free_rows[:int(np.argmax(free_rows[:, 5])) + 1], normal)
     model, ei, prb_rep = fit_prb(np.vstack([rows, free_rows]), NOMINAL_GEOMETRY, direction=None)
+    strain = strain_maps(rep.pop("strain"))
+    rep["strain_angle_rmse_deg"] = {k: math.degrees(f.angle_of_voltage.report.rmse) for k, f in strain.items()}
     cal = Calibration(catheter_id="cath0", geometry=NOMINAL_GEOMETRY, ei=ei,
-                      prb=PRBParams(gamma=model.gamma, k_theta=model.k_theta), handle_map=hmap,
+                      prb=PRBParams(gamma=model.gamma, k_theta=model.k_theta), handle_map=hmap, strain=strain,
                       source="fitted on the simulated bench (sim.scenarios.calibration)")
     report = {**rep, **prb_rep, "response": response.to_dict(), "wall_friction": mu}
     return BenchCalibration(cal, response, report, mu, curve)

@@ -4,8 +4,8 @@ A scripted master streams one target per tick (``target(t) -> (mode, value, comp
 a recorder samples the ground truth next to the slave's published state at ``record_hz``.
 Recorded columns (SI): t, true force magnitude, in_contact, handle, handle setpoint, true
 tip angle, true free tip angle, tissue position, the slave's force estimate (and the frame
-stamp it belongs to), its contact flag, its fed-back force, and the tissue frequency
-estimates (Kalman and direction-change).
+stamp it belongs to), its contact flag, its fed-back force, the tissue frequency
+estimates (Kalman and direction-change), force mode on, and the strain sensor's tip angle.
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ Target = Callable[[float], tuple[Mode, float, bool]]
 
 COLUMNS = ("t", "force", "in_contact", "handle", "handle_setpoint", "tip_angle", "free_tip_angle",
            "tissue", "force_est", "force_est_stamp", "contact_est", "force_feedback", "freq_kf", "freq_dc",
-           "mode_force")
+           "mode_force", "strain_angle")
 
 
 @dataclass
@@ -93,6 +93,7 @@ class ClosedLoop:
             tis.frequency_hz if tis is not None else math.nan,
             tis.frequency_dc_hz if tis is not None and tis.frequency_dc_hz is not None else math.nan,
             float(st.mode == Mode.FORCE.value),
+            st.strain_angle if st.strain_angle is not None else math.nan,
         ))
 
     def record(self) -> Record:

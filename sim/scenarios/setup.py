@@ -58,15 +58,23 @@ def calibration_overrides(bc: BenchCalibration) -> dict[str, Any]:
     return {"estimation.wall_friction": bc.wall_friction, "estimation.free_tip_curve": list(bc.free_tip_curve)}
 
 
+SENSORS = ("camera", "strain", "camera+strain")
+"""The ``sensors`` setting: which tip-angle sources the slave gets."""
+
+
 def build_slave(world: World, cfg: BenchConfig, feedback: str = "measured", rate_hz: float = 500.0,
                 overrides: Mapping[str, Any] | None = None, calibration: BenchCalibration | None = None,
-                verbose: bool = True) -> SlaveCore:
-    """A SlaveCore on the world's device twins with the bench calibration."""
+                verbose: bool = True, sensors: str = "camera") -> SlaveCore:
+    """A SlaveCore on the world's device twins with the bench calibration; ``sensors`` (one of
+    :data:`SENSORS`) says whether it gets the camera, the optical strain sensor or both."""
+    if sensors not in SENSORS:
+        raise ValueError(f"--set sensors={sensors}: expected one of {', '.join(SENSORS)}")
     bc = calibration or calibration_for(cfg, verbose=verbose)
     overrides = {**calibration_overrides(bc), **(overrides or {})}
-    return SlaveCore(world.actuator, world.tracker, force_sensor=world.force_sensor,
+    return SlaveCore(world.actuator, world.tracker if "camera" in sensors else None,
+                     force_sensor=world.force_sensor,
                      calibration=bc.calibration, config=slave_config(cfg, feedback, rate_hz, overrides),
-                     response=bc.response)
+                     response=bc.response, strain=world.strain_sensor if "strain" in sensors else None)
 
 
 def moving_wall_bench(freq_hz: float = 0.37, amplitude: float = 0.005, wall_y: float = WALL_Y,

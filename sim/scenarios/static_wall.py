@@ -6,7 +6,9 @@ departing from its free-space value and regulates the force through the handle w
 ``feedback`` = ``measured`` (force sensor) or ``estimated`` (sensorless, from the camera).
 Metrics over the last ``eval_s`` seconds; settling and overshoot from the first contact.
 Extra keys: ``settling_s``, ``overshoot_gf``, ``contact_detect_force_gf`` (true force when the
-slave first flagged contact), ``mean_force_gf``.
+slave first flagged contact), ``mean_force_gf``; with the strain sensor (``sensors`` = ``strain`` or
+``camera+strain``) ``strain_angle_rmse_deg`` and ``strain_angle_max_err_deg`` (its tip angle
+against the true one, over the whole run).
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ from sim.scenarios.setup import bench_with_wall, build_slave, default_bench
 from sim.world import World
 
 DEFAULTS = {"setpoint_gf": 15.0, "feedback": "measured", "duration_s": 8.0, "seed": 0, "vision": False,
+            "sensors": "camera",
             "wall_y_mm": 26.0, "handle0_mm": 14.0, "hold_s": 0.5, "eval_s": 2.0}
 
 
@@ -36,7 +39,8 @@ def run(settings: dict, bench_overrides: dict, slave_overrides: dict, verbose: b
         cfg = with_overrides(cfg, bench_overrides)
     world = World(cfg, seed=s["seed"], vision=s["vision"], handle0=s["handle0_mm"] * 1e-3)
     world.force_sensor.bias()  # the bench operator zeroes the sensor with the tip in free space
-    core = build_slave(world, cfg, feedback=s["feedback"], overrides=slave_overrides, verbose=verbose)
+    core = build_slave(world, cfg, feedback=s["feedback"], overrides=slave_overrides, verbose=verbose,
+                       sensors=s["sensors"])
     loop = ClosedLoop(world, core, verbose=verbose)
     loop.command(CommandKind.ENABLE)
     sp = s["setpoint_gf"] * GF
@@ -65,5 +69,11 @@ def metrics(rec, sp: float, t_eval: float, t_force: float) -> dict:
     out["contact_detect_force_gf"] = float(f[np.argmax(flagged)]) / GF if flagged.any() else None
     out["steady_state_error_est_gf"] = (abs(float(np.nanmean(ev["force_est"])) - float(np.mean(ev["force"]))) / GF
                                         if np.isfinite(ev["force_est"]).any() else None)
+    out["contact_flagged"] = bool(flagged.any())
+    err = rec["strain_angle"] - rec["tip_angle"]
+    if np.isfinite(err).any():
+        err = err[np.isfinite(err)]
+        out["strain_angle_rmse_deg"] = float(np.degrees(np.sqrt(np.mean(err ** 2))))
+        out["strain_angle_max_err_deg"] = float(np.degrees(np.max(np.abs(err))))
     out["faults"] = rec.faults
     return {k: (M.finite_or_none(v) if isinstance(v, float) else v) for k, v in out.items()}
