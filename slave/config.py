@@ -151,6 +151,9 @@ class Estimation:
     """First-order lag (s) of the tip behind the handle map; <0 = take from the calibration."""
     free_angle_dead_time: float = -1.0
     """Dead time (s) of the tip behind the handle; <0 = take from the calibration."""
+    strain_contact_threshold: float = math.radians(0.25)
+    """Tip angle held back from the free angle, beyond its free-space baseline, that signals
+    contact on a strain-sensor observation, rad (its noise is ~0.02°)."""
     strain_window: int = 10
     """Strain-sensor samples averaged into one tip angle (at 500 Hz: 20 ms)."""
     strain_period: float = 0.01

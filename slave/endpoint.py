@@ -89,6 +89,9 @@ class SlaveEndpoint:
         self.inputs_rejected = 0
         self._last_servo: tuple[int, float] | None = None  # (seq, receipt time on clock)
         self.master_alive = False
+        self.loop_stats: dict | None = None
+        """The control loop's recent statistics (``RateLoop.recent_stats``), published as
+        ``slave/measured`` ``loop`` when set (the process refreshes it from another thread)."""
         self.validate_outgoing = False
         """Check every published message against its schema (slow: tests and debugging)."""
 
@@ -225,6 +228,8 @@ class SlaveEndpoint:
         measured["tip_age"] = now - state.tip_stamp if state.tip_stamp is not None else None
         measured["servo_received"] = self.servo_received
         measured["master_alive"] = self.master_alive
+        if self.loop_stats is not None:
+            measured["loop"] = self.loop_stats
         self._publish(self._pub_measured, "measured", measured)
         self._publish(self._pub_feedback, "feedback", {**state.feedback(), "contact": state.contact})
         shape = state.shape

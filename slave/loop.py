@@ -6,6 +6,10 @@ monotonic clock (no drift: a late tick does not push the next deadline), sleepin
 It records every start-to-start period, so jitter (|period - nominal|) percentiles and the
 share of overruns (a tick that finished after the next deadline) are available as
 ``LoopStats``. Ticks missed after an overrun are skipped, not bunched.
+
+``recent_stats()`` gives the same figures over the last ``RECENT`` ticks and may be called from
+another thread while the loop runs (it copies a fixed ring buffer, never the growing history),
+so a process can publish its loop statistics without the loop thread computing percentiles.
 """
 from __future__ import annotations
 
@@ -17,6 +21,9 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+
+RECENT = 1024
+"""Ticks in the ring buffer of ``RateLoop.recent_stats``."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +75,7 @@ class RateLoop:
         self.ticks = 0
         self.overruns = 0
         self.skipped = 0
+        self._ring = np.full((2, RECENT), np.nan)  # rows: period, work (s)
 
     def stop(self) -> None:
         """Ask a running ``run`` to return after the current tick (thread-safe)."""
@@ -86,12 +94,15 @@ class RateLoop:
                 break
             self._wait_until(deadline)
             start = self._clock()
+            i = self.ticks % RECENT
             if last_start is not None:
                 self._periods.append(start - last_start)
+                self._ring[0, i] = start - last_start
             last_start = start
             self._tick(start)
             end = self._clock()
             self._work.append(end - start)
+            self._ring[1, i] = end - start
             self.ticks += 1
             deadline += self.period
             if end > deadline:
@@ -114,6 +125,21 @@ class RateLoop:
             jitter_max_us=float(jitter.max()),
             work_p99_us=float(np.percentile(work, 99)),
         )
+
+    def recent_stats(self) -> dict[str, float | int]:
+        """Jitter and work percentiles (µs) over the last ``RECENT`` ticks, with the run's
+        tick, overrun and skip counts; safe to call from another thread."""
+        ring = self._ring.copy()
+        per = ring[0][np.isfinite(ring[0])]
+        work = ring[1][np.isfinite(ring[1])]
+        jit = np.abs(per - self.period) * 1e6
+        out: dict[str, float | int] = {"rate_hz": self.rate_hz, "ticks": self.ticks, "overruns": self.overruns,
+                                       "skipped": self.skipped}
+        for name, arr in (("jitter", jit), ("work", work * 1e6)):
+            out[f"{name}_p50_us"] = float(np.percentile(arr, 50)) if arr.size else None
+            out[f"{name}_p99_us"] = float(np.percentile(arr, 99)) if arr.size else None
+            out[f"{name}_max_us"] = float(arr.max()) if arr.size else None
+        return out
 
     def _wait_until(self, deadline: float) -> None:
         remaining = deadline - self._clock()

@@ -39,6 +39,10 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--acl-master-user", help="access control: only this authenticated user may publish on master/*")
     p.add_argument("--stats", action="store_true", help="print loop statistics as JSON on exit")
     p.add_argument("--spin-us", type=float, default=100.0, help="busy-wait this long before each tick, µs")
+    p.add_argument("--realtime", action="store_true",
+                   help="run the control thread under SCHED_FIFO with memory locked (mlockall), where the "
+                        "system allows it; a clear message on stderr where it does not")
+    p.add_argument("--rt-priority", type=int, default=80, help="SCHED_FIFO priority with --realtime (1-99, default 80)")
     g = p.add_argument_group("simulated bench (--sim)")
     g.add_argument("--bench-config", metavar="FILE", help="sim bench configuration JSON")
     g.add_argument("--seed", type=int, default=0)
@@ -151,6 +155,8 @@ def build_hardware(args, limits):
 
 
 def run(args) -> int:
+    if not 1 <= args.rt_priority <= 99:
+        raise UsageError(f"--rt-priority: expected 1-99, got {args.rt_priority}")
     from slave.core import SlaveCore
     from slave.endpoint import SlaveEndpoint
     from slave.loop import RateLoop
@@ -194,16 +200,31 @@ def run(args) -> int:
     # callbacks need to hand over incoming targets (latency), and time.sleep is precise enough
     loop = RateLoop(cfg.rate_hz, tick, spin=args.spin_us * 1e-6)
 
+    stats_stop = threading.Event()
+
+    def _refresh_stats():  # off the loop thread: percentiles are not the loop's work
+        while not stats_stop.wait(1.0):
+            endpoint.loop_stats = loop.recent_stats()
+    # started before the switch to SCHED_FIFO: a thread inherits its creator's policy
+    threading.Thread(target=_refresh_stats, name="loop-stats", daemon=True).start()
+    rt = None
+    if args.realtime:
+        from slave.realtime import make_realtime
+        rt = make_realtime(args.rt_priority)
+        for problem in rt.problems:
+            print(f"catheter-slave: --realtime: {problem}; continuing without it", file=sys.stderr, flush=True)
+
     def _stop(*_):
         loop.stop()
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _stop)
         signal.signal(signal.SIGINT, _stop)
     print(json.dumps({"ready": True, "id": args.id, "listen": list(topts.listen), "sim": bool(args.sim),
-                      "zid": str(session.zid())}), flush=True)
+                      "zid": str(session.zid()), "realtime": rt.to_dict() if rt is not None else None}), flush=True)
     try:
         stats = loop.run(duration=args.duration)
     finally:
+        stats_stop.set()
         endpoint.close()
         session.close()
         for dev in (actuator, tracker, sensor):
@@ -213,6 +234,7 @@ def run(args) -> int:
                 except Exception:
                     pass
     if args.stats:
-        print(json.dumps({"loop": stats.to_dict(), "rejected": endpoint.inputs_rejected,
+        print(json.dumps({"loop": stats.to_dict(), "realtime": rt.to_dict() if rt is not None else None,
+                          "rejected": endpoint.inputs_rejected,
                           "servo_received": endpoint.servo_received}), flush=True)
     return 0

@@ -21,7 +21,10 @@ holds the tip back from where the free tip would be, by ~1 mm per gf along the n
 times the camera's position noise, where the angle departure (~1° per gf) is about one noise
 σ — so the tip's displacement off the free curve, beyond a free-space baseline that absorbs
 the slowly varying error of the predicted free angle, flags contact below 1 gf. While it
-listens its verdict stands, either way; otherwise the angle channel decides.
+listens its verdict stands, either way; otherwise the angle channel decides. An angle-only
+observation (the optical strain sensor's: no tip position, but an angle noise far below the
+camera's) gets the same baseline logic on the angle held back from the free angle
+(``strain_contact_threshold``), the thesis' §4.5.1 detection from the strain sensor's trend.
 
 The handle response runs at loop rate (``advance``), the estimate at frame rate
 (``update``); both are cheap (a few exponentials and one Newton solve per frame).
@@ -82,6 +85,7 @@ class ForceEstimator:
         self._slide_anchor: float | None = None
         self._slide_pos = 0.0
         self._pos = _PositionChannel()
+        self._strain_ch = _PositionChannel()
         self.last: ForceEstimate | None = None
 
     @property
@@ -104,6 +108,7 @@ class ForceEstimator:
         self._init = []
         self._slide_anchor = None
         self._pos = _PositionChannel()
+        self._strain_ch = _PositionChannel()
         self.last = None
 
     def advance(self, t: float, handle: float) -> float:
@@ -134,7 +139,10 @@ class ForceEstimator:
         by +90°), −1 the other way, in between while it sticks. The position is averaged
         over a few frames first (``friction_smoothing``)."""
         n = self.config.contact_direction
-        p = -math.sin(n) * tip_x + math.cos(n) * tip_y
+        return self._friction_play(-math.sin(n) * tip_x + math.cos(n) * tip_y)
+
+    def _friction_play(self, p: float) -> float:
+        """The play operator on the tip's position ``p`` (m) along the wall tangent."""
         w = self.config.friction_play
         if self._slide_anchor is None:
             self._slide_anchor = self._slide_pos = p
@@ -146,9 +154,16 @@ class ForceEstimator:
         """Direction (rad) of the tissue's force on the tip for this frame: the normal leaned
         along the friction cone by the sliding state."""
         cfg = self.config
-        if not (cfg.wall_friction > 0 and finite(float(obs.tip[0]), float(obs.tip[1]))):
+        if not cfg.wall_friction > 0:
             return cfg.contact_direction
-        s = self.friction_state(float(obs.tip[0]), float(obs.tip[1]))
+        if finite(float(obs.tip[0]), float(obs.tip[1])):
+            s = self.friction_state(float(obs.tip[0]), float(obs.tip[1]))
+        elif self._phi_free is not None:
+            # no tip position (the strain sensor gives only the angle): the free tip's motion
+            # along the wall stands in for the way the pressed tip is driven to slide
+            s = self._friction_play(self.model.normal_position(self._phi_free, cfg.contact_direction + 0.5 * math.pi))
+        else:
+            return cfg.contact_direction
         return cfg.contact_direction - math.atan(cfg.wall_friction * s)
 
     def _position_contact(self, obs: TipObservation, phi_free: float, phi_free_prev: float) -> bool | None:
@@ -156,16 +171,35 @@ class ForceEstimator:
         threshold; False while it listens (a quasi-static push, baseline taken in free space)
         and the tip is on its free curve; None when it has no say."""
         cfg = self.config
-        ch = self._pos
         if not cfg.free_tip_curve or not finite(float(obs.tip[0]), float(obs.tip[1])):
             return None
-        dt = obs.stamp - ch.stamp if ch.stamp is not None else 0.0
-        ch.stamp = obs.stamp
-        rate = (phi_free - phi_free_prev) / dt if dt > 0 else 0.0
         n = cfg.contact_direction
         # displacement along the contact direction off the free tip at phi_free (m)
         resid = (math.cos(n) * float(obs.tip[0]) + math.sin(n) * float(obs.tip[1])
                  - float(np.polyval(cfg.free_tip_curve, phi_free)))
+        return self._baseline_contact(self._pos, obs.stamp, resid, phi_free, phi_free_prev,
+                                      cfg.position_contact_threshold)
+
+    def _strain_contact(self, obs: TipObservation, phi_free: float, phi_free_prev: float) -> bool | None:
+        """Angle channel with a free-space baseline, for an angle-only observation (the strain
+        sensor's, whose noise is a small fraction of the camera's): the tip angle held back
+        from the free angle, beyond its baseline, by more than ``strain_contact_threshold``
+        during a quasi-static push (thesis §4.5.1: the change in the voltage trend at touch)."""
+        if finite(float(obs.tip[0]), float(obs.tip[1])):
+            return None
+        return self._baseline_contact(self._strain_ch, obs.stamp, phi_free - float(obs.tip[2]), phi_free,
+                                      phi_free_prev, self.config.strain_contact_threshold)
+
+    def _baseline_contact(self, ch: "_PositionChannel", stamp: float, resid: float, phi_free: float,
+                          phi_free_prev: float, thr: float) -> bool | None:
+        """A residual that grows with the contact force, against a baseline taken in free
+        space while the knob pushes slowly: True beyond ``thr``, False back near the baseline
+        (the baseline then follows the slow error of the predicted free angle), None when the
+        channel does not listen."""
+        cfg = self.config
+        dt = stamp - ch.stamp if ch.stamp is not None else 0.0
+        ch.stamp = stamp
+        rate = (phi_free - phi_free_prev) / dt if dt > 0 else 0.0
         if 0.0 < rate < cfg.position_gate_rate:
             ch.run += 1
         else:
@@ -179,7 +213,6 @@ class ForceEstimator:
             ch.baseline, ch.count = resid, 1
             return None
         rel = resid - ch.baseline
-        thr = cfg.position_contact_threshold
         armed = ch.count >= cfg.position_warmup_frames
         if armed and rel > thr:
             ch.above += 1
@@ -221,6 +254,8 @@ class ForceEstimator:
         self._phi_free = phi_free = self.model.free_angle_play(float(handle), self._phi_free)
         departure = phi - phi_free
         pos_contact = self._position_contact(obs, phi_free, phi_free_prev)
+        if pos_contact is None:
+            pos_contact = self._strain_contact(obs, phi_free, phi_free_prev)
         # contact decision on a short average of the departure (camera angle noise ~0.5°)
         a = cfg.contact_smoothing
         self._dep_filt = departure if self._dep_filt is None else self._dep_filt + a * (departure - self._dep_filt)
