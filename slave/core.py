@@ -39,6 +39,7 @@ from slave.estimation.force import ForceEstimate, ForceEstimator
 from slave.estimation.model import CatheterModel
 from slave.estimation.response import HandleResponse
 from slave.estimation.strain import StrainAngle, StrainHistory, StrainReading, fuse_angles
+from slave.estimation.worker import LatestWorker
 from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
 
 
@@ -129,7 +130,8 @@ class SlaveCore:
     def __init__(self, actuator: Actuator, tracker: TipTracker | None,
                  force_sensor: ForceSensor | None = None, calibration: Any = None,
                  config: SlaveConfig | None = None, delay_model: Any = None,
-                 response: HandleResponse | None = None, strain: AnalogSource | None = None) -> None:
+                 response: HandleResponse | None = None, strain: AnalogSource | None = None,
+                 frame_worker: bool = False) -> None:
         self.config = config or SlaveConfig()
         self.actuator = actuator
         self.tracker = tracker
@@ -181,6 +183,11 @@ class SlaveCore:
         self.tissue_estimator = TissueMotionEstimator(self.config.estimation)
         self._force_est: ForceEstimate | None = None
         self._tissue_est: TissueEstimate | None = None
+        # frame_worker: the per-frame force estimate runs on a worker thread (real-time runs);
+        # the loop submits each new observation and uses the newest finished estimate
+        self._worker: LatestWorker | None = (LatestWorker(self._estimate_frame, "force-estimator")
+                                             if frame_worker and self.force_estimator is not None else None)
+        self._worker_count = 0
         # control
         self.delay_model = delay_model if delay_model is not None else getattr(calibration, "delay", None)
         self.actuation: ActuationInverse | None = (ActuationInverse(self.model)
@@ -297,15 +304,16 @@ class SlaveCore:
             self.actuation.observe_handle(now, stage_pos)
         if new_obs is not None:
             if self.force_estimator is not None:
-                self._force_est = self.force_estimator.update(self._with_strain(new_obs))
+                self._estimate(self._with_strain(new_obs))
             if new_obs.tissue is not None and math.isfinite(new_obs.tissue):
                 self._tissue_est = self.tissue_estimator.update(new_obs.tissue, new_obs.stamp)
         elif strain is not None and self.force_estimator is not None and self._camera_stale(now):
             if self._next_strain_est is None or now >= self._next_strain_est - 1e-9:
                 self._next_strain_est = now + self.config.estimation.strain_period
                 obs = TipObservation(tip=(math.nan, math.nan, strain.angle), stamp=strain.stamp)
-                self._force_est = self.force_estimator.update(obs)
+                self._estimate(obs)
                 self._force_source = "strain"
+        self._collect_estimate()
         if self._tissue_est is not None:
             self._tissue_est = self.tissue_estimator.estimate(now)
         force_meas = self._wrench.planar_magnitude if self._wrench is not None else None
@@ -579,6 +587,39 @@ class SlaveCore:
         self._sensor_ok = True
         if w is not None and all(math.isfinite(v) for v in (w.fx, w.fy, w.fz)):
             self._wrench = w
+
+    def _estimate_frame(self, obs: TipObservation) -> ForceEstimate:
+        return self.force_estimator.update(obs)
+
+    def _estimate(self, obs: TipObservation) -> None:
+        """The force estimate for a new observation: now, or handed to the frame worker."""
+        if self._worker is not None:
+            self._worker.submit(obs)
+        else:
+            self._force_est = self.force_estimator.update(obs)
+
+    def _collect_estimate(self) -> None:
+        """Take the frame worker's newest estimate (a failed one is an estimator fault)."""
+        if self._worker is None:
+            return
+        res = self._worker.latest()
+        if res is None or res.count == self._worker_count:
+            return
+        self._worker_count = res.count
+        if res.error is not None:
+            self._fault(safety.ESTIMATOR, f"force estimator failed: {res.error!r}", self._last_tick or 0.0)
+            return
+        self._force_est = res.value
+
+    @property
+    def helper_threads(self) -> tuple:
+        """Threads the loop relies on (the frame worker), for real-time scheduling."""
+        return (self._worker.thread,) if self._worker is not None else ()
+
+    def close(self) -> None:
+        """Stop the frame worker (if any)."""
+        if self._worker is not None:
+            self._worker.close()
 
     def _read_strain(self, now: float) -> StrainReading | None:
         """The strain sensor's windowed tip angle (None without a sensor or a sample yet)."""

@@ -13,7 +13,9 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import errno
+import gc
 import os
+import threading
 from dataclasses import dataclass, field
 
 MCL_CURRENT = 1
@@ -44,18 +46,30 @@ def _why(exc: OSError, what: str, remedy: str) -> str:
     return f"{what} refused ({name}: {exc.strerror}); {remedy}"
 
 
-def make_realtime(priority: int = DEFAULT_PRIORITY, lock_memory: bool = True) -> RealtimeStatus:
-    """SCHED_FIFO at ``priority`` for the calling thread, and ``mlockall`` if ``lock_memory``."""
+def make_realtime(priority: int = DEFAULT_PRIORITY, lock_memory: bool = True,
+                  helpers: tuple[threading.Thread, ...] = ()) -> RealtimeStatus:
+    """SCHED_FIFO at ``priority`` for the calling thread, and ``mlockall`` if ``lock_memory``.
+
+    ``helpers``: running threads the control thread waits on for the GIL (the frame worker):
+    they get SCHED_FIFO one level below, because a time-shared thread preempted by a CPU-bound
+    neighbour while it holds the GIL would stall the control thread for a whole time slice
+    (priority inversion). The collector is frozen too (``gc.freeze``): objects made during
+    set-up are never scanned again, so a collection on the control thread stays short."""
     if not (isinstance(priority, int) and 1 <= priority <= 99):
         raise ValueError(f"priority must be an integer 1-99, got {priority!r}")
     problems: list[str] = []
     fifo = False
+    gc.collect()
+    gc.freeze()
     if not hasattr(os, "sched_setscheduler"):
         problems.append("SCHED_FIFO is not available on this platform (no os.sched_setscheduler)")
     else:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
             fifo = True
+            for th in helpers:
+                if th.native_id is not None and th.is_alive():
+                    os.sched_setscheduler(th.native_id, os.SCHED_FIFO, os.sched_param(max(priority - 1, 1)))
         except OSError as exc:
             problems.append(_why(exc, f"sched_setscheduler(SCHED_FIFO, {priority})",
                                  "run as root, grant CAP_SYS_NICE, or raise RLIMIT_RTPRIO (ulimit -r)"))

@@ -183,7 +183,7 @@ def run(args) -> int:
     if sensor is not None:
         sensor.bias()  # zero the force sensor with the catheter unloaded, before anything moves
     core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
-                     response=response)
+                     response=response, frame_worker=True)
     session = open_session(topts)
     validator = InboundValidator(max_age=args.max_age or cfg.limits.watchdog_timeout)
     endpoint = SlaveEndpoint(session, core, keys, validator=validator, scene=scene)
@@ -210,7 +210,7 @@ def run(args) -> int:
     rt = None
     if args.realtime:
         from slave.realtime import make_realtime
-        rt = make_realtime(args.rt_priority)
+        rt = make_realtime(args.rt_priority, helpers=core.helper_threads)
         for problem in rt.problems:
             print(f"catheter-slave: --realtime: {problem}; continuing without it", file=sys.stderr, flush=True)
 
@@ -227,6 +227,7 @@ def run(args) -> int:
         stats_stop.set()
         endpoint.close()
         session.close()
+        core.close()
         for dev in (actuator, tracker, sensor):
             if dev is not None and hasattr(dev, "close"):
                 try:

@@ -127,11 +127,10 @@ class ForceEstimator:
         if not self._eff:
             return None
         t = t - self.response.dead_time_s
-        if t >= self._eff[-1][0]:
-            return self._eff[-1][1]
-        ts = np.fromiter((e[0] for e in self._eff), float, len(self._eff))
-        vs = np.fromiter((e[1] for e in self._eff), float, len(self._eff))
-        return float(np.interp(t, ts, vs))
+        eff = np.array(list(self._eff))  # one C-level copy: ``advance`` may append from another thread
+        if t >= eff[-1, 0]:
+            return float(eff[-1, 1])
+        return float(np.interp(t, eff[:, 0], eff[:, 1]))
 
     def friction_state(self, tip_x: float, tip_y: float) -> float:
         """Play-operator friction state s ∈ [−1, 1] after the tip reached (tip_x, tip_y) (m):
