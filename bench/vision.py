@@ -1,6 +1,6 @@
 """Frames per second of the vision functions on 640×480 frames, on one core.
 
-    python bench/vision.py --json [--frames N] [--source synthetic|sim]
+    python bench/vision.py --json [--frames N] [--source synthetic|sim]   # also on tissue frames
     python bench/vision.py --accuracy --json     # accuracy against the simulator's truth
 
 Frames are rendered once (the simulator's renderer when available, else an OpenCV drawing of
@@ -9,6 +9,11 @@ rounds is reported. OpenCV and the BLAS under numpy are held to one thread, and 
 figures (``*_fps``) count the CPU time of that thread, so they are frames per second of one
 core whatever else the shared machine runs; ``*_wall_fps`` beside them is the wall-clock
 rate this run got (lower when other processes share the core).
+
+``track_markers_tissue_fps`` runs ``track_markers`` on the same frames with a textured pink
+tissue wall and a blue disc painted over their upper part (``sim.tissue_texture``), and
+``tissue_frames_tracked`` / ``tissue_frames_wrong`` count the frames with a pose and those whose
+markers moved off the clean frame's (a tissue blob taken for a marker).
 """
 from __future__ import annotations
 
@@ -55,6 +60,32 @@ def _synthetic_frames(n: int) -> tuple[list[np.ndarray], float, tuple[float, flo
 def _sim_frames(n: int) -> tuple[list[np.ndarray], float, tuple[float, float]]:
     from sim.calibration_session import render_handle_sweep_frames
     return render_handle_sweep_frames(n)
+
+
+TISSUE_ROW = 150
+"""The painted tissue wall covers the rows above this one (the tip stays below it)."""
+
+
+def _tissue_frames(frames: list[np.ndarray]) -> list[np.ndarray]:
+    """``frames`` with a pink tissue wall painted over their rows above ``TISSUE_ROW``."""
+    from sim.tissue_texture import paint_tissue
+    rng = np.random.default_rng(7)
+    return [paint_tissue(f, (0.0, float(TISSUE_ROW)), (0.0, 1.0), rng) for f in frames]
+
+
+def _tissue_check(clean, tissue, mm_per_px, base) -> dict:
+    """Poses found on the tissue frames, and how many moved off the clean frame's by > 0.5 px
+    (a tissue blob taken for a marker)."""
+    found = wrong = 0
+    for c, t in zip(clean, tissue):
+        rc, rt = track_markers(c, mm_per_px, base), track_markers(t, mm_per_px, base)
+        if rt is None:
+            continue
+        found += 1
+        if rc is None or any(np.hypot(*(np.subtract(rt[k], rc[k]))) > 0.5 * mm_per_px
+                             for k in ("proximal_mm", "distal_mm")):
+            wrong += 1
+    return {"tissue_frames_tracked": found, "tissue_frames_wrong": wrong}
 
 
 def _accuracy(n_per_handle: int = 3, verbose: bool = False) -> dict:
@@ -177,7 +208,12 @@ def main(argv: list[str] | None = None) -> int:
                      lambda f: extract_centerline_detailed(f, mm_per_px, base, method="trace"))):
         cpu, wall = _fps(fn, frames, args.rounds)
         out[f"{key}_fps"], out[f"{key}_wall_fps"] = round(cpu, 1), round(wall, 1)
-    out["targets"] = {"track_markers_fps": 500, "extract_centerline_fps": 100}
+    if source == "sim":
+        tissue = _tissue_frames(frames)
+        cpu, wall = _fps(lambda f: track_markers(f, mm_per_px, base), tissue, args.rounds)
+        out["track_markers_tissue_fps"], out["track_markers_tissue_wall_fps"] = round(cpu, 1), round(wall, 1)
+        out.update(_tissue_check(frames, tissue, mm_per_px, base))
+    out["targets"] = {"track_markers_fps": 500, "track_markers_tissue_fps": 500, "extract_centerline_fps": 100}
     _bench.emit(out, args.json)
     return 0
 

@@ -46,7 +46,7 @@ def test_second_red_object_off_the_catheter_is_ignored():
     t = shape(curvature_profile(0.02))
     img = render(t, distractor_px=(600.0, 450.0, 10.0))
     r = track_markers_detailed(img, MM_PER_PX, BASE_PX)
-    assert r.ok and len(r.candidates) == 3
+    assert r.ok and len(r.candidates) == 2   # far from the dark catheter: not even measured
     assert r.angle_deg == pytest.approx(t.tip_angle_deg, abs=0.5)
 
 

@@ -5,9 +5,11 @@ marker candidates, and the tip pose follows from the centroids of the proximal a
 marker. Centroids are weighted by the red score so that anti-aliased edges count in
 proportion and the estimate is sub-pixel.
 
-To never report a wrong pose, a candidate only counts as a marker when it sits on the dark
-catheter (dark pixels in a ring around it), and more candidates than can be told apart give
-no pose: ``track_markers`` returns None and ``track_markers_detailed`` says why.
+To never report a wrong pose, a candidate only counts as a marker when it is saturated red
+(tissue pink, however red its flecks, has green and blue well above half its red) and sits on
+the dark catheter (dark pixels in a ring around it); a red region with no dark pixel near it is
+not even measured, so tissue in view costs next to nothing. More candidates than can be told
+apart give no pose: ``track_markers`` returns None and ``track_markers_detailed`` says why.
 """
 from __future__ import annotations
 
@@ -20,14 +22,31 @@ import numpy as np
 
 from slave.vision.image import PixelFrame, check_bgr, redness, weighted_centroid
 
+
+def marker_score(image_bgr: np.ndarray) -> np.ndarray:
+    """Saturated-red score per pixel, uint8: R - max(G, B) where max(G, B) <= MAX_GB_SHARE·R, else 0."""
+    b, g, r = cv2.split(image_bgr)
+    gb = cv2.max(g, b)
+    saturated = cv2.compare(gb, cv2.multiply(r, MAX_GB_SHARE, dtype=cv2.CV_8U), cv2.CMP_LE)
+    return cv2.bitwise_and(cv2.subtract(r, gb), saturated)
+
 RED_THRESHOLD = 60
 """Red score (R - max(G, B), 0-255) above which a pixel belongs to a marker candidate."""
+MAX_GB_SHARE = 0.45
+"""A marker pixel's green and blue stay below this share of its red: the markers are saturated
+red, where tissue pink (R high, G and B well above half of it) is not, however red its
+texture, so pink areas never become candidates."""
 WEIGHT_FLOOR = 12
 """Red score below which a pixel adds no weight to a centroid (camera noise)."""
 MIN_DARK_FRACTION = 0.08
 """Share of dark pixels in the ring around a candidate for it to count as on the catheter."""
 MIN_SEPARATION_PX = 3.0
 """Closer centroids give no usable tip angle."""
+DARK_SHARE = 0.6
+"""A pixel whose brightest channel is below this share of the frame's bright level (90th
+percentile) is catheter: dark in every channel, where a deep tissue pink is bright in red."""
+NEAR_DARK_STEPS = 3
+"""A candidate must have a dark pixel within this many detection steps of its coarse region."""
 DETECT_STEP = 4
 """Pixel step of the detection pass: marker discs must be at least ~2 steps (8 px) across
 (a 7-Fr disc is ~12 px at the bench's 0.2 mm/px); they are measured at full resolution."""
@@ -38,7 +57,7 @@ class LossReason(str, Enum):
 
     NO_MARKERS = "no_markers"          # no red region at all (also: channels swapped, blank frame)
     ONE_MARKER = "one_marker"          # only one marker on the catheter: the other is occluded or out of view
-    OFF_CATHETER = "off_catheter"      # red regions exist but none sits on the catheter
+    OFF_CATHETER = "off_catheter"      # red regions near the catheter exist but none sits on it
     AMBIGUOUS = "ambiguous"            # more red regions on the catheter than can be told apart
     TOO_CLOSE = "too_close"            # the two centroids nearly coincide: no angle
 
@@ -93,11 +112,21 @@ def _candidates(image: np.ndarray, min_area_px: int) -> list[MarkerCandidate]:
     h, w = image.shape[:2]
     k = DETECT_STEP
     small = cv2.resize(image, (w // k, h // k), interpolation=cv2.INTER_NEAREST)
-    _, mask = cv2.threshold(redness(small), RED_THRESHOLD - 1, 255, cv2.THRESH_BINARY)
+    _, mask = cv2.threshold(marker_score(small), RED_THRESHOLD - 1, 255, cv2.THRESH_BINARY)
     n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     found: list[MarkerCandidate] = []
+    if n < 2:
+        return found
+    # a marker sits on the dark catheter: a region with no dark pixel near it on the coarse
+    # copy (a red fleck on the tissue or the background) is not worth measuring
+    value = _value(small)
+    dark = cv2.erode(value, np.ones((2 * NEAR_DARK_STEPS + 1,) * 2, np.uint8))   # local minimum
+    dark_level = DARK_SHARE * float(np.percentile(value[::4, ::4], 90))  # a sparse sample suffices
     for i in range(1, n):
-        x, y, bw, bh = (k * int(c) for c in stats[i][:4])
+        sx, sy, sw, sh = (int(c) for c in stats[i][:4])
+        if int(dark[sy:sy + sh, sx:sx + sw].min()) >= dark_level:
+            continue
+        x, y, bw, bh = k * sx, k * sy, k * sw, k * sh
         pad = max(6, (bw + bh) // 4)
         u0, v0 = max(x - pad, 0), max(y - pad, 0)
         u1, v1 = min(x + bw + pad, w), min(y + bh + pad, h)
@@ -110,8 +139,7 @@ def _candidates(image: np.ndarray, min_area_px: int) -> list[MarkerCandidate]:
 def _measure(patch: np.ndarray, centre: tuple[float, float], pad: int,
              min_area_px: int) -> tuple[float, float, int, bool] | None:
     """Weighted centroid (patch px), area and on-catheter test of the red region nearest ``centre``."""
-    red = redness(patch)
-    _, mask = cv2.threshold(red, RED_THRESHOLD - 1, 255, cv2.THRESH_BINARY)
+    _, mask = cv2.threshold(marker_score(patch), RED_THRESHOLD - 1, 255, cv2.THRESH_BINARY)
     n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n < 2:
         return None
@@ -120,24 +148,39 @@ def _measure(patch: np.ndarray, centre: tuple[float, float], pad: int,
     if area < min_area_px:
         return None
     own = (labels == i).astype(np.uint8)
-    near = cv2.dilate(own, np.ones((5, 5), np.uint8))          # anti-aliased rim of this region only
-    c = weighted_centroid(cv2.subtract(red, WEIGHT_FLOOR) * near)
+    near = cv2.dilate(own, np.ones((5, 5), np.uint8))          # the region and its anti-aliased rim
+    ring = _ring(own, near, pad)
+    red = redness(patch)
+    # weights: the plain red score (the rim over the light background is less saturated than
+    # the disc; cutting it would bias the centroid), above what the surroundings score (a pink
+    # tissue next to the marker would pull the centroid toward it)
+    floor = max(WEIGHT_FLOOR, int(np.percentile(red[ring], 90)) if ring.any() else 0)
+    c = weighted_centroid(cv2.subtract(red, floor) * near)
     if c is None:
         return None
-    return c[0], c[1], area, _on_catheter(patch, own, pad)
+    return c[0], c[1], area, _on_catheter(patch, ring)
 
 
-def _on_catheter(patch_bgr: np.ndarray, own: np.ndarray, pad: int) -> bool:
-    """True when dark (catheter) pixels touch the region: a ring just outside it holds some."""
+def _value(image_bgr: np.ndarray) -> np.ndarray:
+    """max(B, G, R) per pixel: dark in every channel is the catheter; a deep pink is not."""
+    b, g, r = cv2.split(image_bgr)
+    return cv2.max(cv2.max(b, g), r)
+
+
+def _ring(own: np.ndarray, near: np.ndarray, pad: int) -> np.ndarray:
+    """Boolean ring just outside a region's rim ``near``, about ``pad``/2 px wide."""
     k = max(3, pad // 2) * 2 + 1
     outer = cv2.dilate(own, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
-    inner = cv2.dilate(own, np.ones((5, 5), np.uint8))
-    ring = (outer > 0) & (inner == 0)
+    return (outer > 0) & (near == 0)
+
+
+def _on_catheter(patch_bgr: np.ndarray, ring: np.ndarray) -> bool:
+    """True when dark (catheter) pixels touch the region: the ring just outside it holds some."""
     if not ring.any():
         return False
-    gray = cv2.cvtColor(patch_bgr, cv2.COLOR_BGR2GRAY)[ring].astype(np.float32)
+    gray = _value(patch_bgr)[ring].astype(np.float32)
     bright = float(np.percentile(gray, 90))
-    dark = gray < 0.6 * bright
+    dark = gray < DARK_SHARE * bright
     return bright > 0 and float(dark.mean()) >= MIN_DARK_FRACTION
 
 
