@@ -139,8 +139,17 @@ class Estimation:
     its cone edge)."""
     contact_angle_threshold: float = math.radians(0.7)
     """Tip angle departure from the free-space angle that signals contact, rad."""
-    contact_smoothing: float = 0.5
-    """Per-frame weight of the new departure in its running average (1 = no averaging)."""
+    contact_rate_allowance: float = 0.06
+    """Added to the angle channel's threshold per rad/s of the free angle's rate, s: the
+    timing error of the handle response model (lag and creep) under fast knob motion."""
+    contact_motion_allowance: float = 0.06
+    """Added to the angle channel's threshold per radian of the free angle's recent travel
+    (dimensionless: rad of threshold per rad of travel)."""
+    contact_motion_time: float = 1.0
+    """Memory of that recent travel, s (leaky sum: the lag and creep error fades over ~1 s)."""
+    contact_smoothing: float = 0.3
+    """Per-frame weight of the new departure in its running average (1 = no averaging): the
+    camera angle's noise (~0.5° per frame) must not cross the threshold in free space."""
     contact_release_ratio: float = 0.5
     """Contact clears when the departure falls below this share of the threshold."""
     contact_frames: int = 2

@@ -57,4 +57,4 @@ def test_cli_prints_one_json_line_and_rejects_bad_input():
     bad = subprocess.run([sys.executable, "-m", "sim.cli", "scenario", "static-wall", "--set", "seed=x", "--json"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
-    assert set(SCENARIOS) == {"static-wall", "angle-track", "moving-wall", "freq-step", "cardiac"}
+    assert set(SCENARIOS) == {"static-wall", "angle-track", "moving-wall", "freq-step", "cardiac", "free-sweep"}

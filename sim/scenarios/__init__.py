@@ -20,6 +20,7 @@ SCENARIOS: dict[str, tuple[str, str]] = {
     "moving-wall": ("sim.scenarios.moving_wall", "force control on a sinusoidal wall, FTI vs fixed handle (eq 6.2)"),
     "freq-step": ("sim.scenarios.freq_step", "tissue frequency jumps mid-run; online re-estimation (§6.4.3)"),
     "cardiac": ("sim.scenarios.cardiac", "cardiac waveform with respiration and heart-rate variability"),
+    "free-sweep": ("sim.scenarios.free_sweep", "fast knob sweeps in free space: no contact may be flagged"),
 }
 
 

@@ -15,7 +15,9 @@ the wall (width ``friction_play``) gives that friction state s ∈ [−1, 1]; th
 is normal − atan(μ·s). Without it (μ = 0) the estimate is along the normal.
 
 Contact detection has two channels. The angle channel: the departure, averaged over a few
-frames, beyond ``contact_angle_threshold`` in the pushing sense. The position channel (when
+frames, beyond a threshold in the pushing sense: ``contact_angle_threshold`` plus an allowance
+for the free-angle prediction's error, which grows with the knob's recent motion (after fast
+sweeps the lag/creep model leaves degrees of error for a while; no false contact then). The position channel (when
 the calibration gives the push-branch free tip curve): during a quasi-static push the wall
 holds the tip back from where the free tip would be, by ~1 mm per gf along the normal — ten
 times the camera's position noise, where the angle departure (~1° per gf) is about one noise
@@ -86,6 +88,8 @@ class ForceEstimator:
         self._slide_pos = 0.0
         self._pos = _PositionChannel()
         self._strain_ch = _PositionChannel()
+        self._motion = 0.0
+        self._motion_at: tuple[float, float] | None = None
         self.last: ForceEstimate | None = None
 
     @property
@@ -109,6 +113,8 @@ class ForceEstimator:
         self._slide_anchor = None
         self._pos = _PositionChannel()
         self._strain_ch = _PositionChannel()
+        self._motion = 0.0
+        self._motion_at = None
         self.last = None
 
     def advance(self, t: float, handle: float) -> float:
@@ -164,6 +170,30 @@ class ForceEstimator:
         else:
             return cfg.contact_direction
         return cfg.contact_direction - math.atan(cfg.wall_friction * s)
+
+    def _angle_threshold(self, stamp: float, handle: float) -> float:
+        """The angle channel's threshold (rad): ``contact_angle_threshold`` plus allowances for
+        the error of the predicted free angle, which grows with the knob's motion (lag, creep
+        and play are modelled, not exactly): one in proportion to the rate at which the knob
+        drives the free angle (the knob's speed times the steeper branch's slope of the map:
+        inside the play the predicted angle stands still while the real tip may not), a
+        timing error of ``contact_rate_allowance`` s; and one to that drive's recent travel
+        (after fast sweeps the prediction stays off by degrees for a while; leaky over
+        ``contact_motion_time``)."""
+        cfg = self.config
+        prev = self._motion_at
+        self._motion_at = (stamp, handle)
+        if prev is None or stamp <= prev[0]:
+            return cfg.contact_angle_threshold + cfg.contact_motion_allowance * self._motion
+        dt = stamp - prev[0]
+        dh = 1e-4
+        slope = max(abs(self.model.free_angle(handle + dh, b) - self.model.free_angle(handle - dh, b)) / (2 * dh)
+                    for b in (1, -1))
+        step = slope * abs(handle - prev[1])
+        decay = math.exp(-dt / cfg.contact_motion_time) if cfg.contact_motion_time > 0 else 0.0
+        self._motion = self._motion * decay + step
+        return (cfg.contact_angle_threshold + cfg.contact_rate_allowance * step / dt
+                + cfg.contact_motion_allowance * self._motion)
 
     def _position_contact(self, obs: TipObservation, phi_free: float, phi_free_prev: float) -> bool | None:
         """Position channel: True while the tip sits beyond the free curve by more than the
@@ -252,6 +282,7 @@ class ForceEstimator:
         phi_free_prev = self._phi_free
         self._phi_free = phi_free = self.model.free_angle_play(float(handle), self._phi_free)
         departure = phi - phi_free
+        threshold = self._angle_threshold(obs.stamp, float(handle))
         pos_contact = self._position_contact(obs, phi_free, phi_free_prev)
         if pos_contact is None:
             pos_contact = self._strain_contact(obs, phi_free, phi_free_prev)
@@ -264,7 +295,7 @@ class ForceEstimator:
             # the position channel listens: its verdict stands (ten times the angle's SNR)
             self._above = 0
             self._contact = pos_contact
-        elif abs(self._dep_filt) > cfg.contact_angle_threshold and pushing:
+        elif abs(self._dep_filt) > threshold and pushing:
             self._above += 1
             if self._above >= cfg.contact_frames:
                 self._contact = True

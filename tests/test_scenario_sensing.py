@@ -1,5 +1,6 @@
-"""The optical strain sensor path closed around the simulated bench (thesis Figs 4.9, 4.11):
-camera off, force estimated from the strain angle, checked against the simulator's truth."""
+"""Sensing closed around the simulated bench: the optical strain sensor path (thesis Figs 4.9,
+4.11: camera off, force from the strain angle) and contact detection under fast knob sweeps,
+checked against the simulator's truth."""
 import pytest
 
 from sim.scenarios import run_scenario
@@ -20,3 +21,10 @@ def test_camera_and_strain_fused_regulate_and_unknown_sensors_refused():
     assert out["faults"] == [] and out["steady_state_error_gf"] <= 1.0
     with pytest.raises(ValueError, match="sensors"):
         run_scenario("static-wall", ["sensors=sonar", "duration_s=1"])
+
+
+def test_no_false_contact_over_a_minute_of_fast_free_space_sweeps():
+    out = run_scenario("free-sweep", ["duration_s=60", "speeds_mm_s=10,15,20"])
+    assert out["faults"] == [] and out["true_contact_frac"] == 0.0
+    assert out["sweeps"] >= 50
+    assert out["false_contact_episodes"] == 0 and out["false_contact_frac"] == 0.0
