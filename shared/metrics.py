@@ -112,6 +112,15 @@ def estimate_rmse_gf(t: np.ndarray, force_n: np.ndarray, est_n: np.ndarray, est_
     return float(np.sqrt(np.mean((est_n[ok] - truth_then) ** 2)) / GF)
 
 
+def estimate_valid_frac(in_contact: np.ndarray, est_n: np.ndarray) -> float:
+    """Share of the samples in true contact that carry a valid (finite) force estimate; NaN
+    when the record has no contact. Invalid estimates are counted, not dropped."""
+    touching = np.asarray(in_contact, float) > 0.5
+    if not touching.any():
+        return math.nan
+    return float(np.mean(np.isfinite(np.asarray(est_n, float)[touching])))
+
+
 def late_mean(values: np.ndarray, share: float = 0.25) -> float | None:
     """Mean of the finite values in the last ``share`` of a record (a settled estimate), or None."""
     values = np.asarray(values, float)

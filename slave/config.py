@@ -171,6 +171,9 @@ class Estimation:
     """The strain sensor alone drives the estimate once the newest camera frame is this old, s."""
     camera_angle_sigma: float = math.radians(0.1)
     """Standard deviation of the camera's tip angle, rad (weights the camera/strain fusion)."""
+    free_angle_sigma: float = math.radians(0.3)
+    """Standard deviation of the predicted free angle, rad (map, play and lag errors): with the
+    tip angle's, it sets the force estimate's σ."""
     tissue_harmonics: int = 1
     """Fourier harmonics in the quasi-periodic tissue-motion model (1 keeps the frequency lock
     most robust on near-sinusoidal motion; raise for cardiac waveforms)."""

@@ -34,7 +34,7 @@ from slave.control.actuation import ActuationInverse
 from slave.control.force import ForceController
 from slave.control.compensation import MotionCompensator
 from slave.devices import Actuator, AnalogSource, DeviceError, ForceSensor, TipObservation, TipTracker, Wrench
-from slave.estimation.bands import force_band
+from slave.estimation.bands import band_posteriors, force_band
 from slave.estimation.force import ForceEstimate, ForceEstimator
 from slave.estimation.model import CatheterModel
 from slave.estimation.response import HandleResponse
@@ -88,6 +88,14 @@ class SlaveState:
     shape: np.ndarray | None = field(default=None, compare=False)
     strain_angle: float | None = None
     """Tip angle from the optical strain sensor, rad (None without one)."""
+    force_estimate_sigma: float | None = None
+    """Standard deviation of ``force_estimate``, N."""
+    force_estimate_reason: str | None = None
+    """Why there is no valid estimate (None when there is one)."""
+    force_range: str | None = None
+    """Force range of the estimate: ``insufficient`` | ``safe`` | ``excessive`` (ch. 5)."""
+    force_range_posteriors: dict[str, float] | None = None
+    """P(range | estimate) per range (``shared.bands.band_posteriors``)."""
     force_source: str | None = None
     """What the force estimate came from: ``camera``, ``strain`` or ``camera+strain``."""
 
@@ -116,6 +124,10 @@ class SlaveState:
             "loop_overruns": self.loop_overruns,
             "strain_angle": self.strain_angle,
             "force_source": self.force_source,
+            "force_estimate_sigma": self.force_estimate_sigma,
+            "force_estimate_reason": self.force_estimate_reason,
+            "force_range": self.force_range,
+            "force_range_posteriors": self.force_range_posteriors,
         }
 
     def feedback(self) -> dict[str, Any]:
@@ -304,14 +316,14 @@ class SlaveCore:
             self.actuation.observe_handle(now, stage_pos)
         if new_obs is not None:
             if self.force_estimator is not None:
-                self._estimate(self._with_strain(new_obs))
+                self._estimate(*self._with_strain(new_obs))
             if new_obs.tissue is not None and math.isfinite(new_obs.tissue):
                 self._tissue_est = self.tissue_estimator.update(new_obs.tissue, new_obs.stamp)
         elif strain is not None and self.force_estimator is not None and self._camera_stale(now):
             if self._next_strain_est is None or now >= self._next_strain_est - 1e-9:
                 self._next_strain_est = now + self.config.estimation.strain_period
                 obs = TipObservation(tip=(math.nan, math.nan, strain.angle), stamp=strain.stamp)
-                self._estimate(obs)
+                self._estimate(obs, strain.sigma)
                 self._force_source = "strain"
         self._collect_estimate()
         if self._tissue_est is not None:
@@ -378,6 +390,7 @@ class SlaveCore:
             shape=obs.shape if obs is not None else None,
             strain_angle=self._strain_reading.angle if self._strain_reading is not None else None,
             force_source=self._force_source if est is not None else None,
+            **self._estimate_fields(est, force_est),
         )
         self._last_state = state
         return state
@@ -588,15 +601,16 @@ class SlaveCore:
         if w is not None and all(math.isfinite(v) for v in (w.fx, w.fy, w.fz)):
             self._wrench = w
 
-    def _estimate_frame(self, obs: TipObservation) -> ForceEstimate:
-        return self.force_estimator.update(obs)
+    def _estimate_frame(self, item: tuple[TipObservation, float | None]) -> ForceEstimate:
+        return self.force_estimator.update(*item)
 
-    def _estimate(self, obs: TipObservation) -> None:
-        """The force estimate for a new observation: now, or handed to the frame worker."""
+    def _estimate(self, obs: TipObservation, angle_sigma: float | None = None) -> None:
+        """The force estimate for a new observation (its tip angle's σ, rad): now, or handed
+        to the frame worker."""
         if self._worker is not None:
-            self._worker.submit(obs)
+            self._worker.submit((obs, angle_sigma))
         else:
-            self._force_est = self.force_estimator.update(obs)
+            self._force_est = self.force_estimator.update(obs, angle_sigma)
 
     def _collect_estimate(self) -> None:
         """Take the frame worker's newest estimate (a failed one is an estimator fault)."""
@@ -620,6 +634,18 @@ class SlaveCore:
         """Stop the frame worker (if any)."""
         if self._worker is not None:
             self._worker.close()
+
+    @staticmethod
+    def _estimate_fields(est: ForceEstimate | None, force_est: float | None) -> dict[str, Any]:
+        """The estimate's σ, validity reason, range and range posteriors for SlaveState."""
+        if est is None:
+            return {"force_estimate_reason": "no estimate yet"}
+        if force_est is None:
+            return {"force_estimate_reason": est.reason or "not valid"}
+        sigma = est.sigma if math.isfinite(est.sigma) else None
+        post = band_posteriors(force_est, sigma) if sigma is not None else None
+        return {"force_estimate_sigma": sigma, "force_estimate_reason": None,
+                "force_range": force_band(force_est), "force_range_posteriors": post}
 
     def _read_strain(self, now: float) -> StrainReading | None:
         """The strain sensor's windowed tip angle (None without a sensor or a sample yet)."""
@@ -650,16 +676,18 @@ class SlaveCore:
             return True
         return now - self._obs.stamp > self.config.estimation.strain_takeover_s
 
-    def _with_strain(self, obs: TipObservation) -> TipObservation:
-        """The camera frame with its tip angle fused with the strain angle at its exposure time."""
+    def _with_strain(self, obs: TipObservation) -> tuple[TipObservation, float]:
+        """The camera frame, its tip angle fused with the strain angle at its exposure time
+        (when there is one), and that angle's σ (rad)."""
+        sigma_cam = self.config.estimation.camera_angle_sigma
         got = self._strain_hist.at(obs.stamp) if self.strain is not None and self._strain_ok else None
         if got is None:
             self._force_source = "camera"
-            return obs
-        phi, _ = fuse_angles(float(obs.tip[2]), self.config.estimation.camera_angle_sigma, *got)
+            return obs, sigma_cam
+        phi, sigma = fuse_angles(float(obs.tip[2]), sigma_cam, *got)
         self._force_source = "camera+strain"
         return TipObservation(tip=(float(obs.tip[0]), float(obs.tip[1]), phi), stamp=obs.stamp,
-                              tissue=obs.tissue, shape=obs.shape)
+                              tissue=obs.tissue, shape=obs.shape), sigma
 
     def _event(self, kind: str, reason: str, now: float) -> None:
         self._events.append(Event(kind=kind, reason=reason, stamp=float(now)))

@@ -103,6 +103,15 @@ MEASURED = _schema(
         "servo_dwell": _nullable_num,
         "servo_received": {"type": "integer", "minimum": 0},
         "tip_age": _nullable_num,
+        "force_estimate_sigma": {"type": ["number", "null"], "minimum": 0.0},
+        "force_estimate_reason": {"type": ["string", "null"]},
+        "force_range": _band,
+        "force_range_posteriors": {
+            "type": ["object", "null"],
+            "properties": {b: {"type": "number", "minimum": 0.0, "maximum": 1.0}
+                           for b in ("insufficient", "safe", "excessive")},
+            "required": ["insufficient", "safe", "excessive"]},
+        "strain_angle": _nullable_num,
     },
     ["mode", "handle", "handle_setpoint", "tip", "force_estimate", "force_measured", "band", "contact",
      "faults", "rejected"], closed=False)

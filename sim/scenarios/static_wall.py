@@ -5,13 +5,16 @@ The tip starts in free space below the wall; at t = ``hold_s`` the master asks f
 departing from its free-space value and regulates the force through the handle with
 ``feedback`` = ``measured`` (force sensor) or ``estimated`` (sensorless, from the camera).
 Metrics over the last ``eval_s`` seconds; settling and overshoot from the first contact.
-Extra keys: ``settling_s``, ``overshoot_gf``, ``contact_detect_force_gf`` (true force when the
+``tissue.tilt_deg`` (≥ 0) places the wall across the free tip's path where the knob at
+``touch_mm`` brings it, tilted by that angle (else a wall at height ``wall_y_mm``).
+Extra keys: ``force_est_valid_frac`` (share of the true contact time with a valid estimate), ``settling_s``, ``overshoot_gf``, ``contact_detect_force_gf`` (true force when the
 slave first flagged contact), ``mean_force_gf``; with the strain sensor (``sensors`` = ``strain`` or
 ``camera+strain``) ``strain_angle_rmse_deg`` and ``strain_angle_max_err_deg`` (its tip angle
 against the true one, over the whole run).
 """
 from __future__ import annotations
 
+import math
 
 import numpy as np
 
@@ -23,7 +26,7 @@ from sim.scenarios.setup import bench_with_wall, build_slave, default_bench
 from sim.world import World
 
 DEFAULTS = {"setpoint_gf": 15.0, "feedback": "measured", "duration_s": 8.0, "seed": 0, "vision": False,
-            "sensors": "camera",
+            "sensors": "camera", "tissue.tilt_deg": -1.0, "touch_mm": 16.0,
             "wall_y_mm": 26.0, "handle0_mm": 14.0, "hold_s": 0.5, "eval_s": 2.0}
 
 
@@ -33,7 +36,14 @@ def run(settings: dict, bench_overrides: dict, slave_overrides: dict, verbose: b
         raise ValueError(f"--set feedback={s['feedback']}: expected measured or estimated")
     if not 0.0 < s["setpoint_gf"] <= 40.0:
         raise ValueError("--set setpoint_gf: expected a force in (0, 40] gf")
-    cfg = bench_with_wall(default_bench(), s["wall_y_mm"] * 1e-3)
+    if s["tissue.tilt_deg"] >= 0.0:
+        if not s["tissue.tilt_deg"] <= 60.0:
+            raise ValueError("--set tissue.tilt_deg: expected 0-60 degrees")
+        # the wall across the free tip's path where the knob at touch_mm brings it, tilted
+        from sim.world import tissue_across_tip_path
+        cfg = tissue_across_tip_path(default_bench(), s["touch_mm"] * 1e-3, tilt=math.radians(s["tissue.tilt_deg"]))
+    else:
+        cfg = bench_with_wall(default_bench(), s["wall_y_mm"] * 1e-3)
     if bench_overrides:
         from sim.config import with_overrides
         cfg = with_overrides(cfg, bench_overrides)
@@ -62,6 +72,7 @@ def metrics(rec, sp: float, t_eval: float, t_force: float) -> dict:
     out["in_band_frac"] = M.in_band_frac(active["force"])
     out["contact_loss_frac"] = M.contact_loss_frac(active["force"])
     out["force_est_rmse_gf"] = M.estimate_rmse_gf(t, f, rec["force_est"], rec["force_est_stamp"])
+    out["force_est_valid_frac"] = M.estimate_valid_frac(rec["in_contact"], rec["force_est"])
     out["mean_force_gf"] = float(np.mean(ev["force"])) / GF
     out["settling_s"] = M.settling(active["t"], active["force"], sp, max(1.0 * GF, 0.05 * sp))
     out["overshoot_gf"] = M.overshoot_gf(active["force"], sp)

@@ -67,6 +67,9 @@ class ForceEstimate:
     """Why the estimate is not valid (empty when it is)."""
     raw_force: float = 0.0
     """Signed model force before contact gating, N."""
+    sigma: float = math.nan
+    """Standard deviation of ``force``, N: the tip angle's and the predicted free angle's
+    uncertainties through the model's sensitivity dF/dφ (NaN when not valid)."""
 
 
 class ForceEstimator:
@@ -257,8 +260,9 @@ class ForceEstimator:
             return False if armed else None
         return True if ch.contact else None
 
-    def update(self, obs: TipObservation) -> ForceEstimate:
-        """Estimate for one camera observation (uses the handle history fed to ``advance``)."""
+    def update(self, obs: TipObservation, angle_sigma: float | None = None) -> ForceEstimate:
+        """Estimate for one observation (uses the handle history fed to ``advance``);
+        ``angle_sigma``: σ of its tip angle, rad (default ``camera_angle_sigma``)."""
         cfg = self.config
         phi = float(obs.tip[2])
         dirn = self.force_direction(obs)
@@ -308,9 +312,23 @@ class ForceEstimator:
                                 "no stable PRB equilibrium explains the tip angle", raw)
         else:
             force = max(raw, 0.0) if self._contact else 0.0
-            est = ForceEstimate(obs.stamp, force, dirn, phi_free, phi, departure, self._contact, True, "", raw)
+            sig_phi = math.hypot(cfg.camera_angle_sigma if angle_sigma is None else angle_sigma, cfg.free_angle_sigma)
+            sigma = self._force_sigma(phi, phi_free, dirn, float(handle), raw, sig_phi)
+            est = ForceEstimate(obs.stamp, force, dirn, phi_free, phi, departure, self._contact, True, "", raw, sigma)
         self.last = est
         return est
+
+
+    def _force_sigma(self, phi: float, phi_free: float, dirn: float, handle: float, raw: float,
+                     sigma_phi: float) -> float:
+        """σ of the force (N) for an angle uncertainty ``sigma_phi`` (rad): |dF/dφ|·σ_φ, the
+        slope by a central difference of the model (NaN where it has no equilibrium)."""
+        h = max(sigma_phi, math.radians(0.05))
+        lo = self.model.force(phi - h, phi_free, dirn, handle)
+        hi = self.model.force(phi + h, phi_free, dirn, handle)
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            return math.nan
+        return abs(hi - lo) / (2 * h) * sigma_phi
 
 
 class _PositionChannel:
