@@ -41,6 +41,7 @@ from slave.estimation.response import HandleResponse
 from slave.estimation.strain import StrainAngle, StrainHistory, StrainReading, fuse_angles
 from slave.estimation.worker import LatestWorker
 from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
+from slave.estimation.tissue_source import TissueSample, TissueSource
 
 
 @dataclass(frozen=True)
@@ -98,6 +99,11 @@ class SlaveState:
     """P(range | estimate) per range (``shared.bands.band_posteriors``)."""
     force_source: str | None = None
     """What the force estimate came from: ``camera``, ``strain`` or ``camera+strain``."""
+    tissue_source: str | None = None
+    """What the last tissue measurement came from: ``camera`` (the tissue marker), ``tip`` (the
+    tip's motion in contact) or None (no measurement: see ``tissue_reason``)."""
+    tissue_reason: str | None = None
+    """Why the last frame gave no tissue measurement (None when it gave one)."""
 
     def measured(self) -> dict[str, Any]:
         """The ``slave/measured`` body (the endpoint adds ``v``/``seq``/``stamp``)."""
@@ -117,7 +123,9 @@ class SlaveState:
             "contact": self.contact,
             "faults": list(self.faults),
             "rejected": self.rejected,
-            "tissue_position": tis.position if tis is not None else None,
+            "tissue_position": tis.position - tis.mean if tis is not None else None,
+            "tissue_source": self.tissue_source,
+            "tissue_reason": self.tissue_reason,
             "tissue_frequency": tis.frequency_hz if tis is not None else None,
             "tissue_phase": tis.phase if tis is not None else None,
             "loop_period": self.loop_period,
@@ -193,6 +201,8 @@ class SlaveCore:
         self.force_estimator: ForceEstimator | None = (
             ForceEstimator(self.model, self.config.estimation) if self.model is not None else None)
         self.tissue_estimator = TissueMotionEstimator(self.config.estimation)
+        self.tissue_source = TissueSource(self.config.estimation.contact_direction)
+        self._tissue_sample: TissueSample | None = None
         self._force_est: ForceEstimate | None = None
         self._tissue_est: TissueEstimate | None = None
         # frame_worker: the per-frame force estimate runs on a worker thread (real-time runs);
@@ -317,8 +327,7 @@ class SlaveCore:
         if new_obs is not None:
             if self.force_estimator is not None:
                 self._estimate(*self._with_strain(new_obs))
-            if new_obs.tissue is not None and math.isfinite(new_obs.tissue):
-                self._tissue_est = self.tissue_estimator.update(new_obs.tissue, new_obs.stamp)
+            self._measure_tissue(new_obs, now)
         elif strain is not None and self.force_estimator is not None and self._camera_stale(now):
             if self._next_strain_est is None or now >= self._next_strain_est - 1e-9:
                 self._next_strain_est = now + self.config.estimation.strain_period
@@ -391,6 +400,8 @@ class SlaveCore:
             strain_angle=self._strain_reading.angle if self._strain_reading is not None else None,
             force_source=self._force_source if est is not None else None,
             **self._estimate_fields(est, force_est),
+            tissue_source=self._tissue_sample.source if self._tissue_sample is not None else None,
+            tissue_reason=self._tissue_sample.reason if self._tissue_sample is not None else "no frame yet",
         )
         self._last_state = state
         return state
@@ -427,6 +438,22 @@ class SlaveCore:
         phi_cmd = self._force_ctl.step(float(tgt.value), filtered, contact, dt, offset,
                                        kp=g.kp * scale, ki=g.ki * scale)
         return self.actuation.handle_for(phi_cmd, centre, gain)
+
+    def _measure_tissue(self, obs: TipObservation, now: float) -> None:
+        """Feed the tissue filter from the frame's tissue marker, else (in contact) the tip's motion;
+        an event says when the source changes, and when there is no tissue measurement."""
+        if self._force_est is not None:
+            contact = bool(self._force_est.contact)
+        else:
+            contact = self._wrench is not None and self._wrench.planar_magnitude > 0.5 * 9.80665e-3
+        sample = self.tissue_source.sample(obs, contact)
+        if sample.position is not None:
+            self._tissue_est = self.tissue_estimator.update(sample.position, obs.stamp)
+        prev = self._tissue_sample
+        if prev is None or prev.source != sample.source:
+            self._event("tissue", f"tissue measured by the {sample.source}" if sample.source is not None
+                        else f"no tissue measurement: {sample.reason}", now)
+        self._tissue_sample = sample
 
     def _filter_feedback(self, force: float | None, dt: float) -> float | None:
         """First-order low-pass of the fed-back force (N) for the PID."""

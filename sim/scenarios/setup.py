@@ -71,10 +71,12 @@ def build_slave(world: World, cfg: BenchConfig, feedback: str = "measured", rate
         raise ValueError(f"--set sensors={sensors}: expected one of {', '.join(SENSORS)}")
     bc = calibration or calibration_for(cfg, verbose=verbose)
     overrides = {**calibration_overrides(bc), **(overrides or {})}
-    return SlaveCore(world.actuator, world.tracker if "camera" in sensors else None,
-                     force_sensor=world.force_sensor,
-                     calibration=bc.calibration, config=slave_config(cfg, feedback, rate_hz, overrides),
-                     response=bc.response, strain=world.strain_sensor if "strain" in sensors else None)
+    from sim.scenarios.devices import tip_tracker
+    config = slave_config(cfg, feedback, rate_hz, overrides)
+    tracker = tip_tracker(world, config.estimation.contact_direction) if "camera" in sensors else None
+    return SlaveCore(world.actuator, tracker, force_sensor=world.force_sensor, calibration=bc.calibration,
+                     config=config, response=bc.response,
+                     strain=world.strain_sensor if "strain" in sensors else None)
 
 
 def moving_wall_bench(freq_hz: float = 0.37, amplitude: float = 0.005, wall_y: float = WALL_Y,
