@@ -25,7 +25,7 @@ from sim.scenarios.setup import bench_with_wall, build_slave, calibration_for, d
 from sim.world import World
 
 COMMON = {"setpoint_gf": 20.0, "feedback": "measured", "compensation": True, "seed": 0, "vision": False,
-          "wall_y_mm": 26.0, "handle0_mm": 14.0, "hold_s": 0.5, "baseline": True}
+          "wall_y_mm": 26.0, "handle0_mm": 14.0, "hold_s": 0.5, "baseline": True, "sensors": "camera"}
 
 
 def _check(s: dict) -> None:
@@ -50,7 +50,8 @@ def run_moving(s: dict, motion: Any, bench_overrides: dict, slave_overrides: dic
 
     world = World(cfg, seed=s["seed"], motion=motion, vision=s["vision"], handle0=s["handle0_mm"] * 1e-3)
     world.force_sensor.bias()
-    core = build_slave(world, cfg, feedback=s["feedback"], overrides=overrides, calibration=cal)
+    core = build_slave(world, cfg, feedback=s["feedback"], overrides=overrides, calibration=cal,
+                       sensors=s["sensors"])
     loop = ClosedLoop(world, core, verbose=verbose)
     loop.command(CommandKind.ENABLE)
     loop.run(s["hold_s"], lambda t: (Mode.HOLD, 0.0, False), "hold")
@@ -65,6 +66,7 @@ def run_moving(s: dict, motion: Any, bench_overrides: dict, slave_overrides: dic
                                        ev["freq_kf"]))
     out["max_force_gf"] = float(np.max(rec.window(s["hold_s"])["force"])) / GF
     out["freq_true_hz"] = M.late_mean(np.asarray(motion.frequency(ev["t"]), float))
+    out["force_est_valid_frac"] = M.estimate_valid_frac(ev["in_contact"], ev["force_est"])
     out["faults"] = rec.faults
     if s["baseline"]:
         handle_fixed = touch_handle(cfg, s)
