@@ -20,6 +20,7 @@ with it (the transport checks their age).
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -201,6 +202,8 @@ class SlaveCore:
         self.force_estimator: ForceEstimator | None = (
             ForceEstimator(self.model, self.config.estimation) if self.model is not None else None)
         self.tissue_estimator = TissueMotionEstimator(self.config.estimation)
+        self._tissue_view = self.tissue_estimator
+        """The filter the loop reads: the estimator itself, or (frame worker) the worker's copy."""
         self.tissue_source = TissueSource(self.config.estimation.contact_direction)
         self._tissue_sample: TissueSample | None = None
         self._force_est: ForceEstimate | None = None
@@ -325,18 +328,21 @@ class SlaveCore:
         if self.actuation is not None and stage_pos is not None:
             self.actuation.observe_handle(now, stage_pos)
         if new_obs is not None:
-            if self.force_estimator is not None:
-                self._estimate(*self._with_strain(new_obs))
-            self._measure_tissue(new_obs, now)
+            if self._worker is not None:  # the frame's force and tissue work, off this thread
+                self._estimate(*self._with_strain(new_obs), tissue=True)
+            else:
+                if self.force_estimator is not None:
+                    self._estimate(*self._with_strain(new_obs))
+                self._measure_tissue(new_obs, now)
         elif strain is not None and self.force_estimator is not None and self._camera_stale(now):
             if self._next_strain_est is None or now >= self._next_strain_est - 1e-9:
                 self._next_strain_est = now + self.config.estimation.strain_period
                 obs = TipObservation(tip=(math.nan, math.nan, strain.angle), stamp=strain.stamp)
                 self._estimate(obs, strain.sigma)
                 self._force_source = "strain"
-        self._collect_estimate()
+        self._collect_estimate(now)
         if self._tissue_est is not None:
-            self._tissue_est = self.tissue_estimator.estimate(now)
+            self._tissue_est = self._tissue_view.estimate(now)
         force_meas = self._wrench.planar_magnitude if self._wrench is not None else None
         est = self._force_est
         force_est = est.force if est is not None and est.valid else None
@@ -429,7 +435,7 @@ class SlaveCore:
         base = self._force_ctl.base
         offset, centre, gain = 0.0, None, 1.0
         if tgt.motion_compensation:
-            offset = self._comp.feedforward(self._tissue_est, now, base, self.tissue_estimator)
+            offset = self._comp.feedforward(self._tissue_est, now, base, self._tissue_view)
             if offset != 0.0:
                 centre, gain = base, 1.0  # the compensator already scaled the excursion
         filtered = self._filter_feedback(feedback, dt)
@@ -449,6 +455,10 @@ class SlaveCore:
         sample = self.tissue_source.sample(obs, contact)
         if sample.position is not None:
             self._tissue_est = self.tissue_estimator.update(sample.position, obs.stamp)
+        self._note_tissue_sample(sample, now)
+
+    def _note_tissue_sample(self, sample: TissueSample, now: float) -> None:
+        """An event when the tissue measurement's source changes (or the measurement goes)."""
         prev = self._tissue_sample
         if prev is None or prev.source != sample.source:
             self._event("tissue", f"tissue measured by the {sample.source}" if sample.source is not None
@@ -628,19 +638,31 @@ class SlaveCore:
         if w is not None and all(math.isfinite(v) for v in (w.fx, w.fy, w.fz)):
             self._wrench = w
 
-    def _estimate_frame(self, item: tuple[TipObservation, float | None]) -> ForceEstimate:
-        return self.force_estimator.update(*item)
+    def _estimate_frame(self, item: tuple[TipObservation, float | None, bool]):
+        """On the frame worker: the force estimate, then (``tissue``) the tissue measurement and
+        filter update; returns them with a private copy of the filter for the loop to read (the
+        loop never reads the filter this thread updates)."""
+        obs, angle_sigma, tissue = item
+        est = self.force_estimator.update(obs, angle_sigma)
+        if not tissue:
+            return est, None, None
+        sample = self.tissue_source.sample(obs, bool(est.contact))
+        view = None
+        if sample.position is not None:
+            self.tissue_estimator.update(sample.position, obs.stamp)
+            view = copy.deepcopy(self.tissue_estimator)
+        return est, sample, view
 
-    def _estimate(self, obs: TipObservation, angle_sigma: float | None = None) -> None:
+    def _estimate(self, obs: TipObservation, angle_sigma: float | None = None, tissue: bool = False) -> None:
         """The force estimate for a new observation (its tip angle's σ, rad): now, or handed
-        to the frame worker."""
+        to the frame worker (with the frame's tissue work when ``tissue``)."""
         if self._worker is not None:
-            self._worker.submit((obs, angle_sigma))
+            self._worker.submit((obs, angle_sigma, tissue))
         else:
             self._force_est = self.force_estimator.update(obs, angle_sigma)
 
-    def _collect_estimate(self) -> None:
-        """Take the frame worker's newest estimate (a failed one is an estimator fault)."""
+    def _collect_estimate(self, now: float) -> None:
+        """Take the frame worker's newest results (a failed one is an estimator fault)."""
         if self._worker is None:
             return
         res = self._worker.latest()
@@ -648,9 +670,14 @@ class SlaveCore:
             return
         self._worker_count = res.count
         if res.error is not None:
-            self._fault(safety.ESTIMATOR, f"force estimator failed: {res.error!r}", self._last_tick or 0.0)
+            self._fault(safety.ESTIMATOR, f"force estimator failed: {res.error!r}", now)
             return
-        self._force_est = res.value
+        self._force_est, sample, view = res.value
+        if sample is not None:
+            self._note_tissue_sample(sample, now)
+        if view is not None:
+            self._tissue_view = view
+            self._tissue_est = view.estimate(now)
 
     @property
     def helper_threads(self) -> tuple:

@@ -14,7 +14,7 @@ from sim.scenarios.runner import ClosedLoop
 from sim.scenarios.setup import build_slave
 from sim.scenarios.setup import bench_with_wall, default_bench
 from sim.world import World
-from shared.contract.targets import CommandKind, Mode
+from shared.contract.targets import CommandKind, Mode, ServoTarget
 from slave.loop import RateLoop
 
 
@@ -77,3 +77,51 @@ def test_recent_loop_stats_from_another_thread():
     assert st["ticks"] == 200 and st["overruns"] == 20 and st["skipped"] >= 0
     assert st["work_p50_us"] == pytest.approx(300.0, rel=1e-6) and st["work_max_us"] == pytest.approx(2500.0, rel=1e-6)
     assert st["jitter_p99_us"] > 100.0
+
+
+def test_frame_worker_core_estimates_off_the_loop_thread_and_faults_on_estimator_errors():
+    import threading
+    import time
+
+    from shared.contract.targets import Command
+    from sim.scenarios.setup import moving_wall_bench
+    from slave import safety
+    from slave.core import SlaveCore
+
+    world, cfg = moving_wall_bench(freq_hz=0.5, amplitude=0.002, wall_y=0.026)
+    base = build_slave(world, cfg, feedback="estimated", verbose=False)
+    core = SlaveCore(base.actuator, base.tracker, force_sensor=base.force_sensor, calibration=base.calibration,
+                     config=base.config, response=base.model.response, frame_worker=True)
+    seen_threads = set()
+    update = core.force_estimator.update
+
+    def spy(*a, **k):
+        seen_threads.add(threading.current_thread().name)
+        return update(*a, **k)
+    core.force_estimator.update = spy
+    try:
+        assert [t.name for t in core.helper_threads] == ["force-estimator"]
+        core.submit_command(Command(CommandKind.ENABLE, 1, 0.0), 0.0)
+        t = 0.0
+        for k in range(2500):                       # 5 s of bench time, the worker keeping up
+            t += 0.002
+            world.advance(t)
+            core.submit_target(ServoTarget(Mode.FORCE, 15 * GF, False, k + 1, t), t)
+            core.tick(t)
+            time.sleep(0.0002)
+        st = core.state
+        assert seen_threads == {"force-estimator"}
+        assert st.contact and st.force_estimate is not None and st.tissue is not None
+        assert abs(st.force_estimate - world.truth().force_magnitude) < 3 * GF
+
+        def broken(*a, **k):
+            raise RuntimeError("solver blew up")
+        core.force_estimator.update = broken
+        for k in range(200):
+            t += 0.002
+            world.advance(t)
+            core.tick(t)
+            time.sleep(0.0002)
+        assert safety.ESTIMATOR in core.faults
+    finally:
+        core.close()
