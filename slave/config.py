@@ -123,12 +123,12 @@ class Estimation:
     position_gate_rate: float = math.radians(12.0)
     """The position channel listens only while the free angle rises slower than this (rad/s):
     a quasi-static push, where the settled push-branch curve holds."""
-    position_gate_frames: int = 15
+    position_gate_frames: int = 8
     """Consecutive quasi-static push frames before the position channel listens."""
     position_contact_frames: int = 1
     """Consecutive frames beyond the position threshold before contact is declared (the
     threshold is ~5 σ of the camera's position noise: one frame suffices)."""
-    position_warmup_frames: int = 10
+    position_warmup_frames: int = 5
     """Frames averaged into the position baseline before the channel may flag contact."""
     position_baseline_s: float = 1.0
     """Time constant (s) of the free-space baseline of the position residual (absorbs the slow
