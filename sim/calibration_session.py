@@ -125,11 +125,26 @@ def free_space_sweep(cfg: BenchConfig, plan: SessionPlan, out_dir: Path, seed: i
         img, _ = world.render()
         tr = world.truth()
         samples.append({"handle": world.actuator.read().position, "direction": direction,
-                        "frame": _save(img, out_dir, f"free_{i:03d}.png")})
+                        "frame": _save(img, out_dir, f"free_{i:03d}.png"),
+                        "strain_volts": _strain_volts(world)})
         truth.append({"tip": list(tr.tip), "free_tip_angle": tr.free_tip_angle})
         if progress:
             progress(f"free-space sweep {i + 1}/{len(targets)}")
     return samples, truth
+
+
+STRAIN_AVERAGE = 20
+"""Strain-sensor samples (1 ms apart) averaged per settled free-space step."""
+
+
+def _strain_volts(world: World) -> dict[str, float]:
+    """The strain sensor's fibre voltages (V) averaged over ``STRAIN_AVERAGE`` samples, settled."""
+    rows = []
+    for _ in range(STRAIN_AVERAGE):
+        world.advance(world.t + 1e-3)
+        rows.append(world.strain_sensor.read().volts)
+    mean = np.mean(rows, axis=0)
+    return {name: float(v) for name, v in zip(world.strain_sensor.channels, mean)}
 
 
 FAR_WALL = {"tissue.point": [0.0, 1.0], "tissue.normal": [0.0, -1.0]}

@@ -58,6 +58,7 @@ from shared.calibration import Calibration, CurvatureReference, Geometry, PRBPar
 from shared.models import prb3r
 from shared.models.maps import HandleAngleMap, HysteresisMap
 from shared.units import GF
+from slave.estimation.strain import FIBRE_NAMES, fit_strain_sweep
 from slave.vision.centerline import Centerline, extract_centerline_detailed
 from slave.vision.force_index import (LABELS, WINDOW_MM, ForceRangeClassifier, confusion_matrix, force_index,
                                       force_range_of_newtons, window_mean_curvature)
@@ -517,6 +518,27 @@ def fit_tip_compliance(loaded: list[Measured], geometry: Geometry) -> tuple[TipC
 
 # ------------------------------------------------------------------------- all together
 
+def fit_session_strain(session: dict, free: list[Measured]) -> tuple[dict | None, dict | None]:
+    """The optical strain sensor's maps (eqs 4.1, 4.2) from the free-space sweep's voltages
+    (``strain_volts`` {fibre: V} per free sample) against the camera's tip angle and the handle:
+    (the calibration file's ``strain`` section, its report), or (None, None) when the session
+    recorded no voltages."""
+    rows = session["free_space"]
+    have = [i for i, r in enumerate(rows) if isinstance(r.get("strain_volts"), dict)]
+    if not have:
+        return None, None
+    channels = tuple(k for k in FIBRE_NAMES if k in rows[have[0]]["strain_volts"])
+    where = "session.free_space"
+    volts = np.array([[_number(rows[i]["strain_volts"].get(c), f"{where}[{i}].strain_volts.{c}") for c in channels]
+                      for i in have])
+    fibres = fit_strain_sweep(volts, [free[i].tip[2] for i in have], [free[i].handle for i in have],
+                              [free[i].direction == "push" for i in have], channels)
+    report = {k: {"angle_rmse_deg": math.degrees(f.angle_of_voltage.report.rmse), "r2": f.angle_of_voltage.report.r2,
+                  "slope_deg_per_v": math.degrees(f.angle_of_voltage.slope), "samples": len(have)}
+              for k, f in fibres.items()}
+    return fibres, report
+
+
 def calibrate_session(path: str | Path, catheter_id: str | None = None, progress: Progress | None = None,
                       prb_objective: str = "pose") -> tuple[Calibration, dict]:
     """The calibration and its fit-quality report from the session at ``path``."""
@@ -533,11 +555,12 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
     model, tables = fit_prb(free, loaded, hmap, geometry, ei, progress, prb_objective)
     ref = fit_curvature_reference(free, loaded)
     clf, fi_report = fit_force_index(loaded, ref)
+    strain, strain_report = fit_session_strain(session, free)
     cal = Calibration(
         catheter_id=catheter_id or str(session.get("catheter_id") or "cath0"),
         geometry=geometry, ei=ei,
         prb=PRBParams(tuple(model.gamma), tuple(model.k_theta), tables),
-        handle_map=hmap, free_curvature_ref=ref, force_index=clf.to_model(), tip_compliance=tcm,
+        handle_map=hmap, free_curvature_ref=ref, force_index=clf.to_model(), tip_compliance=tcm, strain=strain,
         source=f"catheter-slave calibrate {Path(path).name}: {session.get('source', '')}".strip(),
     )
     report = {
@@ -559,6 +582,7 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
         "force_index": {"means": np.asarray(clf.means).tolist(), "stds": np.asarray(clf.stds).tolist(),
                         "labels": list(LABELS), **fi_report},
         "tip_compliance": tc_report,
+        "strain": strain_report,
     }
     return cal, report
 

@@ -69,6 +69,21 @@ def test_calibration_file_loads_and_matches_the_bench(calibrated, session):
     assert "vision" in stderr and "PRB search" in stderr                     # progress bar on stderr
 
 
+def test_calibration_fits_the_strain_sensor_maps_from_the_free_sweep(calibrated, session):
+    out, report, _ = calibrated
+    cal = load_calibration(out)
+    assert cal.strain is not None and set(cal.strain) == {"top", "bottom"}
+    assert report["strain"]["top"]["r2"] > 0.98                               # eq 4.1 (thesis: R² > 0.98)
+    data = json.loads(session.read_text())
+    # eq 4.1 against the simulator's true tip angle at every free step
+    for fibre in ("top", "bottom"):
+        m = cal.strain[fibre].angle_of_voltage
+        err = [m.angle(r["strain_volts"][fibre]) - t["tip"][2]
+               for r, t in zip(data["free_space"], data["truth"]["free_space"])]
+        assert np.max(np.abs(err)) < math.radians(0.5)
+        assert cal.strain[fibre].voltage_of_handle is not None                # eq 4.2, push branch
+
+
 def _truth(session) -> np.ndarray:
     data = json.loads(session.read_text())
     return np.array([t["tip"] for t in data["truth"]["free_space"]] + [t["tip"] for t in data["truth"]["loaded"]])

@@ -44,8 +44,7 @@ import numpy as np
 from shared.calibration import Calibration, Geometry, PRBParams, from_json, to_json
 from sim.config import BenchConfig, with_overrides
 from sim.world import World
-from shared.models.maps import StrainFiber
-from slave.estimation.strain import fit_strain
+from slave.estimation.strain import fit_strain_sweep
 from slave.estimation.calibrate import fit_free_tip_curve, fit_handle_map, fit_prb, fit_wall_friction, play_angles
 from slave.estimation.response import HandleResponse
 
@@ -177,15 +176,8 @@ def measure_handle_map(cfg: BenchConfig, seed: int = 0, settle_s: float = 5.0, v
 
 
 def strain_maps(sweep: dict[str, Any]) -> dict:
-    """The strain sensor's eq 4.1 maps from every settled step of the free-space sweep
-    (camera angle against voltage), and eq 4.2 from the push branch (handle against voltage)."""
-    v = np.asarray(sweep["volts"], float)
-    phi = np.asarray(sweep["angle"], float)
-    d = np.asarray(sweep["handle"], float)
-    push = np.asarray(sweep["direction"]) > 0
-    fibres = fit_strain(v, phi, None)
-    with_handle = fit_strain(v[push], phi[push], d[push])
-    return {k: StrainFiber(fibres[k].angle_of_voltage, with_handle[k].voltage_of_handle) for k in fibres}
+    """The strain sensor's maps (``fit_strain_sweep``) from the settled free-space sweep."""
+    return fit_strain_sweep(sweep["volts"], sweep["angle"], sweep["handle"], np.asarray(sweep["direction"]) > 0)
 
 
 def measure_response(cfg: BenchConfig, hmap: Any, seed: int = 1, verbose: bool = False

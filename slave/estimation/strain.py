@@ -54,6 +54,18 @@ def fit_strain(volts: np.ndarray, angle: np.ndarray, handle: np.ndarray | None =
     return out
 
 
+def fit_strain_sweep(volts: np.ndarray, angle: np.ndarray, handle: np.ndarray, push: np.ndarray,
+                     channels: Sequence[str] = FIBRE_NAMES) -> dict[str, StrainFiber]:
+    """The calibration file's ``strain`` section from a settled free-space sweep: eq 4.1 from
+    every step (the voltage-angle relation has no knob branch), eq 4.2 from the push branch's
+    steps (``push``: boolean mask; the handle-voltage relation follows the knob's hysteresis)."""
+    v, phi, d = (np.asarray(a, dtype=float) for a in (volts, angle, handle))
+    push = np.asarray(push, dtype=bool)
+    by_angle = fit_strain(v, phi, None, channels)
+    by_handle = fit_strain(v[push], phi[push], d[push], channels)
+    return {k: StrainFiber(by_angle[k].angle_of_voltage, by_handle[k].voltage_of_handle) for k in by_angle}
+
+
 @dataclass(frozen=True)
 class StrainReading:
     """The strain sensor's tip angle at one instant."""
@@ -159,4 +171,4 @@ def fuse_angles(camera: float, camera_sigma: float, strain: float, strain_sigma:
     return (wc * camera + ws * strain) / (wc + ws), math.sqrt(1.0 / (wc + ws))
 
 
-__all__ = ["fit_strain", "StrainAngle", "StrainReading", "StrainHistory", "fuse_angles", "FIBRE_NAMES"]
+__all__ = ["fit_strain", "fit_strain_sweep", "StrainAngle", "StrainReading", "StrainHistory", "fuse_angles", "FIBRE_NAMES"]
