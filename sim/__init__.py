@@ -12,10 +12,10 @@ the demo, the command lines); it may import anything.
 
 PLANT = (
     "sim.actuation", "sim.camera", "sim.config", "sim.contact", "sim.force_sensor", "sim.render",
-    "sim.rod", "sim.tissue", "sim.world",
+    "sim.rod", "sim.strain_sensor", "sim.tissue", "sim.tissue_texture", "sim.world",
     "sim.emulators", "sim.emulators.force_source", "sim.emulators.netft", "sim.emulators.pty_port",
     "sim.emulators.stage", "sim.emulators.zaber_ascii", "sim.emulators.zaber_binary",
-    "sim.emulators.video",
+    "sim.emulators.video", "sim.emulators.strain_adc",
 )
 """Modules of the plant."""
 

@@ -156,19 +156,25 @@ class WorldVoltages:
             return self.source.world.strain_sensor.read().volts
 
 
+THESIS_EQ_4_2 = {"top": (-0.002618, 0.006711, 0.007023, 3.685), "bottom": (-0.001666, 0.009509, -0.01346, 3.481)}
+"""Eq 4.2: v(d) = a·d³ + b·d² + c·d + e (V, d in mm) per fibre, fitted up to 15 mm."""
+
+
 class HandleVoltages:
     """Without a simulated bench: each fibre's voltage from the emulated stage's position by
-    the thesis' eq 4.2 cubics (free space, no sensor noise)."""
+    the thesis' eq 4.2 cubics (free space, no sensor noise), the knob held to their 0-15 mm."""
 
     def __init__(self, stage: Any, channels: Sequence[str] = ("top", "bottom")) -> None:
-        from shared.models.maps import HandleVoltageMap
+        unknown = [c for c in channels if c not in THESIS_EQ_4_2]
+        if unknown:
+            raise ValueError(f"channels: no eq 4.2 for {unknown}")
         self.stage = stage
-        self.maps = [HandleVoltageMap.thesis_example(c) for c in channels]
+        self.coeffs = [THESIS_EQ_4_2[c] for c in channels]
 
     def __call__(self, t: float) -> Sequence[float]:
         self.stage.update(t)
-        d = min(max(self.stage.position_m, 0.0), 0.015)
-        return [float(m.voltage(d)) for m in self.maps]
+        d_mm = min(max(self.stage.position_m * 1e3, 0.0), 15.0)
+        return [((a * d_mm + b) * d_mm + c) * d_mm + e for a, b, c, e in self.coeffs]         # eq 4.2
 
 
 __all__ = ["StrainAdcDevice", "WorldVoltages", "HandleVoltages", "checksum", "frame", "MAX_LINE", "MAX_BACKLOG"]
