@@ -144,15 +144,15 @@ def _microvolts(v: float) -> int:
 
 class WorldVoltages:
     """The simulated bench's strain sensor behind the ADC: ``wrench_source`` (a
-    :class:`sim.emulators.force_source.WorldWrench`) keeps the World following the emulated
-    stage; the voltages are the World's strain sensor reading at that time."""
+    :class:`sim.emulators.force_source.WorldWrench`, whose force stream keeps the World following
+    the emulated stage in time) owns the World; the voltages are its strain sensor's newest
+    reading (the ADC never advances the World itself)."""
 
     def __init__(self, wrench_source: Any) -> None:
         self.source = wrench_source
 
     def __call__(self, t: float) -> Sequence[float]:
-        self.source.wrench(t)  # advances the World to t
-        with self.source._lock:
+        with self.source.lock:
             return self.source.world.strain_sensor.read().volts
 
 

@@ -59,7 +59,7 @@ class SerialAdcConfig:
     channels: tuple[str, ...] | None = None
     """Channel names expected in the device's ``ID?`` reply (None: take what it says)."""
     baud: int = 115200
-    reply_timeout: float = 0.5
+    reply_timeout: float = 1.0
     """How long to wait for a command's reply, s."""
     stale_after: float = 0.1
     """No sample for this long while streaming → DeviceError, s."""
