@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     core = build_slave(world, cfg, feedback="estimated", rate_hz=args.rate)
     if not args.inline:  # the same slave, its frame work on the worker thread
         core = type(core)(core.actuator, core.tracker, force_sensor=core.force_sensor,
-                          calibration=core.calibration, config=core.config, response=core.model.response,
+                          calibration=core.calibration, config=core.config,
                           frame_worker=True)
     seq = {"n": 0}
     core_times: list[float] = []

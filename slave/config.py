@@ -98,6 +98,38 @@ class Compensation:
     """Force-trim integral gain while compensating, m/(N·s) (0 = use ForceGains)."""
     min_confidence: float = 0.5
     """The tissue estimate must be at least this confident (0..1) before feed-forward starts."""
+    mean_feedforward: bool = False
+    """Also feed forward the slow drift of the tissue's mean position (respiration), referred
+    to where it was when compensation started."""
+    repetitive_harmonics: int = 4
+    """Harmonics of the phase-indexed repetitive correction (0 = off)."""
+    repetitive_gain: float = 0.1
+    """Its adaptation gain γ, rad/(N·s), before each harmonic's division by the residual
+    response's amplitude ratio (about 0.06° of free angle per gf·s of error: a quarter of
+    where the 30 fps estimate's delay makes the learning loop ring on the bench)."""
+    repetitive_leak: float = 0.02
+    """Its leak λ, 1/s."""
+    repetitive_max_hz: float = 4.0
+    """Highest harmonic frequency it corrects, Hz."""
+    repetitive_extra_delay_s: float = 0.0
+    """Lag (s) the correction assumes on top of τ_d(f) between a command and the force it
+    sees: the force estimate's own lag behind the frame it is stamped with."""
+    repetitive_pause_on_clamp: bool = False
+    """The repetitive correction does not learn while the safety envelope clamps the command."""
+    repetitive_max_deg: float = 20.0
+    """Bound on the correction's summed harmonic amplitudes, degrees of free angle."""
+    reference_s: float = 3.0
+    """After lock, the force ripple is first measured this long with the PID alone (s): the
+    reference compensation must beat."""
+    review_s: float = 4.0
+    """The compensated ripple is compared with that reference over windows this long (s)."""
+    review_margin: float = 0.05
+    """Scale the feed-forward down when the compensated ripple exceeds the reference by this share."""
+    ramp_s: float = 1.0
+    """Feed-forward scale ramp time (s), up or down."""
+    min_residual_gain: float = 0.35
+    """Below this amplitude ratio of the residual handle response at the tissue frequency the
+    actuator is taken not to follow: feed-forward scales with the ratio."""
 
 
 @dataclass(frozen=True)
@@ -106,17 +138,12 @@ class Estimation:
 
     contact_direction: float = math.radians(-90.0)
     """Direction (rad, base frame) of the tissue's force on the tip when it presses: the wall's
-    outward normal; for a wall on the bending side (+y) this is -90°."""
-    wall_friction: float = 0.0
-    """Coulomb friction coefficient μ of the tip on the tissue (from the bench calibration):
-    the force on a sliding tip leans by atan μ from ``contact_direction``, against the sliding."""
+    outward normal as the operator gives it (an approximate normal of the set-up); for a wall
+    on the bending side (+y) this is -90°. The catheter's own models (response, wall friction,
+    free-tip curve) come from the calibration file, never from here."""
     friction_play: float = 0.3e-3
     """Tip travel along the wall (m) that turns the friction from one cone edge to the other
     (a play operator on the camera's tip position: above its noise, ~0.1 mm)."""
-    free_tip_curve: tuple[float, ...] = ()
-    """Free-space tip position along ``contact_direction`` (m) against the tip angle (rad) on
-    the push branch: polynomial coefficients, highest power first (bench calibration); empty
-    turns the position channel of contact detection off."""
     position_contact_threshold: float = 0.5e-3
     """Tip displacement along ``contact_direction`` off the free-space curve, beyond its
     free-space baseline, that signals contact (m): the camera's position noise is ~0.1 mm."""
@@ -152,8 +179,11 @@ class Estimation:
     camera angle's noise (~0.5° per frame) must not cross the threshold in free space."""
     contact_release_ratio: float = 0.5
     """Contact clears when the departure falls below this share of the threshold."""
-    contact_frames: int = 2
-    """Consecutive frames above threshold before contact is declared."""
+    contact_frames: int = 3
+    """Consecutive frames above threshold before contact is declared: with a free-angle
+    prediction of little bias (the calibration file's handle map and response) the averaged
+    departure's camera noise reaches the threshold on two frames now and then in free space;
+    three keep it quiet at one more frame (33 ms at 30 fps) of latency."""
     startup_frames: int = 10
     """Frames averaged at start-up to place the hysteresis (play) state, assuming free space."""
     free_angle_lag: float = -1.0

@@ -33,22 +33,29 @@ from slave.config import SlaveConfig
 from slave.control.angle import AngleController
 from slave.control.actuation import ActuationInverse
 from slave.control.force import ForceController
-from slave.control.compensation import MotionCompensator
+from slave.control.compensation import MotionCompensator, RippleMeter
 from slave.devices import Actuator, AnalogSource, DeviceError, ForceSensor, TipObservation, TipTracker, Wrench
 from slave.estimation.bands import band_posteriors, force_band
 from slave.estimation.force import ForceEstimate, ForceEstimator
 from slave.estimation.model import CatheterModel
-from slave.estimation.response import HandleResponse
 from slave.estimation.strain import StrainAngle, StrainHistory, StrainReading, fuse_angles
 from slave.estimation.worker import LatestWorker
 from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
 from slave.estimation.tissue_source import TissueSample, TissueSource
 
 
+CLAMP_HOLD_S = 0.1
+"""After the safety envelope clamped a force-mode command, the repetitive correction does not
+learn for this long (s): the error then is the actuator's limit."""
+BUSY_TOLERANCE = 0.05e-3
+"""Handle lag behind its setpoint (m) above which the slave reports itself busy (CRTK ``is_busy``)."""
+
+
 @dataclass(frozen=True)
 class Event:
-    """Something for ``slave/event``: ``kind`` is ``rejected``, ``fault``, ``cleared``, ``command``
-    or ``mode``; ``reason`` says why; ``stamp`` on the core's clock (s)."""
+    """Something for ``slave/event``: ``kind`` is ``rejected``, ``fault``, ``cleared``, ``command``,
+    ``mode`` or ``compensation`` (the feed-forward's scale and why); ``reason`` says why;
+    ``stamp`` on the core's clock (s)."""
 
     kind: str
     reason: str
@@ -105,11 +112,28 @@ class SlaveState:
     tip's motion in contact) or None (no measurement: see ``tissue_reason``)."""
     tissue_reason: str | None = None
     """Why the last frame gave no tissue measurement (None when it gave one)."""
+    is_homed: bool = False
+    """The handle actuator's position is known (it answers and reports no fault)."""
+    is_busy: bool = False
+    """The handle is on its way to a setpoint (the stage reports motion, or lags the setpoint)."""
+
+    @property
+    def operating_state(self) -> str:
+        """CRTK operating state: ``FAULT`` (a fault latched), ``DISABLED``, ``PAUSED`` (enabled,
+        holding the handle: no target being followed) or ``ENABLED`` (following targets)."""
+        if self.faults:
+            return "FAULT"
+        if not self.enabled:
+            return "DISABLED"
+        return "PAUSED" if self.mode == "hold" else "ENABLED"
 
     def measured(self) -> dict[str, Any]:
         """The ``slave/measured`` body (the endpoint adds ``v``/``seq``/``stamp``)."""
         tis = self.tissue
         return {
+            "operating_state": self.operating_state,
+            "is_homed": self.is_homed,
+            "is_busy": self.is_busy,
             "mode": self.mode,
             "enabled": self.enabled,
             "motion_compensation": self.motion_compensation,
@@ -151,8 +175,7 @@ class SlaveCore:
     def __init__(self, actuator: Actuator, tracker: TipTracker | None,
                  force_sensor: ForceSensor | None = None, calibration: Any = None,
                  config: SlaveConfig | None = None, delay_model: Any = None,
-                 response: HandleResponse | None = None, strain: AnalogSource | None = None,
-                 frame_worker: bool = False) -> None:
+                 strain: AnalogSource | None = None, frame_worker: bool = False) -> None:
         self.config = config or SlaveConfig()
         self.actuator = actuator
         self.tracker = tracker
@@ -197,8 +220,8 @@ class SlaveCore:
         self._next_strain_est: float | None = None
         self._force_source: str | None = None
         # estimation
-        self.model: CatheterModel | None = (CatheterModel(calibration, response)
-                                            if calibration is not None else None)
+        # everything the estimators and controllers know of the catheter comes from the file
+        self.model: CatheterModel | None = CatheterModel(calibration) if calibration is not None else None
         self.force_estimator: ForceEstimator | None = (
             ForceEstimator(self.model, self.config.estimation) if self.model is not None else None)
         self.tissue_estimator = TissueMotionEstimator(self.config.estimation)
@@ -214,7 +237,10 @@ class SlaveCore:
                                              if frame_worker and self.force_estimator is not None else None)
         self._worker_count = 0
         # control
-        self.delay_model = delay_model if delay_model is not None else getattr(calibration, "delay", None)
+        # the controllers look ahead by what the actuation inverse leaves of the identified
+        # response (its creep share is cancelled), unless given a delay table explicitly;
+        # the file's measured τ_d(f) (``calibration.delay``) is the uncancelled plant's
+        self.delay_model = delay_model
         self.actuation: ActuationInverse | None = (ActuationInverse(self.model)
                                                    if self.model is not None else None)
         angle_range = self.model.angle_range if self.model is not None else (-0.2, 2.6)
@@ -225,6 +251,14 @@ class SlaveCore:
                                        self.config.estimation.contact_direction, self.delay_model)
         self._last_state: SlaveState | None = None
         self._fb_filt: float | None = None
+        self._last_clamp: float | None = None
+        self._comp_est_stamp: float | None = None
+        self._pid_ripple = RippleMeter(self.config.compensation.reference_s)
+        """Force-error ripple in force mode without compensation: the reference compensation
+        must beat when it is switched on next."""
+        self._stage_moving = False
+        self.last_rejection: str | None = None
+        """The reason of the newest rejection (the black box records it with the input)."""
 
     # ------------------------------------------------------------------ operator input
     def submit_target(self, target: ServoTarget, now: float) -> bool:
@@ -251,14 +285,14 @@ class SlaveCore:
             self._angle_ctl.observe_target(target.value, now)
         return True
 
-    def submit_command(self, cmd: Command, now: float) -> None:
-        """Act on a validated discrete command."""
+    def submit_command(self, cmd: Command, now: float) -> str | None:
+        """Act on a validated discrete command; returns why it was refused, or None."""
         kind = CommandKind(cmd.command)
         if kind is CommandKind.ENABLE:
             if self._faults.active():
-                self._event("rejected", f"enable refused: faults latched ({', '.join(self._faults.names())})", now)
-                self._rejected += 1
-                return
+                reason = f"enable refused: faults latched ({', '.join(self._faults.names())})"
+                self.note_rejected(reason, now)
+                return reason
             if not self._enabled:
                 self._enabled = True
                 self._enabled_since = now
@@ -274,11 +308,21 @@ class SlaveCore:
             self._enabled = False
         elif kind is CommandKind.RESET:
             self._reset(now)
+        return None
 
     def note_rejected(self, reason: str, now: float) -> None:
         """The transport (or the core) refused a message: count it and report why."""
         self._rejected += 1
+        self.last_rejection = str(reason)
         self._event("rejected", str(reason), now)
+
+    def note_event(self, kind: str, reason: str, now: float) -> None:
+        """Report something the transport decided (a lease granted or dropped) on ``slave/event``."""
+        self._event(kind, reason, now)
+
+    def forget_sequence(self) -> None:
+        """A new master commands: its targets' sequence numbers start afresh."""
+        self._last_target_seq = None
 
     def master_lost(self, now: float) -> None:
         """The master's liveliness token went away: safe hold until reset."""
@@ -374,8 +418,10 @@ class SlaveCore:
             # anti-windup against every limit the envelope applied
             if backoff > 0.0:
                 self._force_ctl.back_calculate(self._free_angle_now(cmd.position))
+                self._last_clamp = now
             elif abs(cmd.position - desired) > 1e-9:
                 self._force_ctl.reject_last()
+                self._last_clamp = now
         self._setpoint = cmd.position
 
         # -- actuate
@@ -408,6 +454,9 @@ class SlaveCore:
             **self._estimate_fields(est, force_est),
             tissue_source=self._tissue_sample.source if self._tissue_sample is not None else None,
             tissue_reason=self._tissue_sample.reason if self._tissue_sample is not None else "no frame yet",
+            is_homed=self._actuator_ok and stage_pos is not None,
+            is_busy=bool(self._stage_moving or (stage_pos is not None
+                                                and abs(cmd.position - stage_pos) > BUSY_TOLERANCE)),
         )
         self._last_state = state
         return state
@@ -434,8 +483,22 @@ class SlaveCore:
             self.actuation.reset(self._force_ctl.base)
         base = self._force_ctl.base
         offset, centre, gain = 0.0, None, 1.0
+        if not tgt.motion_compensation and not self._force_ctl.seeking:
+            obs = self._force_error_sample(now, float(tgt.value), feedback)
+            if obs is not None:
+                self._pid_ripple.add(*obs)
         if tgt.motion_compensation:
+            obs = self._force_error_sample(now, float(tgt.value), feedback)
+            if obs is not None:
+                t_obs, error = obs
+                tissue = self._tissue_view.estimate(t_obs) if self._tissue_est is not None else None
+                clamped = (self.config.compensation.repetitive_pause_on_clamp and self._last_clamp is not None
+                           and now - self._last_clamp < CLAMP_HOLD_S)
+                self._comp.observe_error(t_obs, error, tissue, clamped)
             offset = self._comp.feedforward(self._tissue_est, now, base, self._tissue_view)
+            change = self._comp.take_reason_change()
+            if change is not None:
+                self._event("compensation", change, now)
             if offset != 0.0:
                 centre, gain = base, 1.0  # the compensator already scaled the excursion
         filtered = self._filter_feedback(feedback, dt)
@@ -444,6 +507,20 @@ class SlaveCore:
         phi_cmd = self._force_ctl.step(float(tgt.value), filtered, contact, dt, offset,
                                        kp=g.kp * scale, ki=g.ki * scale)
         return self.actuation.handle_for(phi_cmd, centre, gain)
+
+    def _force_error_sample(self, now: float, target: float, feedback: float | None) -> tuple[float, float] | None:
+        """(time, force error F_ref − F in N) for the instant the feedback refers to: each new
+        valid sensorless estimate at its camera frame's time, or the sensor's force at ``now``;
+        None when there is nothing new."""
+        if self._feedback_is_estimate():
+            est = self._force_est
+            if est is None or not est.valid or est.stamp == self._comp_est_stamp:
+                return None
+            self._comp_est_stamp = est.stamp
+            return est.stamp, target - est.force
+        if feedback is None:
+            return None
+        return now, target - feedback
 
     def _measure_tissue(self, obs: TipObservation, now: float) -> None:
         """Feed the tissue filter from the frame's tissue marker, else (in contact) the tip's motion;
@@ -519,6 +596,9 @@ class SlaveCore:
         if self.actuation is not None:
             self.actuation.reset(phi)
         self._comp.reset()
+        if mode is Mode.FORCE and compensation and self._pid_ripple.span >= 0.9 * self._pid_ripple.window_s:
+            self._comp.supervisor.seed_reference(self._pid_ripple.rms)
+        self._pid_ripple.clear()
         self._event("mode", f"{mode.value}{' +compensation' if compensation and mode is Mode.FORCE else ''}", now)
 
     def _supervise(self, now: float, force_meas: float | None, force_est: float | None) -> None:
@@ -600,6 +680,7 @@ class SlaveCore:
             self._actuator_failed("non-finite position reading", now)
             return None
         self._actuator_ok = True
+        self._stage_moving = bool(st.moving)
         self._handle = float(st.position)
         return self._handle
 

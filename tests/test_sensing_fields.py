@@ -91,7 +91,7 @@ def test_frame_worker_core_estimates_off_the_loop_thread_and_faults_on_estimator
     world, cfg = moving_wall_bench(freq_hz=0.5, amplitude=0.002, wall_y=0.026)
     base = build_slave(world, cfg, feedback="estimated", verbose=False)
     core = SlaveCore(base.actuator, base.tracker, force_sensor=base.force_sensor, calibration=base.calibration,
-                     config=base.config, response=base.model.response, frame_worker=True)
+                     config=base.config, frame_worker=True)
     seen_threads = set()
     update = core.force_estimator.update
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
@@ -77,19 +78,26 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="tissue motion of the simulated bench (default fixed)")
     parser.add_argument("--tissue-freq-hz", type=float, default=1.0, help="tissue motion frequency, Hz")
     parser.add_argument("--tissue-amplitude-mm", type=float, default=2.0, help="tissue motion amplitude, mm")
+    parser.add_argument("--tissue-resp-mm", type=float, default=0.0,
+                        help="respiration added to the cardiac motion: half excursion, mm (default 0: none)")
+    parser.add_argument("--tissue-resp-hz", type=float, default=0.2, help="breathing rate, Hz (default 0.2)")
     parser.add_argument("--no-camera", action="store_true", help="no camera stream")
     parser.add_argument("--camera-port", type=int, default=0, help="TCP port of the camera stream (default: any free one)")
     parser.add_argument("--link-dir", metavar="DIR", help="stable links DIR/zaber_binary, DIR/zaber_ascii to the stage ptys")
     parser.add_argument("--control", action="store_true", help="read device-loss commands from stdin")
 
 
-def tissue_motion(kind: str, amplitude_mm: float, freq_hz: float):
-    """The tissue motion named on the command line (``fixed``, ``sinusoid``, ``cardiac``)."""
-    from sim.tissue import Cardiac, Fixed, Sinusoid
+def tissue_motion(kind: str, amplitude_mm: float, freq_hz: float, resp_mm: float = 0.0, resp_hz: float = 0.2):
+    """The tissue motion named on the command line (``fixed``, ``sinusoid``, ``cardiac``; a
+    cardiac one with ``resp_mm`` > 0 breathes too, at ``resp_hz``)."""
+    from sim.tissue import Cardiac, Fixed, RespirationHeartbeat, Sinusoid
     if kind == "fixed":
         return Fixed()
     if kind == "sinusoid":
         return Sinusoid(amplitude_mm * MM, freq_hz)
+    if resp_mm > 0:
+        return RespirationHeartbeat(heart_amplitude=amplitude_mm * MM, heart_hz=freq_hz,
+                                    resp_amplitude=resp_mm * MM, resp_hz=resp_hz)
     return Cardiac(amplitude=amplitude_mm * MM, freq_hz=freq_hz)
 
 
@@ -102,7 +110,8 @@ def _force_source(args: argparse.Namespace, stage: StageModel) -> tuple[ForceSou
     from sim.world import World
 
     world = World(bench_from_args(args), seed=args.seed,
-                  motion=tissue_motion(args.tissue_motion, args.tissue_amplitude_mm, args.tissue_freq_hz))
+                  motion=tissue_motion(args.tissue_motion, args.tissue_amplitude_mm, args.tissue_freq_hz,
+                                       args.tissue_resp_mm, args.tissue_resp_hz))
     return WorldWrench(world, stage, max_speed=world.cfg.actuation.max_speed), "sim.world.World force sensor"
 
 
@@ -170,6 +179,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--duration must be > 0, got {args.duration}")
     if not (args.tissue_freq_hz > 0 and args.tissue_amplitude_mm >= 0):
         raise ValueError("--tissue-freq-hz must be > 0 and --tissue-amplitude-mm >= 0")
+    if not (math.isfinite(args.tissue_resp_mm) and args.tissue_resp_mm >= 0):
+        raise ValueError(f"--tissue-resp-mm must be >= 0, got {args.tissue_resp_mm}")
     links = Path(args.link_dir) if args.link_dir else None
     if links is not None and not links.is_dir():
         raise ValueError(f"--link-dir: no such directory {args.link_dir!r}")

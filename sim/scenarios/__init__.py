@@ -1,10 +1,14 @@
 """Closed-loop scenarios: the slave's own code against the simulated bench, faster than real time.
 
 ``run_scenario(name, pairs)`` runs one by name with ``key=value`` settings and returns its
-metrics (DESIGN.md keys, plus scenario-specific ones). Settings common to all: ``duration_s``,
-``seed``, ``vision`` (``on``: the simulated camera renders frames and the slave's frame path
-measures the tip markers and the tissue's marker in them; ``off``: the camera's fast measurement
-model of that vision); ``bench.<key>`` and ``slave.<key>`` override
+metrics (DESIGN.md keys, plus scenario-specific ones, and ``rod_solves_failed``: rod solves of
+its closed-loop benches that found no equilibrium, whose recorded states are flagged); the
+slave runs on a calibration file (``calibration=FILE``, else the bench's own,
+``sim.scenarios.calibration``), the bench is a named one (``bench``, :data:`sim.config.BENCHES`).
+Settings common to all: ``duration_s``, ``seed``, ``vision`` (``on``: the simulated camera
+renders frames and the slave's frame path measures the tip markers and the tissue's marker in
+them; ``off``: the camera's fast measurement model of that vision); ``bench.<key>`` and
+``slave.<key>`` override
 the bench's and the slave's configuration.
 """
 from __future__ import annotations
@@ -30,16 +34,40 @@ def defaults(name: str) -> dict[str, Any]:
     return dict(_module(name).DEFAULTS)
 
 
+def variant_overrides(bench: str) -> dict[str, Any]:
+    """The named bench as dotted-key overrides of the default one (the scenarios build on the
+    default bench and place their own wall, so the wall's pose is left to them)."""
+    from sim.config import differences, load_bench
+    if bench == "default":
+        load_bench(bench)
+        return {}
+    diff = differences(load_bench(bench), load_bench("default"))
+    return {k: v for k, v in diff.items() if k not in ("tissue.point", "tissue.normal")}
+
+
 def _module(name: str):
     if name not in SCENARIOS:
         raise ValueError(f"scenario {name!r}: unknown (known: {', '.join(SCENARIOS)})")
     return importlib.import_module(SCENARIOS[name][0])
 
 
-def run_scenario(name: str, pairs: Iterable[str] = (), verbose: bool = False) -> dict[str, Any]:
-    """Run scenario ``name`` with ``key=value`` settings; returns the metrics dict."""
+def run_scenario(name: str, pairs: Iterable[str] = (), verbose: bool = False,
+                 calibration: str | None = None, bench: str = "default") -> dict[str, Any]:
+    """Run scenario ``name`` with ``key=value`` settings on the named bench configuration
+    ``bench`` (:data:`sim.config.BENCHES`); returns the metrics dict. The slave runs on the
+    calibration file at ``calibration``, else on the bench's own (recorded, fitted)."""
+    from sim.scenarios.runner import collect_worlds
+    from sim.scenarios.setup import use_calibration_file
     mod = _module(name)
-    settings, bench, slave = parse_settings(pairs, mod.DEFAULTS)
-    out = mod.run(settings, bench, slave, verbose=verbose)
-    out = {"scenario": name, **out, "settings": settings}
+    variant = variant_overrides(bench)
+    settings, overrides, slave = parse_settings(pairs, mod.DEFAULTS)
+    bench_overrides = {**variant, **overrides}
+    use_calibration_file(calibration)
+    try:
+        with collect_worlds() as worlds:
+            out = mod.run(settings, bench_overrides, slave, verbose=verbose)
+    finally:
+        use_calibration_file(None)
+    out = {"scenario": name, "bench": bench, **out, "rod_solves_failed": sum(w.solve_stats["failed"] for w in worlds),
+           "settings": settings}
     return out

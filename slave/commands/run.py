@@ -6,6 +6,9 @@ and endpoint, then runs ``endpoint.tick`` in a fixed-rate loop until SIGINT/SIGT
 ``--duration``. With ``--sim`` the simulated bench is advanced to the loop's clock before each
 tick, so it runs in real time. The first line on stdout is a JSON object saying where the slave
 listens (``{"ready": true, "id": ..., "listen": [...]}``).
+
+``--record DIR`` keeps the slave's black box (:mod:`slave.blackbox`) in ``DIR``;
+``--clock-offset-s X`` runs the slave on a wall clock X s off (tests of the clock-offset exchange).
 """
 from __future__ import annotations
 
@@ -33,12 +36,21 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="SlaveConfig override, dotted key (limits.watchdog_timeout=0.1); repeatable")
     p.add_argument("--calibration", default="auto", metavar="FILE|auto|none",
-                   help="calibration JSON; 'auto' = the simulated bench's own calibration with --sim")
+                   help="calibration file (catheter-slave calibrate); 'auto' = with --sim, the simulated "
+                        "bench's own: a session recorded on it and fitted (cached)")
     p.add_argument("--max-age", type=float, help="reject targets older than this, s (default: watchdog timeout)")
     p.add_argument("--insecure", action="store_true",
                    help="run even when listening on / connecting to a non-loopback endpoint without mutual TLS "
                         "or user/password (says so on stderr and in a slave/event)")
     p.add_argument("--stats", action="store_true", help="print loop statistics as JSON on exit")
+    p.add_argument("--record", metavar="DIR", help="black box: write the slave's own MCAP log into DIR "
+                                                   "(inputs with verdicts, states, events, calibration)")
+    p.add_argument("--record-decimate", type=int, default=1, metavar="N",
+                   help="black box: keep every N-th state (default 1: loop rate)")
+    p.add_argument("--lease-ttl", type=float, default=1.0, metavar="S",
+                   help="a commanding master's lease lasts this long without renewal, s")
+    p.add_argument("--clock-offset-s", type=float, default=0.0, metavar="X",
+                   help="test option: run on a wall clock X s ahead (negative: behind)")
     p.add_argument("--spin-us", type=float, default=100.0, help="busy-wait this long before each tick, µs")
     p.add_argument("--realtime", action="store_true",
                    help="run the control thread under SCHED_FIFO with memory locked (mlockall), where the "
@@ -53,6 +65,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    choices=("fixed", "sinusoid", "cardiac"), help="tissue motion of the simulated heart")
     g.add_argument("--tissue-freq-hz", type=float, default=1.0)
     g.add_argument("--tissue-amplitude-mm", type=float, default=2.0)
+    g.add_argument("--tissue-resp-mm", type=float, default=0.0,
+                   help="respiration added to the cardiac motion: half excursion, mm (0: none)")
+    g.add_argument("--tissue-resp-hz", type=float, default=0.2, help="breathing rate, Hz")
     h = p.add_argument_group("hardware")
     h.add_argument("--zaber-binary", metavar="PORT", help="Zaber stage, binary protocol, on this serial port")
     h.add_argument("--zaber-ascii", metavar="PORT", help="Zaber stage, ASCII protocol, on this serial port")
@@ -95,38 +110,23 @@ def _slave_config(args, defaults: dict | None = None):
 
 
 def _load_calibration(spec: str, bench_cfg=None):
-    """(calibration, handle response, slave-config defaults) from ``--calibration``: ``none``;
-    ``auto`` = measured on the simulated bench ``bench_cfg`` (``sim.scenarios`` calibration,
-    cached; the same one the scenarios use, with the slave settings that come from it); else a
-    file: a bench calibration as the scenarios measure it (``{"calibration", "response",
-    "wall_friction", "free_tip_curve", ...}``, what ``catheter-sim demo --hardware`` hands the
-    slave) or a calibration file (no handle response: the core's default). The one place where
-    the slave's calibration is chosen."""
+    """The calibration from ``--calibration``: ``none`` (None); ``auto`` = the simulated bench
+    ``bench_cfg``'s own (a calibration session recorded on it and fitted by ``catheter-slave
+    calibrate``'s code, cached; the file the scenarios use); else a calibration file (what
+    ``catheter-sim demo --hardware`` hands the slave too). The slave is built from it alone; the
+    one place where its calibration is chosen."""
     if spec == "none":
-        return None, None, {}
+        return None
     if spec == "auto":
         if bench_cfg is None:
-            return None, None, {}
-        from sim.scenarios.setup import calibration_for, calibration_overrides
-        bc = calibration_for(bench_cfg, verbose=True)
-        return bc.calibration, bc.response, calibration_overrides(bc)
-    from shared.calibration import from_json, load_calibration
+            return None
+        from sim.scenarios.setup import calibration_for
+        return calibration_for(bench_cfg, verbose=True)
+    from shared.calibration import load_calibration
     try:
-        with open(spec) as f:
-            doc = json.load(f)
+        return load_calibration(spec)
     except OSError as exc:
         raise UsageError(f"--calibration {spec}: {exc.strerror}") from None
-    except json.JSONDecodeError:
-        doc = None
-    if isinstance(doc, dict) and {"calibration", "response", "wall_friction", "free_tip_curve"} <= set(doc):
-        from slave.estimation.response import HandleResponse
-        try:
-            overrides = {"estimation.wall_friction": float(doc["wall_friction"]),
-                         "estimation.free_tip_curve": [float(c) for c in doc["free_tip_curve"]]}
-            return (from_json(json.dumps(doc["calibration"])), HandleResponse.from_dict(doc["response"]), overrides)
-        except (TypeError, ValueError, KeyError) as exc:
-            raise UsageError(f"--calibration {spec}: not a valid bench calibration ({exc})") from None
-    return load_calibration(spec), None, {}
 
 
 def build_sim(args):
@@ -140,7 +140,8 @@ def build_sim(args):
     # the calibration is the catheter's: moving the tissue does not call for a new one
     catheter_only = {k: v for k, v in overrides.items() if not k.startswith("tissue.")}
     calib_bench = with_overrides(base, catheter_only) if catheter_only else base
-    motion = tissue_motion(args.tissue_motion, args.tissue_amplitude_mm, args.tissue_freq_hz)
+    motion = tissue_motion(args.tissue_motion, args.tissue_amplitude_mm, args.tissue_freq_hz,
+                           args.tissue_resp_mm, args.tissue_resp_hz)
     world = World(bench, seed=args.seed, motion=motion)
     point, normal = world.tissue_surface()
     scene = {"tip_length": bench.catheter.tip_length,
@@ -192,9 +193,20 @@ def run(args) -> int:
     from slave.endpoint import SlaveEndpoint
     from slave.loop import RateLoop
     from shared.contract.validation import InboundValidator
+    from slave.lease import Lease
 
     sys.setswitchinterval(1e-4)  # Zenoh callback threads must get the GIL quickly from the spinning loop thread
     keys = Keys(args.id)
+    if not math.isfinite(args.clock_offset_s):
+        raise UsageError("--clock-offset-s: must be a finite number of seconds")
+    if not (math.isfinite(args.lease_ttl) and args.lease_ttl > 0):
+        raise UsageError("--lease-ttl: must be > 0 s")
+    if args.record_decimate < 1:
+        raise UsageError("--record-decimate: must be >= 1")
+    skew = float(args.clock_offset_s)
+
+    def wall_clock() -> float:
+        return time.time() + skew
     topts = default_listen(options_from_args(args), LOOPBACK_DEFAULT_LISTEN)
     insecure = refuse_or_warn(topts, args.insecure, "catheter-slave")  # before any device moves
     cfg = _slave_config(args)
@@ -205,14 +217,12 @@ def run(args) -> int:
     session = open_session(topts)
     if args.sim:
         world, actuator, tracker, sensor, scene, calib_bench = build_sim(args)
-        calibration, response, from_calibration = _load_calibration(args.calibration, calib_bench)
+        calibration = _load_calibration(args.calibration, calib_bench)
         # the set-up geometry, as the operator knows it: the force acts along the wall's normal
         nx, ny = scene["tissue"]["normal"]
-        cfg = _slave_config(args, {"estimation.contact_direction": math.atan2(ny, nx), **from_calibration})
+        cfg = _slave_config(args, {"estimation.contact_direction": math.atan2(ny, nx)})
     else:
-        calibration, response, from_calibration = _load_calibration(
-            args.calibration if args.calibration != "auto" else "none")
-        cfg = _slave_config(args, from_calibration)
+        calibration = _load_calibration(args.calibration if args.calibration != "auto" else "none")
         from shared.devices import DeviceError
         try:
             actuator, tracker, sensor = build_hardware(args, cfg)
@@ -221,9 +231,24 @@ def run(args) -> int:
     if sensor is not None:
         sensor.bias()  # zero the force sensor with the catheter unloaded, before anything moves
     core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
-                     response=response, frame_worker=True)
-    validator = InboundValidator(max_age=args.max_age or cfg.limits.watchdog_timeout)
-    endpoint = SlaveEndpoint(session, core, keys, validator=validator, scene=scene)
+                     frame_worker=True)
+    blackbox = None
+    if args.record:
+        from slave.blackbox import BlackBox
+        from slave.endpoint import calibration_body
+        try:
+            blackbox = BlackBox(args.record, keys, decimate=args.record_decimate, clock=wall_clock)
+        except OSError as exc:
+            raise UsageError(f"--record: cannot write in {args.record!r} ({exc.strerror})") from None
+        blackbox.config(cfg.to_dict(), calibration_body(calibration), {
+            "id": args.id, "sim": bool(args.sim), "argv": " ".join(sys.argv[1:]),
+            "insecure": bool(args.insecure), "insecure_reasons": list(insecure), "clock_offset_s": skew,
+            "mode": topts.mode, "listen": list(topts.listen), "connect": list(topts.connect),
+            "tls": topts.tls is not None, "user": topts.user, "acl": getattr(topts, "acl", None) is not None})
+        print(f"black box: {blackbox.path}", file=sys.stderr, flush=True)
+    validator = InboundValidator(max_age=args.max_age or cfg.limits.watchdog_timeout, clock=wall_clock)
+    endpoint = SlaveEndpoint(session, core, keys, validator=validator, scene=scene, wall_clock=wall_clock,
+                             lease=Lease(args.lease_ttl), recorder=blackbox)
     for reason in insecure:
         endpoint.add_notice({"kind": "insecure", "reason": reason})
 
@@ -259,7 +284,8 @@ def run(args) -> int:
         signal.signal(signal.SIGTERM, _stop)
         signal.signal(signal.SIGINT, _stop)
     print(json.dumps({"ready": True, "id": args.id, "listen": list(topts.listen), "sim": bool(args.sim),
-                      "zid": str(session.zid()), "realtime": rt.to_dict() if rt is not None else None}), flush=True)
+                      "zid": str(session.zid()), "record": str(blackbox.path) if blackbox else None,
+                      "realtime": rt.to_dict() if rt is not None else None}), flush=True)
     try:
         stats = loop.run(duration=args.duration)
     finally:
@@ -267,6 +293,8 @@ def run(args) -> int:
         endpoint.close()
         session.close()
         core.close()
+        if blackbox is not None:
+            blackbox.close({"clean_exit": "true"})
         for dev in (actuator, tracker, sensor):
             if dev is not None and hasattr(dev, "close"):
                 try:

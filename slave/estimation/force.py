@@ -162,7 +162,8 @@ class ForceEstimator:
         """Direction (rad) of the tissue's force on the tip for this frame: the normal leaned
         along the friction cone by the sliding state."""
         cfg = self.config
-        if not cfg.wall_friction > 0:
+        mu = self.model.wall_friction
+        if not mu > 0:
             return cfg.contact_direction
         if finite(float(obs.tip[0]), float(obs.tip[1])):
             s = self.friction_state(float(obs.tip[0]), float(obs.tip[1]))
@@ -172,7 +173,7 @@ class ForceEstimator:
             s = self._friction_play(self.model.normal_position(self._phi_free, cfg.contact_direction + 0.5 * math.pi))
         else:
             return cfg.contact_direction
-        return cfg.contact_direction - math.atan(cfg.wall_friction * s)
+        return cfg.contact_direction - math.atan(mu * s)
 
     def _angle_threshold(self, stamp: float, handle: float) -> float:
         """The angle channel's threshold (rad): ``contact_angle_threshold`` plus allowances for
@@ -203,12 +204,12 @@ class ForceEstimator:
         threshold; False while it listens (a quasi-static push, baseline taken in free space)
         and the tip is on its free curve; None when it has no say."""
         cfg = self.config
-        if not cfg.free_tip_curve or not finite(float(obs.tip[0]), float(obs.tip[1])):
+        if self.model.free_tip_table is None or not finite(float(obs.tip[0]), float(obs.tip[1])):
             return None
         n = cfg.contact_direction
         # displacement along the contact direction off the free tip at phi_free (m)
         resid = (math.cos(n) * float(obs.tip[0]) + math.sin(n) * float(obs.tip[1])
-                 - float(np.polyval(cfg.free_tip_curve, phi_free)))
+                 - self.model.measured_free_position(phi_free, n))
         return self._baseline_contact(self._pos, obs.stamp, resid, phi_free, phi_free_prev,
                                       cfg.position_contact_threshold)
 
