@@ -20,6 +20,7 @@ with it (the transport checks their age).
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -33,10 +34,12 @@ from slave.control.angle import AngleController
 from slave.control.actuation import ActuationInverse
 from slave.control.force import ForceController
 from slave.control.compensation import MotionCompensator, RippleMeter
-from slave.devices import Actuator, DeviceError, ForceSensor, TipObservation, TipTracker, Wrench
-from slave.estimation.bands import force_band
+from slave.devices import Actuator, AnalogSource, DeviceError, ForceSensor, TipObservation, TipTracker, Wrench
+from slave.estimation.bands import band_posteriors, force_band
 from slave.estimation.force import ForceEstimate, ForceEstimator
 from slave.estimation.model import CatheterModel
+from slave.estimation.strain import StrainAngle, StrainHistory, StrainReading, fuse_angles
+from slave.estimation.worker import LatestWorker
 from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
 from slave.estimation.tissue_source import TissueSample, TissueSource
 
@@ -92,6 +95,18 @@ class SlaveState:
     loop_period: float
     loop_overruns: int
     shape: np.ndarray | None = field(default=None, compare=False)
+    strain_angle: float | None = None
+    """Tip angle from the optical strain sensor, rad (None without one)."""
+    force_estimate_sigma: float | None = None
+    """Standard deviation of ``force_estimate``, N."""
+    force_estimate_reason: str | None = None
+    """Why there is no valid estimate (None when there is one)."""
+    force_range: str | None = None
+    """Force range of the estimate: ``insufficient`` | ``safe`` | ``excessive`` (ch. 5)."""
+    force_range_posteriors: dict[str, float] | None = None
+    """P(range | estimate) per range (``shared.bands.band_posteriors``)."""
+    force_source: str | None = None
+    """What the force estimate came from: ``camera``, ``strain`` or ``camera+strain``."""
     tissue_source: str | None = None
     """What the last tissue measurement came from: ``camera`` (the tissue marker), ``tip`` (the
     tip's motion in contact) or None (no measurement: see ``tissue_reason``)."""
@@ -140,6 +155,12 @@ class SlaveState:
             "tissue_phase": tis.phase if tis is not None else None,
             "loop_period": self.loop_period,
             "loop_overruns": self.loop_overruns,
+            "strain_angle": self.strain_angle,
+            "force_source": self.force_source,
+            "force_estimate_sigma": self.force_estimate_sigma,
+            "force_estimate_reason": self.force_estimate_reason,
+            "force_range": self.force_range,
+            "force_range_posteriors": self.force_range_posteriors,
         }
 
     def feedback(self) -> dict[str, Any]:
@@ -153,7 +174,8 @@ class SlaveCore:
 
     def __init__(self, actuator: Actuator, tracker: TipTracker | None,
                  force_sensor: ForceSensor | None = None, calibration: Any = None,
-                 config: SlaveConfig | None = None, delay_model: Any = None) -> None:
+                 config: SlaveConfig | None = None, delay_model: Any = None,
+                 strain: AnalogSource | None = None, frame_worker: bool = False) -> None:
         self.config = config or SlaveConfig()
         self.actuator = actuator
         self.tracker = tracker
@@ -184,16 +206,36 @@ class SlaveCore:
         self._wrench: Wrench | None = None
         self._sensor_ok = True
         self._created: float | None = None
+        # optical strain sensor (ch. 4): a tip angle without the camera
+        self.strain_source = strain
+        self.strain: StrainAngle | None = None
+        if strain is not None:
+            fibres = getattr(calibration, "strain", None)
+            if not fibres:
+                raise ValueError("strain: a strain sensor needs a calibration with strain maps (its 'strain' section)")
+            self.strain = StrainAngle(fibres, strain.channels, window=self.config.estimation.strain_window)
+        self._strain_hist = StrainHistory()
+        self._strain_reading: StrainReading | None = None
+        self._strain_ok = True
+        self._next_strain_est: float | None = None
+        self._force_source: str | None = None
         # estimation
         # everything the estimators and controllers know of the catheter comes from the file
         self.model: CatheterModel | None = CatheterModel(calibration) if calibration is not None else None
         self.force_estimator: ForceEstimator | None = (
             ForceEstimator(self.model, self.config.estimation) if self.model is not None else None)
         self.tissue_estimator = TissueMotionEstimator(self.config.estimation)
+        self._tissue_view = self.tissue_estimator
+        """The filter the loop reads: the estimator itself, or (frame worker) the worker's copy."""
         self.tissue_source = TissueSource(self.config.estimation.contact_direction)
         self._tissue_sample: TissueSample | None = None
         self._force_est: ForceEstimate | None = None
         self._tissue_est: TissueEstimate | None = None
+        # frame_worker: the per-frame force estimate runs on a worker thread (real-time runs);
+        # the loop submits each new observation and uses the newest finished estimate
+        self._worker: LatestWorker | None = (LatestWorker(self._estimate_frame, "force-estimator")
+                                             if frame_worker and self.force_estimator is not None else None)
+        self._worker_count = 0
         # control
         # the controllers look ahead by what the actuation inverse leaves of the identified
         # response (its creep share is cancelled), unless given a delay table explicitly;
@@ -322,6 +364,7 @@ class SlaveCore:
         stage_pos = self._read_actuator(now)
         new_obs = self._read_tracker(now)
         self._read_force_sensor(now)
+        strain = self._read_strain(now)
 
         # -- estimate
         if self.force_estimator is not None and stage_pos is not None:
@@ -329,11 +372,21 @@ class SlaveCore:
         if self.actuation is not None and stage_pos is not None:
             self.actuation.observe_handle(now, stage_pos)
         if new_obs is not None:
-            if self.force_estimator is not None:
-                self._force_est = self.force_estimator.update(new_obs)
-            self._measure_tissue(new_obs, now)
+            if self._worker is not None:  # the frame's force and tissue work, off this thread
+                self._estimate(*self._with_strain(new_obs), tissue=True)
+            else:
+                if self.force_estimator is not None:
+                    self._estimate(*self._with_strain(new_obs))
+                self._measure_tissue(new_obs, now)
+        elif strain is not None and self.force_estimator is not None and self._camera_stale(now):
+            if self._next_strain_est is None or now >= self._next_strain_est - 1e-9:
+                self._next_strain_est = now + self.config.estimation.strain_period
+                obs = TipObservation(tip=(math.nan, math.nan, strain.angle), stamp=strain.stamp)
+                self._estimate(obs, strain.sigma)
+                self._force_source = "strain"
+        self._collect_estimate(now)
         if self._tissue_est is not None:
-            self._tissue_est = self.tissue_estimator.estimate(now)
+            self._tissue_est = self._tissue_view.estimate(now)
         force_meas = self._wrench.planar_magnitude if self._wrench is not None else None
         est = self._force_est
         force_est = est.force if est is not None and est.valid else None
@@ -396,6 +449,9 @@ class SlaveCore:
             rejected=self._rejected, tissue=self._tissue_est,
             loop_period=self._period, loop_overruns=self._overruns,
             shape=obs.shape if obs is not None else None,
+            strain_angle=self._strain_reading.angle if self._strain_reading is not None else None,
+            force_source=self._force_source if est is not None else None,
+            **self._estimate_fields(est, force_est),
             tissue_source=self._tissue_sample.source if self._tissue_sample is not None else None,
             tissue_reason=self._tissue_sample.reason if self._tissue_sample is not None else "no frame yet",
             is_homed=self._actuator_ok and stage_pos is not None,
@@ -435,11 +491,11 @@ class SlaveCore:
             obs = self._force_error_sample(now, float(tgt.value), feedback)
             if obs is not None:
                 t_obs, error = obs
-                tissue = self.tissue_estimator.estimate(t_obs) if self._tissue_est is not None else None
+                tissue = self._tissue_view.estimate(t_obs) if self._tissue_est is not None else None
                 clamped = (self.config.compensation.repetitive_pause_on_clamp and self._last_clamp is not None
                            and now - self._last_clamp < CLAMP_HOLD_S)
                 self._comp.observe_error(t_obs, error, tissue, clamped)
-            offset = self._comp.feedforward(self._tissue_est, now, base, self.tissue_estimator)
+            offset = self._comp.feedforward(self._tissue_est, now, base, self._tissue_view)
             change = self._comp.take_reason_change()
             if change is not None:
                 self._event("compensation", change, now)
@@ -476,6 +532,10 @@ class SlaveCore:
         sample = self.tissue_source.sample(obs, contact)
         if sample.position is not None:
             self._tissue_est = self.tissue_estimator.update(sample.position, obs.stamp)
+        self._note_tissue_sample(sample, now)
+
+    def _note_tissue_sample(self, sample: TissueSample, now: float) -> None:
+        """An event when the tissue measurement's source changes (or the measurement goes)."""
         prev = self._tissue_sample
         if prev is None or prev.source != sample.source:
             self._event("tissue", f"tissue measured by the {sample.source}" if sample.source is not None
@@ -548,10 +608,14 @@ class SlaveCore:
             if ref is not None and now - ref > lim.watchdog_timeout:
                 self._fault(safety.WATCHDOG, f"no valid target for {now - ref:.3f} s "
                                              f"(> {lim.watchdog_timeout:.3f} s)", now)
-            if self.tracker is not None:
+            if self.tracker is not None and not self._strain_fresh(now):
                 seen = self._last_obs_time if self._last_obs_time is not None else self._enabled_since
                 if seen is not None and now - seen > lim.camera_timeout:
                     self._fault(safety.CAMERA, f"camera stale: no tip observation for {now - seen:.3f} s", now)
+            if self.strain is not None and self.tracker is None and not self._strain_fresh(now):
+                r = self._strain_reading
+                self._fault(safety.STRAIN, "strain sensor stale: " + (
+                    "no sample" if r is None else f"last sample {now - r.stamp:.3f} s old"), now)
             if (self._mode is Mode.FORCE and self.config.feedback == "measured"
                     and self.force_sensor is not None):
                 w = self._wrench
@@ -584,6 +648,8 @@ class SlaveCore:
             persisting.add(safety.CAMERA)
         if not self._sensor_ok:
             persisting.add(safety.FORCE_SENSOR)
+        if not self._strain_ok:
+            persisting.add(safety.STRAIN)
         st = self._last_state
         if st is not None and (safety.over_hard_limit(st.force_measured, lim)
                                or safety.over_hard_limit(st.force_estimate, lim)):
@@ -652,6 +718,111 @@ class SlaveCore:
         self._sensor_ok = True
         if w is not None and all(math.isfinite(v) for v in (w.fx, w.fy, w.fz)):
             self._wrench = w
+
+    def _estimate_frame(self, item: tuple[TipObservation, float | None, bool]):
+        """On the frame worker: the force estimate, then (``tissue``) the tissue measurement and
+        filter update; returns them with a private copy of the filter for the loop to read (the
+        loop never reads the filter this thread updates)."""
+        obs, angle_sigma, tissue = item
+        est = self.force_estimator.update(obs, angle_sigma)
+        if not tissue:
+            return est, None, None
+        sample = self.tissue_source.sample(obs, bool(est.contact))
+        view = None
+        if sample.position is not None:
+            self.tissue_estimator.update(sample.position, obs.stamp)
+            view = copy.deepcopy(self.tissue_estimator)
+        return est, sample, view
+
+    def _estimate(self, obs: TipObservation, angle_sigma: float | None = None, tissue: bool = False) -> None:
+        """The force estimate for a new observation (its tip angle's σ, rad): now, or handed
+        to the frame worker (with the frame's tissue work when ``tissue``)."""
+        if self._worker is not None:
+            self._worker.submit((obs, angle_sigma, tissue))
+        else:
+            self._force_est = self.force_estimator.update(obs, angle_sigma)
+
+    def _collect_estimate(self, now: float) -> None:
+        """Take the frame worker's newest results (a failed one is an estimator fault)."""
+        if self._worker is None:
+            return
+        res = self._worker.latest()
+        if res is None or res.count == self._worker_count:
+            return
+        self._worker_count = res.count
+        if res.error is not None:
+            self._fault(safety.ESTIMATOR, f"force estimator failed: {res.error!r}", now)
+            return
+        self._force_est, sample, view = res.value
+        if sample is not None:
+            self._note_tissue_sample(sample, now)
+        if view is not None:
+            self._tissue_view = view
+            self._tissue_est = view.estimate(now)
+
+    @property
+    def helper_threads(self) -> tuple:
+        """Threads the loop relies on (the frame worker), for real-time scheduling."""
+        return (self._worker.thread,) if self._worker is not None else ()
+
+    def close(self) -> None:
+        """Stop the frame worker (if any)."""
+        if self._worker is not None:
+            self._worker.close()
+
+    @staticmethod
+    def _estimate_fields(est: ForceEstimate | None, force_est: float | None) -> dict[str, Any]:
+        """The estimate's σ, validity reason, range and range posteriors for SlaveState."""
+        if est is None:
+            return {"force_estimate_reason": "no estimate yet"}
+        if force_est is None:
+            return {"force_estimate_reason": est.reason or "not valid"}
+        sigma = est.sigma if math.isfinite(est.sigma) else None
+        post = band_posteriors(force_est, sigma) if sigma is not None else None
+        return {"force_estimate_sigma": sigma, "force_estimate_reason": None,
+                "force_range": force_band(force_est), "force_range_posteriors": post}
+
+    def _read_strain(self, now: float) -> StrainReading | None:
+        """The strain sensor's windowed tip angle (None without a sensor or a sample yet)."""
+        if self.strain is None:
+            return None
+        try:
+            sample = self.strain_source.read()
+        except DeviceError as exc:
+            self._strain_ok = False
+            self._fault(safety.STRAIN, f"strain sensor error: {exc}", now)
+            return None
+        self._strain_ok = True
+        if sample is not None and len(sample.volts) != len(self.strain_source.channels):
+            sample = None
+        r = self.strain.update(sample)
+        if r is not None:
+            self._strain_reading = r
+            self._strain_hist.push(r)
+        return r
+
+    def _strain_fresh(self, now: float) -> bool:
+        r = self._strain_reading
+        return bool(self._strain_ok and r is not None and now - r.stamp <= self.config.limits.camera_timeout)
+
+    def _camera_stale(self, now: float) -> bool:
+        """No camera, or its newest frame is older than ``strain_takeover_s``."""
+        if self.tracker is None or self._obs is None:
+            return True
+        return now - self._obs.stamp > self.config.estimation.strain_takeover_s
+
+    def _with_strain(self, obs: TipObservation) -> tuple[TipObservation, float]:
+        """The camera frame, its tip angle fused with the strain angle at its exposure time
+        (when there is one), and that angle's σ (rad)."""
+        sigma_cam = self.config.estimation.camera_angle_sigma
+        got = self._strain_hist.at(obs.stamp) if self.strain is not None and self._strain_ok else None
+        if got is None:
+            self._force_source = "camera"
+            return obs, sigma_cam
+        phi, sigma = fuse_angles(float(obs.tip[2]), sigma_cam, *got)
+        self._force_source = "camera+strain"
+        return TipObservation(tip=(float(obs.tip[0]), float(obs.tip[1]), phi), stamp=obs.stamp,
+                              tissue=obs.tissue, shape=obs.shape), sigma
 
     def _event(self, kind: str, reason: str, now: float) -> None:
         self._events.append(Event(kind=kind, reason=reason, stamp=float(now)))

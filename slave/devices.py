@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from typing import Protocol, runtime_checkable
 
+from shared.analog import AnalogSample
 from shared.devices import DeviceError, Frame, FrameSource, StageState, TipObservation, Wrench
 
 
@@ -66,5 +67,19 @@ class TipTracker(Protocol):
     def close(self) -> None: ...
 
 
-__all__ = ["Actuator", "ForceSensor", "TipTracker", "DeviceError", "Frame", "FrameSource", "StageState",
+__all__ = ["Actuator", "AnalogSource", "ForceSensor", "TipTracker", "DeviceError", "Frame", "FrameSource", "StageState",
            "TipObservation", "Wrench"]
+
+
+@runtime_checkable
+class AnalogSource(Protocol):
+    """Analog voltages with named ``channels`` (the optical strain sensor's fibres, V):
+    a serial ADC or a DAQ card (``slave.drivers.analog``), or the simulator's twin."""
+
+    channels: tuple[str, ...]
+
+    def read(self) -> AnalogSample | None:
+        """Newest sample, or None when none has arrived yet; raises DeviceError on failure."""
+        ...
+
+    def close(self) -> None: ...

@@ -2,20 +2,23 @@
 
 Starts a Zaber T-Series stage on the binary protocol (pty, paced at 9600 baud), a Zaber
 A/X-Series stage on the ASCII protocol (pty) — both 0.1905 µm per microstep, ≈ 25 mm of
-travel, position 0 at the handle's rest — an ATI Net F/T box on RDT (UDP on loopback) and,
-on the simulated bench, its camera as an MJPEG stream over HTTP on loopback (what
-``cv2.VideoCapture(url)`` reads), prints where they are, then serves until SIGINT or SIGTERM.
-First line of output (``--json``)::
+travel, position 0 at the handle's rest — an ATI Net F/T box on RDT (UDP on loopback), the
+optical strain sensor's serial ADC (pty, :mod:`sim.emulators.strain_adc`) and, on the simulated
+bench, its camera as an MJPEG stream over HTTP on loopback (what ``cv2.VideoCapture(url)``
+reads), prints where they are, then serves until SIGINT or SIGTERM. First line of output
+(``--json``)::
 
     {"zaber_binary": "/dev/pts/N", "zaber_ascii": "/dev/pts/M", "netft": "127.0.0.1:PORT",
+     "strain_adc": "/dev/pts/K",
      "camera": "http://127.0.0.1:PORT/stream.mjpg", "camera_calibration": {"mm_per_px", "base_px"},
      "links": {"zaber_binary": PATH, "zaber_ascii": PATH} (with --link-dir)}
 
 The force box and the camera read one simulated bench (``sim.world.World``, ``--force world``,
 the default): the handle of the World follows the stage chosen by ``--force-from``, the wrench
-is what the World's force sensor measures and the frames are rendered from the World
-(``--tissue-motion``: the tissue beats under the tip). ``--force spring`` replaces the World by a
-spring wall on that stage's position (``--wall-mm``, ``--wall-stiffness``; no camera).
+is what the World's force sensor measures, the ADC's voltages what its strain sensor reads, and
+the frames are rendered from the World (``--tissue-motion``: the tissue beats under the tip).
+``--force spring`` replaces the World by a spring wall on that stage's position (``--wall-mm``,
+``--wall-stiffness``; no camera) and the voltages by the thesis' eq 4.2 of that position.
 
 ``--control`` reads device-loss commands from stdin, one per line, and answers each with one
 JSON line on stdout: ``unplug stage`` / ``plug stage`` (both stage ptys closed and re-created
@@ -43,6 +46,7 @@ from sim.emulators.force_source import ForceSource, SpringWall, WorldWrench
 from sim.emulators.netft import NetFTConfig, NetFTEmulator
 from sim.emulators.pty_port import SerialEmulator
 from sim.emulators.stage import T_SERIES_STAGE, StageModel
+from sim.emulators.strain_adc import HandleVoltages, StrainAdcDevice, WorldVoltages
 from sim.emulators.zaber_ascii import ZaberAsciiDevice
 from sim.emulators.zaber_binary import ZaberBinaryDevice
 
@@ -67,6 +71,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rdt-rate", type=float, default=1000.0, help="RDT records per second (default 1000)")
     parser.add_argument("--counts-per-force", type=float, default=1e6, help="force box calibration, counts/N")
     parser.add_argument("--counts-per-torque", type=float, default=1e6, help="force box calibration, counts/N·m")
+    parser.add_argument("--adc-rate", type=int, default=500, help="strain ADC samples per second at start-up (default 500)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until signalled)")
     parser.add_argument("--tissue-motion", choices=MOTIONS, default="fixed",
@@ -168,6 +173,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--netft-port must be 0..65535, got {args.netft_port}")
     if not 0 <= args.camera_port < 65536:
         raise ValueError(f"--camera-port must be 0..65535, got {args.camera_port}")
+    if not 1 <= args.adc_rate <= 2000:
+        raise ValueError(f"--adc-rate must be 1..2000, got {args.adc_rate}")
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0, got {args.duration}")
     if not (args.tissue_freq_hz > 0 and args.tissue_amplitude_mm >= 0):
@@ -198,7 +205,12 @@ def run(args: argparse.Namespace) -> int:
         netft = NetFTEmulator(source, port=args.netft_port, config=netft_config)
         opened.append(netft)
         devices.netft = netft
-        endpoints: dict[str, Any] = {"zaber_binary": binary.path, "zaber_ascii": ascii_.path, "netft": netft.endpoint}
+        stage = binary_stage if args.force_from == "binary" else ascii_stage
+        volts = WorldVoltages(source) if isinstance(source, WorldWrench) else HandleVoltages(stage)
+        adc = SerialEmulator(StrainAdcDevice(volts, rate_hz=args.adc_rate), baud=None)
+        opened.append(adc)
+        endpoints: dict[str, Any] = {"zaber_binary": binary.path, "zaber_ascii": ascii_.path, "netft": netft.endpoint,
+                                     "strain_adc": adc.path}
         if isinstance(source, WorldWrench) and not args.no_camera:
             devices.camera = _camera(source, clock, args.camera_port, args.seed)
             opened.append(devices.camera)

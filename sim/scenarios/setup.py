@@ -75,15 +75,23 @@ def slave_config(cfg: BenchConfig, feedback: str = "measured", rate_hz: float = 
     return slave_overrides(SlaveConfig(), base)
 
 
+SENSORS = ("camera", "strain", "camera+strain")
+"""The ``sensors`` setting: which tip-angle sources the slave gets."""
+
+
 def build_slave(world: World, cfg: BenchConfig, feedback: str = "measured", rate_hz: float = 500.0,
                 overrides: Mapping[str, Any] | None = None, calibration: Calibration | None = None,
-                verbose: bool = True, normal_error_deg: float = 0.0) -> SlaveCore:
-    """A SlaveCore on the world's device twins, built from a calibration file alone."""
+                verbose: bool = True, normal_error_deg: float = 0.0, sensors: str = "camera") -> SlaveCore:
+    """A SlaveCore on the world's device twins, built from a calibration file alone; ``sensors``
+    (one of :data:`SENSORS`) says whether it gets the camera, the optical strain sensor or both."""
     from sim.scenarios.devices import tip_tracker
+    if sensors not in SENSORS:
+        raise ValueError(f"--set sensors={sensors}: expected one of {', '.join(SENSORS)}")
     cal = calibration or calibration_for(cfg, verbose=verbose)
     config = slave_config(cfg, feedback, rate_hz, overrides, normal_error_deg)
-    return SlaveCore(world.actuator, tip_tracker(world, config.estimation.contact_direction),
-                     force_sensor=world.force_sensor, calibration=cal, config=config)
+    tracker = tip_tracker(world, config.estimation.contact_direction) if "camera" in sensors else None
+    return SlaveCore(world.actuator, tracker, force_sensor=world.force_sensor, calibration=cal, config=config,
+                     strain=world.strain_sensor if "strain" in sensors else None)
 
 
 def moving_wall_bench(freq_hz: float = 0.37, amplitude: float = 0.005, wall_y: float = WALL_Y,

@@ -52,6 +52,10 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clock-offset-s", type=float, default=0.0, metavar="X",
                    help="test option: run on a wall clock X s ahead (negative: behind)")
     p.add_argument("--spin-us", type=float, default=100.0, help="busy-wait this long before each tick, µs")
+    p.add_argument("--realtime", action="store_true",
+                   help="run the control thread under SCHED_FIFO with memory locked (mlockall), where the "
+                        "system allows it; a clear message on stderr where it does not")
+    p.add_argument("--rt-priority", type=int, default=80, help="SCHED_FIFO priority with --realtime (1-99, default 80)")
     g = p.add_argument_group("simulated bench (--sim)")
     g.add_argument("--bench-config", metavar="FILE", help="sim bench configuration JSON")
     g.add_argument("--seed", type=int, default=0)
@@ -183,6 +187,8 @@ def build_hardware(args, cfg):
 
 
 def run(args) -> int:
+    if not 1 <= args.rt_priority <= 99:
+        raise UsageError(f"--rt-priority: expected 1-99, got {args.rt_priority}")
     from slave.core import SlaveCore
     from slave.endpoint import SlaveEndpoint
     from slave.loop import RateLoop
@@ -224,7 +230,8 @@ def run(args) -> int:
             raise UsageError(f"hardware: {exc}") from None
     if sensor is not None:
         sensor.bias()  # zero the force sensor with the catheter unloaded, before anything moves
-    core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg)
+    core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
+                     frame_worker=True)
     blackbox = None
     if args.record:
         from slave.blackbox import BlackBox
@@ -257,18 +264,35 @@ def run(args) -> int:
     # callbacks need to hand over incoming targets (latency), and time.sleep is precise enough
     loop = RateLoop(cfg.rate_hz, tick, spin=args.spin_us * 1e-6)
 
+    stats_stop = threading.Event()
+
+    def _refresh_stats():  # off the loop thread: percentiles are not the loop's work
+        while not stats_stop.wait(1.0):
+            endpoint.loop_stats = loop.recent_stats()
+    # started before the switch to SCHED_FIFO: a thread inherits its creator's policy
+    threading.Thread(target=_refresh_stats, name="loop-stats", daemon=True).start()
+    rt = None
+    if args.realtime:
+        from slave.realtime import make_realtime
+        rt = make_realtime(args.rt_priority, helpers=core.helper_threads)
+        for problem in rt.problems:
+            print(f"catheter-slave: --realtime: {problem}; continuing without it", file=sys.stderr, flush=True)
+
     def _stop(*_):
         loop.stop()
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _stop)
         signal.signal(signal.SIGINT, _stop)
     print(json.dumps({"ready": True, "id": args.id, "listen": list(topts.listen), "sim": bool(args.sim),
-                      "zid": str(session.zid()), "record": str(blackbox.path) if blackbox else None}), flush=True)
+                      "zid": str(session.zid()), "record": str(blackbox.path) if blackbox else None,
+                      "realtime": rt.to_dict() if rt is not None else None}), flush=True)
     try:
         stats = loop.run(duration=args.duration)
     finally:
+        stats_stop.set()
         endpoint.close()
         session.close()
+        core.close()
         if blackbox is not None:
             blackbox.close({"clean_exit": "true"})
         for dev in (actuator, tracker, sensor):
@@ -278,6 +302,7 @@ def run(args) -> int:
                 except Exception:
                     pass
     if args.stats:
-        print(json.dumps({"loop": stats.to_dict(), "rejected": endpoint.inputs_rejected,
+        print(json.dumps({"loop": stats.to_dict(), "realtime": rt.to_dict() if rt is not None else None,
+                          "rejected": endpoint.inputs_rejected,
                           "servo_received": endpoint.servo_received}), flush=True)
     return 0

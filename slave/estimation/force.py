@@ -15,13 +15,18 @@ the wall (width ``friction_play``) gives that friction state s ∈ [−1, 1]; th
 is normal − atan(μ·s). Without it (μ = 0) the estimate is along the normal.
 
 Contact detection has two channels. The angle channel: the departure, averaged over a few
-frames, beyond ``contact_angle_threshold`` in the pushing sense. The position channel (when
+frames, beyond a threshold in the pushing sense: ``contact_angle_threshold`` plus an allowance
+for the free-angle prediction's error, which grows with the knob's recent motion (after fast
+sweeps the lag/creep model leaves degrees of error for a while; no false contact then). The position channel (when
 the calibration gives the push-branch free tip curve): during a quasi-static push the wall
 holds the tip back from where the free tip would be, by ~1 mm per gf along the normal — ten
 times the camera's position noise, where the angle departure (~1° per gf) is about one noise
 σ — so the tip's displacement off the free curve, beyond a free-space baseline that absorbs
 the slowly varying error of the predicted free angle, flags contact below 1 gf. While it
-listens its verdict stands, either way; otherwise the angle channel decides.
+listens its verdict stands, either way; otherwise the angle channel decides. An angle-only
+observation (the optical strain sensor's: no tip position, but an angle noise far below the
+camera's) gets the same baseline logic on the angle held back from the free angle
+(``strain_contact_threshold``), the thesis' §4.5.1 detection from the strain sensor's trend.
 
 The handle response runs at loop rate (``advance``), the estimate at frame rate
 (``update``); both are cheap (a few exponentials and one Newton solve per frame).
@@ -62,6 +67,9 @@ class ForceEstimate:
     """Why the estimate is not valid (empty when it is)."""
     raw_force: float = 0.0
     """Signed model force before contact gating, N."""
+    sigma: float = math.nan
+    """Standard deviation of ``force``, N: the tip angle's and the predicted free angle's
+    uncertainties through the model's sensitivity dF/dφ (NaN when not valid)."""
 
 
 class ForceEstimator:
@@ -82,6 +90,9 @@ class ForceEstimator:
         self._slide_anchor: float | None = None
         self._slide_pos = 0.0
         self._pos = _PositionChannel()
+        self._strain_ch = _PositionChannel()
+        self._motion = 0.0
+        self._motion_at: tuple[float, float] | None = None
         self.last: ForceEstimate | None = None
 
     @property
@@ -104,6 +115,9 @@ class ForceEstimator:
         self._init = []
         self._slide_anchor = None
         self._pos = _PositionChannel()
+        self._strain_ch = _PositionChannel()
+        self._motion = 0.0
+        self._motion_at = None
         self.last = None
 
     def advance(self, t: float, handle: float) -> float:
@@ -122,11 +136,10 @@ class ForceEstimator:
         if not self._eff:
             return None
         t = t - self.response.dead_time_s
-        if t >= self._eff[-1][0]:
-            return self._eff[-1][1]
-        ts = np.fromiter((e[0] for e in self._eff), float, len(self._eff))
-        vs = np.fromiter((e[1] for e in self._eff), float, len(self._eff))
-        return float(np.interp(t, ts, vs))
+        eff = np.array(list(self._eff))  # one C-level copy: ``advance`` may append from another thread
+        if t >= eff[-1, 0]:
+            return float(eff[-1, 1])
+        return float(np.interp(t, eff[:, 0], eff[:, 1]))
 
     def friction_state(self, tip_x: float, tip_y: float) -> float:
         """Play-operator friction state s ∈ [−1, 1] after the tip reached (tip_x, tip_y) (m):
@@ -134,7 +147,10 @@ class ForceEstimator:
         by +90°), −1 the other way, in between while it sticks. The position is averaged
         over a few frames first (``friction_smoothing``)."""
         n = self.config.contact_direction
-        p = -math.sin(n) * tip_x + math.cos(n) * tip_y
+        return self._friction_play(-math.sin(n) * tip_x + math.cos(n) * tip_y)
+
+    def _friction_play(self, p: float) -> float:
+        """The play operator on the tip's position ``p`` (m) along the wall tangent."""
         w = self.config.friction_play
         if self._slide_anchor is None:
             self._slide_anchor = self._slide_pos = p
@@ -147,26 +163,76 @@ class ForceEstimator:
         along the friction cone by the sliding state."""
         cfg = self.config
         mu = self.model.wall_friction
-        if not (mu > 0 and finite(float(obs.tip[0]), float(obs.tip[1]))):
+        if not mu > 0:
             return cfg.contact_direction
-        s = self.friction_state(float(obs.tip[0]), float(obs.tip[1]))
+        if finite(float(obs.tip[0]), float(obs.tip[1])):
+            s = self.friction_state(float(obs.tip[0]), float(obs.tip[1]))
+        elif self._phi_free is not None:
+            # no tip position (the strain sensor gives only the angle): the free tip's motion
+            # along the wall stands in for the way the pressed tip is driven to slide
+            s = self._friction_play(self.model.normal_position(self._phi_free, cfg.contact_direction + 0.5 * math.pi))
+        else:
+            return cfg.contact_direction
         return cfg.contact_direction - math.atan(mu * s)
+
+    def _angle_threshold(self, stamp: float, handle: float) -> float:
+        """The angle channel's threshold (rad): ``contact_angle_threshold`` plus allowances for
+        the error of the predicted free angle, which grows with the knob's motion (lag, creep
+        and play are modelled, not exactly): one in proportion to the rate at which the knob
+        drives the free angle (the knob's speed times the steeper branch's slope of the map:
+        inside the play the predicted angle stands still while the real tip may not), a
+        timing error of ``contact_rate_allowance`` s; and one to that drive's recent travel
+        (after fast sweeps the prediction stays off by degrees for a while; leaky over
+        ``contact_motion_time``)."""
+        cfg = self.config
+        prev = self._motion_at
+        self._motion_at = (stamp, handle)
+        if prev is None or stamp <= prev[0]:
+            return cfg.contact_angle_threshold + cfg.contact_motion_allowance * self._motion
+        dt = stamp - prev[0]
+        dh = 1e-4
+        slope = max(abs(self.model.free_angle(handle + dh, b) - self.model.free_angle(handle - dh, b)) / (2 * dh)
+                    for b in (1, -1))
+        step = slope * abs(handle - prev[1])
+        decay = math.exp(-dt / cfg.contact_motion_time) if cfg.contact_motion_time > 0 else 0.0
+        self._motion = self._motion * decay + step
+        return (cfg.contact_angle_threshold + cfg.contact_rate_allowance * step / dt
+                + cfg.contact_motion_allowance * self._motion)
 
     def _position_contact(self, obs: TipObservation, phi_free: float, phi_free_prev: float) -> bool | None:
         """Position channel: True while the tip sits beyond the free curve by more than the
         threshold; False while it listens (a quasi-static push, baseline taken in free space)
         and the tip is on its free curve; None when it has no say."""
         cfg = self.config
-        ch = self._pos
         if self.model.free_tip_table is None or not finite(float(obs.tip[0]), float(obs.tip[1])):
             return None
-        dt = obs.stamp - ch.stamp if ch.stamp is not None else 0.0
-        ch.stamp = obs.stamp
-        rate = (phi_free - phi_free_prev) / dt if dt > 0 else 0.0
         n = cfg.contact_direction
         # displacement along the contact direction off the free tip at phi_free (m)
         resid = (math.cos(n) * float(obs.tip[0]) + math.sin(n) * float(obs.tip[1])
                  - self.model.measured_free_position(phi_free, n))
+        return self._baseline_contact(self._pos, obs.stamp, resid, phi_free, phi_free_prev,
+                                      cfg.position_contact_threshold)
+
+    def _strain_contact(self, obs: TipObservation, phi_free: float, phi_free_prev: float) -> bool | None:
+        """Angle channel with a free-space baseline, for an angle-only observation (the strain
+        sensor's, whose noise is a small fraction of the camera's): the tip angle held back
+        from the free angle, beyond its baseline, by more than ``strain_contact_threshold``
+        during a quasi-static push (thesis §4.5.1: the change in the voltage trend at touch)."""
+        if finite(float(obs.tip[0]), float(obs.tip[1])):
+            return None
+        return self._baseline_contact(self._strain_ch, obs.stamp, phi_free - float(obs.tip[2]), phi_free,
+                                      phi_free_prev, self.config.strain_contact_threshold)
+
+    def _baseline_contact(self, ch: "_PositionChannel", stamp: float, resid: float, phi_free: float,
+                          phi_free_prev: float, thr: float) -> bool | None:
+        """A residual that grows with the contact force, against a baseline taken in free
+        space while the knob pushes slowly: True beyond ``thr``, False back near the baseline
+        (the baseline then follows the slow error of the predicted free angle), None when the
+        channel does not listen."""
+        cfg = self.config
+        dt = stamp - ch.stamp if ch.stamp is not None else 0.0
+        ch.stamp = stamp
+        rate = (phi_free - phi_free_prev) / dt if dt > 0 else 0.0
         if 0.0 < rate < cfg.position_gate_rate:
             ch.run += 1
         else:
@@ -180,7 +246,6 @@ class ForceEstimator:
             ch.baseline, ch.count = resid, 1
             return None
         rel = resid - ch.baseline
-        thr = cfg.position_contact_threshold
         armed = ch.count >= cfg.position_warmup_frames
         if armed and rel > thr:
             ch.above += 1
@@ -196,8 +261,9 @@ class ForceEstimator:
             return False if armed else None
         return True if ch.contact else None
 
-    def update(self, obs: TipObservation) -> ForceEstimate:
-        """Estimate for one camera observation (uses the handle history fed to ``advance``)."""
+    def update(self, obs: TipObservation, angle_sigma: float | None = None) -> ForceEstimate:
+        """Estimate for one observation (uses the handle history fed to ``advance``);
+        ``angle_sigma``: σ of its tip angle, rad (default ``camera_angle_sigma``)."""
         cfg = self.config
         phi = float(obs.tip[2])
         dirn = self.force_direction(obs)
@@ -221,7 +287,10 @@ class ForceEstimator:
         phi_free_prev = self._phi_free
         self._phi_free = phi_free = self.model.free_angle_play(float(handle), self._phi_free)
         departure = phi - phi_free
+        threshold = self._angle_threshold(obs.stamp, float(handle))
         pos_contact = self._position_contact(obs, phi_free, phi_free_prev)
+        if pos_contact is None:
+            pos_contact = self._strain_contact(obs, phi_free, phi_free_prev)
         # contact decision on a short average of the departure (camera angle noise ~0.5°)
         a = cfg.contact_smoothing
         self._dep_filt = departure if self._dep_filt is None else self._dep_filt + a * (departure - self._dep_filt)
@@ -231,7 +300,7 @@ class ForceEstimator:
             # the position channel listens: its verdict stands (ten times the angle's SNR)
             self._above = 0
             self._contact = pos_contact
-        elif abs(self._dep_filt) > cfg.contact_angle_threshold and pushing:
+        elif abs(self._dep_filt) > threshold and pushing:
             self._above += 1
             if self._above >= cfg.contact_frames:
                 self._contact = True
@@ -244,9 +313,23 @@ class ForceEstimator:
                                 "no stable PRB equilibrium explains the tip angle", raw)
         else:
             force = max(raw, 0.0) if self._contact else 0.0
-            est = ForceEstimate(obs.stamp, force, dirn, phi_free, phi, departure, self._contact, True, "", raw)
+            sig_phi = math.hypot(cfg.camera_angle_sigma if angle_sigma is None else angle_sigma, cfg.free_angle_sigma)
+            sigma = self._force_sigma(phi, phi_free, dirn, float(handle), raw, sig_phi)
+            est = ForceEstimate(obs.stamp, force, dirn, phi_free, phi, departure, self._contact, True, "", raw, sigma)
         self.last = est
         return est
+
+
+    def _force_sigma(self, phi: float, phi_free: float, dirn: float, handle: float, raw: float,
+                     sigma_phi: float) -> float:
+        """σ of the force (N) for an angle uncertainty ``sigma_phi`` (rad): |dF/dφ|·σ_φ, the
+        slope by a central difference of the model (NaN where it has no equilibrium)."""
+        h = max(sigma_phi, math.radians(0.05))
+        lo = self.model.force(phi - h, phi_free, dirn, handle)
+        hi = self.model.force(phi + h, phi_free, dirn, handle)
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            return math.nan
+        return abs(hi - lo) / (2 * h) * sigma_phi
 
 
 class _PositionChannel:
