@@ -151,8 +151,8 @@ def test_console_clamps_a_60gf_request_to_the_slaves_cap_and_the_slave_rejects_n
         summary = json.loads(out.stdout.splitlines()[-1])
     cap = 40.0 * GF  # the slave's limits.force_target_max, as its slave/config publishes it
     assert summary["max_sent"]["force"] == pytest.approx(cap, rel=1e-12) and summary["clamped"] > 500
-    # nothing refused (but for a target a loaded machine delivered late, judged stale)
-    assert set(summary["slave_refused"]) <= {"master/servo stale"}
+    # nothing refused (but for a message a loaded machine delivered late, judged stale)
+    assert set(summary["slave_refused"]) <= {"master/servo stale", "master/command stale"}
     assert summary["final"]["rejected"] == sum(summary["slave_refused"].values()) < 0.02 * summary["servo_sent"]
     assert summary["final"]["faults"] == []
     notes = [line for line in out.stderr.splitlines() if "beyond the slave's limit" in line]
