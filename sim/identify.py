@@ -26,23 +26,17 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
+from shared.reference import PATH as THESIS_TABLES_PATH
+from shared.reference import thesis_value
 from sim.actuation import free_angle_deg, joint_weights
 from sim.config import DEFAULT_PATH, ActuationConfig, BenchConfig, load_bench_config
 from sim.experiments import frequency_response
 from sim.world import build_rod
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "thesis_figures.json"
-TABLE6_1 = (
-    # Fa_hz, Ft_hz, LW_mm, PL_mm, phi_min_deg, phi_max_deg, tau_d_s (thesis Table 6.1)
-    (0.02, 0.02, 3.69, 119.61, 40.37, 126.7, 3.05),
-    (0.05, 0.05, 4.78, 91.1, 37.88, 115.89, 1.42),
-    (0.13, 0.14, 4.14, 55.91, 39.57, 82.55, 0.71),
-    (0.25, 0.25, 3.64, 48.66, 42.86, 80.39, 0.48),
-    (0.36, 0.36, 3.78, 47.12, 35.71, 70.69, 0.39),
-    (0.46, 0.46, 3.93, 39.27, 35.57, 63.15, 0.39),
-    (0.52, 0.52, 4.34, 37.14, 34.76, 60.28, 0.41),
-    (0.63, 0.63, 3.58, 36.2, 28.12, 49.5, 0.45),
-)
+REFERENCE = THESIS_TABLES_PATH
+"""The project's data file of the thesis' tables (``shared/reference/thesis_tables.json``)."""
+TABLE6_1 = tuple(tuple(float(v) for v in row) for row in thesis_value("table6_1_frequency_response.rows"))
+"""Thesis Table 6.1 rows: Fa_hz, Ft_hz, LW_mm, PL_mm, phi_min_deg, phi_max_deg, tau_d_s."""
 TABLE_KEYS = ("freq_hz", "tip_freq_hz", "loop_width_mm", "path_length_mm", "phi_min_deg", "phi_max_deg", "delay_s")
 FIT_FREQS = (0.05, 0.13, 0.25, 0.36, 0.46, 0.52, 0.63)
 TOL_DELAY, TOL_RANGE, TOL_LW = 0.35, 0.25, 0.25
@@ -60,8 +54,8 @@ UPPER = (5.0, 5.0, 10.0, 4.0, 1.2, 2.0, 0.9, 20.0, 2.0, 0.6, 4.0, 0.3, 5.0, 10.0
 
 
 def table6_1(path: Path | None = None) -> list[dict[str, float]]:
-    """Rows of Table 6.1 as dicts with the DESIGN.md keys: from ``path`` (a
-    thesis_figures.json) when given, else the copy in :data:`TABLE6_1`."""
+    """Rows of Table 6.1 as dicts with the ``frequency-response`` keys: from ``path`` (a
+    file in the thesis-tables format) when given, else the project's (:data:`TABLE6_1`)."""
     rows = TABLE6_1 if path is None else json.loads(Path(path).read_text())["table6_1_frequency_response"]["rows"]
     return [dict(zip(TABLE_KEYS, map(float, row))) for row in rows]
 

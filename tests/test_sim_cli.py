@@ -17,11 +17,10 @@ def run_cli(*args, timeout=120):
     return subprocess.run([sys.executable, "-m", "sim.cli", *args], capture_output=True, text=True, timeout=timeout)
 
 
-def test_table_copy_matches_the_reference_figures():
-    if not REFERENCE.exists():
-        pytest.skip("thesis_figures.json not beside the checkout")
+def test_table_6_1_is_the_project_data_file():
+    assert REFERENCE.is_file()                       # inside the package, never beside the checkout
     assert table6_1(REFERENCE) == table6_1()
-    assert len(TABLE6_1) == 8
+    assert len(TABLE6_1) == 8 and TABLE6_1[3] == (0.25, 0.25, 3.64, 48.66, 42.86, 80.39, 0.48)   # thesis row 0.25 Hz
 
 
 def test_static_sweep_json_has_the_eq_3_12_shape():
