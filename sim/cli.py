@@ -12,6 +12,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "render": ("sim.commands.render", "one camera frame at a knob position (optionally pressing with a force) and its truth"),
     "demo": ("sim.commands.demo", "the main job: simulated slave + scripted master over Zenoh; log, report, metrics"),
     "scenario": ("sim.commands.scenario", "closed-loop scenario (static-wall, angle-track, moving-wall, freq-step, cardiac) -> metrics"),
+    "reproduce": ("sim.commands.reproduce", "the thesis' tables and key figures on the simulated bench -> report.md, results.json"),
     "bench": ("sim.commands.bench", "device emulators (Zaber binary/ASCII on ptys, Net F/T RDT on UDP) until SIGINT/SIGTERM"),
 }
 
