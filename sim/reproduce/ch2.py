@@ -59,7 +59,9 @@ def table_2_1(ctx: Context) -> list[dict]:
             errs.append([d[2] - dm[2], d[0] - dm[0], d[1] - dm[1]])
         e = np.array(errs) if errs else np.full((1, 3), np.nan)
         rmse = np.sqrt(np.mean(e ** 2, axis=0))
-        note = f"{len(errs)} of {len(loaded)} samples solved" + (f"; {failed} without a stable solution" if failed else "")
+        note = (f"{len(errs)} of {len(loaded)} samples solved" + (f"; {failed} without a stable solution" if failed else "")
+                + "; the bench's catheter turns and slips in its sheath under load, which a beam clamped at the "
+                "base point does not model (the PRB of Table 3.2 takes it into its fitted stiffnesses)")
         for k, (key, unit, scale) in enumerate((("phi_rad", "rad", 1.0), ("dx_mm", "mm", 1e3), ("dy_mm", "mm", 1e3))):
             per_set = thesis_value(f"table2_1_beam_vs_fem_rmse.{key}")
             worst = max(per_set[d][col] for d in "ABC")

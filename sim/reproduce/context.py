@@ -43,6 +43,12 @@ class Context:
     figures: list[Figure] = field(default_factory=list)
     _cache: dict[Any, Any] = field(default_factory=dict)
 
+    def memo(self, key: Any, compute: Callable[[], Any]) -> Any:
+        """``compute()`` once per run for ``key``."""
+        if key not in self._cache:
+            self._cache[key] = compute()
+        return self._cache[key]
+
     # ------------------------------------------------------------------ sessions
     def session(self, seed: int) -> Path:
         """Path of the calibration session recorded with ``seed`` (recorded on first use)."""

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from sim.reproduce.context import Context
+from sim.reproduce.context import Context, Figure
 from sim.reproduce.rows import summary
 
 TITLES = {
@@ -35,9 +35,42 @@ def write(out: Path, rows: list[dict], ctx: Context, wall_s: float, quick: bool)
     """Write ``results.json`` and ``report.md`` into ``out``; returns the results document."""
     doc = {"format": "catheter-reproduce-results", "version": 1, "quick": quick, "wall_s": round(wall_s, 1),
            "summary": summary(rows), "rows": rows}
+    drawn = {f.item for f in ctx.figures}
+    for group in dict.fromkeys(group_of(r["id"]) for r in rows):
+        if group not in drawn:
+            figure = comparison_figure(out, group, [r for r in rows if group_of(r["id"]) == group])
+            if figure is not None:
+                ctx.figures.append(figure)
     (out / "results.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
     (out / "report.md").write_text(markdown(doc, ctx))
     return doc
+
+
+def comparison_figure(out: Path, group: str, rows: list[dict]) -> Figure | None:
+    """Thesis beside measured for the rows of one item that have both, one panel per unit;
+    None when no row has both."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    both = [r for r in rows if r["thesis"] is not None and r["measured"] is not None]
+    if not both:
+        return None
+    units = list(dict.fromkeys(r["unit"] for r in both))
+    fig, axes = plt.subplots(1, len(units), figsize=(4.2 * len(units), 3.2), squeeze=False)
+    for ax, unit in zip(axes[0], units):
+        rs = [r for r in both if r["unit"] == unit]
+        x = range(len(rs))
+        ax.bar([i - 0.2 for i in x], [r["thesis"] for r in rs], 0.4, label="thesis")
+        ax.bar([i + 0.2 for i in x], [r["measured"] for r in rs], 0.4, label="simulated bench")
+        ax.set_xticks(list(x), ["/".join(r["id"].split("/")[1:]) for r in rs], rotation=25, ha="right", fontsize=6)
+        ax.set_ylabel(unit or "value")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(TITLES.get(group, group), fontsize=9)
+    fig.tight_layout()
+    name = f"{group.replace('/', '-')}.png"
+    fig.savefig(out / name, dpi=90)
+    plt.close(fig)
+    return Figure(name, f"{TITLES.get(group, group)}: thesis beside the simulated bench", group)
 
 
 def _num(v: float | None) -> str:
