@@ -1,4 +1,4 @@
-"""The thesis' tables as project data (shared/reference/thesis_tables.json): the file ships in the
+"""The thesis' tables as project data (``thesis_tables.json`` of the ``shared.reference`` package): the file ships in the
 package, and spot values match the thesis as transcribed independently here."""
 import pytest
 
