@@ -1,5 +1,6 @@
-"""The thesis' tables as project data (``thesis_tables.json`` of the ``shared.reference`` package): the file ships in the
-package, and spot values match the thesis as transcribed independently here."""
+"""The thesis' tables as project data (``thesis_tables.json`` of the ``shared.reference``
+package): the file ships in the package, and spot values match the thesis as transcribed
+independently here."""
 import pytest
 
 from shared.reference import PATH, thesis_tables, thesis_value
