@@ -10,8 +10,6 @@ sheath), which is what these rows measure.
 """
 from __future__ import annotations
 
-
-
 import numpy as np
 
 from shared.models import beam, fem

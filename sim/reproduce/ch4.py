@@ -3,8 +3,6 @@
 strain-estimated (Fig. 4.11) and visually estimated (Fig. 4.16) feedback."""
 from __future__ import annotations
 
-
-
 import matplotlib
 
 matplotlib.use("Agg")

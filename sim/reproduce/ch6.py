@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from shared.reference import thesis_value  # noqa: E402
 from sim.identify import FIT_FREQS, TOL_DELAY, TOL_LW, TOL_RANGE, table6_1  # noqa: E402
 from sim.reproduce.context import Context  # noqa: E402
-from sim.reproduce.rows import band, row, unavailable  # noqa: E402
+from sim.reproduce.rows import band, row  # noqa: E402
 
 FITTED = ("the bench's wire chain was identified against this column (sim/identify.py): agreement is by "
           "construction")

@@ -141,9 +141,4 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def quick_plan(ctx: Context, quick: Any, full: Any) -> Any:
-    """``quick`` in a quick run, ``full`` otherwise."""
-    return quick if ctx.quick else full
-
-
-__all__ = ["Context", "Figure", "TRAIN_SEED", "HELD_OUT_SEED", "quick_plan"]
+__all__ = ["Context", "Figure", "TRAIN_SEED", "HELD_OUT_SEED"]
