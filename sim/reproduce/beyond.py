@@ -13,7 +13,12 @@ HEART_RATES_HZ = (1.0, 1.5)
 def heart_rate(ctx: Context) -> list[dict]:
     """Compensated force ripple on a cardiac-rate sinusoid against the oracle bound."""
     freqs = HEART_RATES_HZ[:1] if ctx.quick else HEART_RATES_HZ
-    out, cmd, err = ctx.command(["limits", "--freq", *[f"{f:g}" for f in freqs], "--json"])
+    png = ctx.out / "beyond-heart-rate.png"
+    args = ["limits", "--freq", *[f"{f:g}" for f in freqs], *(["--quick"] if ctx.quick else []), "--png", str(png), "--json"]
+    out, cmd, err = ctx.command(args)
+    if out is not None and png.is_file():
+        ctx.figure(png.name, "Beyond the thesis: force ripple against heart rate — the actuator's limit, the PID alone, "
+                             "with compensation (catheter-sim limits)", "beyond")
     rows = []
     why = "within 1.5 × the oracle bound of what the bench can reach within the slave's limits"
     for f in freqs:
