@@ -3,6 +3,8 @@
 strain-estimated (Fig. 4.11) and visually estimated (Fig. 4.16) feedback."""
 from __future__ import annotations
 
+import math
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -14,6 +16,9 @@ from sim.reproduce.context import TRAIN_SEED, Context  # noqa: E402
 from sim.reproduce.rows import row, unavailable  # noqa: E402
 
 SETPOINTS_GF = (5.0, 10.0, 15.0)
+SLOW_APPROACH_RAD_S = math.radians(2.0)
+"""Free-angle speed of the contact-detection approach: the thesis moved the handle slowly
+until the tip touched the sensor (the scenario's own approach is 8°/s)."""
 
 
 def eq_4_3(ctx: Context) -> list[dict]:
@@ -96,12 +101,13 @@ def fig_4_10(ctx: Context) -> list[dict]:
                        "force_control_ch4.measured_feedback_steady_error_gf_below", bound,
                        f"the thesis: steady-state error below {bound:g} gf", "fig-4.10.png")
     contact = thesis_value("fig4_9_contact_detection.contact_force_below_gf")
-    for sp in SETPOINTS_GF[:1]:
-        m, cmd, err = ctx.scenario("static-wall", {"setpoint_gf": sp, "feedback": "measured"})
-        rows.append(row("fig-4.10/contact-detection/detect_force_gf",
-                        "Fig. 4.9 / §4.5.1: true force when the slave first flags contact (its approach seeks the "
-                        "wall at 8°/s of free angle)", contact, m["contact_detect_force_gf"] if m else None, "gf",
-                        {"max": contact}, f"the thesis flags contact below {contact:g} gf", cmd, note=err))
+    m, cmd, err = ctx.scenario("static-wall", {"setpoint_gf": 5.0, "feedback": "measured", "duration_s": 14.0,
+                                               "slave.force.approach_rate": SLOW_APPROACH_RAD_S})
+    rows.append(row("fig-4.10/contact-detection/detect_force_gf",
+                    "Fig. 4.9 / §4.5.1: true force when the slave first flags contact, seeking the wall slowly "
+                    f"({math.degrees(SLOW_APPROACH_RAD_S):.0f}°/s of free angle)", contact,
+                    m["contact_detect_force_gf"] if m else None, "gf", {"max": contact},
+                    f"the thesis flags contact below {contact:g} gf", cmd, note=err))
     return rows
 
 
