@@ -24,6 +24,25 @@ TRAIN_SEED = 0
 HELD_OUT_SEED = 1
 
 
+QUICK_SAMPLES_PER_HANDLE = 6
+QUICK_SWEEP = {"sweep_freqs_hz": (0.25, 1.0), "sweep_cycles": 2}
+"""A quick run's frequency sweep, where the session records one: the reproduction's rows use
+the session's free-space sweep and presses, not its frequency response."""
+
+
+def session_plan(quick: bool):
+    """The calibration-session plan of a run: the default, or fewer presses and a shorter
+    frequency sweep in a quick run (the sweep's fields only where the plan has them)."""
+    from dataclasses import fields
+
+    from sim.calibration_session import SessionPlan
+    if not quick:
+        return SessionPlan()
+    names = {f.name for f in fields(SessionPlan)}
+    extra = {k: v for k, v in QUICK_SWEEP.items() if k in names}
+    return SessionPlan(samples_per_handle=QUICK_SAMPLES_PER_HANDLE, **extra)
+
+
 @dataclass
 class Figure:
     """A PNG the report embeds: file name in the output directory, caption, thesis item."""
@@ -54,14 +73,14 @@ class Context:
         """Path of the calibration session recorded with ``seed`` (recorded on first use)."""
         key = ("session", seed)
         if key not in self._cache:
-            from sim.calibration_session import SessionPlan, generate_session
-            plan = SessionPlan(samples_per_handle=6) if self.quick else SessionPlan()
+            from sim.calibration_session import generate_session
+            plan = session_plan(self.quick)
             self.progress(f"recording calibration session (seed {seed})")
             self._cache[key] = generate_session(self.out / "sessions" / f"seed{seed}", plan=plan, seed=seed)
         return self._cache[key]
 
     def session_command(self, seed: int) -> str:
-        n = " --samples-per-handle 6" if self.quick else ""
+        n = f" --samples-per-handle {QUICK_SAMPLES_PER_HANDLE} (and a shorter frequency sweep)" if self.quick else ""
         return f"python -m sim.calibration_session record DIR --seed {seed}{n}"
 
     def calibration(self) -> tuple[Any, dict]:
