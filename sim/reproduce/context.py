@@ -25,21 +25,22 @@ HELD_OUT_SEED = 1
 
 
 QUICK_SAMPLES_PER_HANDLE = 6
-QUICK_SWEEP = {"sweep_freqs_hz": (0.25, 1.0), "sweep_cycles": 2}
-"""A quick run's frequency sweep, where the session records one: the reproduction's rows use
-the session's free-space sweep and presses, not its frequency response."""
+QUICK_EXTRAS = {"sweep_freqs_hz": (0.25, 1.0), "sweep_cycles": 2, "press_walls": ()}
+"""A quick run's session, where the plan has these fields: a short frequency sweep and no
+sliding presses on calibration walls (the reproduction's rows read the free-space sweep and the
+force-deflection samples, and the calibration's PRB, handle map and EI)."""
 
 
 def session_plan(quick: bool):
-    """The calibration-session plan of a run: the default, or fewer presses and a shorter
-    frequency sweep in a quick run (the sweep's fields only where the plan has them)."""
+    """The calibration-session plan of a run: the default, or fewer samples in a quick run
+    (:data:`QUICK_EXTRAS` only where the plan has those fields)."""
     from dataclasses import fields
 
     from sim.calibration_session import SessionPlan
     if not quick:
         return SessionPlan()
     names = {f.name for f in fields(SessionPlan)}
-    extra = {k: v for k, v in QUICK_SWEEP.items() if k in names}
+    extra = {k: v for k, v in QUICK_EXTRAS.items() if k in names}
     return SessionPlan(samples_per_handle=QUICK_SAMPLES_PER_HANDLE, **extra)
 
 
@@ -80,7 +81,7 @@ class Context:
         return self._cache[key]
 
     def session_command(self, seed: int) -> str:
-        n = f" --samples-per-handle {QUICK_SAMPLES_PER_HANDLE} (and a shorter frequency sweep)" if self.quick else ""
+        n = f" --samples-per-handle {QUICK_SAMPLES_PER_HANDLE} (no wall presses, a shorter frequency sweep)" if self.quick else ""
         return f"python -m sim.calibration_session record DIR --seed {seed}{n}"
 
     def calibration(self) -> tuple[Any, dict]:
