@@ -57,19 +57,35 @@ def shape_force(ctx: Context) -> list[dict]:
     return rows
 
 
+HARDWARE_TISSUE_HZ = 1.0
+
+
 def hardware(ctx: Context) -> list[dict]:
-    """The slave process on its drivers against the emulated devices (a hardware dry run)."""
-    out, cmd, err = ctx.command(["demo", "--hardware", "--duration", "30" if ctx.quick else "60", "--json"])
+    """The slave process on its drivers against the emulated devices (the hardware dry run):
+    the demo's estimates, its link and its faults."""
+    out, cmd, err = ctx.command(["demo", "--hardware", "--duration", "30" if ctx.quick else "60",
+                                 "--tissue-freq-hz", f"{HARDWARE_TISSUE_HZ:g}", "--json"])
+    f = out.get("freq_est_hz") if out else None
+    faults = out.get("faults") if out else None
+    values = {
+        "force_est_rmse_gf": (out or {}).get("force_est_rmse_gf"),
+        "freq_error_pct": None if f is None else abs(f - HARDWARE_TISSUE_HZ) / HARDWARE_TISSUE_HZ * 100.0,
+        "measured_gaps": (out or {}).get("measured_gaps"),
+        "faults": None if faults is None else len(faults),
+    }
+    specs = (("force_est_rmse_gf", "gf", {"max": 3.0}, "the sensorless estimate within 3 gf RMS of the force sensor"),
+             ("freq_error_pct", "%", {"max": 3.0}, f"the tissue frequency ({HARDWARE_TISSUE_HZ:g} Hz) within 3 %"),
+             ("measured_gaps", "messages", {"max": 0.0}, "no slave/measured message lost on the link"),
+             ("faults", "faults", {"max": 0.0}, "no fault latched in the session"))
     rows = []
-    for key, unit, tol, why in (("in_band_frac", "fraction", {"min": 0.8}, "the demo's in-band share on the simulated "
-                                 "bench path"),
-                                ("max_force_gf", "gf", {"max": 40.0}, "never above the slave's soft limit")):
+    for key, unit, tol, why in specs:
         rid = f"beyond/hardware/{key}"
-        what = f"{key} of `catheter-sim demo --hardware` (drivers over pty/UDP against the emulators)"
-        if out is None or out.get(key) is None:
+        what = f"{key} of `catheter-sim demo --hardware` (drivers over pty, UDP and an MJPEG stream, against the emulators)"
+        if values[key] is None:
             rows.append(unavailable(rid, what, None, unit, tol, why, cmd, err or f"no {key} in the demo's output"))
         else:
-            rows.append(row(rid, what, None, out[key], unit, tol, why, cmd))
+            rows.append(row(rid, what, None, values[key], unit, tol, why, cmd,
+                            note=f"faults: {', '.join(faults)}" if key == "faults" and faults else None))
     return rows
 
 
