@@ -63,7 +63,7 @@ HARDWARE_TISSUE_HZ = 1.0
 def hardware(ctx: Context) -> list[dict]:
     """The slave process on its drivers against the emulated devices (the hardware dry run):
     the demo's estimates, its link and its faults."""
-    out, cmd, err = ctx.command(["demo", "--hardware", "--duration", "30" if ctx.quick else "60",
+    out, cmd, err = ctx.command(["demo", "--hardware", "--duration", "20" if ctx.quick else "60",
                                  "--tissue-freq-hz", f"{HARDWARE_TISSUE_HZ:g}", "--json"])
     f = out.get("freq_est_hz") if out else None
     faults = out.get("faults") if out else None

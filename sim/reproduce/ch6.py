@@ -113,6 +113,8 @@ def eq_6_3(ctx: Context) -> list[dict]:
                         f"FTI gain of force control with motion compensation over a fixed handle, 5 mm wall at {f:g} Hz",
                         ratio, m["fti_ratio"] if m else None, "ratio", {"min": MIN_FTI_GAIN},
                         FTI_WHY, cmd, note=err))
+    if ctx.quick:             # the 60-s fixed-handle baseline of the frequency step: full runs only
+        return rows
     m, cmd, err = ctx.scenario("freq-step", {"baseline": True})
     rows.append(row("eq-6.3/fig-6.16/fti_ratio", "FTI gain over a fixed handle, tissue 0.30 → 0.45 Hz (60 s)",
                     ratios[3], m["fti_ratio"] if m else None, "ratio", {"min": MIN_FTI_GAIN},
@@ -120,9 +122,15 @@ def eq_6_3(ctx: Context) -> list[dict]:
     return rows
 
 
+def _freq_step(ctx: Context) -> dict:
+    """The frequency-step run's settings: with its fixed-handle baseline in a full run (Table
+    6.2's last row shares the run), without in a quick one."""
+    return {} if ctx.quick else {"baseline": True}
+
+
 def fig_6_16(ctx: Context) -> list[dict]:
     """Figs 6.15-6.16: the tissue frequency steps; on-line re-estimation re-synchronises."""
-    m, cmd, err = ctx.scenario("freq-step", {"baseline": True})
+    m, cmd, err = ctx.scenario("freq-step", _freq_step(ctx))
     lo, hi = thesis_value("moving_wall_ch6.frequency_resync_cycles")
     return [
         row("fig-6.16/resync_cycles", "cycles after a 0.30 → 0.45 Hz step until the frequency estimate stays within 3 %",
@@ -137,7 +145,7 @@ def fig_6_17(ctx: Context) -> list[dict]:
     """Figs 6.17-6.18: the sensorless force estimate on moving tissue."""
     bound = thesis_value("fig6_17_18_force_moving.error_gf_below")
     a, cmd_a, err_a = ctx.scenario("moving-wall", {"tissue.freq_hz": 0.37})
-    b, cmd_b, err_b = ctx.scenario("freq-step", {"baseline": True})
+    b, cmd_b, err_b = ctx.scenario("freq-step", _freq_step(ctx))
     why = f"the thesis' bound: estimation error below {bound} gf"
     return [
         row("fig-6.17/0.37Hz/force_est_rmse_gf", "Fig. 6.17: RMS error of the slave's force estimate, wall at 0.37 Hz",

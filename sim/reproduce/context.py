@@ -61,6 +61,8 @@ class Context:
     quick: bool = False
     progress: Callable[[str], None] = lambda message: None
     figures: list[Figure] = field(default_factory=list)
+    timing: dict[str, float] = field(default_factory=dict)
+    """Wall seconds per thesis item (the runner fills it in)."""
     _cache: dict[Any, Any] = field(default_factory=dict)
 
     def memo(self, key: Any, compute: Callable[[], Any]) -> Any:

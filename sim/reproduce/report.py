@@ -33,7 +33,7 @@ TITLES = {
 def write(out: Path, rows: list[dict], ctx: Context, wall_s: float, quick: bool) -> dict[str, Any]:
     """Write ``results.json`` and ``report.md`` into ``out``; returns the results document."""
     doc = {"format": "catheter-reproduce-results", "version": 1, "quick": quick, "wall_s": round(wall_s, 1),
-           "summary": summary(rows), "rows": rows}
+           "summary": summary(rows), "timing_s": dict(ctx.timing), "rows": rows}
     drawn = {f.item for f in ctx.figures}
     for group in dict.fromkeys(group_of(r["id"]) for r in rows):
         if group not in drawn:

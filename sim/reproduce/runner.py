@@ -31,8 +31,8 @@ def select(only: Sequence[str] = ()) -> list[tuple[str, Any]]:
 
 
 def run(out: Path, quick: bool = False, only: Sequence[str] = (), stream=None) -> tuple[list[dict], Context, float]:
-    """All selected rows (``only`` also filters rows by id prefix), the run's context and its
-    wall time (s)."""
+    """All selected rows (``only`` also filters rows by id prefix), the run's context (its
+    ``timing``: wall seconds per item) and the run's wall time (s)."""
     from slave.calibrate import ProgressBar
     stream = sys.stderr if stream is None else stream
     bar = ProgressBar(stream)
@@ -51,6 +51,7 @@ def run(out: Path, quick: bool = False, only: Sequence[str] = (), stream=None) -
     for item, fn in chosen:
         state["label"] = item
         progress("")
+        t_item = time.monotonic()
         try:
             rows.extend(fn(ctx))
         except Exception as exc:                      # a producer's failure is a failing row
@@ -58,6 +59,7 @@ def run(out: Path, quick: bool = False, only: Sequence[str] = (), stream=None) -
             rows.append(row(f"{item}/run", f"the {item} producer ran to the end", None, None, "",
                             {"min": 1.0}, "a producer must run", f"catheter-sim reproduce --only {item}",
                             note=f"failed: {detail}"))
+        ctx.timing[item] = round(time.monotonic() - t_item, 1)
         state["done"] += 1
     bar(len(chosen), len(chosen), "done")
     bar.close()
