@@ -123,9 +123,10 @@ def eq_6_3(ctx: Context) -> list[dict]:
 
 
 def _freq_step(ctx: Context) -> dict:
-    """The frequency-step run's settings: with its fixed-handle baseline in a full run (Table
-    6.2's last row shares the run), without in a quick one."""
-    return {} if ctx.quick else {"baseline": True}
+    """The frequency-step run's settings: the thesis' 60 s with the fixed-handle baseline in a
+    full run (Table 6.2's last row shares the run); in a quick one 40 s, the step at 20 s (the
+    estimate then has 20 s, nine cycles, to settle) and no baseline."""
+    return {"duration_s": 40.0, "t_step_s": 20.0} if ctx.quick else {"baseline": True}
 
 
 def fig_6_16(ctx: Context) -> list[dict]:
