@@ -6,7 +6,7 @@
   installed (or from the checkout).
 * Output: :func:`emit` prints the figures as one JSON object (``--json``) or one per line.
 * Timing: :func:`median_per_call` — these machines are shared and noisy, so figures are
-  medians over repeats (DESIGN.md: quote medians, compare in ratios within one run).
+  medians over repeats (docs/commands.md: quote medians, compare in ratios within one run).
 """
 from __future__ import annotations
 

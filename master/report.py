@@ -1,5 +1,5 @@
 """Session report from an MCAP log: PNG plots (force with bands, FTI, tip angle, handle,
-tissue-frequency estimate) and a JSON summary with the scenario metrics of DESIGN.md.
+tissue-frequency estimate) and a JSON summary with the scenario metrics of docs/commands.md.
 
 Phases come from the log's ``session`` metadata (``phases``: JSON list of {"label", "t"}, s
 from the session start, as written by ``catheter-master console --script``); the metrics
@@ -63,7 +63,7 @@ def _window(t: np.ndarray, phases: dict[str, float], label: str, settle: float) 
 
 
 def session_metrics(s: dict[str, np.ndarray], phases: dict[str, float], setpoint_gf: float) -> dict:
-    """Scenario metrics (DESIGN.md keys, ``shared.metrics``) from measured columns; ``phases``:
+    """Scenario metrics (the metric keys of docs/commands.md, ``shared.metrics``) from measured columns; ``phases``:
     label → t (s, same origin as s["t"]).
 
     The force-holding metrics come from the ``compensation`` window, the baseline from the

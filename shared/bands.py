@@ -1,4 +1,4 @@
-"""Contact-force bands of thesis ch. 5 (DESIGN.md): insufficient < 15 gf ≤ safe ≤ 35 gf < excessive.
+"""Contact-force bands of thesis ch. 5 (docs/architecture.md): insufficient < 15 gf ≤ safe ≤ 35 gf < excessive.
 
 One definition for the slave (the band it publishes), the master (gauge, feedback cues) and
 the reports.

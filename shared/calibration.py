@@ -6,7 +6,7 @@ and optionally the optical strain-sensor maps (eqs 4.1, 4.2), a free-space curva
 reference and the force-index class Gaussians (chapter 5). ``load_calibration`` validates
 everything and raises ValueError naming the offending key (``calibration.geometry.ei`` …).
 
-Layout (version 1)::
+Layout (version 1; docs/calibration.md describes each section)::
 
     {"version": 1, "catheter_id": "cath0", "source": "...",
      "geometry": {"flex_length": 0.065, "tip_length": 0.015, "diameter": 0.00233},

@@ -1,4 +1,4 @@
-"""Scenario metrics (DESIGN.md keys), pure functions of recorded arrays.
+"""Scenario metrics (the metric keys of docs/commands.md), pure functions of recorded arrays.
 
 One implementation for the closed-loop scenarios (``sim.scenarios``, simulator truth) and
 the session reports (``master.report``, the bench's force sensor in an MCAP log, as
@@ -25,7 +25,7 @@ KEYS = ("fti_gfs", "fti_fixed_handle_gfs", "fti_ratio", "in_band_frac", "rms_err
 
 
 def empty() -> dict[str, float | None]:
-    """Every DESIGN.md metric key, not applicable (None) until set."""
+    """Every metric key of docs/commands.md, not applicable (None) until set."""
     return {k: None for k in KEYS}
 
 

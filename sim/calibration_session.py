@@ -12,7 +12,7 @@ The procedure follows the bench of thesis ch. 5-6 and is run on :class:`sim.worl
    past the free tip; once settled the force sensor is averaged and a frame taken. A press
    above ``max_force_gf`` is done again less deep.
 
-Session file (JSON, ``"format": "catheter-calibration-session"``, ``"version": 1``; SI units)::
+Session file (docs/calibration.md; JSON, ``"format": "catheter-calibration-session"``, ``"version": 1``; SI units)::
 
     {"format": "catheter-calibration-session", "version": 1, "catheter_id": "cath0",
      "source": "...",

@@ -1,7 +1,7 @@
 """The simulated bench camera: geometry, sensor settings and frame latency.
 
 A side camera looks straight at the bending plane (thesis ch. 5-6: Point Grey Dragonfly,
-640×480, 30 fps). Pixel convention (DESIGN.md): image columns run along +x, image *up* is +y;
+640×480, 30 fps). Pixel convention (docs/architecture.md): image columns run along +x, image *up* is +y;
 ``base_px`` is the pixel of the base point (sheath exit, frame origin) and ``mm_per_px`` the
 scale. Pixel coordinates are OpenCV's: ``(u, v)`` = (column, row), the centre of pixel
 ``img[v, u]`` sits at integer ``(u, v)``, so a centroid from ``cv2.moments`` is directly

@@ -1,6 +1,6 @@
 """Catheter calibration from a recorded calibration session.
 
-The session (format documented in ``sim/calibration_session.py``; the simulator records one,
+The session (format in docs/calibration.md and ``sim/calibration_session.py``; the simulator records one,
 a bench log can be written in the same form) holds a free-space handle sweep and
 force-deflection samples with camera frames. From it:
 

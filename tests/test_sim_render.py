@@ -3,7 +3,7 @@
 Everything is measured on the image with OpenCV, independently of the renderer: colour
 thresholds + image moments for the red markers and the green base disc, the centre of the
 dark intensity profile across the tube for the centerline. Shapes are analytic (arcs and a
-curvature profile integrated here), and expected pixels come from DESIGN.md's convention
+curvature profile integrated here), and expected pixels come from the camera convention of docs/architecture.md
 written out in this file (u = u0 + x / s, v = v0 - y / s), not from sim.camera.
 """
 from __future__ import annotations
@@ -99,7 +99,7 @@ def test_markers_base_and_centerline_are_where_the_truth_says(name):
     img, truth = render_frame(centerline, TIP, DIAMETER, markers, None, CAM, np.random.default_rng(7))
     assert img.shape == (480, 640, 3) and img.dtype == np.uint8
 
-    # the truth follows DESIGN.md's convention
+    # the truth follows the camera convention of docs/architecture.md
     np.testing.assert_allclose(truth.centerline_px, expected_px(centerline), atol=1e-9)
     for k in ("proximal", "distal"):
         np.testing.assert_allclose(truth.markers_px[k], expected_px(markers[k]), atol=1e-9)
@@ -398,7 +398,7 @@ def test_render_command_presses_with_the_requested_force_and_writes_truth(tmp_pa
     assert record["handle_mm"] == pytest.approx(21.0)
     img = cv2.imread(str(out))
     assert img.shape == (480, 640, 3)
-    # the PNG shows the markers where the truth file says, and the truth follows DESIGN.md's mapping
+    # the PNG shows the markers where the truth file says, and the truth follows the camera mapping of docs/architecture.md
     for key in ("proximal", "distal"):
         want = np.array(record["markers_px"][key])
         np.testing.assert_allclose(want, expected_px(np.array(record["markers_m"][key])), atol=1e-9)

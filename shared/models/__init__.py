@@ -1,4 +1,4 @@
-"""Pure catheter models (numpy/scipy, SI units, frame of DESIGN.md).
+"""Pure catheter models (numpy/scipy, SI units, frame of docs/architecture.md).
 
 * ``beam`` — exact large-deflection cantilever (§2.3.1-2.3.2): forward shape, inverse force.
 * ``fem`` — co-rotational 2D frame FEM with load increments (§2.3.4).

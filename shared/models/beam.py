@@ -6,7 +6,7 @@ along +x, with an initial (stress-free) curvature κ0 and dead tip loads fx, fy 
 
 With EI·(φ' − κ0) = M (eq 2.4) and the moment of the tip loads, the slope φ(s) obeys
 
-    EI·φ'' = fx·sin φ − fy·cos φ = |F|·sin(φ − Θ_F)          (eq 2.9, frame of DESIGN.md)
+    EI·φ'' = fx·sin φ − fy·cos φ = |F|·sin(φ − Θ_F)          (eq 2.9, frame of docs/architecture.md)
     φ(0) = 0,   EI·φ'(L) = EI·κ0 + mz + rigid_tip·|F|·sin(Θ_F − φ(L))      (eq 2.12)
 
 and x' = cos φ, y' = sin φ. Eqs 2.15-2.18 are the first integral of this problem; they hold

@@ -9,7 +9,7 @@ clamped (eq 2.24). The tip moment (the pull wire's bending, eq 2.20) acts first,
 catheter, and only the force is ramped. An initial curvature κ0 gives an initially curved (stress-free) mesh; a
 rigid tip is a final element far stiffer than the rest.
 
-Units: m, N, N·m, rad; frame of DESIGN.md.
+Units: m, N, N·m, rad; frame of docs/architecture.md.
 """
 from __future__ import annotations
 

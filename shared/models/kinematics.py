@@ -5,7 +5,7 @@
   constant-curvature section, the arc as rotation θ1 / chord d3 / rotation θ2, and two
   prismatic offsets (d4, d5) to the end point of the flexing section (eqs 5.3-5.8).
 
-Planar base frame of DESIGN.md: x along the sheath, y toward the bending side; lengths in m,
+Planar base frame of docs/architecture.md: x along the sheath, y toward the bending side; lengths in m,
 angles in rad. The D-H frame {0} has z0 along x_b and y0 along y_b (a rotation about Y0
 relates the two, §5.3.1).
 """

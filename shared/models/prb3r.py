@@ -4,7 +4,7 @@ A flexing section of length ``L`` is replaced by four rigid links of lengths γ0
 joined by three revolute joints with torsional springs k_i = k_θi·EI/L (eqs 3.1-3.6). A rigid
 ablation tip of length ``rigid_tip`` continues the last link; tip loads act at its distal end.
 
-Frame (DESIGN.md): origin at the base point, x along the sheath, angles counter-clockwise.
+Frame (docs/architecture.md): origin at the base point, x along the sheath, angles counter-clockwise.
 Loads: tip force (fx, fy) in N, tip moment mz in N·m. Joint angles Θ1..Θ3 in rad.
 
 The actuation can be given two ways. As a tip moment ``mz`` (the pull wire's tension bends

@@ -1,7 +1,7 @@
 """``catheter-sim scenario NAME [--set key=value ...] [--json]``: a closed-loop scenario.
 
 Runs the slave's core (estimation, control, safety) against the simulated bench faster than
-real time and prints the metrics (DESIGN.md keys: fti_gfs, fti_fixed_handle_gfs, fti_ratio,
+real time and prints the metrics (docs/commands.md keys: fti_gfs, fti_fixed_handle_gfs, fti_ratio,
 in_band_frac, rms_error_gf, steady_state_error_gf, max_force_gf, contact_loss_frac,
 freq_est_hz, resync_cycles, force_est_rmse_gf; null where a scenario does not define one).
 The first run on a bench configuration calibrates the catheter model on that bench (a minute

@@ -1,7 +1,7 @@
 """Closed-loop scenarios: the slave's own code against the simulated bench, faster than real time.
 
 ``run_scenario(name, pairs)`` runs one by name with ``key=value`` settings and returns its
-metrics (DESIGN.md keys, plus scenario-specific ones). Settings common to all: ``duration_s``,
+metrics (the metric keys of docs/commands.md, plus scenario-specific ones). Settings common to all: ``duration_s``,
 ``seed``, ``vision`` (``on``: the simulated camera renders frames and the slave's frame path
 measures the tip markers and the tissue's marker in them; ``off``: the camera's fast measurement
 model of that vision); ``bench.<key>`` and ``slave.<key>`` override

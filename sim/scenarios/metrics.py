@@ -1,4 +1,4 @@
-"""Scenario metrics (DESIGN.md keys): the one implementation lives in ``shared.metrics``
+"""Scenario metrics (the metric keys of docs/commands.md): the one implementation lives in ``shared.metrics``
 (the session reports of ``master.report`` use it too)."""
 from shared.metrics import (BAND_GF, CONTACT_GF, KEYS, after_first_contact, clean, contact_loss_frac,  # noqa: F401
                             empty, estimate_rmse_gf, finite_or_none, force_control_metrics, fti, fti_ratio,

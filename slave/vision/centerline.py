@@ -99,7 +99,7 @@ class Centerline:
         return np.interp(np.asarray(distance_mm, dtype=float), self.s_mm, self.curvature_per_mm)
 
     def as_dict(self) -> dict:
-        """The DESIGN.md result of ``extract_centerline`` plus the tangent angle (deg)."""
+        """The public-API result (docs/architecture.md) of ``extract_centerline`` plus the tangent angle (deg)."""
         return {"s_mm": self.s_mm.tolist(), "x_mm": self.x_mm.tolist(), "y_mm": self.y_mm.tolist(),
                 "curvature_per_mm": self.curvature_per_mm.tolist(),
                 "angle_deg": np.degrees(self.angle_rad).tolist(), "method": self.method}
@@ -479,7 +479,7 @@ def extract_centerline_detailed(image_bgr: np.ndarray, mm_per_px: float, base_px
 
 
 def extract_centerline(image_bgr: np.ndarray, mm_per_px: float, base_px: tuple[float, float]) -> dict:
-    """Centerline of the catheter in the base frame (DESIGN.md public API).
+    """Centerline of the catheter in the base frame (public API, docs/architecture.md).
 
     Returns ``{"s_mm", "x_mm", "y_mm", "curvature_per_mm", "angle_deg", "method"}``: lists
     sampled every 0.5 mm of arc length from the base point (mm, 1/mm, degrees). Raises

@@ -1,6 +1,6 @@
 """Input checks and the pixel <-> millimetre mapping shared by the vision functions.
 
-Camera convention (DESIGN.md): image columns run along +x, image *up* is +y, so a pixel
+Camera convention (docs/architecture.md): image columns run along +x, image *up* is +y, so a pixel
 (u, v) maps to ``x_mm = (u - u0) * mm_per_px`` and ``y_mm = (v0 - v) * mm_per_px`` with
 (u0, v0) the base point's pixel. Pixel centres sit at integer coordinates.
 """

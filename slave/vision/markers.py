@@ -80,7 +80,7 @@ class MarkerTrack:
         return np.array([*(d + (tip_length - distal_offset) * np.array([math.cos(phi), math.sin(phi)])), phi])
 
     def as_dict(self) -> dict | None:
-        """The DESIGN.md result of ``track_markers``, or None when a marker is lost."""
+        """The public-API result (docs/architecture.md) of ``track_markers``, or None when a marker is lost."""
         if self.reason is not None:
             return None
         return {"proximal_mm": list(self.proximal_mm), "distal_mm": list(self.distal_mm),
@@ -236,7 +236,7 @@ def track_markers_detailed(image_bgr: np.ndarray, mm_per_px: float, base_px: tup
 
 
 def track_markers(image_bgr: np.ndarray, mm_per_px: float, base_px: tuple[float, float]) -> dict | None:
-    """Tip markers in the base frame (DESIGN.md public API).
+    """Tip markers in the base frame (public API, docs/architecture.md).
 
     Returns ``{"proximal_mm": [x, y], "distal_mm": [x, y], "angle_deg": a}`` (mm, degrees,
     counter-clockwise from +x), or None when a marker is lost. Bad arguments raise ValueError.
