@@ -21,6 +21,6 @@ PLANT = (
 
 HARNESS = (
     "sim.scenarios", "sim.calibration_session", "sim.experiments", "sim.identify", "sim.linkproxy",
-    "sim.commands", "sim.cli",
+    "sim.commands", "sim.cli", "sim.reproduce",
 )
 """Modules (and packages) of the harness."""
