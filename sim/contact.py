@@ -10,7 +10,9 @@ Tangentially the tip sticks to a material point of the wall (anchor a along t = 
 through a penalty spring, F_t = −k_t (s − a) with s = (P − c₀)·t, and slides when that exceeds
 the Coulomb cone, F_t = σ μ F_n (σ the sign of the stuck trial force). :meth:`WallContact.load`
 gives the force and its analytic Jacobian ∂F/∂P for the rod's Newton solve; :meth:`commit`
-records the converged state (penetration, anchor) at the end of each solve.
+records the converged state (penetration, anchor) at the end of each solve; :meth:`save` and
+:meth:`restore` take it back when a solve tried in substeps is abandoned. The normal law is
+one method (``_normal``), so another tissue (:mod:`sim.soft_tissue`) changes only that.
 """
 from __future__ import annotations
 
@@ -79,8 +81,7 @@ class WallContact:
         if pen <= 0.0:
             return self._zero2, self._zero22, 0.0, pen, False
         cfg = self.cfg
-        k_eff = cfg.stiffness + cfg.damping / self.dt
-        fn = cfg.stiffness * pen + cfg.damping * (pen - max(self._p_prev, 0.0)) / self.dt
+        fn, k_eff = self._normal(pen)
         if fn <= 0.0:                                         # separating faster than the tissue recovers
             return self._zero2, self._zero22, 0.0, pen, False
         s = (px - self._c0x) * -ny + (py - self._c0y) * nx   # t = (−n_y, n_x)
@@ -97,10 +98,25 @@ class WallContact:
         dfdp = -k_eff * self._nn - sigma * cfg.friction * k_eff * self._tn
         return force, dfdp, fn, pen, True
 
+    def _normal(self, pen: float) -> tuple[float, float]:
+        """Normal force F_n (N) at penetration ``pen`` > 0 (m) and its derivative dF_n/dp (N/m)."""
+        cfg = self.cfg
+        return (cfg.stiffness * pen + cfg.damping * (pen - max(self._p_prev, 0.0)) / self.dt,
+                cfg.stiffness + cfg.damping / self.dt)
+
     def load(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Force on the catheter at tip point p (N) and ∂F/∂P (N/m); no state change."""
         force, dfdp, _, _, _ = self._evaluate(p)
         return force, dfdp
+
+    def save(self) -> tuple:
+        """The committed state (for :meth:`restore`: a rod solve tried in substeps and abandoned)."""
+        return (self.offset, self.dt, self._p_prev, self._anchor, self._s_prev)
+
+    def restore(self, saved: tuple) -> None:
+        """Go back to a state from :meth:`save`."""
+        offset, dt, self._p_prev, self._anchor, self._s_prev = saved
+        self.begin(offset, dt)
 
     def commit(self, p: np.ndarray) -> ContactState:
         """Record the converged tip point p: penetration for the damping, stick anchor."""

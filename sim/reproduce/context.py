@@ -84,7 +84,7 @@ class Context:
 
     def session_command(self, seed: int) -> str:
         n = f" --samples-per-handle {QUICK_SAMPLES_PER_HANDLE} (no wall presses, a shorter frequency sweep)" if self.quick else ""
-        return f"python -m sim.calibration_session record DIR --seed {seed}{n}"
+        return f"catheter-sim calibration-session record DIR --seed {seed}{n}"
 
     def calibration(self) -> tuple[Any, dict]:
         """(Calibration, fit report) from the training session."""
