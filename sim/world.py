@@ -22,6 +22,8 @@ and implement the slave's device interfaces structurally:
 * ``world.force_sensor`` — Nano17-like, under the tissue: it reads the force the catheter
   exerts *on the tissue* (= −contact force on the catheter), base frame, with offset, drift,
   noise and ~0.3 gf quantisation,
+* ``world.strain_sensor`` — the optical strain sensor of ch. 4 (:mod:`sim.strain_sensor`): two
+  fibre voltages from the rod's bending at the proximal end of the rigid tip, 1 kHz DAQ,
 * ``world.camera`` (``vision=True``) — rendered frames (:class:`shared.devices.Frame`) at
   ``cfg.camera.fps`` with 1-2 frames of delivery latency; the slave's own vision turns them
   into tip and tissue observations. The tissue carries a blue disc marker (``cfg.tissue.marker_*``),
@@ -29,7 +31,7 @@ and implement the slave's device interfaces structurally:
   the slave's vision returns from such frames (see :class:`SimTipTracker`).
 
 The twins read and drive the bench through the World's public interface (``stage_state``,
-``command_stage``, ``contact_force``, ``markers``, ``tissue_marker``, ``render``). The stage and
+``command_stage``, ``contact_force``, ``rod_state``, ``markers``, ``tissue_marker``, ``render``). The stage and
 the camera clock run at the 1 ms step; the wire chain advances with the rod (it is smooth on
 that scale); force-sensor samples are computed when read, on their 1 kHz grid. Each twin has
 ``fail(reason)`` to make it raise :class:`shared.devices.DeviceError` (a lost device), for
@@ -50,6 +52,8 @@ from sim.config import BenchConfig
 from sim.soft_tissue import make_contact
 from sim.force_sensor import ForceSensorModel
 from sim.rod import Rod
+from sim.strain_sensor import FIBRES, StrainSensorConfig, StrainSensorModel
+from shared.analog import AnalogSample
 
 
 class MotionLike(Protocol):
@@ -122,7 +126,7 @@ class World:
     and settled (wire chain at rest)."""
 
     def __init__(self, cfg: BenchConfig, seed: int = 0, motion: MotionLike | None = None,
-                 vision: bool = False, handle0: float = 0.0) -> None:
+                 vision: bool = False, handle0: float = 0.0, strain: StrainSensorConfig | None = None) -> None:
         self.cfg = cfg
         self.motion = motion if motion is not None else _Still()
         self.vision = bool(vision)
@@ -165,6 +169,8 @@ class World:
         self.force_sensor = SimForceSensor(self, ForceSensorModel(cfg.force_sensor, sensor_rng))
         self.camera: SimCamera | None = SimCamera(self, delay) if self.vision else None
         self.tracker: SimTipTracker | None = None if self.vision else SimTipTracker(self, delay, camera_rng)
+        self.strain_sensor = SimStrainSensor(self, strain or StrainSensorConfig(),
+                                             np.random.default_rng(self._rng.integers(2**63)))  # drawn last
         self._solve_rod()
         self._expose()
 
@@ -319,6 +325,11 @@ class World:
     def contact_force(self) -> np.ndarray:
         """Force of the tissue on the catheter now (held between rod solves), N, base frame."""
         return self._force.copy()
+
+    def rod_state(self) -> tuple[np.ndarray, float]:
+        """(the rod's unknowns q = [δ, ψ, θ_1..θ_N, θ_t] now, its segment length m): what a sensor
+        on the catheter body responds to (:mod:`sim.rod`)."""
+        return self._q.copy(), self.rod.h
 
     def tissue_marker(self) -> tuple[np.ndarray, float]:
         """(centre m, diameter m) of the blue disc marker on the tissue now: it moves with the
@@ -483,6 +494,38 @@ class SimForceSensor:
         self._fault = reason
 
 
+class SimStrainSensor:
+    """Optical strain sensor twin (implements the slave's ``AnalogSource`` interface): the newest
+    DAQ sample of the fibre voltages (V), on the sensor's sample grid at or before now."""
+
+    channels = FIBRES
+
+    def __init__(self, world: World, cfg: StrainSensorConfig, rng: np.random.Generator) -> None:
+        self._w = world
+        self.model = StrainSensorModel(cfg, rng, world.rod_state()[1])
+        self._period = 1.0 / cfg.rate_hz
+        self._latest: AnalogSample | None = None
+        self._fault: str | None = None
+        self._closed = False
+
+    def read(self) -> AnalogSample | None:
+        if self._closed:
+            raise DeviceError("strain sensor closed")
+        if self._fault is not None:
+            raise DeviceError(f"strain sensor: {self._fault}")
+        stamp = math.floor(self._w.t / self._period + 1e-9) * self._period
+        if self._latest is None or stamp > self._latest.stamp + 1e-12:
+            v = self.model.sample(self._w.rod_state()[0], stamp)
+            self._latest = AnalogSample(volts=(float(v[0]), float(v[1])), stamp=stamp)
+        return self._latest
+
+    def close(self) -> None:
+        self._closed = True
+
+    def fail(self, reason: str = "device lost") -> None:
+        self._fault = reason
+
+
 class SimCamera:
     """Camera twin (implements :class:`shared.devices.FrameSource`): a rendered frame of the
     bench at each exposure, delivered 1-2 frames later. It hands over images only; the slave's
@@ -627,5 +670,5 @@ def _inside(px: np.ndarray, width: int, height: int) -> bool:
     return bool(np.all((px[:, 0] >= 0) & (px[:, 0] <= width - 1) & (px[:, 1] >= 0) & (px[:, 1] <= height - 1)))
 
 
-__all__ = ["World", "Truth", "SimActuator", "SimForceSensor", "SimCamera", "SimTipTracker", "build_rod", "build_chain",
+__all__ = ["World", "Truth", "SimActuator", "SimForceSensor", "SimStrainSensor", "SimCamera", "SimTipTracker", "build_rod", "build_chain",
            "free_tip_pose", "tissue_across_tip_path"]

@@ -98,6 +98,38 @@ class Compensation:
     """Force-trim integral gain while compensating, m/(N·s) (0 = use ForceGains)."""
     min_confidence: float = 0.5
     """The tissue estimate must be at least this confident (0..1) before feed-forward starts."""
+    mean_feedforward: bool = False
+    """Also feed forward the slow drift of the tissue's mean position (respiration), referred
+    to where it was when compensation started."""
+    repetitive_harmonics: int = 4
+    """Harmonics of the phase-indexed repetitive correction (0 = off)."""
+    repetitive_gain: float = 0.1
+    """Its adaptation gain γ, rad/(N·s), before each harmonic's division by the residual
+    response's amplitude ratio (about 0.06° of free angle per gf·s of error: a quarter of
+    where the 30 fps estimate's delay makes the learning loop ring on the bench)."""
+    repetitive_leak: float = 0.02
+    """Its leak λ, 1/s."""
+    repetitive_max_hz: float = 4.0
+    """Highest harmonic frequency it corrects, Hz."""
+    repetitive_extra_delay_s: float = 0.0
+    """Lag (s) the correction assumes on top of τ_d(f) between a command and the force it
+    sees: the force estimate's own lag behind the frame it is stamped with."""
+    repetitive_pause_on_clamp: bool = False
+    """The repetitive correction does not learn while the safety envelope clamps the command."""
+    repetitive_max_deg: float = 20.0
+    """Bound on the correction's summed harmonic amplitudes, degrees of free angle."""
+    reference_s: float = 3.0
+    """After lock, the force ripple is first measured this long with the PID alone (s): the
+    reference compensation must beat."""
+    review_s: float = 4.0
+    """The compensated ripple is compared with that reference over windows this long (s)."""
+    review_margin: float = 0.05
+    """Scale the feed-forward down when the compensated ripple exceeds the reference by this share."""
+    ramp_s: float = 1.0
+    """Feed-forward scale ramp time (s), up or down."""
+    min_residual_gain: float = 0.35
+    """Below this amplitude ratio of the residual handle response at the tissue frequency the
+    actuator is taken not to follow: feed-forward scales with the ratio."""
 
 
 @dataclass(frozen=True)
@@ -118,12 +150,12 @@ class Estimation:
     position_gate_rate: float = math.radians(12.0)
     """The position channel listens only while the free angle rises slower than this (rad/s):
     a quasi-static push, where the settled push-branch curve holds."""
-    position_gate_frames: int = 15
+    position_gate_frames: int = 8
     """Consecutive quasi-static push frames before the position channel listens."""
     position_contact_frames: int = 1
     """Consecutive frames beyond the position threshold before contact is declared (the
     threshold is ~5 σ of the camera's position noise: one frame suffices)."""
-    position_warmup_frames: int = 10
+    position_warmup_frames: int = 5
     """Frames averaged into the position baseline before the channel may flag contact."""
     position_baseline_s: float = 1.0
     """Time constant (s) of the free-space baseline of the position residual (absorbs the slow
@@ -134,8 +166,17 @@ class Estimation:
     its cone edge)."""
     contact_angle_threshold: float = math.radians(0.7)
     """Tip angle departure from the free-space angle that signals contact, rad."""
-    contact_smoothing: float = 0.5
-    """Per-frame weight of the new departure in its running average (1 = no averaging)."""
+    contact_rate_allowance: float = 0.06
+    """Added to the angle channel's threshold per rad/s of the free angle's rate, s: the
+    timing error of the handle response model (lag and creep) under fast knob motion."""
+    contact_motion_allowance: float = 0.06
+    """Added to the angle channel's threshold per radian of the free angle's recent travel
+    (dimensionless: rad of threshold per rad of travel)."""
+    contact_motion_time: float = 1.0
+    """Memory of that recent travel, s (leaky sum: the lag and creep error fades over ~1 s)."""
+    contact_smoothing: float = 0.3
+    """Per-frame weight of the new departure in its running average (1 = no averaging): the
+    camera angle's noise (~0.5° per frame) must not cross the threshold in free space."""
     contact_release_ratio: float = 0.5
     """Contact clears when the departure falls below this share of the threshold."""
     contact_frames: int = 3
@@ -149,6 +190,20 @@ class Estimation:
     """First-order lag (s) of the tip behind the handle map; <0 = take from the calibration."""
     free_angle_dead_time: float = -1.0
     """Dead time (s) of the tip behind the handle; <0 = take from the calibration."""
+    strain_contact_threshold: float = math.radians(0.25)
+    """Tip angle held back from the free angle, beyond its free-space baseline, that signals
+    contact on a strain-sensor observation, rad (its noise is ~0.02°)."""
+    strain_window: int = 10
+    """Strain-sensor samples averaged into one tip angle (at 500 Hz: 20 ms)."""
+    strain_period: float = 0.01
+    """Interval of the strain-only force estimate while the camera is off or stale, s."""
+    strain_takeover_s: float = 0.1
+    """The strain sensor alone drives the estimate once the newest camera frame is this old, s."""
+    camera_angle_sigma: float = math.radians(0.1)
+    """Standard deviation of the camera's tip angle, rad (weights the camera/strain fusion)."""
+    free_angle_sigma: float = math.radians(0.3)
+    """Standard deviation of the predicted free angle, rad (map, play and lag errors): with the
+    tip angle's, it sets the force estimate's σ."""
     tissue_harmonics: int = 1
     """Fourier harmonics in the quasi-periodic tissue-motion model (1 keeps the frequency lock
     most robust on near-sinusoidal motion; raise for cardiac waveforms)."""

@@ -120,6 +120,9 @@ class SlaveEndpoint:
         self.inputs_rejected = 0
         self._last_servo: tuple[int, float] | None = None  # (seq, receipt time on clock)
         self.master_alive = False
+        self.loop_stats: dict | None = None
+        """The control loop's recent statistics (``RateLoop.recent_stats``), published as
+        ``slave/measured`` ``loop`` when set (the process refreshes it from another thread)."""
         self._notices: list[dict] = []
         self._lease_pub_lock = threading.Lock()
         self._next_notice = -math.inf
@@ -373,6 +376,8 @@ class SlaveEndpoint:
         measured["tip_age"] = now - state.tip_stamp if state.tip_stamp is not None else None
         measured["servo_received"] = self.servo_received
         measured["master_alive"] = self.master_alive
+        if self.loop_stats is not None:
+            measured["loop"] = self.loop_stats
         measured["lease_holder"] = self.lease.holder_name(now)
         measured["clock_offset"] = self.validator.clock_offset if self._clock_offset_known else None
         measured["clock_rtt"] = self.clock_rtt

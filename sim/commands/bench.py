@@ -2,20 +2,23 @@
 
 Starts a Zaber T-Series stage on the binary protocol (pty, paced at 9600 baud), a Zaber
 A/X-Series stage on the ASCII protocol (pty) — both 0.1905 µm per microstep, ≈ 25 mm of
-travel, position 0 at the handle's rest — an ATI Net F/T box on RDT (UDP on loopback) and,
-on the simulated bench, its camera as an MJPEG stream over HTTP on loopback (what
-``cv2.VideoCapture(url)`` reads), prints where they are, then serves until SIGINT or SIGTERM.
-First line of output (``--json``)::
+travel, position 0 at the handle's rest — an ATI Net F/T box on RDT (UDP on loopback), the
+optical strain sensor's serial ADC (pty, :mod:`sim.emulators.strain_adc`) and, on the simulated
+bench, its camera as an MJPEG stream over HTTP on loopback (what ``cv2.VideoCapture(url)``
+reads), prints where they are, then serves until SIGINT or SIGTERM. First line of output
+(``--json``)::
 
     {"zaber_binary": "/dev/pts/N", "zaber_ascii": "/dev/pts/M", "netft": "127.0.0.1:PORT",
+     "strain_adc": "/dev/pts/K",
      "camera": "http://127.0.0.1:PORT/stream.mjpg", "camera_calibration": {"mm_per_px", "base_px"},
      "links": {"zaber_binary": PATH, "zaber_ascii": PATH} (with --link-dir)}
 
 The force box and the camera read one simulated bench (``sim.world.World``, ``--force world``,
 the default): the handle of the World follows the stage chosen by ``--force-from``, the wrench
-is what the World's force sensor measures and the frames are rendered from the World
-(``--tissue-motion``: the tissue beats under the tip). ``--force spring`` replaces the World by a
-spring wall on that stage's position (``--wall-mm``, ``--wall-stiffness``; no camera).
+is what the World's force sensor measures, the ADC's voltages what its strain sensor reads, and
+the frames are rendered from the World (``--tissue-motion``: the tissue beats under the tip).
+``--force spring`` replaces the World by a spring wall on that stage's position (``--wall-mm``,
+``--wall-stiffness``; no camera) and the voltages by the thesis' eq 4.2 of that position.
 
 ``--control`` reads device-loss commands from stdin, one per line, and answers each with one
 JSON line on stdout: ``unplug stage`` / ``plug stage`` (both stage ptys closed and re-created
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
@@ -42,6 +46,7 @@ from sim.emulators.force_source import ForceSource, SpringWall, WorldWrench
 from sim.emulators.netft import NetFTConfig, NetFTEmulator
 from sim.emulators.pty_port import SerialEmulator
 from sim.emulators.stage import T_SERIES_STAGE, StageModel
+from sim.emulators.strain_adc import HandleVoltages, StrainAdcDevice, WorldVoltages
 from sim.emulators.zaber_ascii import ZaberAsciiDevice
 from sim.emulators.zaber_binary import ZaberBinaryDevice
 
@@ -66,25 +71,33 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rdt-rate", type=float, default=1000.0, help="RDT records per second (default 1000)")
     parser.add_argument("--counts-per-force", type=float, default=1e6, help="force box calibration, counts/N")
     parser.add_argument("--counts-per-torque", type=float, default=1e6, help="force box calibration, counts/N·m")
+    parser.add_argument("--adc-rate", type=int, default=500, help="strain ADC samples per second at start-up (default 500)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until signalled)")
     parser.add_argument("--tissue-motion", choices=MOTIONS, default="fixed",
                         help="tissue motion of the simulated bench (default fixed)")
     parser.add_argument("--tissue-freq-hz", type=float, default=1.0, help="tissue motion frequency, Hz")
     parser.add_argument("--tissue-amplitude-mm", type=float, default=2.0, help="tissue motion amplitude, mm")
+    parser.add_argument("--tissue-resp-mm", type=float, default=0.0,
+                        help="respiration added to the cardiac motion: half excursion, mm (default 0: none)")
+    parser.add_argument("--tissue-resp-hz", type=float, default=0.2, help="breathing rate, Hz (default 0.2)")
     parser.add_argument("--no-camera", action="store_true", help="no camera stream")
     parser.add_argument("--camera-port", type=int, default=0, help="TCP port of the camera stream (default: any free one)")
     parser.add_argument("--link-dir", metavar="DIR", help="stable links DIR/zaber_binary, DIR/zaber_ascii to the stage ptys")
     parser.add_argument("--control", action="store_true", help="read device-loss commands from stdin")
 
 
-def tissue_motion(kind: str, amplitude_mm: float, freq_hz: float):
-    """The tissue motion named on the command line (``fixed``, ``sinusoid``, ``cardiac``)."""
-    from sim.tissue import Cardiac, Fixed, Sinusoid
+def tissue_motion(kind: str, amplitude_mm: float, freq_hz: float, resp_mm: float = 0.0, resp_hz: float = 0.2):
+    """The tissue motion named on the command line (``fixed``, ``sinusoid``, ``cardiac``; a
+    cardiac one with ``resp_mm`` > 0 breathes too, at ``resp_hz``)."""
+    from sim.tissue import Cardiac, Fixed, RespirationHeartbeat, Sinusoid
     if kind == "fixed":
         return Fixed()
     if kind == "sinusoid":
         return Sinusoid(amplitude_mm * MM, freq_hz)
+    if resp_mm > 0:
+        return RespirationHeartbeat(heart_amplitude=amplitude_mm * MM, heart_hz=freq_hz,
+                                    resp_amplitude=resp_mm * MM, resp_hz=resp_hz)
     return Cardiac(amplitude=amplitude_mm * MM, freq_hz=freq_hz)
 
 
@@ -97,7 +110,8 @@ def _force_source(args: argparse.Namespace, stage: StageModel) -> tuple[ForceSou
     from sim.world import World
 
     world = World(bench_from_args(args), seed=args.seed,
-                  motion=tissue_motion(args.tissue_motion, args.tissue_amplitude_mm, args.tissue_freq_hz))
+                  motion=tissue_motion(args.tissue_motion, args.tissue_amplitude_mm, args.tissue_freq_hz,
+                                       args.tissue_resp_mm, args.tissue_resp_hz))
     return WorldWrench(world, stage, max_speed=world.cfg.actuation.max_speed), "sim.world.World force sensor"
 
 
@@ -159,10 +173,14 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--netft-port must be 0..65535, got {args.netft_port}")
     if not 0 <= args.camera_port < 65536:
         raise ValueError(f"--camera-port must be 0..65535, got {args.camera_port}")
+    if not 1 <= args.adc_rate <= 2000:
+        raise ValueError(f"--adc-rate must be 1..2000, got {args.adc_rate}")
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0, got {args.duration}")
     if not (args.tissue_freq_hz > 0 and args.tissue_amplitude_mm >= 0):
         raise ValueError("--tissue-freq-hz must be > 0 and --tissue-amplitude-mm >= 0")
+    if not (math.isfinite(args.tissue_resp_mm) and args.tissue_resp_mm >= 0):
+        raise ValueError(f"--tissue-resp-mm must be >= 0, got {args.tissue_resp_mm}")
     links = Path(args.link_dir) if args.link_dir else None
     if links is not None and not links.is_dir():
         raise ValueError(f"--link-dir: no such directory {args.link_dir!r}")
@@ -187,7 +205,12 @@ def run(args: argparse.Namespace) -> int:
         netft = NetFTEmulator(source, port=args.netft_port, config=netft_config)
         opened.append(netft)
         devices.netft = netft
-        endpoints: dict[str, Any] = {"zaber_binary": binary.path, "zaber_ascii": ascii_.path, "netft": netft.endpoint}
+        stage = binary_stage if args.force_from == "binary" else ascii_stage
+        volts = WorldVoltages(source) if isinstance(source, WorldWrench) else HandleVoltages(stage)
+        adc = SerialEmulator(StrainAdcDevice(volts, rate_hz=args.adc_rate), baud=None)
+        opened.append(adc)
+        endpoints: dict[str, Any] = {"zaber_binary": binary.path, "zaber_ascii": ascii_.path, "netft": netft.endpoint,
+                                     "strain_adc": adc.path}
         if isinstance(source, WorldWrench) and not args.no_camera:
             devices.camera = _camera(source, clock, args.camera_port, args.seed)
             opened.append(devices.camera)

@@ -7,8 +7,10 @@ departing from its free-space value and regulates the force through the handle w
 The wall stands at ``wall_y_mm`` with its normal tilted by ``tissue.tilt_deg``; the slave is
 given that normal turned by ``normal_error_deg`` (an operator's misjudged normal).
 Metrics over the last ``eval_s`` seconds; settling and overshoot from the first contact.
-Extra keys: ``settling_s``, ``overshoot_gf``, ``contact_detect_force_gf`` (true force when the
-slave first flagged contact), ``mean_force_gf``.
+Extra keys: ``force_est_valid_frac``, ``settling_s``, ``overshoot_gf``, ``contact_detect_force_gf`` (true force when the
+slave first flagged contact), ``mean_force_gf``; with the strain sensor (``sensors`` = ``strain`` or
+``camera+strain``) ``strain_angle_rmse_deg`` and ``strain_angle_max_err_deg`` (its tip angle
+against the true one, over the whole run).
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ from sim.world import World
 
 DEFAULTS = {"setpoint_gf": 15.0, "feedback": "measured", "duration_s": 8.0, "seed": 0, "vision": False,
             "wall_y_mm": 26.0, "tissue.tilt_deg": 0.0, "normal_error_deg": 0.0, "handle0_mm": 14.0,
-            "hold_s": 0.5, "eval_s": 2.0}
+            "hold_s": 0.5, "eval_s": 2.0, "sensors": "camera"}
 
 
 def run(settings: dict, bench_overrides: dict, slave_overrides: dict, verbose: bool = False) -> dict:
@@ -40,7 +42,7 @@ def run(settings: dict, bench_overrides: dict, slave_overrides: dict, verbose: b
     world = World(cfg, seed=s["seed"], vision=s["vision"], handle0=s["handle0_mm"] * 1e-3)
     world.force_sensor.bias()  # the bench operator zeroes the sensor with the tip in free space
     core = build_slave(world, cfg, feedback=s["feedback"], overrides=slave_overrides, verbose=verbose,
-                       normal_error_deg=s["normal_error_deg"])
+                       normal_error_deg=s["normal_error_deg"], sensors=s["sensors"])
     loop = ClosedLoop(world, core, verbose=verbose)
     loop.command(CommandKind.ENABLE)
     sp = s["setpoint_gf"] * GF
@@ -62,6 +64,7 @@ def metrics(rec, sp: float, t_eval: float, t_force: float) -> dict:
     out["in_band_frac"] = M.in_band_frac(active["force"])
     out["contact_loss_frac"] = M.contact_loss_frac(active["force"])
     out["force_est_rmse_gf"] = M.estimate_rmse_gf(t, f, rec["force_est"], rec["force_est_stamp"])
+    out["force_est_valid_frac"] = M.estimate_valid_frac(active["force_est"])
     out["mean_force_gf"] = float(np.mean(ev["force"])) / GF
     out["settling_s"] = M.settling(active["t"], active["force"], sp, max(1.0 * GF, 0.05 * sp))
     out["overshoot_gf"] = M.overshoot_gf(active["force"], sp)
@@ -69,5 +72,11 @@ def metrics(rec, sp: float, t_eval: float, t_force: float) -> dict:
     out["contact_detect_force_gf"] = float(f[np.argmax(flagged)]) / GF if flagged.any() else None
     out["steady_state_error_est_gf"] = (abs(float(np.nanmean(ev["force_est"])) - float(np.mean(ev["force"]))) / GF
                                         if np.isfinite(ev["force_est"]).any() else None)
+    out["contact_flagged"] = bool(flagged.any())
+    err = rec["strain_angle"] - rec["tip_angle"]
+    if np.isfinite(err).any():
+        err = err[np.isfinite(err)]
+        out["strain_angle_rmse_deg"] = float(np.degrees(np.sqrt(np.mean(err ** 2))))
+        out["strain_angle_max_err_deg"] = float(np.degrees(np.max(np.abs(err))))
     out["faults"] = rec.faults
     return {k: (M.finite_or_none(v) if isinstance(v, float) else v) for k, v in out.items()}
