@@ -10,7 +10,8 @@ contact estimation need (version 2): the handle → tip lag/creep response, the 
 (``calibration.geometry.ei`` …). ``catheter-slave calibrate`` writes the file; the slave is
 built from it alone.
 
-Layout (version 2; ``?`` marks an optional key, ``null`` an absent section)::
+Layout (version 2; ``?`` marks an optional key, ``null`` an absent section; docs/calibration.md
+describes each section)::
 
     {"version": 2, "catheter_id": "cath0", "source": "...",
      "geometry": {"flex_length": 0.065, "tip_length": 0.015, "diameter": 0.00233},

@@ -23,7 +23,7 @@ The procedure follows the bench of thesis ch. 5-6 and is run on :class:`sim.worl
    up and coming down the tip slides both ways along the wall, so the force leans to both
    edges of the friction cone about the wall's normal (known from the set-up and recorded).
 
-Session file (JSON, ``"format": "catheter-calibration-session"``, ``"version": 2``; SI units)::
+Session file (docs/calibration.md; JSON, ``"format": "catheter-calibration-session"``, ``"version": 2``; SI units)::
 
     {"format": "catheter-calibration-session", "version": 2, "catheter_id": "cath0",
      "source": "...",

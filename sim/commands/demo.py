@@ -3,7 +3,7 @@ a master process running the scripted demo session over Zenoh on loopback: enabl
 contact, hold 20 gf on beating tissue without and with motion compensation, the handle held
 fixed (for the FTI ratio), release. Prints the summary, writes the MCAP log and the report
 (plots + summary.json); with ``--json`` the last line of output is one JSON object holding
-DESIGN.md's scenario metrics (plus ``measured_gaps``, ``faults`` and ``windows``: per script
+the scenario metrics of docs/commands.md (plus ``measured_gaps``, ``faults`` and ``windows``: per script
 step the force RMS error, mean, max and in-band share); the default tissue is a 1.2 Hz cardiac
 waveform of 5 mm with 2 mm of respiration; with ``--view`` the master serves a meshcat view and
 prints its address.

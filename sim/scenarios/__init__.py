@@ -1,7 +1,7 @@
 """Closed-loop scenarios: the slave's own code against the simulated bench, faster than real time.
 
 ``run_scenario(name, pairs)`` runs one by name with ``key=value`` settings and returns its
-metrics (DESIGN.md keys, plus scenario-specific ones, and ``rod_solves_failed``: rod solves of
+metrics (the metric keys of docs/commands.md, plus scenario-specific ones, and ``rod_solves_failed``: rod solves of
 its closed-loop benches that found no equilibrium, whose recorded states are flagged); the
 slave runs on a calibration file (``calibration=FILE``, else the bench's own,
 ``sim.scenarios.calibration``), the bench is a named one (``bench``, :data:`sim.config.BENCHES`).
