@@ -168,15 +168,7 @@ class Rod:
         Q (:meth:`tip_base`), like ``load`` of P."""
         if line_search:
             return self._solve_damped(alpha, load, moment, q0, slip0, tol, max_iter, max_step, side_load)
-        alpha = np.asarray(alpha, dtype=float)
-        b = np.zeros(self.size)
-        b[1:] = self._D.T @ (self.k_joint * alpha)
-        b[0] = self.k_slip * slip0
-        q = self.free_angles(alpha, slip0) if q0 is None else np.array(q0, dtype=float)
-        if self.clamped_slip:
-            q[0] = 0.0
-        if self.clamped_rotation:
-            q[1] = 0.0
+        b, q = self._start(alpha, slip0, q0)
         free = self._free
         ell = self._ell
         res_norm_prev = np.inf
@@ -204,6 +196,20 @@ class Rod:
                 break
         return self._solution(q, load, side_load, force, it, converged)
 
+    def _start(self, alpha: np.ndarray, slip0: float, q0: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """The constant part b of the residual (the wire's rest angles and the sheath slip
+        spring's rest point) and the first iterate (``q0``, else the free shape), clamped."""
+        alpha = np.asarray(alpha, dtype=float)
+        b = np.zeros(self.size)
+        b[1:] = self._D.T @ (self.k_joint * alpha)
+        b[0] = self.k_slip * slip0
+        q = self.free_angles(alpha, slip0) if q0 is None else np.array(q0, dtype=float)
+        if self.clamped_slip:
+            q[0] = 0.0
+        if self.clamped_rotation:
+            q[1] = 0.0
+        return b, q
+
     def _solution(self, q: np.ndarray, load: LoadFn | None, side_load: LoadFn | None, force: np.ndarray,
                   it: int, converged: bool) -> RodSolution:
         tip = self.tip_pose(q)
@@ -216,15 +222,7 @@ class Rod:
                       slip0: float, tol: float, max_iter: int, max_step: float,
                       side_load: LoadFn | None = None) -> RodSolution:
         """:meth:`solve` with a backtracking line search on ½|r|² (see ``line_search``)."""
-        alpha = np.asarray(alpha, dtype=float)
-        b = np.zeros(self.size)
-        b[1:] = self._D.T @ (self.k_joint * alpha)
-        b[0] = self.k_slip * slip0
-        q = self.free_angles(alpha, slip0) if q0 is None else np.array(q0, dtype=float)
-        if self.clamped_slip:
-            q[0] = 0.0
-        if self.clamped_rotation:
-            q[1] = 0.0
+        b, q = self._start(alpha, slip0, q0)
         free, ell = self._free, self._ell
         r, hess, force = self._residual(q, b, load, moment, ell, want_hessian=True, side_load=side_load)
         rf = r[free]

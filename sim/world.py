@@ -405,19 +405,38 @@ class World:
         return {k: tuple(float(v) for v in cam.project(np.array(p))) for k, p in self.markers().items()}
 
 
-class SimActuator:
-    """Stage twin (implements the slave's ``Actuator`` interface)."""
+class _DeviceTwin:
+    """What every device twin shares: ``fail(reason)`` makes each further call raise
+    :class:`DeviceError` (a lost device), ``close()`` ends it. ``device`` names it in the error."""
 
-    def __init__(self, world: World) -> None:
-        self._w = world
+    device = "device"
+    default_fault = "device lost"
+
+    def __init__(self) -> None:
         self._fault: str | None = None
         self._closed = False
 
     def _check(self) -> None:
         if self._closed:
-            raise DeviceError("actuator closed")
+            raise DeviceError(f"{self.device} closed")
         if self._fault is not None:
-            raise DeviceError(f"actuator: {self._fault}")
+            raise DeviceError(f"{self.device}: {self._fault}")
+
+    def close(self) -> None:
+        self._closed = True
+
+    def fail(self, reason: str | None = None) -> None:
+        self._fault = self.default_fault if reason is None else reason
+
+
+class SimActuator(_DeviceTwin):
+    """Stage twin (implements the slave's ``Actuator`` interface)."""
+
+    device = "actuator"
+
+    def __init__(self, world: World) -> None:
+        super().__init__()
+        self._w = world
 
     def read(self) -> StageState:
         self._check()
@@ -441,26 +460,24 @@ class SimActuator:
         amax = self._w.cfg.actuation.max_accel
         self._w.command_stage(pos + math.copysign(v * v / (2 * amax), v))
 
-    def close(self) -> None:
-        self._closed = True
-
-    def fail(self, reason: str = "device lost") -> None:
+    def fail(self, reason: str | None = None) -> None:
         """Make every further call raise DeviceError (the stage froze where it was)."""
-        self._fault = reason
+        super().fail(reason)
         pos, _, _ = self._w.stage_state()
         self._w.command_stage(pos)
 
 
-class SimForceSensor:
+class SimForceSensor(_DeviceTwin):
     """Force sensor twin under the tissue (implements the slave's ``ForceSensor`` interface)."""
 
+    device = "force sensor"
+
     def __init__(self, world: World, model: ForceSensorModel) -> None:
+        super().__init__()
         self._w = world
         self._model = model
         self._period = 1.0 / world.cfg.force_sensor.rate_hz
         self._latest: Wrench | None = None
-        self._fault: str | None = None
-        self._closed = False
 
     def _sample(self) -> Wrench:
         """The newest sample: on the 1/rate grid, at or before now (computed when asked for;
@@ -473,10 +490,7 @@ class SimForceSensor:
 
     def read(self) -> Wrench | None:
         """Newest 1 kHz sample (force the catheter exerts on the tissue, N, base frame)."""
-        if self._closed:
-            raise DeviceError("force sensor closed")
-        if self._fault is not None:
-            raise DeviceError(f"force sensor: {self._fault}")
+        self._check()
         return self._sample()
 
     def bias(self) -> None:
@@ -487,56 +501,53 @@ class SimForceSensor:
         self._model.tare()
         self._latest = None
 
-    def close(self) -> None:
-        self._closed = True
 
-    def fail(self, reason: str = "device lost") -> None:
-        self._fault = reason
-
-
-class SimStrainSensor:
+class SimStrainSensor(_DeviceTwin):
     """Optical strain sensor twin (implements the slave's ``AnalogSource`` interface): the newest
     DAQ sample of the fibre voltages (V), on the sensor's sample grid at or before now."""
 
     channels = FIBRES
+    device = "strain sensor"
 
     def __init__(self, world: World, cfg: StrainSensorConfig, rng: np.random.Generator) -> None:
+        super().__init__()
         self._w = world
         self.model = StrainSensorModel(cfg, rng, world.rod_state()[1])
         self._period = 1.0 / cfg.rate_hz
         self._latest: AnalogSample | None = None
-        self._fault: str | None = None
-        self._closed = False
 
     def read(self) -> AnalogSample | None:
-        if self._closed:
-            raise DeviceError("strain sensor closed")
-        if self._fault is not None:
-            raise DeviceError(f"strain sensor: {self._fault}")
+        self._check()
         stamp = math.floor(self._w.t / self._period + 1e-9) * self._period
         if self._latest is None or stamp > self._latest.stamp + 1e-12:
             v = self.model.sample(self._w.rod_state()[0], stamp)
             self._latest = AnalogSample(volts=(float(v[0]), float(v[1])), stamp=stamp)
         return self._latest
 
-    def close(self) -> None:
-        self._closed = True
 
-    def fail(self, reason: str = "device lost") -> None:
-        self._fault = reason
+class _DelayedCamera(_DeviceTwin):
+    """A camera twin: what each exposure yields, delivered 1-2 frames later (``FrameDelay``)."""
+
+    device = "camera"
+    default_fault = "camera lost"
+
+    def __init__(self, world: World, delay: FrameDelay) -> None:
+        super().__init__()
+        self._w = world
+        self._delay = delay
+        self.frames = 0
+
+    def latest(self) -> Any:
+        """The newest delivered exposure, or None before the first."""
+        self._check()
+        got = self._delay.latest(self._w.t)
+        return None if got is None else got[1]
 
 
-class SimCamera:
+class SimCamera(_DelayedCamera):
     """Camera twin (implements :class:`shared.devices.FrameSource`): a rendered frame of the
     bench at each exposure, delivered 1-2 frames later. It hands over images only; the slave's
     vision measures the tip and the tissue in them."""
-
-    def __init__(self, world: World, delay: FrameDelay) -> None:
-        self._w = world
-        self._delay = delay
-        self._fault: str | None = None
-        self._closed = False
-        self.frames = 0
 
     def expose(self, stamp: float) -> None:
         """Render the exposure at ``stamp`` (the world's current state) and queue its delivery."""
@@ -544,22 +555,8 @@ class SimCamera:
         self._delay.push(stamp, Frame(image=bgr, stamp=stamp, index=self.frames))
         self.frames += 1
 
-    def latest(self) -> Frame | None:
-        if self._closed:
-            raise DeviceError("camera closed")
-        if self._fault is not None:
-            raise DeviceError(f"camera: {self._fault}")
-        got = self._delay.latest(self._w.t)
-        return None if got is None else got[1]
 
-    def close(self) -> None:
-        self._closed = True
-
-    def fail(self, reason: str = "camera lost") -> None:
-        self._fault = reason
-
-
-class SimTipTracker:
+class SimTipTracker(_DelayedCamera):
     """The fast camera path (implements the slave's ``TipTracker`` interface): no frames are
     rendered; each exposure yields what the slave's vision returns from such a frame, as a
     measurement model.
@@ -576,12 +573,8 @@ class SimTipTracker:
     slave only displays it (viewer) and never estimates from it."""
 
     def __init__(self, world: World, delay: FrameDelay, rng: np.random.Generator) -> None:
-        self._w = world
-        self._delay = delay
+        super().__init__(world, delay)
         self._rng = rng
-        self._fault: str | None = None
-        self._closed = False
-        self.frames = 0
         self.lost = 0
 
     def expose(self, stamp: float) -> None:
@@ -612,20 +605,6 @@ class SimTipTracker:
         tissue = along_n if reason is None else None
         return TipObservation(tip=(float(tip[0]), float(tip[1]), phi), stamp=stamp, tissue=tissue,
                               shape=cam.project(w.truth_centerline()), tissue_reason=reason)
-
-    def latest(self) -> TipObservation | None:
-        if self._closed:
-            raise DeviceError("camera closed")
-        if self._fault is not None:
-            raise DeviceError(f"camera: {self._fault}")
-        got = self._delay.latest(self._w.t)
-        return None if got is None else got[1]
-
-    def close(self) -> None:
-        self._closed = True
-
-    def fail(self, reason: str = "camera lost") -> None:
-        self._fault = reason
 
 
 def _tissue_marker_hidden(centre: np.ndarray, diameter: float, w: World, cam: CameraConfig) -> str | None:

@@ -22,7 +22,9 @@ MARGIN_S = 0.35
 
 def test_hardware_demo_completes_with_the_in_process_metrics_keys(tmp_path):
     log = tmp_path / "hw.mcap"
-    out = subprocess.run([sys.executable, "-m", "sim.cli", "demo", "--hardware", "--duration", "16",
+    # the demo's full 30 s timeline: the heart-rate filter locks on the cardiac waveform with
+    # respiration within it, not within a shortened one
+    out = subprocess.run([sys.executable, "-m", "sim.cli", "demo", "--hardware",
                           "--tissue-freq-hz", "1.2", "--log", str(log), "--json"],
                          capture_output=True, text=True, timeout=400, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -50,7 +52,7 @@ def _fault_after(link, name: str, since: float) -> float | None:
     ("camera", "stop camera", "start camera", "camera", HARDWARE_LIMITS["limits.camera_timeout"]),
 ])
 def test_losing_a_device_holds_the_slave_and_reset_recovers_once_it_is_back(tmp_path, device, off, on, fault, limit):
-    args = Namespace(tissue_freq_hz=1.0, tissue_amplitude_mm=2.0, seed=0)
+    args = Namespace(tissue_freq_hz=1.0, tissue_amplitude_mm=2.0, tissue_resp_mm=0.0, seed=0)
     bench, endpoints = start_bench(args, tmp_path, control=True)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     slave = subprocess.Popen(hardware_slave_command(endpoints, endpoint, "none", 90.0), stdout=subprocess.PIPE,
