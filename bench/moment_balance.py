@@ -24,23 +24,7 @@ from shared.units import GF
 from sim.calibration_session import FAR_WALL, SessionPlan, _Approach
 from sim.config import load_bench, with_overrides
 from sim.world import World
-
-
-def imbalance(world: World) -> float:
-    """Worst joint moment imbalance of the recorded state over the largest force moment."""
-    tr, cath = world.truth(), world.cfg.catheter
-    pts = tr.centerline
-    seg = np.diff(pts, axis=0)
-    theta = np.concatenate([[tr.base_rotation], np.arctan2(seg[:, 1], seg[:, 0])])
-    n = cath.segments
-    cell = np.full(n + 1, cath.flex_length / n)
-    cell[0] = cell[-1] = 0.5 * cath.flex_length / n
-    m_bend = cath.ei / cell * (np.diff(theta) - tr.rest_angles)
-    fs = np.array(tr.side_force)
-    fp = np.array(tr.contact_force) - fs
-    rp, rq = pts[-1] - pts[:n + 1], pts[-2] - pts[:n + 1]
-    m = rp[:, 0] * fp[1] - rp[:, 1] * fp[0] + rq[:, 0] * fs[1] - rq[:, 1] * fs[0]
-    return float(np.max(np.abs(m_bend - m)) / max(float(np.max(np.abs(m))), 1e-12))
+from tests._moment_balance import moment_imbalance
 
 
 def press(cfg, handle: float, angle: float, pen: float, seed: int, plan: SessionPlan) -> dict:
@@ -59,7 +43,7 @@ def press(cfg, handle: float, angle: float, pen: float, seed: int, plan: Session
         flagged += not tr.converged
         peak = max(peak, tr.force_magnitude)
         if tr.in_contact:
-            worst = max(worst, imbalance(world))
+            worst = max(worst, moment_imbalance(tr, cfg.catheter))
     return {"worst": worst, "peak_gf": peak / GF, "flagged": flagged, "final_flagged": not world.truth().converged,
             **world.solve_stats}
 

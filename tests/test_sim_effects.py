@@ -15,6 +15,8 @@ from sim.rod import Rod, dead_load
 from sim.soft_tissue import SoftTissueContact
 from sim.world import World, build_rod, free_tip_pose
 
+from _moment_balance import moment_imbalance
+
 # a bare chain: no play, no capstan friction or drag, no creep, short lags (each effect alone)
 BARE = {"actuation.play_base_mm": 0.0, "actuation.play_tip_mm": 0.0, "actuation.wire_friction": 0.0,
         "actuation.wire_drag_s": 0.0, "actuation.creep_frac": 0.0, "actuation.lag_s": 0.005,
@@ -163,24 +165,6 @@ def test_soft_tissue_in_the_world_settles_on_its_force_depth_law():
     assert tr.force_magnitude != pytest.approx(linear.truth().force_magnitude, rel=0.02)
 
 
-def _balance(tr, cath) -> float:
-    """Moment balance of a recorded state with forces at the tip end and at the rigid tip's
-    proximal end (see tests/test_sim_rod_convergence.py)."""
-    pts = tr.centerline
-    seg = np.diff(pts, axis=0)
-    theta = np.concatenate([[tr.base_rotation], np.arctan2(seg[:, 1], seg[:, 0])])
-    n = cath.segments
-    h = cath.flex_length / n
-    cell = np.full(n + 1, h)
-    cell[0] = cell[-1] = h / 2
-    m_bend = cath.ei / cell * (np.diff(theta) - tr.rest_angles)
-    fs = np.array(tr.side_force)
-    fp = np.array(tr.contact_force) - fs
-    rp, rq = pts[-1] - pts[:n + 1], pts[-2] - pts[:n + 1]
-    m = rp[:, 0] * fp[1] - rp[:, 1] * fp[0] + rq[:, 0] * fs[1] - rq[:, 1] * fs[0]
-    return float(np.max(np.abs(m_bend - m)) / max(np.max(np.abs(m)), 1e-9))
-
-
 def test_rod_with_a_load_on_the_side_of_its_rigid_tip_balances_moments():
     rod = Rod(0.065, 2e-3, 40, tip_length=0.015, base_rot_stiffness=0.2, base_slip_stiffness=300.0)
     alpha = np.full(41, 0.015)
@@ -215,7 +199,7 @@ def test_side_contact_loads_the_proximal_end_of_a_tip_lying_on_the_tissue():
     assert pen_q > 0                                            # the side touches (the end may lift off)
     assert float(fs @ n) == pytest.approx(k * pen_q, rel=1e-3)   # static: the spring alone
     assert float(fp @ n) == (pytest.approx(k * pen_p, rel=1e-3) if pen_p > 0 else 0.0)
-    assert _balance(tr, cfg.catheter) < 1e-6
+    assert moment_imbalance(tr, cfg.catheter) < 1e-6
     wrench = world.force_sensor.read()                         # the sensor carries both contacts
     world.force_sensor.bias()
     assert abs(math.hypot(wrench.fx, wrench.fy) - tr.force_magnitude) < 5 * GF

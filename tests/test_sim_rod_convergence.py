@@ -3,9 +3,9 @@ it still fails, flagged and counted, and the recorded state stays the last conve
 
 The bench is driven where it happens: an almost straight tip (knob 12 mm) pressed by a wall
 tilted past the friction angle from its axis, 50-90 gf, where the contact switches between
-stick and slip near the rod's buckling load. The check is the rod's moment balance written
-here from its recorded state (not the rod's own residual): the bending moment EI·(θ' − κ₀) at
-every joint equals the moment of the contact force about that joint, M_j = (P − X_j) × F.
+stick and slip near the rod's buckling load. The check is the rod's moment balance written from
+its recorded state in ``tests/_moment_balance.py`` (not the rod's own residual): the bending
+moment EI·(θ' − κ₀) at every joint equals the moment of the contact force about that joint, M_j = (P − X_j) × F.
 """
 import math
 
@@ -17,30 +17,13 @@ from sim.config import load_bench_config, with_overrides
 from sim.rod import Rod, dead_load
 from sim.world import World
 
+from _moment_balance import moment_imbalance
+
 PLAN = SessionPlan()
 
 
 def _bench():
     return with_overrides(load_bench_config(), {"sim.step_s": PLAN.step_s, "sim.rod_period_s": 2 * PLAN.step_s})
-
-
-def moment_imbalance(world: World) -> float:
-    """max_j |EI(Δθ_j − α_j)/cell_j − (P − X_j) × F| over max_j |(P − X_j) × F| of the recorded state."""
-    tr = world.truth()
-    cath = world.cfg.catheter
-    pts = tr.centerline                                   # base, segment ends, distal end of the rigid tip
-    seg = np.diff(pts, axis=0)
-    theta = np.concatenate([[tr.base_rotation], np.arctan2(seg[:, 1], seg[:, 0])])
-    n = cath.segments
-    h = cath.flex_length / n
-    cell = np.full(n + 1, h)
-    cell[0] = cell[-1] = h / 2
-    m_bend = cath.ei / cell * (np.diff(theta) - tr.rest_angles)
-    f = np.array(tr.contact_force)
-    r = pts[-1] - pts[:n + 1]                             # joint j sits at node j
-    m_force = r[:, 0] * f[1] - r[:, 1] * f[0]
-    base = cath.base_rot_stiffness * tr.base_rotation - m_force[0]     # the body's rotation spring
-    return max(float(np.max(np.abs(m_bend - m_force))), abs(base)) / max(float(np.max(np.abs(m_force))), 1e-9)
 
 
 def _press_world(cfg, handle, wall_angle_deg, pen, seed):
@@ -66,7 +49,7 @@ def test_every_recorded_state_keeps_the_moment_balance_in_the_buckling_region(wa
         flagged += not tr.converged
         peak = max(peak, tr.force_magnitude)
         if tr.in_contact:
-            worst = max(worst, moment_imbalance(world))
+            worst = max(worst, moment_imbalance(tr, cfg.catheter))
     stats = world.solve_stats
     assert peak / 9.80665e-3 > 45.0                       # the press reached the region
     assert stats["retried"] >= 1                          # and a solve there needed a retry
