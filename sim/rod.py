@@ -254,6 +254,22 @@ class Rod:
         ell = self._ell[:-1]
         return np.array([q[0] + ell @ np.cos(c), ell @ np.sin(c)])
 
+    def _point_load(self, r: np.ndarray, hess: np.ndarray, ell: np.ndarray, cs: np.ndarray, sn: np.ndarray,
+                    force: np.ndarray, dfdp: np.ndarray, want_hessian: bool) -> tuple[np.ndarray, np.ndarray]:
+        """A force ``force`` (N) with stiffness ∂F/∂X ``dfdp`` at the chain point X = (q₀ + Σ ℓ·cos,
+        Σ ℓ·sin) (lever arms ``ell``) added to the residual and its Hessian: r −= Jᵀ F,
+        H −= Jᵀ (∂F/∂X) J plus F's geometric stiffness on the diagonal."""
+        jac = np.empty((2, self.size))
+        jac[0, 0], jac[1, 0] = 1.0, 0.0
+        jac[0, 1:] = -ell * sn
+        jac[1, 1:] = ell * cs
+        r = r - jac.T @ force
+        if want_hessian:
+            jf = jac[:, self._free]
+            hess = hess - jf.T @ (dfdp @ jf)
+            hess[self._diag_rows, self._diag_rows] += (ell * (force[0] * cs + force[1] * sn))[self._diag_sel]
+        return r, hess
+
     def _residual(self, q: np.ndarray, b: np.ndarray, load: LoadFn | None, moment: float,
                   ell: np.ndarray, want_hessian: bool,
                   side_load: LoadFn | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -264,31 +280,14 @@ class Rod:
         force = np.zeros(2)
         hess = self._H0f
         if load is not None:
-            p = np.array([q[0] + ell @ cs, ell @ sn])
-            force, dfdp = load(p)
-            jac = np.empty((2, self.size))
-            jac[0, 0], jac[1, 0] = 1.0, 0.0
-            jac[0, 1:] = -ell * sn
-            jac[1, 1:] = ell * cs
-            r -= jac.T @ force
-            if want_hessian:
-                jf = jac[:, self._free]
-                hess = self._H0f - jf.T @ (dfdp @ jf)
-                hess[self._diag_rows, self._diag_rows] += (ell * (force[0] * cs + force[1] * sn))[self._diag_sel]
+            force, dfdp = load(np.array([q[0] + ell @ cs, ell @ sn]))
+            r, hess = self._point_load(r, hess, ell, cs, sn, force, dfdp, want_hessian)
         if side_load is not None:
             ell_q = ell.copy()
             ell_q[-1] = 0.0                                   # Q: the chain without the rigid tip
             fq, dfq = side_load(np.array([q[0] + ell_q @ cs, ell_q @ sn]))
             if fq[0] != 0.0 or fq[1] != 0.0 or dfq.any():
-                jq = np.empty((2, self.size))
-                jq[0, 0], jq[1, 0] = 1.0, 0.0
-                jq[0, 1:] = -ell_q * sn
-                jq[1, 1:] = ell_q * cs
-                r -= jq.T @ fq
-                if want_hessian:
-                    jqf = jq[:, self._free]
-                    hess = hess - jqf.T @ (dfq @ jqf)
-                    hess[self._diag_rows, self._diag_rows] += (ell_q * (fq[0] * cs + fq[1] * sn))[self._diag_sel]
+                r, hess = self._point_load(r, hess, ell_q, cs, sn, fq, dfq, want_hessian)
         return r, hess, force
 
 
