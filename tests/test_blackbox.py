@@ -58,7 +58,8 @@ def test_sigkilled_slave_leaves_19s_of_states_and_every_target_with_its_verdict(
             link.acquire()
             link.send_command("enable")
             t0 = time.monotonic()
-            k = hostile_sent = 0
+            k = 0
+            hostile_times = []  # send times of the hostile payloads
             while time.monotonic() - t0 < 20.0:
                 bad = k % 10 == 9  # beyond the knob's travel: the slave's core refuses it
                 # sent reliably (the servo stream drops under congestion): what is sent is received
@@ -68,7 +69,7 @@ def test_sigkilled_slave_leaves_19s_of_states_and_every_target_with_its_verdict(
                 sent.append((msg["seq"], not bad, time.monotonic()))
                 if k % 500 == 250:  # hostile payloads among them
                     link.send_raw("master/servo", b'{"v":1,"seq":1,"stamp":1e999}')
-                    hostile_sent += 1
+                    hostile_times.append(time.monotonic())
                 k += 1
                 time.sleep(0.005)
             assert measured(link)["enabled"]  # (a watchdog fault on a loaded machine would not matter here)
@@ -97,7 +98,8 @@ def test_sigkilled_slave_leaves_19s_of_states_and_every_target_with_its_verdict(
             assert not i["accepted"] and "non_finite" in i["reason"]
         else:
             verdicts[json.loads(i["payload"])["seq"]] = i
-    assert hostile == hostile_sent >= 3
+    hostile_due = sum(t <= t_kill - 1.0 for t in hostile_times)  # at most the last second may be lost
+    assert hostile_due >= 3 and hostile_due <= hostile <= len(hostile_times), (hostile, hostile_times, t_kill)
     due = [(seq, ok) for seq, ok, t in sent if t <= t_kill - 1.0]  # at most the last second may be lost
     assert len(due) > 1500
     missing = [(k, seq) for k, (seq, ok) in enumerate(due) if seq not in verdicts]
