@@ -45,6 +45,15 @@ def variant_overrides(bench: str) -> dict[str, Any]:
     return {k: v for k, v in diff.items() if k not in ("tissue.point", "tissue.normal")}
 
 
+def variant_bench(bench: str, overrides: dict[str, Any] | None = None):
+    """The named bench as the scenarios build it (the default bench with
+    :func:`variant_overrides` and then ``overrides``), at the default bench's wall; a scenario
+    places its own, and the calibration session does not depend on it (the same cached file)."""
+    from sim.config import with_overrides
+    from sim.scenarios.setup import default_bench
+    return with_overrides(default_bench(), {**variant_overrides(bench), **(overrides or {})})
+
+
 def _module(name: str):
     if name not in SCENARIOS:
         raise ValueError(f"scenario {name!r}: unknown (known: {', '.join(SCENARIOS)})")

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from shared.calibration import Calibration, load_calibration, save_calibration
 from sim import PLANT
-from sim.config import BenchConfig
+from sim.config import BENCHES, BenchConfig
 
 CACHE_ENV = "CATHETER_CACHE_DIR"
 """Environment variable that, when set, names the cache directory outright."""
@@ -51,8 +51,10 @@ FITTER_SOURCES = ("slave/calibrate.py", "slave/estimation/response.py", "slave/v
                   "shared/calibration.py", "shared/models/*.py", "shared/units.py")
 """The fitting code of ``catheter-slave calibrate`` and everything it computes with."""
 
-KEEP_SESSIONS = 3
-"""Recorded sessions kept in the cache (most recently used first)."""
+KEEP_SESSIONS = len(BENCHES) + 2
+"""Recorded sessions kept in the cache (most recently used first): one per named bench, so a
+sweep over the variants (``bench/robustness.py``) does not evict the one it needs next, and two
+for benches with overrides (an effect switched off)."""
 
 _MEMO: dict[str, Calibration] = {}
 
