@@ -13,6 +13,9 @@ code, ``sim.scenarios.calibration``, cached):
   estimated feedback and compensation (``moving_*``: rms_error_gf, force_est_rmse_gf,
   force_est_valid_frac, in_band_frac, max_force_gf); ``rod_solves_failed`` over those runs, and
   the faults; ``must_hold``: the issue's limits on these figures, met or not.
+* ``reach_gf``: the largest true force the knob's full travel gives on the scenario's still wall
+  (the knob crept from 14 mm to the end of its travel, no slave): a setpoint above it is out of
+  any controller's reach on that catheter (``within_reach`` says which of the setpoints are not).
 * ``default_calibration``: the same figures with the slave on the *default* bench's file (what a
   wrong calibration costs); omitted on the default bench itself.
 * ``recovered``: what the variant's own calibration recovered of its parameters beside the
@@ -48,7 +51,9 @@ MUST_HOLD = {"static_8gf_ss_error_gf": ("max", 1.5), "static_25gf_ss_error_gf": 
              "moving_force_est_rmse_gf": ("max", 2.5), "moving_in_band_frac": ("min", 0.9)}
 """Issue 15's limits on a variant calibrated on itself."""
 
-MOVING = ["tissue.freq_hz=1.0", "tissue.amplitude_mm=5", "feedback=estimated", "compensation=on", "baseline=off"]
+MOVING_SETPOINT_GF = 20.0
+"""The moving-wall scenario's setpoint (its default), gf."""
+MOVING = [f"setpoint_gf={MOVING_SETPOINT_GF:g}", "tissue.freq_hz=1.0", "tissue.amplitude_mm=5", "feedback=estimated", "compensation=on", "baseline=off"]
 QUICK_MOVING = ["duration_s=16", "eval_s=8"]
 
 
@@ -88,6 +93,32 @@ def figures(bench: str, calibration: str | None, quick: bool, overrides: dict[st
     out["rod_solves_failed"] = failed + r["rod_solves_failed"]
     out["faults"] = faults + r["faults"]
     return out
+
+
+REACH_RAMP_MM_S = 0.5
+"""Knob speed of the reach ramp, mm/s: slow enough for the creep to follow."""
+
+
+def reach_gf(bench: str, overrides: dict[str, Any] | None = None, seed: int = 0) -> float:
+    """Largest true contact force (gf) on the scenario wall (``SCENARIO_WALLS``) while the knob
+    creeps from 14 mm to the end of its travel and rests there, on the named bench: what any
+    controller could get out of the catheter on that wall."""
+    from shared.units import GF, MM
+    from sim.scenarios.setup import bench_with_wall
+    from sim.scenarios.walls import SCENARIO_WALLS
+    from sim.world import World
+    wall = SCENARIO_WALLS["static-wall"]
+    cfg = bench_with_wall(variant_bench(bench, overrides), wall.y_mm * MM, wall.tilt_deg)
+    start = 14.0 * MM
+    world = World(cfg, seed=seed, handle0=start)
+    world.actuator.command(cfg.actuation.stage_max, REACH_RAMP_MM_S * MM)
+    t_end = (cfg.actuation.stage_max - start) / (REACH_RAMP_MM_S * MM) + 5.0 * cfg.actuation.creep_s
+    best, t = 0.0, 0.0
+    while t < t_end:
+        t += 0.01
+        world.advance(t)
+        best = max(best, world.truth().force_magnitude)
+    return best / GF
 
 
 def must_hold(fig: dict[str, Any]) -> dict[str, bool]:
@@ -143,13 +174,13 @@ def recovered(bench: str, overrides: dict[str, Any] | None = None) -> dict[str, 
     push = np.array([d == "push" for d in sweep["direction"]])
     hmap = cal.handle_map
     fitted = np.where(push, hmap.push.angle(h), hmap.pull.angle(h))
-    lo, hi = hmap.handle_range
-    inside = (h >= lo) & (h <= hi)
+    lo = np.where(push, hmap.push.handle_range[0], hmap.pull.handle_range[0])
+    hi = np.where(push, hmap.push.handle_range[1], hmap.pull.handle_range[1])
+    inside = (h >= lo) & (h <= hi)                   # each branch where it was fitted
     out["handle_map_rmse_deg"] = float(np.degrees(np.sqrt(np.mean((fitted[inside] - a[inside]) ** 2))))
-    out["peak_angle_deg"] = _pair(math.degrees(float(hmap.push.angle(min(act.stage_max, hi)))),
-                                  math.degrees(float(a.max())))
+    out["peak_angle_deg"] = _pair(math.degrees(float(hmap.push.angle(act.stage_max))), math.degrees(float(a.max())))
     mid = 0.5 * (a.min() + a.max())
-    grid = np.linspace(lo, hi, 400)
+    grid = np.linspace(*hmap.handle_range, 400)
     out["loop_half_width_mm_at_mid_angle"] = _pair(
         _loop_half_width_mm(grid, hmap.push.angle(grid), grid, hmap.pull.angle(grid), mid) * 1e3,
         _loop_half_width_mm(h[push], a[push], h[~push], a[~push], mid) * 1e3)
@@ -166,6 +197,10 @@ def variant_row(bench: str, default_file: str | None, quick: bool, effects: bool
     row["recovered"] = recovered(bench)
     row["own"] = figures(bench, None, quick)
     row["must_hold"] = must_hold(row["own"])
+    _say(f"{bench}: the reach on the scenario wall (knob to full travel, no slave) ...")
+    row["reach_gf"] = reach_gf(bench)
+    row["within_reach"] = {"static_25gf": row["reach_gf"] >= 25.0,
+                           "moving_wall_setpoint": row["reach_gf"] >= MOVING_SETPOINT_GF}
     if default_file is not None and bench != "default":
         row["default_calibration"] = figures(bench, default_file, quick, label=" on the default file")
     if effects:

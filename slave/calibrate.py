@@ -334,9 +334,17 @@ def fit_handle_map(free: list[Measured]) -> HysteresisMap:
 
 def play_angles(hmap: HysteresisMap, d_eff: np.ndarray, phi0: float) -> np.ndarray:
     """Free-space angles (rad) along an effective-handle record (m), from angle ``phi0`` (rad):
-    the hysteresis map followed as a play operator."""
+    the hysteresis map followed as a play operator, as the slave follows it on line.
+
+    The effective handle is held to where *a* branch was fitted (the union of the two ranges),
+    not to where both were: the pull branch leaves out the top of the sweep, where the tip
+    still holds its angle after the reversal, and on a catheter with a wide play (a worn one)
+    that cuts its range well below the knob's travel; held there, the angle the model gives
+    would stop rising with the knob while the tip still follows the push branch, and the
+    lag/creep fit would take the difference for a slow response."""
     out = np.empty(len(d_eff))
-    lo, hi = hmap.handle_range
+    lo = min(hmap.push.handle_range[0], hmap.pull.handle_range[0])
+    hi = max(hmap.push.handle_range[1], hmap.pull.handle_range[1])
     phi = phi0
     for i, d in enumerate(np.clip(d_eff, lo, hi)):
         phi = float(hmap.step(d, phi))

@@ -213,3 +213,26 @@ def test_a_version_1_session_calibrates_without_the_version_2_models(tmp_path, s
     assert cal.free_tip is not None                           # from the free-space sweep, which v1 has
     back = from_json(to_json(cal))                            # a current file with those sections null
     assert back.version == 2 and back.response is None
+
+
+def test_the_response_fit_follows_the_push_branch_past_the_pull_branch_s_range():
+    """The pull branch leaves out the top of the sweep (the tip holds there after the reversal),
+    so on a catheter with a wide play its range ends well below the knob's travel; the angle
+    along an effective-handle record must still follow the push branch up to the knob's end and,
+    after the reversal, hold until it meets the pull branch (the play operator, as on line)."""
+    from shared.models.maps import HandleAngleMap, HysteresisMap
+    from slave.calibrate import play_angles
+    push = HandleAngleMap(a=math.radians(0.01), b=3.0, c=0.0, d0=1e-3, handle_range=(0.0, 0.021))
+    pull = HandleAngleMap(a=math.radians(0.03), b=3.0, c=0.0, d0=1e-3, handle_range=(0.0, 0.0165))
+    hmap = HysteresisMap(push=push, pull=pull)
+    up = np.linspace(0.010, 0.021, 45)
+    down = np.linspace(0.021, 0.005, 65)
+    d = np.concatenate([up, down])
+    phi = play_angles(hmap, d, float(push.angle(0.010)))
+    np.testing.assert_allclose(phi[:up.size], push.angle(up), rtol=1e-12)
+    top = float(push.angle(0.021))
+    held = down[pull.angle(down) >= top]
+    assert held.size > 5                                   # the play: the tip holds after the reversal
+    np.testing.assert_allclose(phi[up.size:up.size + held.size], top, rtol=1e-12)
+    rest = down[pull.angle(down) < top]
+    np.testing.assert_allclose(phi[-rest.size:], pull.angle(rest), rtol=1e-12)
