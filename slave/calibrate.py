@@ -352,16 +352,48 @@ def play_angles(hmap: HysteresisMap, d_eff: np.ndarray, phi0: float) -> np.ndarr
     return out
 
 
+RESPONSE_ON_BRANCH_ITERATIONS = 3
+"""Refits of the response on the samples where the map's play operator follows a branch."""
+RESPONSE_ON_BRANCH_MIN_SAMPLES = 100
+"""Fewer record samples than this on a branch: the whole record's fit stands."""
+ON_BRANCH_TOL_RAD = math.radians(0.05)
+
+
+def on_branch(hmap: HysteresisMap, d_eff: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """Mask: the play operator's angles (rad) along an effective-handle record (m) that lie on
+    a branch (the tip follows the knob there), not held between them."""
+    lo, hi = hmap.envelope(d_eff)
+    return (angles <= lo + ON_BRANCH_TOL_RAD) | (angles >= hi - ON_BRANCH_TOL_RAD)
+
+
 def fit_response(session: dict, hmap: HysteresisMap) -> ResponseParams | None:
-    """The lag/creep response (``HandleResponse.fit``) of the whole free-space frequency-sweep
-    record through the hysteresis map; None without a record."""
+    """The lag/creep response (``HandleResponse.fit``) of the free-space frequency-sweep record
+    through the hysteresis map; None without a record.
+
+    The map's play operator holds the angle while the knob moves inside the loop between the
+    branches; a catheter's friction is spread along its wire, so there the tip does move, part
+    of the way (inner loops), which the map does not model. On a catheter whose loop is wider
+    than the sweep's knob amplitude (a worn one) most of the record lies inside it, and a fit
+    of all of it takes that unmodelled motion for lag and creep (a response several times too
+    fast or too slow). So the whole record's fit is the start, and the response is refitted
+    on the samples where the operator, run along that fit's effective handle, follows a
+    branch (the inside samples then add no residual), a few times over as the mask moves with
+    the fit; on a narrow loop the mask covers most of the record and changes little."""
     rec = session.get("response_record")
     if rec is None:
         return None
     t, d = np.asarray(rec["t"], dtype=float), np.asarray(rec["handle"], dtype=float)
     phi = np.asarray(rec["tip"], dtype=float)[:, 2]
-    r = HandleResponse.fit(t, d, phi, lambda de: play_angles(hmap, de, float(phi[0])))
-    return ResponseParams(r.lag_s, r.creep_frac, r.creep_s, r.dead_time_s, r.fit_rmse)
+    phi0 = float(phi[0])
+    r = HandleResponse.fit(t, d, phi, lambda de: play_angles(hmap, de, phi0))
+    for _ in range(RESPONSE_ON_BRANCH_ITERATIONS):
+        de = r.simulate(t, d)
+        mask = on_branch(hmap, de, play_angles(hmap, de, phi0))
+        if np.count_nonzero(mask) < RESPONSE_ON_BRANCH_MIN_SAMPLES:
+            break
+        r = HandleResponse.fit(t, d, phi, lambda de, m=mask: np.where(m, play_angles(hmap, de, phi0), phi))
+    residual = play_angles(hmap, r.simulate(t, d), phi0) - phi
+    return ResponseParams(r.lag_s, r.creep_frac, r.creep_s, r.dead_time_s, float(np.sqrt(np.mean(residual ** 2))))
 
 
 def _sine(t: np.ndarray, y: np.ndarray, freq_hz: float) -> tuple[float, float]:
