@@ -42,7 +42,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--realtime", action="store_true", help="SCHED_FIFO + mlockall for the control thread")
     ap.add_argument("--load", type=int, default=None,
                     help="CPU-bound processes to run beside the loop (default 2 with --realtime, else 0)")
-    ap.add_argument("--inline", action="store_true", help="per-frame estimate on the control thread")
+    ap.add_argument("--worker", choices=("process", "thread", "inline"), default="process",
+                    help="where the per-frame estimate runs: a worker process (default), a worker thread, "
+                         "or inline on the control thread")
+    ap.add_argument("--inline", action="store_const", const="inline", dest="worker",
+                    help="same as --worker inline")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON line")
     args = ap.parse_args(argv)
     load = args.load if args.load is not None else (2 if args.realtime else 0)
@@ -53,10 +57,10 @@ def main(argv: list[str] | None = None) -> int:
     world, cfg = moving_wall_bench(freq_hz=0.37, amplitude=0.005, wall_y=0.026)
     world.force_sensor.bias()
     core = build_slave(world, cfg, feedback="estimated", rate_hz=args.rate)
-    if not args.inline:  # the same slave, its frame work on the worker thread
+    if args.worker != "inline":  # the same slave, its frame work in a worker
         core = type(core)(core.actuator, core.tracker, force_sensor=core.force_sensor,
                           calibration=core.calibration, config=core.config,
-                          frame_worker=True)
+                          frame_worker=args.worker)
     seq = {"n": 0}
     core_times: list[float] = []
     t0 = {"t": None}
@@ -97,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     out["work_p99_us"] = float(np.percentile(ct, 99)) if ct.size else None
     out["work_p50_us"] = float(np.percentile(ct, 50)) if ct.size else None
     out["duration_s"] = args.duration
-    out["frame_worker"] = not args.inline
+    out["frame_worker"] = args.worker
     out["realtime"] = rt.to_dict() if rt is not None else None
     out["load_processes"] = load
     out["load_average_1min"] = os.getloadavg()[0]

@@ -39,9 +39,9 @@ from slave.estimation.bands import band_posteriors, force_band
 from slave.estimation.force import ForceEstimate, ForceEstimator
 from slave.estimation.model import CatheterModel
 from slave.estimation.strain import StrainAngle, StrainHistory, StrainReading, fuse_angles
-from slave.estimation.worker import LatestWorker
 from slave.estimation.tissue import TissueEstimate, TissueMotionEstimator
 from slave.estimation.tissue_source import TissueSample, TissueSource
+from slave.worker import LatestWorker, WorkerLost
 
 
 CLAMP_HOLD_S = 0.1
@@ -175,7 +175,7 @@ class SlaveCore:
     def __init__(self, actuator: Actuator, tracker: TipTracker | None,
                  force_sensor: ForceSensor | None = None, calibration: Any = None,
                  config: SlaveConfig | None = None, delay_model: Any = None,
-                 strain: AnalogSource | None = None, frame_worker: bool = False) -> None:
+                 strain: AnalogSource | None = None, frame_worker: bool | str = False) -> None:
         self.config = config or SlaveConfig()
         self.actuator = actuator
         self.tracker = tracker
@@ -231,10 +231,16 @@ class SlaveCore:
         self._tissue_sample: TissueSample | None = None
         self._force_est: ForceEstimate | None = None
         self._tissue_est: TissueEstimate | None = None
-        # frame_worker: the per-frame force estimate runs on a worker thread (real-time runs);
-        # the loop submits each new observation and uses the newest finished estimate
-        self._worker: LatestWorker | None = (LatestWorker(self._estimate_frame, "force-estimator")
-                                             if frame_worker and self.force_estimator is not None else None)
+        # frame_worker (real-time runs): the per-frame force estimate runs in a worker, a thread
+        # (True or "thread") or a process ("process"); the loop submits each new observation
+        # and uses the newest finished estimate
+        self._worker: LatestWorker | None = None
+        self._handle_log: list[tuple[float, float]] = []
+        if frame_worker and self.force_estimator is not None:
+            backend = "thread" if frame_worker is True else str(frame_worker)
+            self._worker = (LatestWorker(self._estimate_frame_remote, "force-estimator", backend="process",
+                                         prepare=self._with_handle_log) if backend == "process"
+                            else LatestWorker(self._estimate_frame, "force-estimator", backend=backend))
         self._worker_count = 0
         # control
         # the controllers look ahead by what the actuation inverse leaves of the identified
@@ -369,6 +375,8 @@ class SlaveCore:
         # -- estimate
         if self.force_estimator is not None and stage_pos is not None:
             self.force_estimator.advance(now, stage_pos)
+            if self._worker is not None and self._worker.backend == "process":
+                self._handle_log.append((now, stage_pos))  # for the worker's copy (_with_handle_log)
         if self.actuation is not None and stage_pos is not None:
             self.actuation.observe_handle(now, stage_pos)
         if new_obs is not None:
@@ -558,9 +566,14 @@ class SlaveCore:
         return not (self.config.feedback == "measured" and self.force_sensor is not None)
 
     def _free_angle_now(self, handle: float) -> float:
-        """Best guess of the free-space angle (rad) now: the estimator's play state, else the map."""
+        """Best guess of the free-space angle (rad) now: the estimator's play state (in a worker
+        process: as of its newest estimate), else the map."""
         est = self.force_estimator
-        if est is not None and est.phi_free is not None:
+        last = self._force_est
+        if self._worker is not None and self._worker.backend == "process" and last is not None:
+            if math.isfinite(last.free_angle):
+                return last.free_angle
+        elif est is not None and est.phi_free is not None:
             return est.phi_free
         return self.model.free_angle(handle, 0) if self.model is not None else 0.0
 
@@ -650,6 +663,8 @@ class SlaveCore:
             persisting.add(safety.FORCE_SENSOR)
         if not self._strain_ok:
             persisting.add(safety.STRAIN)
+        if self._worker is not None and not self._worker.alive:
+            persisting.add(safety.ESTIMATOR)
         st = self._last_state
         if st is not None and (safety.over_hard_limit(st.force_measured, lim)
                                or safety.over_hard_limit(st.force_estimate, lim)):
@@ -734,11 +749,31 @@ class SlaveCore:
             view = copy.deepcopy(self.tissue_estimator)
         return est, sample, view
 
+    def _with_handle_log(self, item: tuple[TipObservation, float | None, bool]):
+        """(handle samples since the last item, item): what the worker process's copy of the
+        estimator must be fed (``advance``) before it estimates this item."""
+        log, self._handle_log = self._handle_log, []
+        return log, item
+
+    def _estimate_frame_remote(self, msg):
+        """``_estimate_frame`` in the worker process, after the loop's handle samples; a tissue
+        filter in its answer crosses as its read-only snapshot (a few numbers, not the filter)."""
+        log, item = msg
+        for t, handle in log:
+            self.force_estimator.advance(t, handle)
+        out = self._estimate_frame(item)
+        if isinstance(out, tuple):
+            out = tuple(v.snapshot() if isinstance(v, TissueMotionEstimator) else v for v in out)
+        return out
+
     def _estimate(self, obs: TipObservation, angle_sigma: float | None = None, tissue: bool = False) -> None:
         """The force estimate for a new observation (its tip angle's σ, rad): now, or handed
         to the frame worker (with the frame's tissue work when ``tissue``)."""
         if self._worker is not None:
-            self._worker.submit((obs, angle_sigma, tissue))
+            try:
+                self._worker.submit((obs, angle_sigma, tissue))
+            except WorkerLost:
+                pass  # _collect_estimate reports it
         else:
             self._force_est = self.force_estimator.update(obs, angle_sigma)
 
@@ -746,7 +781,11 @@ class SlaveCore:
         """Take the frame worker's newest results (a failed one is an estimator fault)."""
         if self._worker is None:
             return
-        res = self._worker.latest()
+        try:
+            res = self._worker.latest()
+        except WorkerLost as exc:
+            self._fault(safety.ESTIMATOR, f"force estimator lost: {exc}", now)
+            return
         if res is None or res.count == self._worker_count:
             return
         self._worker_count = res.count
@@ -762,8 +801,10 @@ class SlaveCore:
 
     @property
     def helper_threads(self) -> tuple:
-        """Threads the loop relies on (the frame worker), for real-time scheduling."""
-        return (self._worker.thread,) if self._worker is not None else ()
+        """Threads of this process the loop relies on (a frame worker thread; a worker process
+        shares no lock with the loop), for real-time scheduling."""
+        return tuple(w.thread for w in (self._worker, getattr(self.tracker, "worker", None))
+                     if w is not None and w.thread is not None)
 
     def close(self) -> None:
         """Stop the frame worker (if any)."""

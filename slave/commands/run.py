@@ -177,10 +177,11 @@ def build_hardware(args, cfg):
     if args.camera is not None:
         if args.mm_per_px is None or args.base_px is None:
             raise UsageError("--camera needs --mm-per-px and --base-px")
-        from slave.drivers.camera import Camera, CameraTipTracker, CaptureConfig
+        from slave.drivers.camera import CameraTipTracker, CaptureConfig
         source: int | str = int(args.camera) if args.camera.isdigit() else args.camera
-        camera = Camera(CaptureConfig(source=source, stale_after=limits.camera_timeout))
-        tracker = CameraTipTracker(camera, args.mm_per_px, tuple(args.base_px),
+        # the camera is opened, decoded and measured in the vision worker process
+        tracker = CameraTipTracker(CaptureConfig(source=source, stale_after=limits.camera_timeout),
+                                   args.mm_per_px, tuple(args.base_px),
                                    tip_offset=args.tip_offset_mm * MM,
                                    tissue_axis=cfg.estimation.contact_direction, centerline=args.centerline)
     return actuator, tracker, sensor
@@ -230,8 +231,9 @@ def run(args) -> int:
             raise UsageError(f"hardware: {exc}") from None
     if sensor is not None:
         sensor.bias()  # zero the force sensor with the catheter unloaded, before anything moves
+    # the per-frame estimate in a worker process: it shares no interpreter lock with the loop
     core = SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
-                     frame_worker=True)
+                     frame_worker="process")
     blackbox = None
     if args.record:
         from slave.blackbox import BlackBox

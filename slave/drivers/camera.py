@@ -11,8 +11,8 @@ URL is reopened every ``reconnect_interval`` s. Video files are paced at their f
 (or ``fps``) so they stand in for a live camera; ``loop`` replays them.
 
 :class:`CameraTipTracker` runs the slave's frame path (``slave.frame_path``: tip markers, the
-tissue's blue disc) on every new frame on its own thread and offers the newest result as a
-``slave.devices.TipObservation``.
+tissue's blue disc) on every new frame, on its own thread or in a worker process that opens the
+camera itself, and offers the newest result as a ``slave.devices.TipObservation``.
 """
 from __future__ import annotations
 
@@ -205,7 +205,13 @@ class Camera:
 
 class CameraTipTracker(FrameTracker):
     """``slave.devices.TipTracker`` on a :class:`Camera`: the slave's frame path
-    (:class:`slave.frame_path.FrameTracker`) on a worker thread, per frame.
+    (:class:`slave.frame_path.FrameTracker`) in a worker, per frame.
+
+    ``camera``: an open :class:`Camera` (the vision on a thread of this process), or its
+    :class:`CaptureConfig` (the camera is opened in a worker process, which decodes and
+    measures the frames: the vision never holds the control thread's interpreter lock; the
+    constructor waits up to ``open_timeout`` for its first frame and raises DeviceError as
+    :class:`Camera` does).
 
     ``mm_per_px`` and ``base_px`` are the camera calibration. The tip pose is the distal
     marker's centroid moved ``tip_offset`` (m) further along the marker axis (the marker-to-tip-end
@@ -215,23 +221,51 @@ class CameraTipTracker(FrameTracker):
     ``stale_after`` (vision behind) is not handed out.
     """
 
-    def __init__(self, camera: Camera, mm_per_px: float, base_px: tuple[float, float],
+    def __init__(self, camera: Camera | CaptureConfig, mm_per_px: float, base_px: tuple[float, float],
                  tip_offset: float = 0.0, tissue_axis: float | None = None, centerline: bool = False,
                  processors: Sequence[FrameProcessor] = ()) -> None:
-        self.camera = camera
-        super().__init__(camera, FrameVisionConfig(mm_per_px=float(mm_per_px), base_px=tuple(base_px),
-                                                   tip_offset=float(tip_offset), tissue_axis=tissue_axis,
-                                                   centerline=centerline),
-                         processors=processors, threaded=True)
+        in_process = isinstance(camera, CaptureConfig)
+        self.camera: Camera | None = None if in_process else camera
+        self.capture: CaptureConfig = camera if in_process else camera.config
+        vision = FrameVisionConfig(mm_per_px=float(mm_per_px), base_px=tuple(base_px),
+                                   tip_offset=float(tip_offset), tissue_axis=tissue_axis, centerline=centerline)
+        if in_process:
+            capture = self.capture
+            super().__init__(None, vision, processors=processors, threaded=True, backend="process",
+                             open_source=lambda: Camera(capture))
+            self._wait_first()
+        else:
+            super().__init__(camera, vision, processors=processors, threaded=True)
+
+    def _wait_first(self) -> None:
+        """Wait for the worker's first frame (its camera opened), or raise DeviceError."""
+        deadline = time.monotonic() + self.capture.open_timeout + FIRST_FRAME_SLACK_S
+        while self.last_result is None:
+            try:
+                super().latest()
+            except DeviceError as exc:
+                self.close()
+                raise DeviceError(f"camera {self.capture.source}: {exc}") from None
+            if time.monotonic() > deadline:
+                self.close()
+                raise DeviceError(f"camera {self.capture.source}: no frame from the vision worker "
+                                  f"within {self.capture.open_timeout + FIRST_FRAME_SLACK_S:.1f} s")
+            time.sleep(0.01)
 
     def close(self) -> None:
         """Stop the vision worker, then the camera it reads."""
         super().close()
-        self.camera.close()
+        if self.camera is not None:
+            self.camera.close()
 
     def latest(self) -> TipObservation | None:
         obs = super().latest()
-        cfg = self.camera.config
+        cfg = self.capture
         if obs is not None and time.monotonic() - obs.stamp > cfg.stale_after + cfg.latency:
             return None  # vision is behind: no fresh pose
         return obs
+
+
+FIRST_FRAME_SLACK_S = 3.0
+"""Start-up of the vision worker beyond the camera's own open timeout (s): the fork and its
+first frame's vision."""

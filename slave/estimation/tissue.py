@@ -51,6 +51,57 @@ class TissueEstimate:
     """0..1: how far to trust the model for prediction."""
 
 
+def _position(x: np.ndarray, theta: float, K: int) -> float:
+    """The model's tissue position (m) at phase ``theta`` for state ``x`` with ``K`` harmonics."""
+    z = float(x[0]) + float(x[3]) * math.cos(theta)
+    for k in range(2, K + 1):
+        a, b = x[4 + 2 * (k - 2)], x[5 + 2 * (k - 2)]
+        z += float(a) * math.cos(k * theta) + float(b) * math.sin(k * theta)
+    return z
+
+
+@dataclass(frozen=True)
+class TissuePredictor:
+    """The filter as of its last update, read-only: what the loop reads from a filter another
+    thread or process updates (``TissueMotionEstimator.snapshot``). A few numbers, so it is
+    cheap to copy and to send."""
+
+    x: np.ndarray
+    """The state [c, θ, ω, a1, a2, b2, ...] at ``t``."""
+    var_omega: float
+    """Variance of ω, (rad/s)²."""
+    t: float | None
+    """Time of the state, s (None before the first measurement)."""
+    K: int
+    cycles: int
+    """Cycles the direction-change estimator has timed."""
+    frequency_dc_hz: float | None
+
+    def predict(self, t: float) -> float:
+        """Tissue position (m) predicted at time ``t`` (no covariance update)."""
+        if self.t is None:
+            return math.nan
+        x = self.x
+        return _position(x, float(x[1]) + float(x[2]) * (t - self.t), self.K)
+
+    def estimate(self, t: float) -> TissueEstimate:
+        """The published estimate, propagated (without updating) to time ``t``."""
+        if self.t is None:
+            return TissueEstimate(t, math.nan, math.nan, math.nan, math.nan, math.nan, None, 0.0)
+        x = self.x
+        theta = float(x[1]) + float(x[2]) * (t - self.t)
+        f = float(x[2]) / TWO_PI
+        rel = math.sqrt(max(self.var_omega, 0.0)) / max(float(x[2]), 1e-6)
+        conf = 0.0
+        if self.cycles >= 1:
+            conf = max(0.0, min(1.0, 1.0 - rel / 0.25))
+            if self.frequency_dc_hz is not None and abs(self.frequency_dc_hz - f) > 0.15 * f:
+                conf *= 0.5
+        return TissueEstimate(stamp=t, position=_position(x, theta, self.K), mean=float(x[0]),
+                              frequency_hz=f, phase=theta % TWO_PI, amplitude=abs(float(x[3])),
+                              frequency_dc_hz=self.frequency_dc_hz, confidence=conf)
+
+
 class DirectionChangeEstimator:
     """Frequency from the times at which the motion changes direction (§6.4.3).
 
@@ -167,11 +218,7 @@ class TissueMotionEstimator:
         return np.array([self._position(x, float(x[1]))])
 
     def _position(self, x: np.ndarray, theta: float) -> float:
-        z = float(x[0]) + float(x[3]) * math.cos(theta)
-        for k in range(2, self.K + 1):
-            a, b = x[4 + 2 * (k - 2)], x[5 + 2 * (k - 2)]
-            z += float(a) * math.cos(k * theta) + float(b) * math.sin(k * theta)
-        return z
+        return _position(x, theta, self.K)
 
     def HJacobian(self, x: np.ndarray) -> np.ndarray:
         theta = float(x[1])
@@ -280,28 +327,17 @@ class TissueMotionEstimator:
         x[1] = math.fmod(float(x[1]), TWO_PI)
         self.ekf.x = x
 
+    def snapshot(self) -> TissuePredictor:
+        """The filter's state now, read-only (a copy: later updates do not change it)."""
+        if not self._initialised:
+            return TissuePredictor(np.zeros(self.n), 0.0, None, self.K, self.dc.cycles, self.dc.frequency_hz)
+        return TissuePredictor(np.array(self.ekf.x, dtype=float), float(self.ekf.P[2, 2]), self._t, self.K,
+                               self.dc.cycles, self.dc.frequency_hz)
+
     def predict(self, t: float) -> float:
         """Tissue position (m) predicted at time ``t`` from the latest state (no covariance update)."""
-        if not self._initialised:
-            return math.nan
-        x = self.ekf.x
-        theta = float(x[1]) + float(x[2]) * (t - self._t)
-        return self._position(x, theta)
+        return self.snapshot().predict(t)
 
     def estimate(self, t: float) -> TissueEstimate:
         """The published estimate, propagated (without updating) to time ``t``."""
-        if not self._initialised:
-            return TissueEstimate(t, math.nan, math.nan, math.nan, math.nan, math.nan, None, 0.0)
-        x = self.ekf.x
-        theta = float(x[1]) + float(x[2]) * (t - self._t)
-        f = float(x[2]) / TWO_PI
-        sd_w = math.sqrt(max(float(self.ekf.P[2, 2]), 0.0))
-        rel = sd_w / max(float(x[2]), 1e-6)
-        conf = 0.0
-        if self.dc.cycles >= 1:
-            conf = max(0.0, min(1.0, 1.0 - rel / 0.25))
-            if self.dc.frequency_hz is not None and abs(self.dc.frequency_hz - f) > 0.15 * f:
-                conf *= 0.5
-        return TissueEstimate(stamp=t, position=self._position(x, theta), mean=float(x[0]),
-                              frequency_hz=f, phase=theta % TWO_PI, amplitude=abs(float(x[3])),
-                              frequency_dc_hz=self.dc.frequency_hz, confidence=conf)
+        return self.snapshot().estimate(t)
