@@ -3,18 +3,29 @@
 The RateLoop drives ``world.advance(t); core.tick(t)`` on the monotonic clock against the
 simulated bench, in force mode with motion compensation on a moving wall, so the force
 estimator (one PRB solve per camera frame) and the tissue Kalman filter run as they would
-on hardware. The per-frame force estimate runs on the core's frame worker thread (``--inline``
-puts it back on the control thread). ``--realtime`` runs the control thread under SCHED_FIFO
-with memory locked (``slave.realtime``), and starts ``--load`` CPU-bound processes (default 2)
-beside it for the duration. Prints one JSON object:
+on hardware. The per-frame force and tissue estimate runs in the core's frame worker:
+``--worker process`` (default: a forked process, sharing no interpreter lock with the loop),
+``thread`` or ``inline`` (on the control thread; ``--inline`` says the same). ``--realtime``
+runs the control thread under SCHED_FIFO with memory locked (``slave.realtime``), and starts
+``--load`` CPU-bound processes (default 2) beside it for the duration. ``--bare`` times a
+RateLoop with an empty tick under the same conditions instead: the floor the machine sets.
+
+``--hardware`` takes the plant out of the slave's process, as a hardware user has it: the
+emulated bench (``catheter-sim bench``: the ASCII Zaber stage on a pty, the Net F/T box on UDP,
+the camera as an MJPEG stream, its tissue beating) runs in its own process and the slave core
+runs on its real drivers (``catheter-slave run``'s, the camera opened in the vision worker
+process), with the hardware demo's staleness limits; the tick is ``core.tick`` alone.
+Prints one JSON object:
 
     {"rate_hz", "duration_s", "ticks", "overruns", "overrun_share", "skipped",
      "jitter_p50_us", "jitter_p99_us", "jitter_max_us",
      "work_p99_us", "work_p50_us",      # the slave's own work per tick: core.tick
      "tick_work_p99_us",                # the whole tick, the simulator's integration included
-     "frame_worker", "realtime", "load_processes", "faults"}
+     "frame_worker", "realtime", "load_processes", "hardware", "faults",
+     "mode", "contact", "force_estimate_gf"}     # the slave's state at the end
 
-Run: ``python bench/loop.py --json [--duration 10] [--rate 500] [--realtime] [--load 2] [--inline]``.
+Run: ``python bench/loop.py --json [--duration 10] [--rate 500] [--realtime] [--load 2]
+[--worker process|thread|inline] [--bare]``.
 """
 from __future__ import annotations
 
@@ -47,6 +58,9 @@ def main(argv: list[str] | None = None) -> int:
                          "or inline on the control thread")
     ap.add_argument("--inline", action="store_const", const="inline", dest="worker",
                     help="same as --worker inline")
+    ap.add_argument("--bare", action="store_true", help="an empty tick instead of the slave: the machine's floor")
+    ap.add_argument("--hardware", action="store_true",
+                    help="the slave on its drivers against `catheter-sim bench` in its own process")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON line")
     args = ap.parse_args(argv)
     load = args.load if args.load is not None else (2 if args.realtime else 0)
@@ -54,13 +68,19 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --duration and --rate must be positive, --load >= 0", file=sys.stderr)
         return 2
 
-    world, cfg = moving_wall_bench(freq_hz=0.37, amplitude=0.005, wall_y=0.026)
-    world.force_sensor.bias()
-    core = build_slave(world, cfg, feedback="estimated", rate_hz=args.rate)
-    if args.worker != "inline":  # the same slave, its frame work in a worker
-        core = type(core)(core.actuator, core.tracker, force_sensor=core.force_sensor,
-                          calibration=core.calibration, config=core.config,
-                          frame_worker=args.worker)
+    if args.bare:
+        return _bare(args, load)
+    world = bench = None
+    if args.hardware:
+        bench, core = _hardware_slave(args)
+    else:
+        world, cfg = moving_wall_bench(freq_hz=0.37, amplitude=0.005, wall_y=0.026)
+        world.force_sensor.bias()
+        core = build_slave(world, cfg, feedback="estimated", rate_hz=args.rate)
+        if args.worker != "inline":  # the same slave, its frame work in a worker
+            core = type(core)(core.actuator, core.tracker, force_sensor=core.force_sensor,
+                              calibration=core.calibration, config=core.config,
+                              frame_worker=args.worker)
     seq = {"n": 0}
     core_times: list[float] = []
     t0 = {"t": None}
@@ -68,9 +88,12 @@ def main(argv: list[str] | None = None) -> int:
     def tick_world(now: float) -> None:
         if t0["t"] is None:
             t0["t"] = now
-            core.submit_command(Command(CommandKind.ENABLE, 1, 0.0), 0.0)
-        t = now - t0["t"]
-        world.advance(t)
+        # the simulated bench runs on time since the start; drivers stamp with the monotonic clock
+        t = now - t0["t"] if world is not None else now
+        if seq["n"] == 0:
+            core.submit_command(Command(CommandKind.ENABLE, 1, 0.0), t)
+        if world is not None:
+            world.advance(t)
         seq["n"] += 1
         core.submit_target(ServoTarget(Mode.FORCE, 20 * GF, True, seq["n"], t), t)
         c0 = time.perf_counter()
@@ -95,6 +118,11 @@ def main(argv: list[str] | None = None) -> int:
             h.kill()
             h.wait()
         core.close()
+        if bench is not None:
+            for dev in (core.actuator, core.tracker, core.force_sensor):
+                if dev is not None:
+                    dev.close()
+            _stop(bench)
     out = stats.to_dict()
     out["tick_work_p99_us"] = out.pop("work_p99_us")
     ct = np.asarray(core_times) * 1e6
@@ -104,9 +132,84 @@ def main(argv: list[str] | None = None) -> int:
     out["frame_worker"] = args.worker
     out["realtime"] = rt.to_dict() if rt is not None else None
     out["load_processes"] = load
+    out["hardware"] = bool(args.hardware)
     out["load_average_1min"] = os.getloadavg()[0]
     st = core.state
     out["faults"] = list(st.faults) if st is not None else []
+    out["mode"] = st.mode if st is not None else None  # what the loop was doing at the end
+    out["contact"] = bool(st.contact) if st is not None else None
+    out["force_estimate_gf"] = st.force_estimate / GF if st is not None and st.force_estimate is not None else None
+    _bench.emit(out, args.json)
+    return 0
+
+
+def _hardware_slave(args):
+    """(the emulated bench's process, a SlaveCore on the drivers of ``catheter-slave run``)."""
+    import argparse
+    import math
+    import tempfile
+    from pathlib import Path
+
+    from shared.calibration import load_calibration
+    from sim.commands.demo import HARDWARE_LIMITS, STAGE_TIMEOUT_S, hardware_calibration, start_bench
+    from sim.scenarios.setup import default_bench
+    from slave.commands.run import build_hardware
+    from slave.config import SlaveConfig, with_overrides
+    from slave.core import SlaveCore
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench-loop-"))
+    calibration = load_calibration(hardware_calibration("auto", tmp / "calibration.json"))
+    bench, endpoints = start_bench(argparse.Namespace(tissue_freq_hz=1.0, tissue_amplitude_mm=2.0, tissue_resp_mm=0.0,
+                                                      seed=0, bench="default"), tmp)
+    try:
+        setup = default_bench()
+        nx, ny = setup.tissue.normal
+        cfg = with_overrides(SlaveConfig(), {"feedback": "estimated", "rate_hz": args.rate,
+                                             "estimation.contact_direction": math.atan2(ny, nx), **HARDWARE_LIMITS})
+        cam = endpoints["camera_calibration"]
+        drivers = argparse.Namespace(
+            zaber_binary=None, zaber_ascii=endpoints["links"]["zaber_ascii"], microstep_um=0.1905, stage_poll_hz=50.0,
+            stage_timeout_s=STAGE_TIMEOUT_S, netft=endpoints["netft"], camera=endpoints["camera"],
+            mm_per_px=cam["mm_per_px"], base_px=[float(v) for v in cam["base_px"]],
+            tip_offset_mm=(setup.catheter.tip_length - setup.catheter.marker_offsets[1]) * 1e3, centerline=False)
+        actuator, tracker, sensor = build_hardware(drivers, cfg)
+        sensor.bias()
+        worker = False if args.worker == "inline" else args.worker
+        return bench, SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
+                                frame_worker=worker)
+    except BaseException:
+        _stop(bench)
+        raise
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """End the emulated bench (SIGTERM, then SIGKILL after 10 s)."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _bare(args, load: int) -> int:
+    """A RateLoop with an empty tick, under the same scheduling and load."""
+    loop = RateLoop(args.rate, lambda now: None, spin=0.0001)
+    hogs = [subprocess.Popen([sys.executable, "-c", BURN]) for _ in range(load)]
+    rt = None
+    try:
+        if args.realtime:
+            from slave.realtime import make_realtime
+            rt = make_realtime()
+        stats = loop.run(duration=args.duration)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    out = stats.to_dict()
+    out.update(duration_s=args.duration, frame_worker=None, bare=True, load_processes=load,
+               realtime=rt.to_dict() if rt is not None else None, load_average_1min=os.getloadavg()[0])
     _bench.emit(out, args.json)
     return 0
 

@@ -61,6 +61,7 @@ class CatheterModel:
         rng = getattr(hmap, "handle_range", (0.0, 0.021))
         self.handle_range = (float(rng[0]), float(rng[1]))
         self._normal_tables: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._normal_runs: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     # -- handle map ----------------------------------------------------------------------
     def free_angle(self, handle: float, direction: int = 0) -> float:
@@ -144,22 +145,38 @@ class CatheterModel:
         phis, pn = self._normal_table(axis_angle)
         return float(np.interp(phi_free, phis, pn))
 
+    def _monotonic_runs(self, axis_angle: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For each index i ≥ 1 of the normal table: the sign of its segment (i−1, i) and the
+        table's slice [lo, hi] around it where the position keeps that sign of slope (found
+        once per table, not on every call)."""
+        key = round(axis_angle, 6)
+        if key not in self._normal_runs:
+            _, pn = self._normal_table(axis_angle)
+            d = np.sign(np.diff(pn))
+            n = len(pn)
+            slopes, los, his = np.zeros(n), np.zeros(n, dtype=int), np.zeros(n, dtype=int)
+            for i in range(1, n):
+                slope = d[i - 1]
+                lo = i - 1
+                while lo > 0 and d[lo - 1] == slope:
+                    lo -= 1
+                hi = i
+                while hi < len(d) and d[hi - 1] == slope:
+                    hi += 1
+                slopes[i], los[i], his[i] = slope, lo, hi
+            self._normal_runs[key] = (slopes, los, his)
+        return self._normal_runs[key]
+
     def angle_for_normal_shift(self, phi_free: float, shift: float, axis_angle: float) -> float:
         """Free angle (rad) that moves the free tip from its pose at ``phi_free`` by ``shift``
         (m) along ``axis_angle`` (rad), on the monotonic stretch around ``phi_free``."""
         phis, pn = self._normal_table(axis_angle)
-        i = int(np.clip(np.searchsorted(phis, phi_free), 1, len(phis) - 1))
-        slope = np.sign(pn[i] - pn[i - 1])
+        slopes, los, his = self._monotonic_runs(axis_angle)
+        i = min(max(int(np.searchsorted(phis, phi_free)), 1), len(phis) - 1)
+        slope = slopes[i]
         if slope == 0:
             return phi_free
-        # the monotonic run of pn containing i
-        d = np.sign(np.diff(pn))
-        lo = i - 1
-        while lo > 0 and d[lo - 1] == slope:
-            lo -= 1
-        hi = i
-        while hi < len(d) and d[hi - 1] == slope:
-            hi += 1
+        lo, hi = los[i], his[i]
         seg_p, seg_n = phis[lo:hi + 1], pn[lo:hi + 1]
         target = float(np.interp(phi_free, phis, pn)) + shift
         if slope < 0:
