@@ -14,14 +14,18 @@ RateLoop with an empty tick under the same conditions instead: the floor the mac
 emulated bench (``catheter-sim bench``: the ASCII Zaber stage on a pty, the Net F/T box on UDP,
 the camera as an MJPEG stream, its tissue beating) runs in its own process and the slave core
 runs on its real drivers (``catheter-slave run``'s, the camera opened in the vision worker
-process), with the hardware demo's staleness limits; the tick is ``core.tick`` alone.
+process), with the hardware demo's staleness limits; the tick is ``core.tick`` alone. With
+``--realtime`` the emulated bench runs under SCHED_RR at ``BENCH_PRIORITY``, below the control
+thread: real devices do not share the slave's CPUs, and an emulator starved by the CPU-bound
+neighbours would show up as a lost device (a fault, then a loop that only holds), not as loop
+timing.
 Prints one JSON object:
 
     {"rate_hz", "duration_s", "ticks", "overruns", "overrun_share", "skipped",
      "jitter_p50_us", "jitter_p99_us", "jitter_max_us",
      "work_p99_us", "work_p50_us",      # the slave's own work per tick: core.tick
      "tick_work_p99_us",                # the whole tick, the simulator's integration included
-     "frame_worker", "realtime", "load_processes", "hardware", "faults",
+     "frame_worker", "realtime", "load_processes", "hardware", "devices_realtime", "faults",
      "mode", "contact", "force_estimate_gf"}     # the slave's state at the end
 
 Run: ``python bench/loop.py --json [--duration 10] [--rate 500] [--realtime] [--load 2]
@@ -71,8 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.bare:
         return _bare(args, load)
     world = bench = None
+    devices_rr = None
     if args.hardware:
         bench, core = _hardware_slave(args)
+        devices_rr = os.sched_getscheduler(bench.pid) == os.SCHED_RR  # the emulated bench's policy
     else:
         world, cfg = moving_wall_bench(freq_hz=0.37, amplitude=0.005, wall_y=0.026)
         world.force_sensor.bias()
@@ -106,8 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     rt = None
     try:
         if args.realtime:
-            from slave.realtime import make_realtime
-            rt = make_realtime(helpers=core.helper_threads)
+            from slave.realtime import lock_holders, make_realtime
+            rt = make_realtime(helpers=lock_holders())  # the drivers' threads too (--hardware)
             for problem in rt.problems:
                 print(f"bench/loop: --realtime: {problem}", file=sys.stderr, flush=True)
         print(f"bench/loop: running {args.duration} s at {args.rate} Hz, {load} CPU-bound processes beside it, "
@@ -133,6 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     out["realtime"] = rt.to_dict() if rt is not None else None
     out["load_processes"] = load
     out["hardware"] = bool(args.hardware)
+    out["devices_realtime"] = devices_rr
     out["load_average_1min"] = os.getloadavg()[0]
     st = core.state
     out["faults"] = list(st.faults) if st is not None else []
@@ -159,8 +166,16 @@ def _hardware_slave(args):
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-loop-"))
     calibration = load_calibration(hardware_calibration("auto", tmp / "calibration.json"))
-    bench, endpoints = start_bench(argparse.Namespace(tissue_freq_hz=1.0, tissue_amplitude_mm=2.0, tissue_resp_mm=0.0,
-                                                      seed=0, bench="default"), tmp)
+    devices_rt = args.realtime and _set_policy("SCHED_RR", BENCH_PRIORITY)  # inherited by the bench process
+    try:
+        bench, endpoints = start_bench(argparse.Namespace(tissue_freq_hz=1.0, tissue_amplitude_mm=2.0,
+                                                          tissue_resp_mm=0.0, seed=0, bench="default"), tmp)
+    finally:
+        if devices_rt:
+            _set_policy("SCHED_OTHER", 0)
+    if args.realtime and not devices_rt:
+        print("bench/loop: --hardware: the emulated bench could not be given SCHED_RR; it runs time-shared",
+              file=sys.stderr, flush=True)
     try:
         setup = default_bench()
         nx, ny = setup.tissue.normal
@@ -180,6 +195,20 @@ def _hardware_slave(args):
     except BaseException:
         _stop(bench)
         raise
+
+
+BENCH_PRIORITY = 40
+"""SCHED_RR priority of the emulated bench with ``--hardware --realtime`` (below the control
+thread's ``slave.realtime.DEFAULT_PRIORITY``)."""
+
+
+def _set_policy(policy: str, priority: int) -> bool:
+    """Set this thread's scheduling policy; False where the system refuses it."""
+    try:
+        os.sched_setscheduler(0, getattr(os, policy), os.sched_param(priority))
+        return True
+    except (AttributeError, OSError):
+        return False
 
 
 def _stop(proc: subprocess.Popen) -> None:

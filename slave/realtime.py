@@ -50,7 +50,7 @@ def make_realtime(priority: int = DEFAULT_PRIORITY, lock_memory: bool = True,
                   helpers: tuple[threading.Thread, ...] = ()) -> RealtimeStatus:
     """SCHED_FIFO at ``priority`` for the calling thread, and ``mlockall`` if ``lock_memory``.
 
-    ``helpers``: running threads the control thread waits on for the GIL (the frame worker):
+    ``helpers``: running threads the control thread waits on for the GIL (``lock_holders()``):
     they get SCHED_FIFO one level below, because a time-shared thread preempted by a CPU-bound
     neighbour while it holds the GIL would stall the control thread for a whole time slice
     (priority inversion). The collector is frozen too (``gc.freeze``): objects made during
@@ -92,6 +92,15 @@ def make_realtime(priority: int = DEFAULT_PRIORITY, lock_memory: bool = True,
                           problems=tuple(problems))
 
 
+def lock_holders() -> tuple[threading.Thread, ...]:
+    """The other running Python threads of this process (driver threads, a frame worker thread,
+    the stats thread): each may hold the interpreter lock the control thread needs, so each is
+    a ``helpers`` entry for ``make_realtime``. They wait on I/O or timers most of the time."""
+    me = threading.current_thread()
+    foreign = getattr(threading, "_DummyThread", ())  # threads started outside Python (Zenoh's): left alone
+    return tuple(t for t in threading.enumerate() if t is not me and t.is_alive() and not isinstance(t, foreign))
+
+
 def current_policy() -> str:
     """The calling thread's scheduling policy by name (``SCHED_OTHER``, ``SCHED_FIFO``, ...)."""
     if not hasattr(os, "sched_getscheduler"):
@@ -103,4 +112,4 @@ def current_policy() -> str:
     return str(pol)
 
 
-__all__ = ["make_realtime", "RealtimeStatus", "current_policy", "DEFAULT_PRIORITY"]
+__all__ = ["make_realtime", "RealtimeStatus", "current_policy", "lock_holders", "DEFAULT_PRIORITY"]

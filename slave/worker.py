@@ -275,24 +275,27 @@ class _ProcessWorker:
         self._poll.register(parent.fileno(), select.POLLIN)
         self._in_flight, self._sent_at = None, None
 
-    def _stop(self, timeout: float) -> None:
+    def _stop(self, timeout: float, polite: bool = True) -> None:
+        """End the child: ask it (``polite``, waiting up to ``timeout`` s), then kill it."""
         proc, conn = self._proc, self._conn
         self._proc = self._conn = None
         if conn is not None:
-            try:
-                conn.send_bytes(pickle.dumps(None))  # a polite stop; closing the pipe alone also ends the child
-            except (OSError, ValueError):
-                pass
+            if polite:
+                try:
+                    conn.send_bytes(pickle.dumps(()))  # stop (closing the pipe alone also ends the child)
+                except (OSError, ValueError):
+                    pass
             conn.close()
         if proc is not None:
-            proc.join(timeout)
+            if polite:
+                proc.join(timeout)
             if proc.is_alive():
                 proc.kill()
-                proc.join(timeout)
+            proc.join(timeout)
 
     def _lose(self, reason: str) -> None:
         proc = self._proc
-        self._stop(0.2)
+        self._stop(0.2, polite=False)  # on the loop's thread: no waiting for a hung child
         exitcode = proc.exitcode if proc is not None else None
         last = self._result.error if self._result is not None else None
         self._lost = (reason + (f" (exit code {exitcode})" if exitcode is not None else "")
@@ -333,7 +336,7 @@ class _ProcessWorker:
                 item, self._pending, self._has_pending = self._pending, None, False
                 msg = self._prepare(item) if self._prepare is not None else item
                 try:
-                    conn.send_bytes(pickle.dumps(msg, pickle.HIGHEST_PROTOCOL))
+                    conn.send_bytes(pickle.dumps((msg,), pickle.HIGHEST_PROTOCOL))  # () means stop
                 except (OSError, ValueError):
                     self._lose("the worker process died")
                     raise WorkerLost(f"{self._name}: {self._lost}") from None
@@ -341,8 +344,11 @@ class _ProcessWorker:
 
 
 def _child_main(conn: Any, parent_end: Any, fn: Callable[[Any], Any], source: Callable[[], NextItem] | None) -> None:
-    """The worker process: items in, results out, until the pipe closes or says stop."""
+    """The worker process: items in, results out, until the pipe closes or says stop, or the
+    process that started it is gone (another worker may hold a copy of this pipe's other end,
+    so the end of the pipe alone does not say it)."""
     parent_end.close()
+    parent = os.getppid()
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent decides when the worker stops
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if hasattr(os, "sched_setscheduler"):
@@ -363,19 +369,21 @@ def _child_main(conn: Any, parent_end: Any, fn: Callable[[Any], Any], source: Ca
                 # sleep-and-look, not a blocking read: the loop's send then wakes no process
                 # (a wake-up is a cross-CPU interrupt, costly on a virtual machine)
                 if not conn.poll(0):
+                    if os.getppid() != parent:
+                        return
                     time.sleep(CHILD_POLL_S)
                     continue
-                item = pickle.loads(conn.recv_bytes())
-                if item is None:
+                msg = pickle.loads(conn.recv_bytes())
+                if not msg:  # stop
                     return
-                _answer(conn, *_call(fn, item))
+                _answer(conn, *_call(fn, msg[0]))
         else:
             try:
                 next_item = source()
             except Exception as exc:  # e.g. the camera does not open: say why, then end
                 _answer(conn, None, exc)
                 return
-            while not conn.poll(0):
+            while not conn.poll(0) and os.getppid() == parent:
                 item, error = _pull(next_item)
                 if item is not None:
                     _answer(conn, *_call(fn, item))

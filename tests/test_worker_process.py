@@ -198,3 +198,32 @@ def _alive_again(w):
     except WorkerLost:
         return False
     return w.alive
+
+
+def test_a_worker_process_ends_when_the_slave_process_is_killed():
+    import subprocess
+    import sys
+    script = ("import time\n"
+              "from slave.worker import LatestWorker\n"
+              "w = LatestWorker(abs, 'orphan-test', backend='process')\n"
+              "print(w.pid, flush=True)\n"
+              "time.sleep(60)\n")
+    slave = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(slave.stdout.readline())
+        assert _running(child)
+        slave.kill()
+        slave.wait()
+        assert wait_until(lambda: not _running(child), timeout=10.0)  # it does not linger as an orphan
+    finally:
+        if slave.poll() is None:
+            slave.kill()
+            slave.wait()
+
+
+def _running(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False

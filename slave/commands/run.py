@@ -275,8 +275,8 @@ def run(args) -> int:
     threading.Thread(target=_refresh_stats, name="loop-stats", daemon=True).start()
     rt = None
     if args.realtime:
-        from slave.realtime import make_realtime
-        rt = make_realtime(args.rt_priority, helpers=core.helper_threads)
+        from slave.realtime import lock_holders, make_realtime
+        rt = make_realtime(args.rt_priority, helpers=lock_holders())  # drivers' threads included
         for problem in rt.problems:
             print(f"catheter-slave: --realtime: {problem}; continuing without it", file=sys.stderr, flush=True)
 
