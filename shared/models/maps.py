@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy import linalg, optimize, stats
@@ -118,9 +119,9 @@ class HandleAngleMap:
         u = (d + self.d0) / self.d0
         return self.a * self.b * u ** (self.b - 1.0) / self.d0
 
-    @property
+    @cached_property
     def angle_range(self) -> tuple[float, float]:
-        """Angles (rad) spanned over ``handle_range``."""
+        """Angles (rad) spanned over ``handle_range`` (computed once: the map is frozen)."""
         ends = [float(self.angle(v)) for v in self.handle_range]
         return min(ends), max(ends)
 
@@ -128,8 +129,14 @@ class HandleAngleMap:
         """Handle displacement (m) that gives free-space angle ``phi`` (rad). Outside the
         fitted angle range raises ValueError naming ``phi`` unless ``clip`` is set, which
         clamps to ``handle_range``."""
-        p = finite_scalar("phi", phi) if np.ndim(phi) == 0 else finite_array("phi", phi)
         lo, hi = self.angle_range
+        if type(phi) is float and math.isfinite(phi) and (clip or lo <= phi <= hi):
+            # one angle, in range: the same arithmetic in Python floats (the loop's hot path)
+            p = min(max(phi, lo), hi) if clip else phi
+            u = max((p - self.c) / self.a, 0.0)
+            h_lo, h_hi = self.handle_range
+            return min(max(self.d0 * u ** (1.0 / self.b) - self.d0, h_lo), h_hi)
+        p = finite_scalar("phi", phi) if np.ndim(phi) == 0 else finite_array("phi", phi)
         tol = 1e-12 * max(1.0, abs(hi))
         if clip:
             p = np.clip(p, lo, hi)
@@ -206,6 +213,10 @@ class HandleAngleMap:
 def _direction_mask(direction) -> np.ndarray | bool:
     """True where ``direction`` means push. Accepts "push"/"pull" or +1/-1 (sign of the
     handle velocity), scalars or arrays."""
+    if type(direction) is int and direction != 0:  # the common scalar cases, kept cheap
+        return direction > 0
+    if type(direction) is str and direction in DIRECTIONS:
+        return direction == PUSH
     arr = np.asarray(direction)
     if arr.dtype.kind in "US":
         bad = ~np.isin(arr, DIRECTIONS)
