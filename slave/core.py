@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -47,6 +48,9 @@ from slave.worker import LatestWorker, WorkerLost
 CLAMP_HOLD_S = 0.1
 """After the safety envelope clamped a force-mode command, the repetitive correction does not
 learn for this long (s): the error then is the actuator's limit."""
+HANDLE_LOG_MAX = 4096
+"""Handle samples kept for a worker process between two frames (8 s at 500 Hz): after a longer
+gap its copy of the handle response steps over the rest at once."""
 BUSY_TOLERANCE = 0.05e-3
 """Handle lag behind its setpoint (m) above which the slave reports itself busy (CRTK ``is_busy``)."""
 
@@ -235,11 +239,12 @@ class SlaveCore:
         # (True or "thread") or a process ("process"); the loop submits each new observation
         # and uses the newest finished estimate
         self._worker: LatestWorker | None = None
-        self._handle_log: list[tuple[float, float]] = []
+        self._handle_log: deque[tuple[float, float]] = deque(maxlen=HANDLE_LOG_MAX)
         if frame_worker and self.force_estimator is not None:
             backend = "thread" if frame_worker is True else str(frame_worker)
             self._worker = (LatestWorker(self._estimate_frame_remote, "force-estimator", backend="process",
-                                         prepare=self._with_handle_log) if backend == "process"
+                                         prepare=self._with_handle_log, on_start=self._handle_log.clear)
+                            if backend == "process"
                             else LatestWorker(self._estimate_frame, "force-estimator", backend=backend))
         self._worker_count = 0
         # control
@@ -752,7 +757,8 @@ class SlaveCore:
     def _with_handle_log(self, item: tuple[TipObservation, float | None, bool]):
         """(handle samples since the last item, item): what the worker process's copy of the
         estimator must be fed (``advance``) before it estimates this item."""
-        log, self._handle_log = self._handle_log, []
+        log = list(self._handle_log)
+        self._handle_log.clear()
         return log, item
 
     def _estimate_frame_remote(self, msg):

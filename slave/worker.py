@@ -21,7 +21,8 @@ Two back ends, one contract:
   blocks on a full pipe: newer items wait in this process, replacing each other). The child
   holds no lock the loop needs. ``prepare(item)`` is called in this process just before an
   item is sent (to attach what the child's copy must learn first, e.g. the samples the loop
-  recorded since the last item).
+  recorded since the last item), and ``on_start()`` in this process right after each fork
+  (what the loop recorded before it, the new child already has).
 
 A worker that dies (the child exits or is killed, or an item stays unanswered for
 ``answer_timeout`` s, after which the child is killed) makes ``latest``/``submit`` raise
@@ -78,6 +79,7 @@ class LatestWorker:
 
     def __init__(self, fn: Callable[[Any], Any], name: str = "frame-worker", *, backend: str = "thread",
                  source: Callable[[], NextItem] | None = None, prepare: Callable[[Any], Any] | None = None,
+                 on_start: Callable[[], None] | None = None,
                  answer_timeout: float = ANSWER_TIMEOUT_S, restart_after: float = RESTART_AFTER_S) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
@@ -87,6 +89,7 @@ class LatestWorker:
         """Items replaced before the worker started them."""
         self.restarts = 0
         """Workers started after a loss."""
+        self._on_start = on_start
         impl = _ProcessWorker if backend == "process" else _ThreadWorker
         self._impl = impl(fn, name, source, prepare, answer_timeout, restart_after, self)
 
@@ -268,6 +271,8 @@ class _ProcessWorker:
         proc = self._ctx.Process(target=_child_main, name=self._name, daemon=True,
                                  args=(child, parent, self._fn, self._source))
         proc.start()
+        if self._owner._on_start is not None:
+            self._owner._on_start()
         child.close()  # the child holds the only other end: its death is EOF here
         self._proc, self._conn = proc, parent
         # one poll object, registered once: Connection.poll builds a selector per call
