@@ -3,18 +3,33 @@
 The RateLoop drives ``world.advance(t); core.tick(t)`` on the monotonic clock against the
 simulated bench, in force mode with motion compensation on a moving wall, so the force
 estimator (one PRB solve per camera frame) and the tissue Kalman filter run as they would
-on hardware. The per-frame force estimate runs on the core's frame worker thread (``--inline``
-puts it back on the control thread). ``--realtime`` runs the control thread under SCHED_FIFO
-with memory locked (``slave.realtime``), and starts ``--load`` CPU-bound processes (default 2)
-beside it for the duration. Prints one JSON object:
+on hardware. The per-frame force and tissue estimate runs in the core's frame worker:
+``--worker process`` (default: a forked process, sharing no interpreter lock with the loop),
+``thread`` or ``inline`` (on the control thread; ``--inline`` says the same). ``--realtime``
+runs the control thread under SCHED_FIFO with memory locked (``slave.realtime``), and starts
+``--load`` CPU-bound processes (default 2) beside it for the duration. ``--bare`` times a
+RateLoop with an empty tick under the same conditions instead: the floor the machine sets.
+
+``--hardware`` takes the plant out of the slave's process, as a hardware user has it: the
+emulated bench (``catheter-sim bench``: the ASCII Zaber stage on a pty, the Net F/T box on UDP,
+the camera as an MJPEG stream, its tissue beating) runs in its own process and the slave core
+runs on its real drivers (``catheter-slave run``'s, the camera opened in the vision worker
+process), with the hardware demo's staleness limits; the tick is ``core.tick`` alone. With
+``--realtime`` the emulated bench runs under SCHED_RR at ``BENCH_PRIORITY``, below the control
+thread: real devices do not share the slave's CPUs, and an emulator starved by the CPU-bound
+neighbours would show up as a lost device (a fault, then a loop that only holds), not as loop
+timing.
+Prints one JSON object:
 
     {"rate_hz", "duration_s", "ticks", "overruns", "overrun_share", "skipped",
      "jitter_p50_us", "jitter_p99_us", "jitter_max_us",
      "work_p99_us", "work_p50_us",      # the slave's own work per tick: core.tick
      "tick_work_p99_us",                # the whole tick, the simulator's integration included
-     "frame_worker", "realtime", "load_processes", "faults"}
+     "frame_worker", "realtime", "load_processes", "hardware", "devices_realtime", "faults",
+     "mode", "contact", "force_estimate_gf"}     # the slave's state at the end
 
-Run: ``python bench/loop.py --json [--duration 10] [--rate 500] [--realtime] [--load 2] [--inline]``.
+Run: ``python bench/loop.py --json [--duration 10] [--rate 500] [--realtime] [--load 2]
+[--worker process|thread|inline] [--bare]``.
 """
 from __future__ import annotations
 
@@ -42,7 +57,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--realtime", action="store_true", help="SCHED_FIFO + mlockall for the control thread")
     ap.add_argument("--load", type=int, default=None,
                     help="CPU-bound processes to run beside the loop (default 2 with --realtime, else 0)")
-    ap.add_argument("--inline", action="store_true", help="per-frame estimate on the control thread")
+    ap.add_argument("--worker", choices=("process", "thread", "inline"), default="process",
+                    help="where the per-frame estimate runs: a worker process (default), a worker thread, "
+                         "or inline on the control thread")
+    ap.add_argument("--inline", action="store_const", const="inline", dest="worker",
+                    help="same as --worker inline")
+    ap.add_argument("--bare", action="store_true", help="an empty tick instead of the slave: the machine's floor")
+    ap.add_argument("--hardware", action="store_true",
+                    help="the slave on its drivers against `catheter-sim bench` in its own process")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON line")
     args = ap.parse_args(argv)
     load = args.load if args.load is not None else (2 if args.realtime else 0)
@@ -50,13 +72,21 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --duration and --rate must be positive, --load >= 0", file=sys.stderr)
         return 2
 
-    world, cfg = moving_wall_bench(freq_hz=0.37, amplitude=0.005, wall_y=0.026)
-    world.force_sensor.bias()
-    core = build_slave(world, cfg, feedback="estimated", rate_hz=args.rate)
-    if not args.inline:  # the same slave, its frame work on the worker thread
-        core = type(core)(core.actuator, core.tracker, force_sensor=core.force_sensor,
-                          calibration=core.calibration, config=core.config,
-                          frame_worker=True)
+    if args.bare:
+        return _bare(args, load)
+    world = bench = None
+    devices_rr = None
+    if args.hardware:
+        bench, core = _hardware_slave(args)
+        devices_rr = os.sched_getscheduler(bench.pid) == os.SCHED_RR  # the emulated bench's policy
+    else:
+        world, cfg = moving_wall_bench(freq_hz=0.37, amplitude=0.005, wall_y=0.026)
+        world.force_sensor.bias()
+        core = build_slave(world, cfg, feedback="estimated", rate_hz=args.rate)
+        if args.worker != "inline":  # the same slave, its frame work in a worker
+            core = type(core)(core.actuator, core.tracker, force_sensor=core.force_sensor,
+                              calibration=core.calibration, config=core.config,
+                              frame_worker=args.worker)
     seq = {"n": 0}
     core_times: list[float] = []
     t0 = {"t": None}
@@ -64,9 +94,12 @@ def main(argv: list[str] | None = None) -> int:
     def tick_world(now: float) -> None:
         if t0["t"] is None:
             t0["t"] = now
-            core.submit_command(Command(CommandKind.ENABLE, 1, 0.0), 0.0)
-        t = now - t0["t"]
-        world.advance(t)
+        # the simulated bench runs on time since the start; drivers stamp with the monotonic clock
+        t = now - t0["t"] if world is not None else now
+        if seq["n"] == 0:
+            core.submit_command(Command(CommandKind.ENABLE, 1, 0.0), t)
+        if world is not None:
+            world.advance(t)
         seq["n"] += 1
         core.submit_target(ServoTarget(Mode.FORCE, 20 * GF, True, seq["n"], t), t)
         c0 = time.perf_counter()
@@ -79,8 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     rt = None
     try:
         if args.realtime:
-            from slave.realtime import make_realtime
-            rt = make_realtime(helpers=core.helper_threads)
+            from slave.realtime import lock_holders, make_realtime
+            rt = make_realtime(helpers=lock_holders())  # the drivers' threads too (--hardware)
             for problem in rt.problems:
                 print(f"bench/loop: --realtime: {problem}", file=sys.stderr, flush=True)
         print(f"bench/loop: running {args.duration} s at {args.rate} Hz, {load} CPU-bound processes beside it, "
@@ -91,18 +124,121 @@ def main(argv: list[str] | None = None) -> int:
             h.kill()
             h.wait()
         core.close()
+        if bench is not None:
+            for dev in (core.actuator, core.tracker, core.force_sensor):
+                if dev is not None:
+                    dev.close()
+            _stop(bench)
     out = stats.to_dict()
     out["tick_work_p99_us"] = out.pop("work_p99_us")
     ct = np.asarray(core_times) * 1e6
     out["work_p99_us"] = float(np.percentile(ct, 99)) if ct.size else None
     out["work_p50_us"] = float(np.percentile(ct, 50)) if ct.size else None
     out["duration_s"] = args.duration
-    out["frame_worker"] = not args.inline
+    out["frame_worker"] = args.worker
     out["realtime"] = rt.to_dict() if rt is not None else None
     out["load_processes"] = load
+    out["hardware"] = bool(args.hardware)
+    out["devices_realtime"] = devices_rr
     out["load_average_1min"] = os.getloadavg()[0]
     st = core.state
     out["faults"] = list(st.faults) if st is not None else []
+    out["mode"] = st.mode if st is not None else None  # what the loop was doing at the end
+    out["contact"] = bool(st.contact) if st is not None else None
+    out["force_estimate_gf"] = st.force_estimate / GF if st is not None and st.force_estimate is not None else None
+    _bench.emit(out, args.json)
+    return 0
+
+
+def _hardware_slave(args):
+    """(the emulated bench's process, a SlaveCore on the drivers of ``catheter-slave run``)."""
+    import argparse
+    import math
+    import tempfile
+    from pathlib import Path
+
+    from shared.calibration import load_calibration
+    from sim.commands.demo import HARDWARE_LIMITS, STAGE_TIMEOUT_S, hardware_calibration, start_bench
+    from sim.scenarios.setup import default_bench
+    from slave.commands.run import build_hardware
+    from slave.config import SlaveConfig, with_overrides
+    from slave.core import SlaveCore
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench-loop-"))
+    calibration = load_calibration(hardware_calibration("auto", tmp / "calibration.json"))
+    devices_rt = args.realtime and _set_policy("SCHED_RR", BENCH_PRIORITY)  # inherited by the bench process
+    try:
+        bench, endpoints = start_bench(argparse.Namespace(tissue_freq_hz=1.0, tissue_amplitude_mm=2.0,
+                                                          tissue_resp_mm=0.0, seed=0, bench="default"), tmp)
+    finally:
+        if devices_rt:
+            _set_policy("SCHED_OTHER", 0)
+    if args.realtime and not devices_rt:
+        print("bench/loop: --hardware: the emulated bench could not be given SCHED_RR; it runs time-shared",
+              file=sys.stderr, flush=True)
+    try:
+        setup = default_bench()
+        nx, ny = setup.tissue.normal
+        cfg = with_overrides(SlaveConfig(), {"feedback": "estimated", "rate_hz": args.rate,
+                                             "estimation.contact_direction": math.atan2(ny, nx), **HARDWARE_LIMITS})
+        cam = endpoints["camera_calibration"]
+        drivers = argparse.Namespace(
+            zaber_binary=None, zaber_ascii=endpoints["links"]["zaber_ascii"], microstep_um=0.1905, stage_poll_hz=50.0,
+            stage_timeout_s=STAGE_TIMEOUT_S, netft=endpoints["netft"], camera=endpoints["camera"],
+            mm_per_px=cam["mm_per_px"], base_px=[float(v) for v in cam["base_px"]],
+            tip_offset_mm=(setup.catheter.tip_length - setup.catheter.marker_offsets[1]) * 1e3, centerline=False)
+        actuator, tracker, sensor = build_hardware(drivers, cfg)
+        sensor.bias()
+        worker = False if args.worker == "inline" else args.worker
+        return bench, SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
+                                frame_worker=worker)
+    except BaseException:
+        _stop(bench)
+        raise
+
+
+BENCH_PRIORITY = 40
+"""SCHED_RR priority of the emulated bench with ``--hardware --realtime`` (below the control
+thread's ``slave.realtime.DEFAULT_PRIORITY``)."""
+
+
+def _set_policy(policy: str, priority: int) -> bool:
+    """Set this thread's scheduling policy; False where the system refuses it."""
+    try:
+        os.sched_setscheduler(0, getattr(os, policy), os.sched_param(priority))
+        return True
+    except (AttributeError, OSError):
+        return False
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """End the emulated bench (SIGTERM, then SIGKILL after 10 s)."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _bare(args, load: int) -> int:
+    """A RateLoop with an empty tick, under the same scheduling and load."""
+    loop = RateLoop(args.rate, lambda now: None, spin=0.0001)
+    hogs = [subprocess.Popen([sys.executable, "-c", BURN]) for _ in range(load)]
+    rt = None
+    try:
+        if args.realtime:
+            from slave.realtime import make_realtime
+            rt = make_realtime()
+        stats = loop.run(duration=args.duration)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    out = stats.to_dict()
+    out.update(duration_s=args.duration, frame_worker=None, bare=True, load_processes=load,
+               realtime=rt.to_dict() if rt is not None else None, load_average_1min=os.getloadavg()[0])
     _bench.emit(out, args.json)
     return 0
 
