@@ -113,6 +113,24 @@ def estimate_rmse_gf(t: np.ndarray, force_n: np.ndarray, est_n: np.ndarray, est_
     return float(np.sqrt(np.mean((est_n[ok] - truth_then) ** 2)) / GF)
 
 
+def force_range_match(t: np.ndarray, force_n: np.ndarray, est_n: np.ndarray,
+                      est_stamp: np.ndarray) -> dict[str, float | None]:
+    """Per force range (``shared.bands``: insufficient / safe / excessive), the share of the
+    contact samples whose true force lies in it that the estimate puts in it too: the truth
+    taken at the estimate's frame time (as ``estimate_rmse_gf``), contact meaning a true force
+    above ``CONTACT_GF``; a sample without a valid estimate counts as a miss. None for a
+    range the record never reached."""
+    from shared.bands import BANDS, force_band
+    est_n, est_stamp = np.asarray(est_n, float), np.asarray(est_stamp, float)
+    have = np.isfinite(est_stamp)
+    truth = np.interp(est_stamp[have], t, force_n)
+    est = est_n[have]
+    touch = truth > CONTACT_GF * GF
+    true_band = np.array([force_band(f) for f in truth[touch]])
+    est_band = np.array([force_band(e) if math.isfinite(e) else "" for e in est[touch]])
+    return {b: (float(np.mean(est_band[true_band == b] == b)) if np.any(true_band == b) else None) for b in BANDS}
+
+
 def estimate_valid_frac(est_n: np.ndarray) -> float:
     """Share of the samples that carry a valid estimate (finite; NaN marks one flagged invalid
     or missing): the estimates ``estimate_rmse_gf`` leaves out are counted here, not dropped."""

@@ -141,9 +141,16 @@ class Estimation:
     outward normal as the operator gives it (an approximate normal of the set-up); for a wall
     on the bending side (+y) this is -90°. The catheter's own models (response, wall friction,
     free-tip curve) come from the calibration file, never from here."""
-    friction_play: float = 0.3e-3
-    """Tip travel along the wall (m) that turns the friction from one cone edge to the other
-    (a play operator on the camera's tip position: above its noise, ~0.1 mm)."""
+    tip_position_sigma: float = 0.12 * MM
+    """Standard deviation of the camera's tip position per frame, m (the friction state's
+    filter, ``slave.estimation.friction``)."""
+    slide_accel_sigma: float = 0.1
+    """White-noise acceleration of the tip along the wall in that filter, m/s² (a tip sliding
+    at ~30 mm/s turning back at 1-2 Hz)."""
+    friction_play_sigmas: float = 3.0
+    """Half-width of the friction state's play operator, in standard deviations of the
+    filtered tip position: the travel back along the wall that turns the friction from one
+    cone edge towards the other."""
     position_contact_threshold: float = 0.5e-3
     """Tip displacement along ``contact_direction`` off the free-space curve, beyond its
     free-space baseline, that signals contact (m): the camera's position noise is ~0.1 mm."""
@@ -160,10 +167,6 @@ class Estimation:
     position_baseline_s: float = 1.0
     """Time constant (s) of the free-space baseline of the position residual (absorbs the slow
     error of the predicted free angle)."""
-    friction_smoothing: float = 0.3
-    """Per-frame weight of the new tip position along the wall in its running average before
-    the friction play operator (camera noise would otherwise kick a slowly sliding tip off
-    its cone edge)."""
     contact_angle_threshold: float = math.radians(0.7)
     """Tip angle departure from the free-space angle that signals contact, rad."""
     contact_rate_allowance: float = 0.06
@@ -199,8 +202,9 @@ class Estimation:
     """Interval of the strain-only force estimate while the camera is off or stale, s."""
     strain_takeover_s: float = 0.1
     """The strain sensor alone drives the estimate once the newest camera frame is this old, s."""
-    camera_angle_sigma: float = math.radians(0.1)
-    """Standard deviation of the camera's tip angle, rad (weights the camera/strain fusion)."""
+    camera_angle_sigma: float = math.radians(0.6)
+    """Standard deviation of the camera's tip angle per frame, rad (the markers 8 mm apart, each
+    found to ~0.1 mm): it weights the camera/strain fusion and sets the force estimate's σ."""
     free_angle_sigma: float = math.radians(0.3)
     """Standard deviation of the predicted free angle, rad (map, play and lag errors): with the
     tip angle's, it sets the force estimate's σ."""

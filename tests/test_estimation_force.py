@@ -95,17 +95,31 @@ def test_position_channel_stays_quiet_on_a_free_space_push(bench):
 
 
 def test_friction_cone_direction_follows_the_sliding(bench):
-    """The estimate's force direction leans by atan μ against the tip's travel along the wall."""
+    """The estimate's force direction leans by atan μ against the tip's travel along the wall,
+    and stays where the slide left it while the tip sticks."""
     from slave.devices import TipObservation
     from slave.estimation.force import ForceEstimator
-    from slave.config import Estimation
     from dataclasses import replace
     cfg, cal = bench
-    est = ForceEstimator(replace(cal, wall_friction=0.3), Estimation(friction_play=0.3e-3, friction_smoothing=1.0))
-    lean = math.atan(0.3)
-    obs = lambda x: TipObservation(stamp=0.0, tip=(x, 0.03, 0.7))  # noqa: E731
-    assert est.force_direction(obs(0.060)) == pytest.approx(math.radians(-90.0))
-    # tip slides +x (the wall tangent for the -90° normal): friction pushes it back, -x
-    assert est.force_direction(obs(0.0605)) == pytest.approx(math.radians(-90.0) - lean)
-    assert est.force_direction(obs(0.0603)) == pytest.approx(math.radians(-90.0) - math.atan(0.3 / 3))  # sticking: inside the cone
-    assert est.force_direction(obs(0.0590)) == pytest.approx(math.radians(-90.0) + lean)
+    est = ForceEstimator(replace(cal, wall_friction=0.3))
+    lean, normal = math.atan(0.3), math.radians(-90.0)
+    rng = np.random.default_rng(3)
+    sigma = est.config.tip_position_sigma
+
+    def frames(t0, x0, speed, n):  # 30 fps, the tip moving along the wall (x for a -90° normal), camera noise
+        return [(t0 + k / 30.0, x0 + speed * k / 30.0 + rng.normal(0.0, sigma)) for k in range(n)]
+
+    def directions(seq):
+        return [est.force_direction(TipObservation(stamp=t, tip=(x, 0.03, 0.7))) for t, x in seq]
+
+    assert directions(frames(0.0, 0.060, 0.0, 1))[0] == pytest.approx(normal)
+    # slides +x at 10 mm/s: friction pushes it back, -x, on the cone's edge
+    d = directions(frames(1 / 30, 0.060, 0.010, 30))
+    assert d[-10:] == pytest.approx([normal - lean] * 10)
+    # sticks: the camera's noise moves the state inside the cone but never to its other edge
+    d = np.array(directions(frames(31 / 30, 0.070, 0.0, 60)))
+    s = (normal - d) / lean  # tan(atan(0.3 s)) = 0.3 s, to first order
+    assert np.all(s > -0.5) and np.mean(s) > 0.3
+    # slides back, -x: the other edge within a few frames
+    d = directions(frames(91 / 30, 0.070, -0.010, 30))
+    assert d[-20:] == pytest.approx([normal + lean] * 20)

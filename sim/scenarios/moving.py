@@ -18,7 +18,9 @@ to 1 by construction: what force control buys over a well placed fixed handle is
 which ``rms_error_equal_mean_gf``, ``in_band_frac_equal_mean`` and ``max_force_equal_mean_gf``
 (the same baseline's) show beside the controlled run's own figures. Metrics over the window
 [duration − eval_s, duration]; ``force_est_valid_frac`` counts the samples there whose
-sensorless estimate was flagged invalid (``force_est_rmse_gf`` is over the valid ones).
+sensorless estimate was flagged invalid (``force_est_rmse_gf`` is over the valid ones), and
+``force_range_match`` the share of the contact time in each force range that the estimate puts
+in it too.
 """
 from __future__ import annotations
 
@@ -81,6 +83,7 @@ def run_moving(s: dict, motion: Any, bench_overrides: dict, slave_overrides: dic
     out["max_force_gf"] = float(np.max(rec.window(s["hold_s"])["force"])) / GF
     out["freq_true_hz"] = M.late_mean(np.asarray(motion.frequency(ev["t"]), float))
     out["force_est_valid_frac"] = M.estimate_valid_frac(ev["force_est"])
+    out["force_range_match"] = M.force_range_match(ev["t"], ev["force"], ev["force_est"], ev["force_est_stamp"])
     out["faults"] = rec.faults
     if s["baseline"]:
         handle_fixed = touch_handle(cfg, s)

@@ -11,8 +11,9 @@ direction gives the force magnitude.
 The contact direction is the wall normal leaned by the tip-tissue friction: a sliding tip is
 pushed along the edge of the Coulomb cone (atan μ off the normal, against the sliding), and a
 sticking one keeps the friction it had. A play operator on the camera's tip position along
-the wall (width ``friction_play``) gives that friction state s ∈ [−1, 1]; the force direction
-is normal − atan(μ·s). Without it (μ = 0) the estimate is along the normal.
+the wall, Kalman-filtered (``slave.estimation.friction.WallSlide``), gives that friction state
+s ∈ [−1, 1]; the force direction is normal − atan(μ·s). Without it (μ = 0) the estimate is
+along the normal.
 
 Contact detection has two channels. The angle channel: the departure, averaged over a few
 frames, beyond a threshold in the pushing sense: ``contact_angle_threshold`` plus an allowance
@@ -42,6 +43,7 @@ import numpy as np
 
 from slave.config import Estimation
 from slave.devices import TipObservation
+from slave.estimation.friction import WallSlide
 from slave.estimation.model import CatheterModel, finite
 
 
@@ -87,8 +89,7 @@ class ForceEstimator:
         self._above = 0
         self._dep_filt: float | None = None
         self._init: list[float] = []
-        self._slide_anchor: float | None = None
-        self._slide_pos = 0.0
+        self._slide = self._new_slide()
         self._pos = _PositionChannel()
         self._strain_ch = _PositionChannel()
         self._motion = 0.0
@@ -113,7 +114,7 @@ class ForceEstimator:
         self._above = 0
         self._dep_filt = None
         self._init = []
-        self._slide_anchor = None
+        self._slide.reset()
         self._pos = _PositionChannel()
         self._strain_ch = _PositionChannel()
         self._motion = 0.0
@@ -141,22 +142,16 @@ class ForceEstimator:
             return float(eff[-1, 1])
         return float(np.interp(t, eff[:, 0], eff[:, 1]))
 
-    def friction_state(self, tip_x: float, tip_y: float) -> float:
-        """Play-operator friction state s ∈ [−1, 1] after the tip reached (tip_x, tip_y) (m):
-        +1 once the tip has slid ``friction_play`` along the wall tangent (the normal turned
-        by +90°), −1 the other way, in between while it sticks. The position is averaged
-        over a few frames first (``friction_smoothing``)."""
-        n = self.config.contact_direction
-        return self._friction_play(-math.sin(n) * tip_x + math.cos(n) * tip_y)
+    def _new_slide(self) -> WallSlide:
+        cfg = self.config
+        return WallSlide(cfg.tip_position_sigma, cfg.slide_accel_sigma, cfg.friction_play_sigmas)
 
-    def _friction_play(self, p: float) -> float:
-        """The play operator on the tip's position ``p`` (m) along the wall tangent."""
-        w = self.config.friction_play
-        if self._slide_anchor is None:
-            self._slide_anchor = self._slide_pos = p
-        self._slide_pos = p = self._slide_pos + self.config.friction_smoothing * (p - self._slide_pos)
-        self._slide_anchor = min(max(self._slide_anchor, p - w), p + w)
-        return (p - self._slide_anchor) / w
+    def friction_state(self, stamp: float, tip_x: float, tip_y: float) -> float:
+        """Friction state s ∈ [−1, 1] after the tip reached (tip_x, tip_y) (m) at ``stamp`` (s):
+        +1 while it slides along the wall tangent (the normal turned by +90°), −1 the other
+        way, in between while it sticks (``WallSlide``)."""
+        n = self.config.contact_direction
+        return self._slide.update(stamp, -math.sin(n) * tip_x + math.cos(n) * tip_y)
 
     def force_direction(self, obs: TipObservation) -> float:
         """Direction (rad) of the tissue's force on the tip for this frame: the normal leaned
@@ -166,11 +161,12 @@ class ForceEstimator:
         if not mu > 0:
             return cfg.contact_direction
         if finite(float(obs.tip[0]), float(obs.tip[1])):
-            s = self.friction_state(float(obs.tip[0]), float(obs.tip[1]))
+            s = self.friction_state(obs.stamp, float(obs.tip[0]), float(obs.tip[1]))
         elif self._phi_free is not None:
             # no tip position (the strain sensor gives only the angle): the free tip's motion
             # along the wall stands in for the way the pressed tip is driven to slide
-            s = self._friction_play(self.model.normal_position(self._phi_free, cfg.contact_direction + 0.5 * math.pi))
+            s = self._slide.update(obs.stamp, self.model.normal_position(self._phi_free,
+                                                                        cfg.contact_direction + 0.5 * math.pi))
         else:
             return cfg.contact_direction
         return cfg.contact_direction - math.atan(mu * s)
@@ -308,6 +304,8 @@ class ForceEstimator:
             self._above = 0
             if abs(self._dep_filt) < cfg.contact_release_ratio * cfg.contact_angle_threshold or not pushing:
                 self._contact = False
+        if not self._contact:
+            self._slide.center()  # no friction off the wall: the next contact starts on its normal
         if not math.isfinite(raw):
             est = ForceEstimate(obs.stamp, 0.0, dirn, phi_free, phi, departure, self._contact, False,
                                 "no stable PRB equilibrium explains the tip angle", raw)
