@@ -24,16 +24,17 @@ describes each section)::
      "force_index": null | {"labels": [...], "means": [...], "stds": [...]},
      "tip_compliance"?: null | {"slip_m_per_n", "rotation_rad_per_nm", "bending_per_nm2",
                                 "ranges": {"labels": [...], "means": [...], "stds": [...]}},
-     "response": {"lag_s", "creep_frac", "creep_s", "dead_time_s", "fit_rmse"?},
+     "response": {"lag_s", "creep_frac", "creep_s", "dead_time_s", "fit_rmse"?, "tip_lag_s"?},
      "delay": {"freqs_hz": [...], "delays_s": [...]},
      "wall_friction": mu,
      "free_tip": {"phi_free": [...], "x": [...], "y": [...]}}
 
 * ``response`` (§6.3.2): the effective handle the static map sees follows the knob d as
   y' = (d − y)/lag_s, z' = (y − z)/creep_s, d_eff = (1 − creep_frac)·y + creep_frac·z, delayed
-  by dead_time_s (s); ``fit_rmse`` is the fit's tip-angle RMSE (rad). The slave's actuation
-  inverse cancels the creep share and its controllers look ahead by the phase delay of what
-  is left.
+  by dead_time_s (s), and the tip angle follows the hysteresis map's output of it with the
+  first-order lag tip_lag_s (s; absent: 0); ``fit_rmse`` is the fit's tip-angle RMSE (rad).
+  The slave's actuation inverse cancels the creep share and its controllers look ahead by the
+  phase delay of what is left.
 * ``delay`` (Table 6.1, eq 6.1): the measured free-space phase delay τ_d (s) of the tip angle
   behind a sinusoidal knob motion at each frequency (Hz, strictly increasing) of the
   calibration's frequency sweep: the plant's handle → tip delay as a table, interpolated
@@ -336,9 +337,12 @@ class ResponseParams:
     dead_time_s: float = 0.0
     fit_rmse: float | None = None
     """Tip-angle RMSE of the fit, rad."""
+    tip_lag_s: float = 0.0
+    """First-order lag (s) of the tip angle behind the hysteresis map's output (the bend
+    following the wire drive once the play is taken up); 0 in files written before it."""
 
     def __post_init__(self) -> None:
-        for name in ("lag_s", "creep_s", "dead_time_s"):
+        for name in ("lag_s", "creep_s", "dead_time_s", "tip_lag_s"):
             non_negative(name, getattr(self, name))
         if not (isinstance(self.creep_frac, (int, float)) and 0.0 <= self.creep_frac < 1.0):
             raise ValueError(f"creep_frac must be in [0, 1), got {self.creep_frac!r}")
@@ -347,14 +351,15 @@ class ResponseParams:
 
     def to_dict(self) -> dict:
         return {"lag_s": self.lag_s, "creep_frac": self.creep_frac, "creep_s": self.creep_s,
-                "dead_time_s": self.dead_time_s, "fit_rmse": self.fit_rmse}
+                "dead_time_s": self.dead_time_s, "fit_rmse": self.fit_rmse, "tip_lag_s": self.tip_lag_s}
 
     @classmethod
     def from_dict(cls, d: dict, where: str) -> ResponseParams:
-        _keys(d, {"lag_s", "creep_frac", "creep_s", "dead_time_s"}, where, {"fit_rmse"})
+        _keys(d, {"lag_s", "creep_frac", "creep_s", "dead_time_s"}, where, {"fit_rmse", "tip_lag_s"})
         return _wrap(where, lambda: cls(float(d["lag_s"]), float(d["creep_frac"]), float(d["creep_s"]),
                                         float(d["dead_time_s"]),
-                                        None if d.get("fit_rmse") is None else float(d["fit_rmse"])))
+                                        None if d.get("fit_rmse") is None else float(d["fit_rmse"]),
+                                        float(d.get("tip_lag_s", 0.0))))
 
 
 @dataclass(frozen=True)

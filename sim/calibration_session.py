@@ -14,8 +14,9 @@ The procedure follows the bench of thesis ch. 5-6 and is run on :class:`sim.worl
    none, :attr:`sim.world.Truth.converged`), is done again less deep.
 3. *Frequency sweep* (``response_record``): in free space the knob holds, steps, then follows
    sinusoids at ``sweep_freqs_hz`` (0.1-2 Hz, the amplitude cut where the stage's speed or
-   acceleration limit would clip it); the camera's tip tracker and the stage read-back are
-   logged at every fresh frame. ``catheter-slave calibrate`` fits the lag/creep response to the
+   acceleration limit would clip it), then full-speed strokes near the top of its travel
+   (``drive_sweeps``); the camera's tip tracker and the stage read-back are logged at every
+   fresh frame. ``catheter-slave calibrate`` fits the lag/creep response to the
    whole record and reads τ_d(f) off each sinusoid.
 4. *Sliding presses* (``wall_presses``): on each wall of ``sim.scenarios.walls.CALIBRATION_WALLS``
    the knob creeps up to contact, backs off past the play, then steps up through contact and
@@ -111,6 +112,12 @@ class SessionPlan:
     sweep_amplitude_mm: float = 3.0
     """Largest sinusoid amplitude; cut at high frequency to 80 % of the stage's speed and
     acceleration limits."""
+    drive_sweeps: tuple[tuple[float, float, float], ...] = ((0.5, 13.0, 21.0), (1.0, 14.5, 21.0), (1.5, 16.0, 21.0))
+    """After the sinusoids, the knob driven at full speed between two positions (rate in Hz,
+    low and high end in mm) for ``drive_sweep_s`` each: what force control on a beating wall
+    asks of it (large, speed-limited strokes near the top of the travel, where small sinusoids
+    never go)."""
+    drive_sweep_s: float = 6.0
     press_walls: tuple | None = None
     """Walls of the sliding presses (``sim.scenarios.walls.Wall``); None: ``CALIBRATION_WALLS``,
     () records none."""
@@ -300,6 +307,12 @@ def response_record(cfg: BenchConfig, plan: SessionPlan, seed: int = 0,
         segments.append({"freq_hz": f, "t0": t0, "t1": world.t})
         if progress:
             progress(f"frequency sweep {f:g} Hz")
+    for f, lo, hi in plan.drive_sweeps:
+        t0 = world.t
+        _tracker_log(world, plan.drive_sweep_s, lambda t, t0=t0, f=f, lo=lo * 1e-3, hi=hi * 1e-3:
+                     hi if math.sin(2 * math.pi * f * (t - t0)) >= 0 else lo, log)
+        if progress:
+            progress(f"full-speed strokes {lo:g}-{hi:g} mm at {f:g} Hz")
     arr = np.asarray(log, dtype=float)
     return {"t": arr[:, 0].tolist(), "handle": arr[:, 1].tolist(), "tip": arr[:, 2:5].tolist(),
             "segments": segments}

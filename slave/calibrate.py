@@ -334,26 +334,27 @@ def fit_handle_map(free: list[Measured]) -> HysteresisMap:
 
 def play_angles(hmap: HysteresisMap, d_eff: np.ndarray, phi0: float) -> np.ndarray:
     """Free-space angles (rad) along an effective-handle record (m), from angle ``phi0`` (rad):
-    the hysteresis map followed as a play operator."""
+    the hysteresis map followed as a play operator, as the slave follows it on line (each
+    branch beyond the knob range it was fitted on extended by its own law: the pull branch is
+    never reached near the top of the travel, where it only bounds the play)."""
     out = np.empty(len(d_eff))
-    lo, hi = hmap.handle_range
     phi = phi0
-    for i, d in enumerate(np.clip(d_eff, lo, hi)):
-        phi = float(hmap.step(d, phi))
+    for i, d in enumerate(d_eff):
+        phi = float(hmap.step(float(d), phi))
         out[i] = phi
     return out
 
 
 def fit_response(session: dict, hmap: HysteresisMap) -> ResponseParams | None:
-    """The lag/creep response (``HandleResponse.fit``) of the whole free-space frequency-sweep
-    record through the hysteresis map; None without a record."""
+    """The lag/creep/tip-lag response (``HandleResponse.fit``) of the whole free-space
+    frequency-sweep record through the hysteresis map; None without a record."""
     rec = session.get("response_record")
     if rec is None:
         return None
     t, d = np.asarray(rec["t"], dtype=float), np.asarray(rec["handle"], dtype=float)
     phi = np.asarray(rec["tip"], dtype=float)[:, 2]
     r = HandleResponse.fit(t, d, phi, lambda de: play_angles(hmap, de, float(phi[0])))
-    return ResponseParams(r.lag_s, r.creep_frac, r.creep_s, r.dead_time_s, r.fit_rmse)
+    return ResponseParams(r.lag_s, r.creep_frac, r.creep_s, r.dead_time_s, r.fit_rmse, r.tip_lag_s)
 
 
 def _sine(t: np.ndarray, y: np.ndarray, freq_hz: float) -> tuple[float, float]:
@@ -851,7 +852,8 @@ def format_report(report: dict) -> str:
     r = report.get("response")
     if r:
         lines.append(f"response: lag {r['lag_s']:.3f} s, creep {r['creep_frac']:.2f} over {r['creep_s']:.2f} s, "
-                     f"dead time {r['dead_time_s'] * 1e3:.0f} ms (tip-angle RMSE {math.degrees(r['fit_rmse'] or 0):.2f}°)")
+                     f"dead time {r['dead_time_s'] * 1e3:.0f} ms, tip lag {r.get('tip_lag_s', 0.0) * 1e3:.0f} ms "
+                     f"(tip-angle RMSE {math.degrees(r['fit_rmse'] or 0):.2f}°)")
     if report.get("delay"):
         lines.append("delay τ_d(f): " + ", ".join(
             f"{d['freq_hz']:g} Hz " + (f"{d['delay_s'] * 1e3:.0f} ms" if d["valid"] else

@@ -3,7 +3,8 @@
 For each camera frame: the handle history gives the *effective* handle at the frame's
 exposure time (the identified lag/creep response, ``HandleResponse``); the calibrated
 hysteresis map, followed as a play operator between its push and pull branches, turns it
-into the angle the tip would have in free space (``phi_free``); the PRB model turns that
+into the angle the wire drives the tip to, which the tip follows with a lag of its own: the
+angle it would have in free space (``phi_free``); the PRB model turns that
 into the actuation moment; the measured tip angle departing from ``phi_free`` means
 contact (ch. 4: detected below 1 gf), and PRB ``force_from_angle`` along the contact
 direction gives the force magnitude.
@@ -85,6 +86,8 @@ class ForceEstimator:
         self._t: float | None = None
         self._eff: deque[tuple[float, float]] = deque(maxlen=1024)
         self._phi_free: float | None = None
+        self._tip_free = math.nan
+        self._tip_stamp: float | None = None
         self._contact = False
         self._above = 0
         self._dep_filt: float | None = None
@@ -110,6 +113,8 @@ class ForceEstimator:
         self._t = None
         self._eff.clear()
         self._phi_free = None
+        self._tip_free = math.nan
+        self._tip_stamp = None
         self._contact = False
         self._above = 0
         self._dep_filt = None
@@ -170,6 +175,15 @@ class ForceEstimator:
         else:
             return cfg.contact_direction
         return cfg.contact_direction - math.atan(mu * s)
+
+    def _tip_free_angle(self, stamp: float, map_prev: float, map_now: float) -> float:
+        """The free tip's angle (rad) at ``stamp`` (s): the map's output (the play state) going
+        from ``map_prev`` to ``map_now`` since the last frame, through the tip's own lag
+        (``HandleResponse.tip_step``)."""
+        dt = stamp - self._tip_stamp if self._tip_stamp is not None else 0.0
+        self._tip_free = self.response.tip_step(self._tip_free, map_prev, map_now, max(dt, 0.0))
+        self._tip_stamp = stamp if self._tip_stamp is None else max(stamp, self._tip_stamp)
+        return self._tip_free
 
     def _angle_threshold(self, stamp: float, handle: float) -> float:
         """The angle channel's threshold (rad): ``contact_angle_threshold`` plus allowances for
@@ -276,12 +290,14 @@ class ForceEstimator:
             self._init.append(phi)
             lo = min(self.model.free_angle(float(handle), 1), self.model.free_angle(float(handle), -1))
             hi = max(self.model.free_angle(float(handle), 1), self.model.free_angle(float(handle), -1))
-            self._phi_free = min(max(sum(self._init) / len(self._init), lo), hi)
+            self._phi_free = self._tip_free = min(max(sum(self._init) / len(self._init), lo), hi)
+            self._tip_stamp = obs.stamp
             est = ForceEstimate(obs.stamp, 0.0, dirn, self._phi_free, phi, phi - self._phi_free, False, True)
             self.last = est
             return est
-        phi_free_prev = self._phi_free
-        self._phi_free = phi_free = self.model.free_angle_play(float(handle), self._phi_free)
+        map_prev = self._phi_free
+        self._phi_free = self.model.free_angle_play(float(handle), self._phi_free)
+        phi_free_prev, phi_free = self._tip_free, self._tip_free_angle(obs.stamp, map_prev, self._phi_free)
         departure = phi - phi_free
         threshold = self._angle_threshold(obs.stamp, float(handle))
         pos_contact = self._position_contact(obs, phi_free, phi_free_prev)
