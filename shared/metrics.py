@@ -100,17 +100,22 @@ def overshoot_gf(force_n: np.ndarray, setpoint_n: float) -> float:
     return float(max(0.0, (np.max(force_n) - setpoint_n) / GF)) if len(force_n) else math.nan
 
 
-def estimate_rmse_gf(t: np.ndarray, force_n: np.ndarray, est_n: np.ndarray, est_stamp: np.ndarray) -> float:
-    """RMS of (estimate − truth at the estimate's frame time), gf, over samples with an estimate.
+def estimate_rmse_gf(t: np.ndarray, force_n: np.ndarray, est_n: np.ndarray, est_stamp: np.ndarray,
+                     contact_only: bool = False) -> float:
+    """RMS of (estimate − truth at the estimate's frame time), gf, over samples with an estimate
+    (``contact_only``: and a true force above ``CONTACT_GF`` then).
 
     ``t``/``force_n``: the reference force record; ``est_stamp``: the time (same clock) of the
     camera frame each estimate was made from — comparing with the force at the publishing time
     instead would count the camera's latency on moving tissue as estimation error."""
     ok = np.isfinite(est_n) & np.isfinite(est_stamp)
-    if not ok.any():
-        return math.nan
     truth_then = np.interp(est_stamp[ok], t, force_n)
-    return float(np.sqrt(np.mean((est_n[ok] - truth_then) ** 2)) / GF)
+    err = est_n[ok] - truth_then
+    if contact_only:
+        err = err[truth_then > CONTACT_GF * GF]
+    if not err.size:
+        return math.nan
+    return float(np.sqrt(np.mean(err ** 2)) / GF)
 
 
 def force_range_match(t: np.ndarray, force_n: np.ndarray, est_n: np.ndarray,

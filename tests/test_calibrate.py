@@ -85,6 +85,11 @@ def test_calibration_file_loads_and_matches_the_bench(calibrated, session):
     assert all(r["valid"] == (r["tip_amplitude_deg"] >= 1.0) for r in report["delay"])
     assert cal.wall_friction == pytest.approx(bench.tissue.friction, rel=0.2)
     assert cal.response.lag_s > 0 and 0 < cal.response.creep_frac < 1
+    # the response against the bench's actuation: the wire's lag and the tip's own lag after the play
+    act, r = bench.actuation, cal.response
+    assert r.creep_frac == pytest.approx(act.creep_frac, abs=0.05) and r.creep_s == pytest.approx(act.creep_s, rel=0.25)
+    assert r.lag_s + r.tip_lag_s + r.dead_time_s == pytest.approx(act.lag_s + act.tip_lag_s, abs=0.03)
+    assert r.tip_lag_s > 0.01
     # the free-tip table against the simulator's free tip on the push branch
     push_tips = np.array([t["tip"] for r, t in zip(data["free_space"], data["truth"]["free_space"])
                           if r["direction"] == "push" and t["tip"][2] > 0.2])

@@ -7,11 +7,13 @@ departing from its free-space value and regulates the force through the handle w
 The wall stands at ``wall_y_mm`` with its normal tilted by ``tissue.tilt_deg``; the slave is
 given that normal turned by ``normal_error_deg`` (an operator's misjudged normal).
 Metrics over the last ``eval_s`` seconds; settling and overshoot from the first contact.
-Extra keys: ``force_est_valid_frac``, ``force_range_match`` (per force range, the share of
-the contact time in it that the estimate puts in it too), ``settling_s``, ``overshoot_gf``, ``contact_detect_force_gf`` (true force when the
-slave first flagged contact), ``mean_force_gf``; with the strain sensor (``sensors`` = ``strain`` or
-``camera+strain``) ``strain_angle_rmse_deg`` and ``strain_angle_max_err_deg`` (its tip angle
-against the true one, over the whole run).
+Extra keys: ``force_est_valid_frac``, ``force_est_rmse_contact_gf`` (the estimate's RMSE over
+the frames in contact), ``force_range_match`` (per force range, the share of the contact time
+in it that the estimate puts in it too), ``settling_s``, ``overshoot_gf``,
+``contact_detect_force_gf`` (true force when the slave first flagged contact),
+``mean_force_gf``; with the strain sensor (``sensors`` = ``strain`` or ``camera+strain``)
+``strain_angle_rmse_deg`` and ``strain_angle_max_err_deg`` (its tip angle against the true
+one, over the whole run).
 """
 from __future__ import annotations
 
@@ -65,6 +67,8 @@ def metrics(rec, sp: float, t_eval: float, t_force: float) -> dict:
     out["in_band_frac"] = M.in_band_frac(active["force"])
     out["contact_loss_frac"] = M.contact_loss_frac(active["force"])
     out["force_est_rmse_gf"] = M.estimate_rmse_gf(t, f, rec["force_est"], rec["force_est_stamp"])
+    out["force_est_rmse_contact_gf"] = M.estimate_rmse_gf(t, f, rec["force_est"], rec["force_est_stamp"],
+                                                          contact_only=True)
     out["force_est_valid_frac"] = M.estimate_valid_frac(active["force_est"])
     out["force_range_match"] = M.force_range_match(t, f, rec["force_est"], rec["force_est_stamp"])
     out["mean_force_gf"] = float(np.mean(ev["force"])) / GF
