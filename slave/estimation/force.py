@@ -3,7 +3,8 @@
 For each camera frame: the handle history gives the *effective* handle at the frame's
 exposure time (the identified lag/creep response, ``HandleResponse``); the calibrated
 hysteresis map, followed as a play operator between its push and pull branches, turns it
-into the angle the tip would have in free space (``phi_free``); the PRB model turns that
+into the angle the wire drives the tip to, which the tip follows with a lag of its own: the
+angle it would have in free space (``phi_free``); the PRB model turns that
 into the actuation moment; the measured tip angle departing from ``phi_free`` means
 contact (ch. 4: detected below 1 gf), and PRB ``force_from_angle`` along the contact
 direction gives the force magnitude.
@@ -11,8 +12,9 @@ direction gives the force magnitude.
 The contact direction is the wall normal leaned by the tip-tissue friction: a sliding tip is
 pushed along the edge of the Coulomb cone (atan μ off the normal, against the sliding), and a
 sticking one keeps the friction it had. A play operator on the camera's tip position along
-the wall (width ``friction_play``) gives that friction state s ∈ [−1, 1]; the force direction
-is normal − atan(μ·s). Without it (μ = 0) the estimate is along the normal.
+the wall, Kalman-filtered (``slave.estimation.friction.WallSlide``), gives that friction state
+s ∈ [−1, 1]; the force direction is normal − atan(μ·s). Without it (μ = 0) the estimate is
+along the normal.
 
 Contact detection has two channels. The angle channel: the departure, averaged over a few
 frames, beyond a threshold in the pushing sense: ``contact_angle_threshold`` plus an allowance
@@ -42,6 +44,7 @@ import numpy as np
 
 from slave.config import Estimation
 from slave.devices import TipObservation
+from slave.estimation.friction import WallSlide
 from slave.estimation.model import CatheterModel, finite
 
 
@@ -83,12 +86,13 @@ class ForceEstimator:
         self._t: float | None = None
         self._eff: deque[tuple[float, float]] = deque(maxlen=1024)
         self._phi_free: float | None = None
+        self._tip_free = math.nan
+        self._tip_stamp: float | None = None
         self._contact = False
         self._above = 0
         self._dep_filt: float | None = None
         self._init: list[float] = []
-        self._slide_anchor: float | None = None
-        self._slide_pos = 0.0
+        self._slide = self._new_slide()
         self._pos = _PositionChannel()
         self._strain_ch = _PositionChannel()
         self._motion = 0.0
@@ -109,11 +113,13 @@ class ForceEstimator:
         self._t = None
         self._eff.clear()
         self._phi_free = None
+        self._tip_free = math.nan
+        self._tip_stamp = None
         self._contact = False
         self._above = 0
         self._dep_filt = None
         self._init = []
-        self._slide_anchor = None
+        self._slide.reset()
         self._pos = _PositionChannel()
         self._strain_ch = _PositionChannel()
         self._motion = 0.0
@@ -141,22 +147,16 @@ class ForceEstimator:
             return float(eff[-1, 1])
         return float(np.interp(t, eff[:, 0], eff[:, 1]))
 
-    def friction_state(self, tip_x: float, tip_y: float) -> float:
-        """Play-operator friction state s ∈ [−1, 1] after the tip reached (tip_x, tip_y) (m):
-        +1 once the tip has slid ``friction_play`` along the wall tangent (the normal turned
-        by +90°), −1 the other way, in between while it sticks. The position is averaged
-        over a few frames first (``friction_smoothing``)."""
-        n = self.config.contact_direction
-        return self._friction_play(-math.sin(n) * tip_x + math.cos(n) * tip_y)
+    def _new_slide(self) -> WallSlide:
+        cfg = self.config
+        return WallSlide(cfg.tip_position_sigma, cfg.slide_accel_sigma, cfg.friction_play_sigmas)
 
-    def _friction_play(self, p: float) -> float:
-        """The play operator on the tip's position ``p`` (m) along the wall tangent."""
-        w = self.config.friction_play
-        if self._slide_anchor is None:
-            self._slide_anchor = self._slide_pos = p
-        self._slide_pos = p = self._slide_pos + self.config.friction_smoothing * (p - self._slide_pos)
-        self._slide_anchor = min(max(self._slide_anchor, p - w), p + w)
-        return (p - self._slide_anchor) / w
+    def friction_state(self, stamp: float, tip_x: float, tip_y: float) -> float:
+        """Friction state s ∈ [−1, 1] after the tip reached (tip_x, tip_y) (m) at ``stamp`` (s):
+        +1 while it slides along the wall tangent (the normal turned by +90°), −1 the other
+        way, in between while it sticks (``WallSlide``)."""
+        n = self.config.contact_direction
+        return self._slide.update(stamp, -math.sin(n) * tip_x + math.cos(n) * tip_y)
 
     def force_direction(self, obs: TipObservation) -> float:
         """Direction (rad) of the tissue's force on the tip for this frame: the normal leaned
@@ -166,14 +166,24 @@ class ForceEstimator:
         if not mu > 0:
             return cfg.contact_direction
         if finite(float(obs.tip[0]), float(obs.tip[1])):
-            s = self.friction_state(float(obs.tip[0]), float(obs.tip[1]))
+            s = self.friction_state(obs.stamp, float(obs.tip[0]), float(obs.tip[1]))
         elif self._phi_free is not None:
             # no tip position (the strain sensor gives only the angle): the free tip's motion
             # along the wall stands in for the way the pressed tip is driven to slide
-            s = self._friction_play(self.model.normal_position(self._phi_free, cfg.contact_direction + 0.5 * math.pi))
+            s = self._slide.update(obs.stamp, self.model.normal_position(self._phi_free,
+                                                                        cfg.contact_direction + 0.5 * math.pi))
         else:
             return cfg.contact_direction
         return cfg.contact_direction - math.atan(mu * s)
+
+    def _tip_free_angle(self, stamp: float, map_prev: float, map_now: float) -> float:
+        """The free tip's angle (rad) at ``stamp`` (s): the map's output (the play state) going
+        from ``map_prev`` to ``map_now`` since the last frame, through the tip's own lag
+        (``HandleResponse.tip_step``)."""
+        dt = stamp - self._tip_stamp if self._tip_stamp is not None else 0.0
+        self._tip_free = self.response.tip_step(self._tip_free, map_prev, map_now, max(dt, 0.0))
+        self._tip_stamp = stamp if self._tip_stamp is None else max(stamp, self._tip_stamp)
+        return self._tip_free
 
     def _angle_threshold(self, stamp: float, handle: float) -> float:
         """The angle channel's threshold (rad): ``contact_angle_threshold`` plus allowances for
@@ -280,12 +290,14 @@ class ForceEstimator:
             self._init.append(phi)
             lo = min(self.model.free_angle(float(handle), 1), self.model.free_angle(float(handle), -1))
             hi = max(self.model.free_angle(float(handle), 1), self.model.free_angle(float(handle), -1))
-            self._phi_free = min(max(sum(self._init) / len(self._init), lo), hi)
+            self._phi_free = self._tip_free = min(max(sum(self._init) / len(self._init), lo), hi)
+            self._tip_stamp = obs.stamp
             est = ForceEstimate(obs.stamp, 0.0, dirn, self._phi_free, phi, phi - self._phi_free, False, True)
             self.last = est
             return est
-        phi_free_prev = self._phi_free
-        self._phi_free = phi_free = self.model.free_angle_play(float(handle), self._phi_free)
+        map_prev = self._phi_free
+        self._phi_free = self.model.free_angle_play(float(handle), self._phi_free)
+        phi_free_prev, phi_free = self._tip_free, self._tip_free_angle(obs.stamp, map_prev, self._phi_free)
         departure = phi - phi_free
         threshold = self._angle_threshold(obs.stamp, float(handle))
         pos_contact = self._position_contact(obs, phi_free, phi_free_prev)
@@ -308,6 +320,8 @@ class ForceEstimator:
             self._above = 0
             if abs(self._dep_filt) < cfg.contact_release_ratio * cfg.contact_angle_threshold or not pushing:
                 self._contact = False
+        if not self._contact:
+            self._slide.center()  # no friction off the wall: the next contact starts on its normal
         if not math.isfinite(raw):
             est = ForceEstimate(obs.stamp, 0.0, dirn, phi_free, phi, departure, self._contact, False,
                                 "no stable PRB equilibrium explains the tip angle", raw)
