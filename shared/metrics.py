@@ -100,17 +100,40 @@ def overshoot_gf(force_n: np.ndarray, setpoint_n: float) -> float:
     return float(max(0.0, (np.max(force_n) - setpoint_n) / GF)) if len(force_n) else math.nan
 
 
-def estimate_rmse_gf(t: np.ndarray, force_n: np.ndarray, est_n: np.ndarray, est_stamp: np.ndarray) -> float:
-    """RMS of (estimate − truth at the estimate's frame time), gf, over samples with an estimate.
+def estimate_rmse_gf(t: np.ndarray, force_n: np.ndarray, est_n: np.ndarray, est_stamp: np.ndarray,
+                     contact_only: bool = False) -> float:
+    """RMS of (estimate − truth at the estimate's frame time), gf, over samples with an estimate
+    (``contact_only``: and a true force above ``CONTACT_GF`` then).
 
     ``t``/``force_n``: the reference force record; ``est_stamp``: the time (same clock) of the
     camera frame each estimate was made from — comparing with the force at the publishing time
     instead would count the camera's latency on moving tissue as estimation error."""
     ok = np.isfinite(est_n) & np.isfinite(est_stamp)
-    if not ok.any():
-        return math.nan
     truth_then = np.interp(est_stamp[ok], t, force_n)
-    return float(np.sqrt(np.mean((est_n[ok] - truth_then) ** 2)) / GF)
+    err = est_n[ok] - truth_then
+    if contact_only:
+        err = err[truth_then > CONTACT_GF * GF]
+    if not err.size:
+        return math.nan
+    return float(np.sqrt(np.mean(err ** 2)) / GF)
+
+
+def force_range_match(t: np.ndarray, force_n: np.ndarray, est_n: np.ndarray,
+                      est_stamp: np.ndarray) -> dict[str, float | None]:
+    """Per force range (``shared.bands``: insufficient / safe / excessive), the share of the
+    contact samples whose true force lies in it that the estimate puts in it too: the truth
+    taken at the estimate's frame time (as ``estimate_rmse_gf``), contact meaning a true force
+    above ``CONTACT_GF``; a sample without a valid estimate counts as a miss. None for a
+    range the record never reached."""
+    from shared.bands import BANDS, force_band
+    est_n, est_stamp = np.asarray(est_n, float), np.asarray(est_stamp, float)
+    have = np.isfinite(est_stamp)
+    truth = np.interp(est_stamp[have], t, force_n)
+    est = est_n[have]
+    touch = truth > CONTACT_GF * GF
+    true_band = np.array([force_band(f) for f in truth[touch]])
+    est_band = np.array([force_band(e) if math.isfinite(e) else "" for e in est[touch]])
+    return {b: (float(np.mean(est_band[true_band == b] == b)) if np.any(true_band == b) else None) for b in BANDS}
 
 
 def estimate_valid_frac(est_n: np.ndarray) -> float:

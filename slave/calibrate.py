@@ -334,66 +334,27 @@ def fit_handle_map(free: list[Measured]) -> HysteresisMap:
 
 def play_angles(hmap: HysteresisMap, d_eff: np.ndarray, phi0: float) -> np.ndarray:
     """Free-space angles (rad) along an effective-handle record (m), from angle ``phi0`` (rad):
-    the hysteresis map followed as a play operator, as the slave follows it on line.
-
-    The effective handle is held to where *a* branch was fitted (the union of the two ranges),
-    not to where both were: the pull branch leaves out the top of the sweep, where the tip
-    still holds its angle after the reversal, and on a catheter with a wide play (a worn one)
-    that cuts its range well below the knob's travel; held there, the angle the model gives
-    would stop rising with the knob while the tip still follows the push branch, and the
-    lag/creep fit would take the difference for a slow response."""
+    the hysteresis map followed as a play operator, as the slave follows it on line (each
+    branch beyond the knob range it was fitted on extended by its own law: the pull branch is
+    never reached near the top of the travel, where it only bounds the play)."""
     out = np.empty(len(d_eff))
-    lo = min(hmap.push.handle_range[0], hmap.pull.handle_range[0])
-    hi = max(hmap.push.handle_range[1], hmap.pull.handle_range[1])
     phi = phi0
-    for i, d in enumerate(np.clip(d_eff, lo, hi)):
-        phi = float(hmap.step(d, phi))
+    for i, d in enumerate(d_eff):
+        phi = float(hmap.step(float(d), phi))
         out[i] = phi
     return out
 
 
-RESPONSE_ON_BRANCH_ITERATIONS = 3
-"""Refits of the response on the samples where the map's play operator follows a branch."""
-RESPONSE_ON_BRANCH_MIN_SAMPLES = 100
-"""Fewer record samples than this on a branch: the whole record's fit stands."""
-ON_BRANCH_TOL_RAD = math.radians(0.05)
-
-
-def on_branch(hmap: HysteresisMap, d_eff: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """Mask: the play operator's angles (rad) along an effective-handle record (m) that lie on
-    a branch (the tip follows the knob there), not held between them."""
-    lo, hi = hmap.envelope(d_eff)
-    return (angles <= lo + ON_BRANCH_TOL_RAD) | (angles >= hi - ON_BRANCH_TOL_RAD)
-
-
 def fit_response(session: dict, hmap: HysteresisMap) -> ResponseParams | None:
-    """The lag/creep response (``HandleResponse.fit``) of the free-space frequency-sweep record
-    through the hysteresis map; None without a record.
-
-    The map's play operator holds the angle while the knob moves inside the loop between the
-    branches; a catheter's friction is spread along its wire, so there the tip does move, part
-    of the way (inner loops), which the map does not model. On a catheter whose loop is wider
-    than the sweep's knob amplitude (a worn one) most of the record lies inside it, and a fit
-    of all of it takes that unmodelled motion for lag and creep (a response several times too
-    fast or too slow). So the whole record's fit is the start, and the response is refitted
-    on the samples where the operator, run along that fit's effective handle, follows a
-    branch (the inside samples then add no residual), a few times over as the mask moves with
-    the fit; on a narrow loop the mask covers most of the record and changes little."""
+    """The lag/creep/tip-lag response (``HandleResponse.fit``) of the whole free-space
+    frequency-sweep record through the hysteresis map; None without a record."""
     rec = session.get("response_record")
     if rec is None:
         return None
     t, d = np.asarray(rec["t"], dtype=float), np.asarray(rec["handle"], dtype=float)
     phi = np.asarray(rec["tip"], dtype=float)[:, 2]
-    phi0 = float(phi[0])
-    r = HandleResponse.fit(t, d, phi, lambda de: play_angles(hmap, de, phi0))
-    for _ in range(RESPONSE_ON_BRANCH_ITERATIONS):
-        de = r.simulate(t, d)
-        mask = on_branch(hmap, de, play_angles(hmap, de, phi0))
-        if np.count_nonzero(mask) < RESPONSE_ON_BRANCH_MIN_SAMPLES:
-            break
-        r = HandleResponse.fit(t, d, phi, lambda de, m=mask: np.where(m, play_angles(hmap, de, phi0), phi))
-    residual = play_angles(hmap, r.simulate(t, d), phi0) - phi
-    return ResponseParams(r.lag_s, r.creep_frac, r.creep_s, r.dead_time_s, float(np.sqrt(np.mean(residual ** 2))))
+    r = HandleResponse.fit(t, d, phi, lambda de: play_angles(hmap, de, float(phi[0])))
+    return ResponseParams(r.lag_s, r.creep_frac, r.creep_s, r.dead_time_s, r.fit_rmse, r.tip_lag_s)
 
 
 def _sine(t: np.ndarray, y: np.ndarray, freq_hz: float) -> tuple[float, float]:
@@ -891,7 +852,8 @@ def format_report(report: dict) -> str:
     r = report.get("response")
     if r:
         lines.append(f"response: lag {r['lag_s']:.3f} s, creep {r['creep_frac']:.2f} over {r['creep_s']:.2f} s, "
-                     f"dead time {r['dead_time_s'] * 1e3:.0f} ms (tip-angle RMSE {math.degrees(r['fit_rmse'] or 0):.2f}°)")
+                     f"dead time {r['dead_time_s'] * 1e3:.0f} ms, tip lag {r.get('tip_lag_s', 0.0) * 1e3:.0f} ms "
+                     f"(tip-angle RMSE {math.degrees(r['fit_rmse'] or 0):.2f}°)")
     if report.get("delay"):
         lines.append("delay τ_d(f): " + ", ".join(
             f"{d['freq_hz']:g} Hz " + (f"{d['delay_s'] * 1e3:.0f} ms" if d["valid"] else
