@@ -44,6 +44,7 @@ import numpy as np
 
 from shared.contract.targets import Command, CommandKind, Mode, ServoTarget
 from shared.units import GF
+from sim.commands.demo import stop_process
 from sim.scenarios.setup import build_slave, moving_wall_bench
 from slave.loop import RateLoop
 
@@ -128,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
             for dev in (core.actuator, core.tracker, core.force_sensor):
                 if dev is not None:
                     dev.close()
-            _stop(bench)
+            stop_process(bench)
     out = stats.to_dict()
     out["tick_work_p99_us"] = out.pop("work_p99_us")
     ct = np.asarray(core_times) * 1e6
@@ -193,7 +194,7 @@ def _hardware_slave(args):
         return bench, SlaveCore(actuator, tracker, force_sensor=sensor, calibration=calibration, config=cfg,
                                 frame_worker=worker)
     except BaseException:
-        _stop(bench)
+        stop_process(bench)
         raise
 
 
@@ -209,17 +210,6 @@ def _set_policy(policy: str, priority: int) -> bool:
         return True
     except (AttributeError, OSError):
         return False
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    """End the emulated bench (SIGTERM, then SIGKILL after 10 s)."""
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def _bare(args, load: int) -> int:

@@ -13,7 +13,7 @@ from argparse import Namespace
 import pytest
 
 from _teleop import free_port, master, stream, wait_for
-from sim.commands.demo import HARDWARE_LIMITS, STAGE_TIMEOUT_S, hardware_slave_command, start_bench
+from sim.commands.demo import HARDWARE_LIMITS, STAGE_TIMEOUT_S, hardware_slave_command, start_bench, stop_process
 from sim.commands.demo import METRIC_KEYS
 
 MARGIN_S = 0.35
@@ -102,10 +102,4 @@ def test_losing_a_device_holds_the_slave_and_reset_recovers_once_it_is_back(tmp_
         if session is not None:
             session.close()
         for proc in (slave, bench):
-            if proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+            stop_process(proc)

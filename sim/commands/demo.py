@@ -174,7 +174,8 @@ def hardware_slave_command(endpoints: dict, endpoint: str, calibration: str, run
             "--duration", str(run_s), *(extra or [])]
 
 
-def _stop(proc: subprocess.Popen | None) -> None:
+def stop_process(proc: subprocess.Popen | None) -> None:
+    """End a child process: SIGTERM, then SIGKILL after 10 s (None or already ended: nothing)."""
     if proc is not None and proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
         try:
@@ -231,8 +232,8 @@ def run(args) -> int:
             raise ValueError(f"master: exited with status {out.returncode}")
         summary = json.loads(out.stdout.strip().splitlines()[-1])
     finally:
-        _stop(slave)
-        _stop(bench)
+        stop_process(slave)
+        stop_process(bench)
     metrics = summary.get("metrics", {})
     result = {k: metrics.get(k) for k in METRIC_KEYS}
     result["windows"] = metrics.get("windows", {})
