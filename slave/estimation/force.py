@@ -92,7 +92,8 @@ class ForceEstimator:
         self._above = 0
         self._dep_filt: float | None = None
         self._init: list[float] = []
-        self._slide = self._new_slide()
+        self._slide = WallSlide(self.config.tip_position_sigma, self.config.slide_accel_sigma,
+                                self.config.friction_play_sigmas)
         self._pos = _PositionChannel()
         self._strain_ch = _PositionChannel()
         self._motion = 0.0
@@ -146,10 +147,6 @@ class ForceEstimator:
         if t >= eff[-1, 0]:
             return float(eff[-1, 1])
         return float(np.interp(t, eff[:, 0], eff[:, 1]))
-
-    def _new_slide(self) -> WallSlide:
-        cfg = self.config
-        return WallSlide(cfg.tip_position_sigma, cfg.slide_accel_sigma, cfg.friction_play_sigmas)
 
     def friction_state(self, stamp: float, tip_x: float, tip_y: float) -> float:
         """Friction state s ∈ [−1, 1] after the tip reached (tip_x, tip_y) (m) at ``stamp`` (s):

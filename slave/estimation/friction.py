@@ -49,32 +49,12 @@ class WallSlide:
         self._kf: KalmanFilter | None = None
         self._stamp: float | None = None
         self._anchor: float | None = None
-        self.state = 0.0
-        """The friction state s of the last update."""
-
-    @property
-    def position(self) -> float | None:
-        """Filtered position along the wall, m (None before the first update)."""
-        return None if self._kf is None else float(self._kf.x[0])
-
-    @property
-    def velocity(self) -> float | None:
-        """Filtered slide velocity along the wall, m/s (None before the first update)."""
-        return None if self._kf is None else float(self._kf.x[1])
-
-    @property
-    def half_width(self) -> float:
-        """The play's half-width w now, m."""
-        if self._kf is None:
-            return self.play_sigmas * self.position_sigma
-        return self.play_sigmas * math.sqrt(float(self._kf.P[0, 0]))
 
     def center(self) -> None:
         """Put the state at the cone's centre (s = 0) where the tip is now: no friction yet
         (off contact, so that a new contact starts from the wall normal)."""
         if self._kf is not None:
             self._anchor = float(self._kf.x[0])
-            self.state = 0.0
 
     def update(self, stamp: float, p: float) -> float:
         """Take the tip's position ``p`` (m) along the wall at ``stamp`` (s); returns s."""
@@ -95,10 +75,9 @@ class WallSlide:
                 self._kf.predict()
             self._kf.update(np.array([p]))
         self._stamp = stamp if self._stamp is None else max(stamp, self._stamp)
-        x, w = float(self._kf.x[0]), self.half_width
+        x, w = float(self._kf.x[0]), self.play_sigmas * math.sqrt(float(self._kf.P[0, 0]))  # the play's half-width
         self._anchor = x if self._anchor is None else min(max(self._anchor, x - w), x + w)
-        self.state = (x - self._anchor) / w
-        return self.state
+        return (x - self._anchor) / w
 
 
 __all__ = ["WallSlide"]
