@@ -13,6 +13,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from shared.bands import BANDS, force_band
 from shared.units import GF
 
 CONTACT_GF = 0.5
@@ -125,7 +126,6 @@ def force_range_match(t: np.ndarray, force_n: np.ndarray, est_n: np.ndarray,
     taken at the estimate's frame time (as ``estimate_rmse_gf``), contact meaning a true force
     above ``CONTACT_GF``; a sample without a valid estimate counts as a miss. None for a
     range the record never reached."""
-    from shared.bands import BANDS, force_band
     est_n, est_stamp = np.asarray(est_n, float), np.asarray(est_stamp, float)
     have = np.isfinite(est_stamp)
     truth = np.interp(est_stamp[have], t, force_n)
