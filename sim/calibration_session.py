@@ -23,6 +23,9 @@ The procedure follows the bench of thesis ch. 5-6 and is run on :class:`sim.worl
    back down, settling at every step (a frame and the averaged force sensor per step). Going
    up and coming down the tip slides both ways along the wall, so the force leans to both
    edges of the friction cone about the wall's normal (known from the set-up and recorded).
+   The force sensor is biased once per wall with the tip free and read again with the tip
+   backed off the wall before and after the press (``unloaded``), so the fitter can take out
+   what its bias drifted by (a warming sensor) over the minutes a press takes.
 
 Session file (docs/calibration.md; JSON, ``"format": "catheter-calibration-session"``, ``"version": 2``; SI units)::
 
@@ -34,7 +37,8 @@ Session file (docs/calibration.md; JSON, ``"format": "catheter-calibration-sessi
      "loaded": [{"handle", "direction", "frame", "free_frame", "force": [fx, fy]}, ...],
      "response_record": {"t": [...], "handle": [...], "tip": [[x, y, phi], ...],
                          "segments": [{"freq_hz", "t0", "t1"}, ...]},
-     "wall_presses": [{"normal": [nx, ny], "rows": [{"handle", "direction", "force", "frame"}, ...]}, ...],
+     "wall_presses": [{"normal": [nx, ny], "rows": [{"handle", "direction", "force", "t", "frame"}, ...],
+                       "unloaded": [{"t", "force": [fx, fy]}, ...]}, ...],
      "truth": {"free_space": [{"tip": [x, y, phi], "free_tip_angle"}, ...],
                "loaded": [{"tip", "force", "free_tip", "in_contact", "converged",
                            "rod_solves_failed"}, ...],
@@ -45,8 +49,11 @@ Session file (docs/calibration.md; JSON, ``"format": "catheter-calibration-sessi
 ``response_record``: the time of each camera frame (s, the tracker's stamp), the stage position
 read back at it (m) and the tracker's tip pose (m, m, rad); ``segments`` mark each sinusoid
 (its frequency, Hz, and span, s). ``wall_presses[i].rows[j].direction`` is the knob's motion
-into that row (``push`` going up, ``pull`` coming down). Version 1 sessions have neither
-section; they calibrate, without a response, delay, friction or free-tip model.
+into that row (``push`` going up, ``pull`` coming down); ``t`` (s, the press's own clock) stamps
+each row's force reading and each ``unloaded`` reading (the sensor with the tip off the wall,
+the rows' sign). Both keys are optional: a press without them is fitted as its sensor read
+it. Version 1 sessions have neither section; they calibrate, without a response, delay,
+friction or free-tip model.
 
 ``force`` is the force *on the catheter tip* in the base frame (N), i.e. minus the biased
 sensor reading; ``handle`` the stage position read back (m); ``frame`` paths are relative to
@@ -333,6 +340,14 @@ def _settled(world: World, target: float, seconds: float, average_s: float) -> t
     return world.actuator.read().position, force
 
 
+def _unloaded(world: World, clear: float, seconds: float, average_s: float) -> dict:
+    """The force sensor read with the tip off the wall (knob at ``clear``, m, settled
+    ``seconds``): its stamp (s, mid-average) and ``force`` (N, the press rows' sign). Between
+    such readings the fitter takes out what the sensor's bias drifted by during a press."""
+    _, force = _settled(world, clear, seconds, average_s)
+    return {"t": world.t - average_s / 2, "force": force.tolist()}
+
+
 def wall_presses(cfg: BenchConfig, plan: SessionPlan, out_dir: Path, seed: int = 0,
                  progress: Callable[[str], None] | None = None) -> tuple[list[dict], list[list[dict]]]:
     """Step 4: sliding presses on each calibration wall, frames into ``out_dir/frames``."""
@@ -345,25 +360,27 @@ def wall_presses(cfg: BenchConfig, plan: SessionPlan, out_dir: Path, seed: int =
         world.advance(0.2)
         world.force_sensor.bias()                   # the tip is in free space: zero the sensor
         d = 0.010
+        unloaded = [_unloaded(world, d, 0.0, plan.force_average_s)]
         while d < a.stage_max:                      # creep up to first contact
             _, f = _settled(world, d, 0.2, 0.02)
             if math.hypot(*f) > 3 * GF:
                 break
             d += 0.2e-3
         d_contact = d - 0.5e-3
-        world.actuator.command(max(d_contact - 5e-3, a.stage_min), a.max_speed)     # back past the play
-        world.advance(world.t + plan.press_settle_s)
+        clear = max(d_contact - 5e-3, a.stage_min)    # back past the play: the tip off the wall
+        unloaded.append(_unloaded(world, clear, plan.press_settle_s, plan.force_average_s))
         up = np.arange(d_contact - 2e-3, min(d_contact + plan.press_depth_mm * 1e-3, a.stage_max) + 1e-9,
                        plan.press_step_mm * 1e-3)
         rows, truth = [], []
 
         def take(target: float, direction: str) -> float:
             handle, force = _settled(world, target, plan.press_settle_s, plan.force_average_s)
+            stamp = world.t - plan.force_average_s / 2
             img, _ = world.render()
             tr = world.truth()
             truth.append({"tip": list(tr.tip), "force": list(tr.contact_force), "converged": tr.converged})
             if tr.converged:                        # a state that is no rod equilibrium is left out
-                rows.append({"handle": handle, "direction": direction, "force": force.tolist(),
+                rows.append({"handle": handle, "direction": direction, "force": force.tolist(), "t": stamp,
                              "frame": _save(img, out_dir, f"press_{wi}_{len(truth) - 1:03d}.png")})
             return float(math.hypot(*force))
 
@@ -375,8 +392,9 @@ def wall_presses(cfg: BenchConfig, plan: SessionPlan, out_dir: Path, seed: int =
         for target in np.arange(top - plan.press_step_mm * 1e-3, d_contact - 3e-3, -plan.press_step_mm * 1e-3):
             if take(float(target), "pull") < 1 * GF:
                 break
+        unloaded.append(_unloaded(world, clear, plan.press_settle_s, plan.force_average_s))
         n = wall.normal()
-        presses.append({"normal": [float(n[0]), float(n[1])], "rows": rows})
+        presses.append({"normal": [float(n[0]), float(n[1])], "rows": rows, "unloaded": unloaded})
         truths.append(truth)
         if progress:
             progress(f"sliding presses, wall {wi + 1}/{len(walls)}")

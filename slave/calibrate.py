@@ -173,6 +173,11 @@ def load_session(path: str | Path) -> dict:
         for j, row in enumerate(_require(press, "rows", w)):
             _number(_require(row, "handle", f"{w}.rows[{j}]"), f"{w}.rows[{j}].handle")
             _vector(_require(row, "force", f"{w}.rows[{j}]"), 2, f"{w}.rows[{j}].force")
+            if "t" in row:
+                _number(row["t"], f"{w}.rows[{j}].t")
+        for j, ref in enumerate(press.get("unloaded") or []):
+            _number(_require(ref, "t", f"{w}.unloaded[{j}]"), f"{w}.unloaded[{j}].t")
+            _vector(_require(ref, "force", f"{w}.unloaded[{j}]"), 2, f"{w}.unloaded[{j}].force")
             if "frame" not in row and "tip" not in row:
                 raise ValueError(f"{w}.rows[{j}] needs a 'frame' or a measured 'tip'")
     if len(data["free_space"]) < 4:
@@ -261,19 +266,38 @@ def sweep_free_pose(free: list[Measured], phi_free: float) -> np.ndarray:
     return np.array([np.interp(phi_free, pose[:, 2], pose[:, i]) for i in (0, 1)] + [phi_free])
 
 
+def sensor_drift(press: dict) -> Callable[[dict], np.ndarray]:
+    """What the force sensor's bias had drifted by (N, in the rows' sign) at a press row: the
+    press's ``unloaded`` readings (tip off the wall) interpolated linearly in time to the row's
+    ``t``, held at the ends. Zero for a press or row without them (fitted as the sensor read it)."""
+    refs = sorted(press.get("unloaded") or [], key=lambda r: float(r["t"]))
+    if not refs:
+        return lambda row: np.zeros(2)
+    t = np.array([float(r["t"]) for r in refs])
+    f = np.array([r["force"] for r in refs], dtype=float)
+
+    def at(row: dict) -> np.ndarray:
+        if "t" not in row:
+            return np.zeros(2)
+        return np.array([np.interp(float(row["t"]), t, f[:, k]) for k in (0, 1)])
+    return at
+
+
 def measure_presses(session: dict, free: list[Measured], hmap: HysteresisMap,
                     progress: Progress | None = None) -> list[Press]:
     """Vision on the sliding presses' frames (slip against the sweep's first frame); each row's
-    free frame is the sweep's push branch at the handle map's angle (``sweep_free_pose``)."""
+    free frame is the sweep's push branch at the handle map's angle (``sweep_free_pose``); each
+    row's force less the sensor's drift (``sensor_drift``)."""
     ref = free[0].shape.length_mm * 1e-3 if free and free[0].shape is not None else None
     presses = session.get("wall_presses") or []
     total = sum(len(p["rows"]) for p in presses)
     out, done = [], 0
     for i, press in enumerate(presses):
         rows = []
+        drift = sensor_drift(press)
         for j, row in enumerate(press["rows"]):
             where = f"session.wall_presses[{i}].rows[{j}]"
-            force = np.asarray(row["force"], dtype=float)
+            force = np.asarray(row["force"], dtype=float) - drift(row)
             if "frame" in row:
                 tip, shape = _see(session, row["frame"], where)
                 slip = 0.0 if ref is None else shape.length_mm * 1e-3 - ref

@@ -241,3 +241,26 @@ def test_the_response_fit_follows_the_push_branch_past_the_pull_branch_s_range()
     np.testing.assert_allclose(phi[up.size:up.size + held.size], top, rtol=1e-12)
     rest = down[pull.angle(down) < top]
     np.testing.assert_allclose(phi[-rest.size:], pull.angle(rest), rtol=1e-12)
+
+
+def test_press_forces_are_corrected_for_the_sensor_s_thermal_drift(tmp_path):
+    """A warming force sensor (catheter2's 3-gf thermal drift, here 5 gf over 60 s) drifts by
+    gram-forces over a sliding press: the session reads it with the tip off the wall before and
+    after, and the fitter's press forces then match the simulator's true forces, where the
+    raw readings do not."""
+    from shared.units import GF
+    from sim.calibration_session import wall_presses
+    from sim.config import with_overrides
+    from slave.calibrate import sensor_drift
+    cfg = with_overrides(load_bench_config(), {"force_sensor.thermal_drift_n": 5 * GF, "force_sensor.thermal_tau_s": 60.0,
+                                               "sim.step_s": 0.002, "sim.rod_period_s": 0.004})
+    (tmp_path / "frames").mkdir()
+    presses, truths = wall_presses(cfg, PLAN, tmp_path, seed=5)
+    press, truth = presses[0], [t for t in truths[0] if t["converged"]]
+    assert len(press["unloaded"]) >= 2 and all("t" in r for r in press["rows"])
+    drift = sensor_drift(press)
+    raw = np.array([np.subtract(r["force"], t["force"]) for r, t in zip(press["rows"], truth)]) / GF
+    fixed = np.array([np.subtract(r["force"], drift(r)) - t["force"] for r, t in zip(press["rows"], truth)]) / GF
+    assert np.abs(raw).max() > 1.0                  # the drift is there to take out
+    assert np.abs(fixed).max() < 0.5
+    assert np.allclose(sensor_drift({"rows": []})({"t": 1.0}), 0.0)     # a press without readings: as read
