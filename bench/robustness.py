@@ -13,9 +13,12 @@ code, ``sim.scenarios.calibration``, cached):
   estimated feedback and compensation (``moving_*``: rms_error_gf, force_est_rmse_gf,
   force_est_valid_frac, in_band_frac, max_force_gf); ``rod_solves_failed`` over those runs, and
   the faults; ``must_hold``: the issue's limits on these figures, met or not.
-* ``reach_gf``: the largest true force the knob's full travel gives on the scenario's still wall
-  (the knob crept from 14 mm to the end of its travel, no slave): a setpoint above it is out of
-  any controller's reach on that catheter (``within_reach`` says which of the setpoints are not).
+* ``scenario_wall``: where the scenarios' wall stands on that bench (``y_mm``, ``tilt_deg``;
+  ``sim.scenarios.walls.scenario_wall``: the 26-mm wall unless the bench's catheter cannot
+  reach the must-hold forces there); ``reach_gf``: the largest true force the knob's full
+  travel gives on it (the knob crept from 14 mm to the end of its travel, no slave): a
+  setpoint above it is out of any controller's reach on that catheter (``within_reach`` says
+  which of the setpoints are not).
 * ``default_calibration``: the same figures with the slave on the *default* bench's file (what a
   wrong calibration costs); omitted on the default bench itself.
 * ``recovered``: what the variant's own calibration recovered of its parameters beside the
@@ -46,6 +49,7 @@ import numpy as np
 from sim.config import BENCHES
 from sim.scenarios import run_scenario, variant_bench
 from sim.scenarios.effects import effect_off, effects_on
+from sim.scenarios.walls import scenario_wall
 
 MUST_HOLD = {"static_8gf_ss_error_gf": ("max", 1.5), "static_25gf_ss_error_gf": ("max", 1.5),
              "moving_force_est_rmse_gf": ("max", 2.5), "moving_in_band_frac": ("min", 0.9)}
@@ -100,25 +104,16 @@ REACH_RAMP_MM_S = 0.5
 
 
 def reach_gf(bench: str, overrides: dict[str, Any] | None = None, seed: int = 0) -> float:
-    """Largest true contact force (gf) on the scenario wall (``SCENARIO_WALLS``) while the knob
-    creeps from 14 mm to the end of its travel and rests there, on the named bench: what any
-    controller could get out of the catheter on that wall."""
-    from shared.units import GF, MM
-    from sim.scenarios.setup import bench_with_wall
-    from sim.scenarios.walls import SCENARIO_WALLS
-    from sim.world import World
-    wall = SCENARIO_WALLS["static-wall"]
+    """Largest true contact force (gf) on the bench's static-wall wall
+    (``sim.scenarios.walls.scenario_wall``) while the knob creeps from 14 mm to the end of its
+    travel and rests there (``sim.scenarios.setup.full_travel_force_gf``): what any controller
+    could get out of the catheter on that wall."""
+    from shared.units import MM
+    from sim.scenarios.setup import bench_with_wall, full_travel_force_gf
+    from sim.scenarios.walls import scenario_wall
+    wall = scenario_wall("static-wall", bench)
     cfg = bench_with_wall(variant_bench(bench, overrides), wall.y_mm * MM, wall.tilt_deg)
-    start = 14.0 * MM
-    world = World(cfg, seed=seed, handle0=start)
-    world.actuator.command(cfg.actuation.stage_max, REACH_RAMP_MM_S * MM)
-    t_end = (cfg.actuation.stage_max - start) / (REACH_RAMP_MM_S * MM) + 5.0 * cfg.actuation.creep_s
-    best, t = 0.0, 0.0
-    while t < t_end:
-        t += 0.01
-        world.advance(t)
-        best = max(best, world.truth().force_magnitude)
-    return best / GF
+    return full_travel_force_gf(cfg, 14.0 * MM, REACH_RAMP_MM_S * MM, seed)
 
 
 def must_hold(fig: dict[str, Any]) -> dict[str, bool]:
@@ -198,6 +193,8 @@ def variant_row(bench: str, default_file: str | None, quick: bool, effects: bool
     row["own"] = figures(bench, None, quick)
     row["must_hold"] = must_hold(row["own"])
     _say(f"{bench}: the reach on the scenario wall (knob to full travel, no slave) ...")
+    wall = scenario_wall("static-wall", bench)
+    row["scenario_wall"] = {"y_mm": wall.y_mm, "tilt_deg": wall.tilt_deg}
     row["reach_gf"] = reach_gf(bench)
     row["within_reach"] = {"static_25gf": row["reach_gf"] >= 25.0,
                            "moving_wall_setpoint": row["reach_gf"] >= MOVING_SETPOINT_GF}

@@ -10,7 +10,7 @@ from shared.calibration import load_calibration
 from sim.scenarios import run_scenario
 from sim.scenarios.calibration import recorded_session
 from sim.scenarios.setup import default_bench
-from sim.scenarios.walls import CALIBRATION_WALLS, HELD_OUT_WALLS, SCENARIO_WALLS, Wall, overlapping
+from sim.scenarios.walls import BENCH_WALLS, CALIBRATION_WALLS, HELD_OUT_WALLS, SCENARIO_WALLS, Wall, overlapping
 from slave.cli import main as slave_main
 
 
@@ -23,7 +23,8 @@ def cal_file(tmp_path_factory):
 
 
 def test_scenario_walls_are_not_calibration_walls():
-    assert not overlapping(CALIBRATION_WALLS, HELD_OUT_WALLS + tuple(SCENARIO_WALLS.values()))
+    assert not overlapping(CALIBRATION_WALLS, HELD_OUT_WALLS + tuple(SCENARIO_WALLS.values())
+                           + tuple(BENCH_WALLS.values()))
     assert len(HELD_OUT_WALLS) == 3 and len({(w.y_mm, w.tilt_deg) for w in HELD_OUT_WALLS}) == 3
 
 

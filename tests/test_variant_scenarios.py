@@ -42,3 +42,19 @@ def test_each_effect_switches_off_to_the_default_bench():
     assert set(effects_on("worn")) >= {"wire_hysteresis", "sheath_stick_slip", "wear_drift"}
     with pytest.raises(ValueError, match="unknown"):
         effect_off("gremlins")
+
+
+def test_the_worn_catheter_s_scenario_wall_makes_25_gf_reachable_where_the_standard_wall_does_not():
+    """The worn catheter's knob cannot press 25 gf on the 26-mm wall; its scenarios run on the
+    wall of ``BENCH_WALLS``, where the full travel gives more (the plant's truth, no slave)."""
+    from sim.scenarios import defaults, variant_bench
+    from sim.scenarios.setup import bench_with_wall, full_travel_force_gf
+    from sim.scenarios.walls import BENCH_WALLS, SCENARIO_WALLS, scenario_wall
+    worn = with_overrides(variant_bench("worn"), {"sim.step_s": 0.002, "sim.rod_period_s": 0.004})
+    standard, own = SCENARIO_WALLS["static-wall"], BENCH_WALLS["worn"]
+    assert scenario_wall("static-wall", "worn") == own and scenario_wall("static-wall", "fr8") == standard
+    for name in ("static-wall", "moving-wall", "cardiac", "freq-step"):
+        assert defaults(name, "worn")["wall_y_mm"] == own.y_mm
+        assert defaults(name)["wall_y_mm"] == standard.y_mm
+    assert full_travel_force_gf(bench_with_wall(worn, standard.y_mm * 1e-3), speed=0.002) < 22.0
+    assert full_travel_force_gf(bench_with_wall(worn, own.y_mm * 1e-3), speed=0.002) > 1.1 * 25.0

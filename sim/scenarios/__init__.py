@@ -18,6 +18,7 @@ from collections.abc import Iterable
 from typing import Any
 
 from sim.scenarios.setup import parse_settings
+from sim.scenarios.walls import SCENARIO_WALLS, scenario_wall
 
 SCENARIOS: dict[str, tuple[str, str]] = {
     "static-wall": ("sim.scenarios.static_wall", "regulate the contact force on a still wall (ch. 4)"),
@@ -29,9 +30,14 @@ SCENARIOS: dict[str, tuple[str, str]] = {
 }
 
 
-def defaults(name: str) -> dict[str, Any]:
-    """The settings a scenario takes, with their defaults."""
-    return dict(_module(name).DEFAULTS)
+def defaults(name: str, bench: str = "default") -> dict[str, Any]:
+    """The settings a scenario takes, with their defaults on the named ``bench`` (its wall:
+    ``sim.scenarios.walls.scenario_wall``)."""
+    out = dict(_module(name).DEFAULTS)
+    if "wall_y_mm" in out and name in SCENARIO_WALLS:
+        wall = scenario_wall(name, bench)
+        out["wall_y_mm"], out["tissue.tilt_deg"] = wall.y_mm, wall.tilt_deg
+    return out
 
 
 def variant_overrides(bench: str) -> dict[str, Any]:
@@ -69,7 +75,7 @@ def run_scenario(name: str, pairs: Iterable[str] = (), verbose: bool = False,
     from sim.scenarios.setup import use_calibration_file
     mod = _module(name)
     variant = variant_overrides(bench)
-    settings, overrides, slave = parse_settings(pairs, mod.DEFAULTS)
+    settings, overrides, slave = parse_settings(pairs, defaults(name, bench))
     bench_overrides = {**variant, **overrides}
     use_calibration_file(calibration)
     try:

@@ -42,6 +42,24 @@ def bench_with_wall(cfg: BenchConfig, wall_y: float, tilt_deg: float = 0.0) -> B
     return with_overrides(cfg, Wall(wall_y * 1e3, tilt_deg).overrides(cfg.tissue.point[0]))
 
 
+def full_travel_force_gf(cfg: BenchConfig, start: float = 0.014, speed: float = 0.0005, seed: int = 0) -> float:
+    """Largest true contact force (gf) on ``cfg``'s still wall while the knob creeps from
+    ``start`` (m) to the end of its travel at ``speed`` (m/s) and rests there for five creep
+    time constants, no slave in the loop: what any controller could get out of the catheter
+    on that wall."""
+    from shared.units import GF
+    a = cfg.actuation
+    world = World(cfg, seed=seed, handle0=start)
+    world.actuator.command(a.stage_max, speed)
+    t_end = (a.stage_max - start) / speed + 5.0 * a.creep_s
+    best, t = 0.0, 0.0
+    while t < t_end:
+        t += 0.01
+        world.advance(t)
+        best = max(best, world.truth().force_magnitude)
+    return best / GF
+
+
 _FILES: dict[str, Calibration] = {}
 
 

@@ -49,7 +49,25 @@ SCENARIO_WALLS: dict[str, Wall] = {
     "freq-step": Wall(26.0, 0.0),
     "cardiac": Wall(26.0, 0.0),
 }
-"""Each scenario's default wall (its ``wall_y_mm`` and ``tissue.tilt_deg`` settings)."""
+"""Each scenario's default wall (its ``wall_y_mm`` and ``tissue.tilt_deg`` settings) on a
+bench without a wall of its own in :data:`BENCH_WALLS`."""
+
+BENCH_WALLS: dict[str, Wall] = {"worn": Wall(16.0, 0.0)}
+"""The scenarios' still wall on a named bench (``sim.config.BENCHES``) whose catheter cannot
+reach the must-hold forces on :data:`SCENARIO_WALLS`; the wall moves, the plant does not.
+
+``worn``: its play and wear eat the knob's range (it bends to ~63° where the default passes
+90°, Fig. 6.19), so the knob's full travel gives at most 19.9 gf on the 26-mm wall, below the
+25-gf static setpoint. Lower walls meet a less bent tip and give more: 24.4 gf at 21 mm,
+27.0 at 18 mm, 28.7 at 16 mm (``bench/robustness.py``'s ``reach_gf``). The wall stands at the
+highest of these whose reach is at least 15 % above 25 gf: force control near the knob's stop
+settles only as fast as the creep lets it (on the 18-mm wall the 25-gf run still stood 0.9 gf
+short after its 8 s)."""
+
+
+def scenario_wall(scenario: str, bench: str = "default") -> Wall:
+    """The still wall ``scenario`` runs on by default on the named ``bench``."""
+    return BENCH_WALLS.get(bench, SCENARIO_WALLS[scenario])
 
 HELD_OUT_WALLS: tuple[Wall, ...] = (Wall(24.0, 0.0), Wall(27.5, 8.0), Wall(29.0, -7.0))
 """The three further walls the out-of-sample static-wall check runs on."""
