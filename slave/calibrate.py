@@ -562,10 +562,8 @@ POLISH_GAMMA_MIN = 0.03
 POLISH_K_RANGE = (0.1, 1.0e3)
 """Bounds of the normalised joint stiffnesses k_θ in the polish (a joint stiffer than 1000·EI/L
 is rigid: the bound keeps the figure readable and the statics well conditioned)."""
-POLISH_SCALE = (1e-3, 1e-3, math.radians(0.5))
-"""Residual scales of the polish: 1 mm of tip position weighs as 0.5° of tip angle. The
-sensorless estimate reads the force off the tip angle (``force_from_angle``); the position
-serves the contact channel and the slide's direction, which take millimetres."""
+POLISH_SCALE = (1e-3, 1e-3, math.radians(1.0))
+"""Residual scales of the polish: 1 mm of tip position weighs as 1° of tip angle."""
 POLISH_STARTS = ((0.15, 0.25, 0.25, 0.35), (0.25, 0.25, 0.25, 0.25), (0.1, 0.35, 0.35, 0.2))
 """Further starting link sets of the polish besides the §3.4 search's pick (the misfit has
 local minima): the thesis' sheath model (Table 3.3), equal links, a centred set."""
