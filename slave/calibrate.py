@@ -570,12 +570,11 @@ local minima): the thesis' sheath model (Table 3.3), equal links, a centred set.
 
 
 def _polish(model: prb3r.PRB3R, free: list[Measured], loaded: list[Measured], hmap: HysteresisMap,
-            starts=POLISH_STARTS, weights=None) -> prb3r.PRB3R:
+            starts=POLISH_STARTS) -> prb3r.PRB3R:
     """Continuous least-squares fit of γ0..γ3 and k_θ1..k_θ3 with the actuation as rest
     angles: every loaded sample's chain bends about the inverse kinematics of its own free
-    frame, and its predicted tip pose under the measured force is compared with the frame's
-    (its squared misfit times its entry of ``weights``, default 1). The free poses enter
-    through how far the chain falls short of reaching them."""
+    frame, and its predicted tip pose under the measured force is compared with the frame's.
+    The free poses enter through how far the chain falls short of reaching them."""
     from scipy.optimize import least_squares
     L, ei, tip = model.length, model.ei, model.rigid_tip
     f = _loads(loaded)
@@ -583,7 +582,6 @@ def _polish(model: prb3r.PRB3R, free: list[Measured], loaded: list[Measured], hm
     free_pose = np.concatenate([free_poses(free), free_poses(loaded)])
     free_pose = free_pose[np.isfinite(free_pose).all(axis=1)]
     scale = np.array(POLISH_SCALE)
-    root_w = np.sqrt(np.ones(len(loaded)) if weights is None else np.asarray(weights, dtype=float))[:, None]
     span = 1.0 - 4 * POLISH_GAMMA_MIN
 
     def unpack(p):
@@ -598,7 +596,7 @@ def _polish(model: prb3r.PRB3R, free: list[Measured], loaded: list[Measured], hm
             pred = cand.forward(f[:, 0], f[:, 1], rest=measured_rest(cand, loaded, hmap))
         except (ValueError, FloatingPointError):
             return np.full(pose.size + len(free_pose), 1e3)
-        r = np.concatenate([(root_w * (pred - pose) / scale).ravel(), reach / scale[0]])
+        r = np.concatenate([((pred - pose) / scale).ravel(), reach / scale[0]])
         return np.where(np.isfinite(r), r, 1e3)
 
     k_lo, k_hi = np.log(POLISH_K_RANGE)
@@ -619,17 +617,6 @@ def _polish(model: prb3r.PRB3R, free: list[Measured], loaded: list[Measured], hm
                 best, best_cost = sol, sol.cost
     gamma, k = unpack(best.x)
     return prb3r.PRB3R(L, ei, tuple(gamma / gamma.sum()), tuple(k), rigid_tip=tip)
-
-
-def family_weights(loaded: list[Measured], press_rows: list[Measured]) -> list[float]:
-    """Polish weights of the force-deflection samples and then the sliding presses' rows: each
-    family weighs as much in all as the other. The two load the tip differently (pressed
-    against its axis, 0-25° off it; across its path, as the scenarios' walls do), a 3R chain
-    fits neither exactly, and the samples outnumber the press rows by ~2-3 to 1; unweighted,
-    the chain would suit the axial loads at the lateral ones' cost."""
-    if not loaded or not press_rows:
-        return [1.0] * (len(loaded) + len(press_rows))
-    return [1.0] * len(loaded) + [len(loaded) / len(press_rows)] * len(press_rows)
 
 
 REST_MERGE_RAD = math.radians(0.5)
@@ -659,16 +646,15 @@ def fit_rest_table(model: prb3r.PRB3R, free: list[Measured], direction: str) -> 
 
 
 def fit_prb(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap, geometry: Geometry, ei: float,
-            progress: Progress | None = None, objective: str = "pose",
-            weights=None) -> tuple[prb3r.PRB3R, dict[str, RestTable] | None]:
+            progress: Progress | None = None,
+            objective: str = "pose") -> tuple[prb3r.PRB3R, dict[str, RestTable] | None]:
     """PRB 3R parameters and the free configuration of each knob branch.
 
     1. The §3.4 search (``prb3r.optimize``) on rows (fx, fy, mz, x, y, φ) with the actuation as
        a tip moment (mz from each sample's measured free angle, made consistent with the
        fitted stiffnesses by repeating the search) — the starting point.
     2. ``_polish`` (``objective="pose"``): γ and k_θ on the loaded tip poses with the
-       actuation as rest angles, each loaded row weighted by ``weights`` (default 1). With
-       ``objective="force"`` the search picks the model of
+       actuation as rest angles. With ``objective="force"`` the search picks the model of
        least sensorless force error instead (``prb3r.optimize``) and is kept as it is.
     3. ``fit_rest_table`` for the push and pull branches of the sweep."""
     samples = [m for m in free if m.direction == "push"] + loaded
@@ -692,7 +678,7 @@ def fit_prb(free: list[Measured], loaded: list[Measured], hmap: HysteresisMap, g
             progress(it + 1, steps, "PRB search")
     report = model.report
     if loaded and objective == "pose":
-        model = _polish(model, free, loaded, hmap, weights=weights)
+        model = _polish(model, free, loaded, hmap)
     model.report = report
     tables = {d: t for d in ("push", "pull") if (t := fit_rest_table(model, free, d)) is not None}
     if progress:
@@ -809,8 +795,7 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
     # slip in the sheath; the curvature moment balance is reported beside it
     tcm, tc_report = fit_tip_compliance(loaded, geometry)
     ei = tc_report["ei_n_m2"]
-    model, tables = fit_prb(free, loaded + press_rows, hmap, geometry, ei, progress, prb_objective,
-                            weights=family_weights(loaded, press_rows))
+    model, tables = fit_prb(free, loaded + press_rows, hmap, geometry, ei, progress, prb_objective)
     ref = fit_curvature_reference(free, loaded)
     clf, fi_report = fit_force_index(loaded, ref)
     strain, strain_report = fit_session_strain(session, free)

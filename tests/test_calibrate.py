@@ -264,11 +264,3 @@ def test_press_forces_are_corrected_for_the_sensor_s_thermal_drift(tmp_path):
     assert np.abs(raw).max() > 1.0                  # the drift is there to take out
     assert np.abs(fixed).max() < 0.5
     assert np.allclose(sensor_drift({"rows": []})({"t": 1.0}), 0.0)     # a press without readings: as read
-
-
-def test_each_load_family_weighs_as_much_in_the_prb_polish():
-    from slave.calibrate import Measured, family_weights
-    row = Measured(0.015, "push", np.zeros(3), None, np.ones(2))
-    w = family_weights([row] * 6, [row] * 2)
-    assert w == [1.0] * 6 + [3.0] * 2 and math.isclose(sum(w[:6]), sum(w[6:]))
-    assert family_weights([row] * 4, []) == [1.0] * 4
