@@ -113,6 +113,12 @@ class CameraConfig:
         """Time between exposures, s."""
         return 1.0 / self.fps
 
+    @property
+    def mean_latency(self) -> float:
+        """Mean exposure-to-delivery delay, s: the middle of ``latency_frames`` in frame periods
+        (what a datasheet would quote; a stream that cannot vary it per frame uses this)."""
+        return 0.5 * (self.latency_frames[0] + self.latency_frames[1]) * self.frame_period
+
     def calibration(self) -> dict[str, Any]:
         """What a calibration of this camera yields: ``{"mm_per_px", "base_px"}``."""
         return {"mm_per_px": self.mm_per_px, "base_px": self.base_px}

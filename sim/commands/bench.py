@@ -11,12 +11,15 @@ reads), prints where they are, then serves until SIGINT or SIGTERM. First line o
     {"zaber_binary": "/dev/pts/N", "zaber_ascii": "/dev/pts/M", "netft": "127.0.0.1:PORT",
      "strain_adc": "/dev/pts/K",
      "camera": "http://127.0.0.1:PORT/stream.mjpg", "camera_calibration": {"mm_per_px", "base_px"},
+     "camera_latency_s": L,
      "links": {"zaber_binary": PATH, "zaber_ascii": PATH} (with --link-dir)}
 
 The force box and the camera read one simulated bench (``sim.world.World``, ``--force world``,
 the default): the handle of the World follows the stage chosen by ``--force-from``, the wrench
 is what the World's force sensor measures, the ADC's voltages what its strain sensor reads, and
-the frames are rendered from the World (``--tissue-motion``: the tissue beats under the tip).
+the frames are rendered from the World (``--tissue-motion``: the tissue beats under the tip)
+and served ``camera_latency_s`` after their exposure (the camera's mean delivery delay, as its
+datasheet would give it: a client stamps each frame at its arrival minus that).
 ``--force spring`` replaces the World by a spring wall on that stage's position (``--wall-mm``,
 ``--wall-stiffness``; no camera) and the voltages by the thesis' eq 4.2 of that position.
 
@@ -130,7 +133,7 @@ def _camera(source: WorldWrench, clock, port: int, seed: int):
             scene = world.scene()
         return render_frame(**scene, camera=cam, rng=rng)[0]
 
-    return MjpegStream(render, fps=cam.fps, port=port)
+    return MjpegStream(render, fps=cam.fps, port=port, latency_s=cam.mean_latency)
 
 
 class _Devices:
@@ -216,6 +219,7 @@ def run(args: argparse.Namespace) -> int:
             opened.append(devices.camera)
             endpoints["camera"] = devices.camera.url
             endpoints["camera_calibration"] = source.world.camera_calibration
+            endpoints["camera_latency_s"] = devices.camera.latency_s
         if links is not None:
             endpoints["links"] = {"zaber_binary": binary.link, "zaber_ascii": ascii_.link}
         if args.json:

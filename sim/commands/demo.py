@@ -158,7 +158,7 @@ def hardware_slave_command(endpoints: dict, endpoint: str, calibration: str, run
     """``catheter-slave run`` on its real drivers at the emulated bench's ``endpoints``: the ASCII
     Zaber stage behind its stable link (115200 baud; the binary one's 9600 baud allows 25 moves a
     second, too few for the force loop the in-process demo runs), the Net F/T box, the camera stream (with its calibration,
-    the catheter's marker-to-tip distance and the wall's normal as the set-up gives them)."""
+    its delivery latency, the catheter's marker-to-tip distance and the wall's normal as the set-up gives them)."""
     from sim.scenarios.setup import default_bench
     bench = default_bench()
     cam = endpoints["camera_calibration"]
@@ -169,6 +169,7 @@ def hardware_slave_command(endpoints: dict, endpoint: str, calibration: str, run
             "--stage-timeout-s", repr(STAGE_TIMEOUT_S), "--netft", endpoints["netft"],
             "--camera", endpoints["camera"], "--mm-per-px", repr(cam["mm_per_px"]),
             "--base-px", *(repr(float(v)) for v in cam["base_px"]), "--tip-offset-mm", repr(tip_offset_mm),
+            "--camera-latency-s", repr(endpoints["camera_latency_s"]),
             "--calibration", calibration, "--set", f"estimation.contact_direction={math.atan2(ny, nx)!r}",
             *(a for k, v in HARDWARE_LIMITS.items() for a in ("--set", f"{k}={v!r}")),
             "--duration", str(run_s), *(extra or [])]

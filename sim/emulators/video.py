@@ -6,6 +6,12 @@ newest one to every client of ``http://HOST:PORT/stream.mjpg`` as ``multipart/x-
 (what OpenCV's ``cv2.VideoCapture(url)`` reads through FFmpeg). A client that falls behind gets
 the newest frame, never a backlog; with no client connected nothing is rendered. ``pause()`` stops the stream (clients see no new frames, as
 when a camera stalls; new connections are refused) and ``resume()`` restarts it.
+
+``latency_s`` is the camera's exposure-to-output delay (sensor readout, on-board compression,
+its network stack): a frame is served that long after the moment ``render()`` was called for
+it (its exposure), never earlier, so the stream's latency is the configured one and not
+whatever this process' rendering took. A client that knows it (a datasheet figure, or
+measured once) stamps frames with their exposure time as arrival − latency.
 """
 from __future__ import annotations
 
@@ -13,6 +19,7 @@ import math
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
@@ -29,11 +36,17 @@ class MjpegStream:
     """MJPEG-over-HTTP server; see the module docstring."""
 
     def __init__(self, render: Callable[[], np.ndarray], fps: float = 30.0, host: str = "127.0.0.1",
-                 port: int = 0) -> None:
+                 port: int = 0, latency_s: float = 0.0) -> None:
         if not (math.isfinite(fps) and 0 < fps <= 240):
             raise ValueError(f"fps must be in (0, 240], got {fps!r}")
+        if not (math.isfinite(latency_s) and 0 <= latency_s <= 1.0):
+            raise ValueError(f"latency_s must be in [0, 1] s, got {latency_s!r}")
         self.render = render
         self.fps = float(fps)
+        self.latency_s = float(latency_s)
+        self._pending: deque[tuple[float, bytes]] = deque()  # (release time, jpeg), oldest first
+        self.late = 0
+        """Frames whose rendering and encoding took longer than ``latency_s`` (served late)."""
         self._cond = threading.Condition()
         self._jpeg: bytes | None = None
         self._index = 0
@@ -96,14 +109,20 @@ class MjpegStream:
         period = 1.0 / self.fps
         next_t = time.monotonic()
         while not self._closed.is_set():
-            delay = next_t - time.monotonic()
+            wake = min(next_t, self._pending[0][0]) if self._pending else next_t
+            delay = wake - time.monotonic()
             if delay > 0:
                 self._closed.wait(delay)
+            self._release_due()
+            if time.monotonic() < next_t:
+                continue
             next_t = max(next_t + period, time.monotonic() - period)
             with self._cond:
                 idle = self._clients == 0
             if self._paused.is_set() or idle:
+                self._pending.clear()
                 continue
+            exposed = time.monotonic()
             try:
                 ok, buf = cv2.imencode(".jpg", self.render(), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
             except Exception:  # a broken frame source must not kill the stream thread
@@ -112,8 +131,18 @@ class MjpegStream:
             if not ok:
                 self.errors += 1
                 continue
+            if time.monotonic() > exposed + self.latency_s:
+                self.late += 1
+            self._pending.append((exposed + self.latency_s, buf.tobytes()))
+            self._release_due()
+
+    def _release_due(self) -> None:
+        """Serve the pending frames whose release time has come (the newest of them to clients)."""
+        now = time.monotonic()
+        while self._pending and self._pending[0][0] <= now:
+            _, jpeg = self._pending.popleft()
             with self._cond:
-                self._jpeg, self._index = buf.tobytes(), self._index + 1
+                self._jpeg, self._index = jpeg, self._index + 1
                 self.frames += 1
                 self._cond.notify_all()
 

@@ -79,6 +79,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     h.add_argument("--camera", metavar="INDEX|URL|FILE", help="camera for tip tracking")
     h.add_argument("--mm-per-px", type=float, help="camera scale, mm per pixel")
     h.add_argument("--base-px", type=float, nargs=2, metavar=("U", "V"), help="base point pixel")
+    h.add_argument("--camera-latency-s", type=float, default=0.0,
+                   help="the camera's exposure-to-delivery delay, s: frames are stamped at their arrival minus it "
+                        "(default %(default)s)")
     h.add_argument("--tip-offset-mm", type=float, default=0.0,
                    help="distal tip marker to the distal end of the rigid tip, mm (the catheter's geometry)")
     h.add_argument("--centerline", action="store_true", help="extract the catheter's centerline from every frame "
@@ -180,7 +183,11 @@ def build_hardware(args, cfg):
         from slave.drivers.camera import CameraTipTracker, CaptureConfig
         source: int | str = int(args.camera) if args.camera.isdigit() else args.camera
         # the camera is opened, decoded and measured in the vision worker process
-        tracker = CameraTipTracker(CaptureConfig(source=source, stale_after=limits.camera_timeout),
+        try:
+            capture = CaptureConfig(source=source, stale_after=limits.camera_timeout, latency=args.camera_latency_s)
+        except ValueError as e:
+            raise UsageError(f"--camera-latency-s: {e}") from None
+        tracker = CameraTipTracker(capture,
                                    args.mm_per_px, tuple(args.base_px),
                                    tip_offset=args.tip_offset_mm * MM,
                                    tissue_axis=cfg.estimation.contact_direction, centerline=args.centerline)
