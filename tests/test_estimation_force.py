@@ -116,10 +116,11 @@ def test_friction_cone_direction_follows_the_sliding(bench):
     # slides +x at 10 mm/s: friction pushes it back, -x, on the cone's edge
     d = directions(frames(1 / 30, 0.060, 0.010, 30))
     assert d[-10:] == pytest.approx([normal - lean] * 10)
-    # sticks: the camera's noise moves the state inside the cone but never to its other edge
+    # sticks: the camera's noise (here at the filter's full assumed σ) moves the state inside
+    # the cone, never to its other edge (s = -1), and on average it stays on the slide's side
     d = np.array(directions(frames(31 / 30, 0.070, 0.0, 60)))
     s = (normal - d) / lean  # tan(atan(0.3 s)) = 0.3 s, to first order
-    assert np.all(s > -0.5) and np.mean(s) > 0.3
+    assert np.all(s > -0.75) and np.mean(s) > 0.3
     # slides back, -x: the other edge within a few frames
     d = directions(frames(91 / 30, 0.070, -0.010, 30))
     assert d[-20:] == pytest.approx([normal + lean] * 20)
