@@ -202,6 +202,12 @@ class SlaveCore:
         self._setpoint: float | None = None
         self._hold_position: float | None = None
         self._handle: float | None = None
+        self._handle_stamp = -math.inf
+        """When the actuator measured ``_handle`` (s, the reading's own stamp): a polled stage
+        reports a position up to a poll period old, and the response models must be stepped to
+        when the handle was there, not to when the loop read it."""
+        self._handle_fed = -math.inf
+        """The newest handle stamp fed to the response models."""
         self._actuator_ok = True
         # sensing
         self._obs: TipObservation | None = None
@@ -378,12 +384,15 @@ class SlaveCore:
         strain = self._read_strain(now)
 
         # -- estimate
-        if self.force_estimator is not None and stage_pos is not None:
-            self.force_estimator.advance(now, stage_pos)
-            if self._worker is not None and self._worker.backend == "process":
-                self._handle_log.append((now, stage_pos))  # for the worker's copy (_with_handle_log)
-        if self.actuation is not None and stage_pos is not None:
-            self.actuation.observe_handle(now, stage_pos)
+        t_handle = min(self._handle_stamp, now)
+        if stage_pos is not None and t_handle > self._handle_fed:  # a new handle sample
+            self._handle_fed = t_handle
+            if self.force_estimator is not None:
+                self.force_estimator.advance(t_handle, stage_pos)
+                if self._worker is not None and self._worker.backend == "process":
+                    self._handle_log.append((t_handle, stage_pos))  # for the worker's copy (_with_handle_log)
+            if self.actuation is not None:
+                self.actuation.observe_handle(t_handle, stage_pos)
         if new_obs is not None:
             if self._worker is not None:  # the frame's force and tissue work, off this thread
                 self._estimate(*self._with_strain(new_obs), tissue=True)
@@ -702,6 +711,7 @@ class SlaveCore:
         self._actuator_ok = True
         self._stage_moving = bool(st.moving)
         self._handle = float(st.position)
+        self._handle_stamp = float(st.stamp) if math.isfinite(st.stamp) else now
         return self._handle
 
     def _actuator_failed(self, reason: str, now: float) -> None:

@@ -108,3 +108,41 @@ def test_modes_needing_a_calibration_are_refused_without_one():
     b.command(CommandKind.ENABLE)
     assert not b.send(Mode.ANGLE, 0.6)
     assert any("calibration" in e.reason for e in b.core.drain_events())
+
+
+class _PolledStage:
+    """A stage read over a slow link: its position is sampled every ``period`` s and reported
+    with the stamp of that sample until the next one (as a polled Zaber stage reports it)."""
+
+    def __init__(self, inner, period: float) -> None:
+        self.inner, self.period = inner, period
+        self._state, self._next = None, -math.inf
+
+    def read(self):
+        st = self.inner.read()
+        if st.stamp >= self._next:
+            self._state, self._next = st, st.stamp + self.period
+        return self._state
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def test_the_response_models_are_stepped_to_when_the_handle_was_measured_not_when_it_was_read():
+    from sim.scenarios.setup import calibration_for, default_bench
+    from slave.estimation.force import ForceEstimator
+    cal = calibration_for(default_bench(), verbose=False)
+    b = Bench(lambda a, t, s: SlaveCore(_PolledStage(a, 0.02), t, force_sensor=s, calibration=cal),
+              actuator={"position": 10 * MM})
+    reference = ForceEstimator(cal)  # fed the true handle on every tick
+    b.command(CommandKind.ENABLE)
+    worst = 0.0
+    for k in range(int(0.8 / b.dt)):
+        b.step((Mode.HANDLE, 20 * MM if k * b.dt < 0.4 else 10 * MM))  # strokes at the 20 mm/s limit
+        reference.advance(b.t, b.actuator.position)
+        t_frame = b.t - 0.06  # a camera frame's exposure, ~2 frames back
+        if t_frame > 0.1:
+            worst = max(worst, abs(b.core.force_estimator.effective_handle(t_frame) - reference.effective_handle(t_frame)))
+    # samples 20 ms apart, stepped to their own stamps with the knob linear between them: well
+    # under the ~0.1 mm that stamping each at the loop's read, or holding it over the step, costs
+    assert worst < 0.03 * MM

@@ -53,18 +53,20 @@ class HandleResponse:
             raise ValueError(f"creep_frac: expected 0 ≤ β < 1, got {self.creep_frac!r}")
 
     # -- time domain ---------------------------------------------------------------------
-    def initial(self, d: float) -> tuple[float, float]:
-        """Steady state (y, z) for a handle resting at d (m)."""
-        return (d, d)
+    def initial(self, d: float) -> tuple[float, float, float]:
+        """Steady state (y, z, d) for a handle resting at d (m): the two lags' outputs and the
+        last handle sample."""
+        return (d, d, d)
 
-    def step(self, state: tuple[float, float], d: float, dt: float) -> tuple[tuple[float, float], float]:
-        """Advance (y, z) by dt (s) with the handle at d (m); returns (new state, d_eff)."""
-        y, z = state
-        ay = 1.0 - math.exp(-dt / self.lag_s) if self.lag_s > 0 else 1.0
-        y = y + ay * (d - y)
-        az = 1.0 - math.exp(-dt / self.creep_s) if self.creep_s > 0 else 1.0
-        z = z + az * (y - z)
-        return (y, z), (1.0 - self.creep_frac) * y + self.creep_frac * z
+    def step(self, state: tuple[float, float, float], d: float, dt: float
+             ) -> tuple[tuple[float, float, float], float]:
+        """Advance the state by dt (s) to the handle sample d (m), the handle taken as linear
+        from the last sample (as ``simulate``: a stage polled at tens of hertz is then not
+        taken to jump at its sample times); returns (new state, d_eff)."""
+        y, z, d_prev = state
+        y_new = _linear_step(y, d_prev, d, dt, self.lag_s)
+        z = _linear_step(z, y, y_new, dt, self.creep_s)
+        return (y_new, z, d), (1.0 - self.creep_frac) * y_new + self.creep_frac * z
 
     def tip_step(self, phi: float, u_prev: float, u: float, dt: float) -> float:
         """Tip angle (rad) ``dt`` (s) after it was ``phi`` while the map's output went linearly
