@@ -66,6 +66,28 @@ def test_cache_lives_per_user_and_is_keyed_on_the_code(tmp_path, monkeypatch):
     assert C.source_hash(C.FITTER_SOURCES) != before
 
 
+def test_a_fit_whose_code_changed_on_disk_while_it_ran_is_not_cached(tmp_path, monkeypatch):
+    import slave.calibrate
+    import sim.scenarios.calibration as C
+    src = tmp_path / "src"
+    (src / "slave").mkdir(parents=True)
+    fitter = src / "slave" / "calibrate.py"
+    fitter.write_text("x = 1\n")
+    monkeypatch.setattr(C, "_ROOT", src)
+    monkeypatch.setattr(C, "_FITTER_HASH", [])
+    monkeypatch.setenv(C.CACHE_ENV, str(tmp_path / "cache"))
+    session = tmp_path / "session.json"
+    session.write_text("{}")
+
+    def fit_while_edited(path, progress=None):
+        fitter.write_text("x = 2\n")                          # someone saves the fitter mid-fit
+        return "the fit of the old code", None
+
+    monkeypatch.setattr(slave.calibrate, "calibrate_session", fit_while_edited)
+    assert C.fitted_calibration(session, verbose=False) == "the fit of the old code"
+    assert not (tmp_path / "cache" / "calibrations").exists()
+
+
 def test_cli_flags_on_bad_input_exit_2(tmp_path):
     import subprocess
     import sys

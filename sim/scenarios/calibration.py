@@ -149,7 +149,8 @@ def fitted_calibration(session_path: str | os.PathLike, verbose: bool = True) ->
     """``catheter-slave calibrate``'s fit of the session at ``session_path`` (cached)."""
     from slave.calibrate import ProgressBar, calibrate_session
     session_path = Path(session_path)
-    key = hashlib.sha256((session_hash(session_path) + source_hash(FITTER_SOURCES)).encode()).hexdigest()[:20]
+    code = _loaded_fitter_hash()
+    key = hashlib.sha256((session_hash(session_path) + code).encode()).hexdigest()[:20]
     path = cache_dir() / "calibrations" / f"{key}.json"
     if path.exists():
         try:
@@ -163,9 +164,23 @@ def fitted_calibration(session_path: str | os.PathLike, verbose: bool = True) ->
     finally:
         if bar is not None:
             bar.close()
+    if source_hash(FITTER_SOURCES) != code:  # the files changed since this process loaded them
+        _say("the fitting code changed while this process ran: the fit is not cached", verbose)
+        return cal
     path.parent.mkdir(parents=True, exist_ok=True)
     save_calibration(cal, path)
     return cal
+
+
+_FITTER_HASH: list[str] = []
+
+
+def _loaded_fitter_hash() -> str:
+    """``source_hash(FITTER_SOURCES)`` as of this process' first fit (after the fitter was
+    imported): the code that runs, not what the files hold later."""
+    if not _FITTER_HASH:
+        _FITTER_HASH.append(source_hash(FITTER_SOURCES))
+    return _FITTER_HASH[0]
 
 
 def bench_calibration(cfg: BenchConfig, seed: int = 0, verbose: bool = True) -> Calibration:
