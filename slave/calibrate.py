@@ -175,11 +175,11 @@ def load_session(path: str | Path) -> dict:
             _vector(_require(row, "force", f"{w}.rows[{j}]"), 2, f"{w}.rows[{j}].force")
             if "t" in row:
                 _number(row["t"], f"{w}.rows[{j}].t")
+            if "frame" not in row and "tip" not in row:
+                raise ValueError(f"{w}.rows[{j}] needs a 'frame' or a measured 'tip'")
         for j, ref in enumerate(press.get("unloaded") or []):
             _number(_require(ref, "t", f"{w}.unloaded[{j}]"), f"{w}.unloaded[{j}].t")
             _vector(_require(ref, "force", f"{w}.unloaded[{j}]"), 2, f"{w}.unloaded[{j}].force")
-            if "frame" not in row and "tip" not in row:
-                raise ValueError(f"{w}.rows[{j}] needs a 'frame' or a measured 'tip'")
     if len(data["free_space"]) < 4:
         raise ValueError(f"{where}.free_space needs at least 4 samples for the handle map, got {len(data['free_space'])}")
     data["_dir"] = str(p.parent)

@@ -205,6 +205,18 @@ def test_missing_key_is_named(tmp_path, session):
         load_session(bad)
 
 
+def test_every_press_row_needs_a_frame_or_a_tip(tmp_path, session):
+    data = json.loads(session.read_text())
+    press = next(p for p in data["wall_presses"] if len(p["rows"]) > 1)
+    row = press["rows"][0]                       # not the last row: each row is checked
+    row.pop("frame", None)
+    row.pop("tip", None)
+    bad = tmp_path / "s.json"
+    bad.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=r"rows\[0\] needs a 'frame' or a measured 'tip'"):
+        load_session(bad)
+
+
 def test_a_version_1_session_calibrates_without_the_version_2_models(tmp_path, session):
     data = json.loads(session.read_text())
     data["version"] = 1
