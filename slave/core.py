@@ -445,6 +445,11 @@ class SlaveCore:
                 self._force_ctl.reject_last()
                 self._last_clamp = now
         self._setpoint = cmd.position
+        holding = self._faults.active() or not self._enabled or self._mode is Mode.HOLD
+        if backoff > 0.0 and holding and self._hold_position is not None:
+            # the back-off ratchets a hold: held where the limit pulled it, not pushed back
+            # into the tissue at full speed as soon as the force dips below the limit (a beat)
+            self._hold_position = min(self._hold_position, cmd.position)
 
         # -- actuate
         if self._actuator_ok:

@@ -115,6 +115,32 @@ def test_soft_force_limit_backs_off_even_in_handle_mode():
     assert st.handle == pytest.approx(15 * MM, abs=1e-6)
 
 
+@pytest.mark.parametrize("hold", ["watchdog", "hold mode"])
+def test_a_hold_stays_where_the_soft_force_limit_pulled_it(hold):
+    """A held handle on beating tissue: the limit backs it off during a beat's peak, and the
+    hold does not push it back into the tissue once the force dips below the limit again."""
+    b = enabled_bench()
+    b.run(0.5, (Mode.HANDLE, 15 * MM))
+    if hold == "watchdog":
+        st = b.run(0.3)                              # the master goes silent: a latched safe hold
+        assert "watchdog" in st.faults
+        target = None
+    else:
+        target = (Mode.HOLD, 0.0)
+        st = b.run(0.1, target)
+        assert st.mode == "hold" and st.faults == ()
+    held = b.actuator.position
+    for _ in range(3):                               # three beats: 50 gf peaks, 25 gf troughs
+        b.sensor.force = 50 * GF
+        b.run(0.3, target)
+        b.sensor.force = 25 * GF
+        b.run(0.5, target)
+    backed = b.actuator.position
+    assert backed < held - 1.0 * MM                  # each peak pulled it back ...
+    b.run(1.0, target)
+    assert b.actuator.position == pytest.approx(backed, abs=1e-6)   # ... and the hold kept it there
+
+
 def test_actuator_error_stops_and_latches():
     b = enabled_bench()
     b.actuator.fail_read = True
