@@ -90,14 +90,10 @@ class HandleResponse:
         if self.dead_time_s > 0:
             d = np.interp(t - self.dead_time_s, t, d)
         out = np.empty_like(d)
-        y = z = float(d[0])
-        out[0] = y
+        state = self.initial(float(d[0]))
+        out[0] = d[0]
         for i in range(1, len(t)):
-            dt = float(t[i] - t[i - 1])
-            y_new = _linear_step(y, float(d[i - 1]), float(d[i]), dt, self.lag_s)
-            z = _linear_step(z, y, y_new, dt, self.creep_s)
-            y = y_new
-            out[i] = (1.0 - self.creep_frac) * y + self.creep_frac * z
+            state, out[i] = self.step(state, float(d[i]), float(t[i] - t[i - 1]))
         return out
 
     # -- frequency domain ----------------------------------------------------------------
