@@ -45,8 +45,6 @@ class MjpegStream:
         self.fps = float(fps)
         self.latency_s = float(latency_s)
         self._pending: deque[tuple[float, bytes]] = deque()  # (release time, jpeg), oldest first
-        self.late = 0
-        """Frames whose rendering and encoding took longer than ``latency_s`` (served late)."""
         self._cond = threading.Condition()
         self._jpeg: bytes | None = None
         self._index = 0
@@ -131,8 +129,6 @@ class MjpegStream:
             if not ok:
                 self.errors += 1
                 continue
-            if time.monotonic() > exposed + self.latency_s:
-                self.late += 1
             self._pending.append((exposed + self.latency_s, buf.tobytes()))
             self._release_due()
 
