@@ -4,6 +4,8 @@ scenarios run on the written file, on walls the calibration never pressed on; th
 the simulator's true contact force."""
 from __future__ import annotations
 
+import functools
+
 import pytest
 
 from shared.calibration import load_calibration
@@ -75,7 +77,7 @@ def test_a_fit_whose_code_changed_on_disk_while_it_ran_is_not_cached(tmp_path, m
     fitter = src / "slave" / "calibrate.py"
     fitter.write_text("x = 1\n")
     monkeypatch.setattr(C, "_ROOT", src)
-    monkeypatch.setattr(C, "_FITTER_HASH", [])
+    monkeypatch.setattr(C, "_loaded_fitter_hash", functools.cache(C._loaded_fitter_hash.__wrapped__))
     monkeypatch.setenv(C.CACHE_ENV, str(tmp_path / "cache"))
     session = tmp_path / "session.json"
     session.write_text("{}")

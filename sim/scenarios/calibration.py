@@ -18,6 +18,7 @@ concurrent processes at worst both compute the same entry. A session with its fr
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -172,15 +173,11 @@ def fitted_calibration(session_path: str | os.PathLike, verbose: bool = True) ->
     return cal
 
 
-_FITTER_HASH: list[str] = []
-
-
+@functools.cache
 def _loaded_fitter_hash() -> str:
     """``source_hash(FITTER_SOURCES)`` as of this process' first fit (after the fitter was
     imported): the code that runs, not what the files hold later."""
-    if not _FITTER_HASH:
-        _FITTER_HASH.append(source_hash(FITTER_SOURCES))
-    return _FITTER_HASH[0]
+    return source_hash(FITTER_SOURCES)
 
 
 def bench_calibration(cfg: BenchConfig, seed: int = 0, verbose: bool = True) -> Calibration:
