@@ -110,7 +110,6 @@ def reach_gf(bench: str, overrides: dict[str, Any] | None = None, seed: int = 0)
     could get out of the catheter on that wall."""
     from shared.units import MM
     from sim.scenarios.setup import bench_with_wall, full_travel_force_gf
-    from sim.scenarios.walls import scenario_wall
     wall = scenario_wall("static-wall", bench)
     cfg = bench_with_wall(variant_bench(bench, overrides), wall.y_mm * MM, wall.tilt_deg)
     return full_travel_force_gf(cfg, 14.0 * MM, REACH_RAMP_MM_S * MM, seed)

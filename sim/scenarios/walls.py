@@ -69,6 +69,7 @@ def scenario_wall(scenario: str, bench: str = "default") -> Wall:
     """The still wall ``scenario`` runs on by default on the named ``bench``."""
     return BENCH_WALLS.get(bench, SCENARIO_WALLS[scenario])
 
+
 HELD_OUT_WALLS: tuple[Wall, ...] = (Wall(24.0, 0.0), Wall(27.5, 8.0), Wall(29.0, -7.0))
 """The three further walls the out-of-sample static-wall check runs on."""
 
