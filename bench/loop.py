@@ -187,7 +187,7 @@ def _hardware_slave(args):
             zaber_binary=None, zaber_ascii=endpoints["links"]["zaber_ascii"], microstep_um=0.1905, stage_poll_hz=50.0,
             stage_timeout_s=STAGE_TIMEOUT_S, netft=endpoints["netft"], camera=endpoints["camera"],
             mm_per_px=cam["mm_per_px"], base_px=[float(v) for v in cam["base_px"]],
-            tip_offset_mm=(setup.catheter.tip_length - setup.catheter.marker_offsets[1]) * 1e3, centerline=False)
+            camera_latency_s=endpoints["camera_latency_s"], tip_offset_mm=(setup.catheter.tip_length - setup.catheter.marker_offsets[1]) * 1e3, centerline=False)
         actuator, tracker, sensor = build_hardware(drivers, cfg)
         sensor.bias()
         worker = False if args.worker == "inline" else args.worker
