@@ -22,3 +22,14 @@ def test_entry_points_reject_bad_input_without_traceback(prog):
     assert out.returncode == 2
     assert "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("latency", ["-0.01", "nan", "0.25"])
+def test_a_camera_latency_out_of_range_is_refused_before_any_device_opens(latency, tmp_path):
+    # the stage port does not exist: a check made after opening it would name the stage instead
+    out = subprocess.run([sys.executable, "-m", "slave.cli", "run", "--zaber-ascii", str(tmp_path / "no-such-pty"),
+                          "--camera", "http://127.0.0.1:9/stream.mjpg", "--mm-per-px", "0.2", "--base-px", "1", "1",
+                          "--camera-latency-s", latency, "--duration", "1"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and "--camera-latency-s" in out.stderr, out.stderr

@@ -157,6 +157,10 @@ def build_hardware(args, cfg):
     axis is the contact direction of the slave's configuration ``cfg``."""
     limits = cfg.limits
     from slave.drivers.stage import StageConfig
+    latency = args.camera_latency_s
+    if not (math.isfinite(latency) and 0.0 <= latency < limits.camera_timeout):  # before any device opens
+        raise UsageError(f"--camera-latency-s: expected 0 <= L < the camera timeout ({limits.camera_timeout:g} s; "
+                         f"a frame that old on arrival is already stale), got {latency!r}")
     if bool(args.zaber_binary) == bool(args.zaber_ascii):
         raise UsageError("hardware: give exactly one of --zaber-binary PORT / --zaber-ascii PORT (or --sim)")
     scfg = StageConfig(port=args.zaber_binary or args.zaber_ascii, microstep_m=args.microstep_um * 1e-6,
@@ -183,10 +187,7 @@ def build_hardware(args, cfg):
         from slave.drivers.camera import CameraTipTracker, CaptureConfig
         source: int | str = int(args.camera) if args.camera.isdigit() else args.camera
         # the camera is opened, decoded and measured in the vision worker process
-        try:
-            capture = CaptureConfig(source=source, stale_after=limits.camera_timeout, latency=args.camera_latency_s)
-        except ValueError as e:
-            raise UsageError(f"--camera-latency-s: {e}") from None
+        capture = CaptureConfig(source=source, stale_after=limits.camera_timeout, latency=latency)
         tracker = CameraTipTracker(capture,
                                    args.mm_per_px, tuple(args.base_px),
                                    tip_offset=args.tip_offset_mm * MM,
