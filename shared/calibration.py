@@ -27,7 +27,8 @@ describes each section)::
      "response": {"lag_s", "creep_frac", "creep_s", "dead_time_s", "fit_rmse"?, "tip_lag_s"?},
      "delay": {"freqs_hz": [...], "delays_s": [...]},
      "wall_friction": mu,
-     "free_tip": {"phi_free": [...], "x": [...], "y": [...]}}
+     "free_tip": {"phi_free": [...], "x": [...], "y": [...]},
+     "force_gain"?: g}
 
 * ``response`` (§6.3.2): the effective handle the static map sees follows the knob d as
   y' = (d − y)/lag_s, z' = (y − z)/creep_s, d_eff = (1 − creep_frac)·y + creep_frac·z, delayed
@@ -41,6 +42,10 @@ describes each section)::
   linearly and held beyond its ends.
 * ``wall_friction``: Coulomb coefficient μ of the tip on the tissue (the lean of the measured
   force about the wall normal while the tip slides).
+* ``force_gain`` (optional, absent: 1): the factor g on the PRB's sensorless force, fitted so
+  that g·F_PRB matches the force sensor over the calibration's sliding presses (the PRB 3R is
+  an approximation of a continuous catheter: on some catheters it reads a few percent high or
+  low, by the same factor on every wall).
 * ``free_tip``: the free tip's position (x, y in m, as the camera sees it, the body's slip in
   the sheath included) against its angle φ (rad, strictly increasing) on the push branch of
   the free-space sweep; the slave's position channel of contact detection projects it on the
@@ -71,6 +76,17 @@ SCHEMA_VERSION = 2
 READABLE_VERSIONS = (1, 2)
 V2_SECTIONS = ("response", "delay", "wall_friction", "free_tip")
 """What version 2 added: a version-1 file lacks these."""
+FORCE_GAIN_RANGE = (0.5, 2.0)
+"""Accepted force gains: beyond them the PRB is not a model of the catheter (refit it)."""
+
+
+def _force_gain(v, where: str) -> float:
+    """``v`` as a force gain (ValueError naming ``where`` unless a number in FORCE_GAIN_RANGE)."""
+    lo, hi = FORCE_GAIN_RANGE
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi:
+        raise ValueError(f"{where} must be a number in [{lo:g}, {hi:g}], got {v!r}")
+    return float(v)
+
 
 _ROOT = "calibration"
 
@@ -462,6 +478,8 @@ class Calibration:
     """Coulomb friction coefficient μ of the tip on the tissue (None: a version-1 file)."""
     free_tip: FreeTipTable | None = None
     """Push-branch free tip position against its angle (None: a version-1 file)."""
+    force_gain: float = 1.0
+    """Factor on the PRB's sensorless force fitted on the sliding presses (1: none fitted)."""
     source: str = ""
     """Free text: where the numbers came from."""
     version: int = field(default=SCHEMA_VERSION)
@@ -488,6 +506,7 @@ class Calibration:
                 raise ValueError(f"{name} must be a {typ.__name__}")
         if self.wall_friction is not None:
             non_negative("wall_friction", self.wall_friction)
+        _force_gain(self.force_gain, "force_gain")
         if self.version not in READABLE_VERSIONS:
             raise ValueError(f"version: unsupported calibration version {self.version!r} "
                              f"(this code reads {', '.join(map(str, READABLE_VERSIONS))})")
@@ -530,6 +549,7 @@ class Calibration:
             "delay": None if self.delay is None else self.delay.to_dict(),
             "wall_friction": self.wall_friction,
             "free_tip": None if self.free_tip is None else self.free_tip.to_dict(),
+            "force_gain": self.force_gain,
         }
 
     @classmethod
@@ -541,7 +561,7 @@ class Calibration:
             raise ValueError(f"{_ROOT}.version: unsupported version {version!r} "
                              f"(this code reads {', '.join(map(str, READABLE_VERSIONS))})")
         required = {"version", "catheter_id", "geometry", "ei", "prb", "handle_map"}
-        optional = {"source", "strain", "free_curvature_ref", "force_index", "tip_compliance"}
+        optional = {"source", "strain", "free_curvature_ref", "force_index", "tip_compliance", "force_gain"}
         if version == SCHEMA_VERSION:
             required |= set(V2_SECTIONS)
         _keys(d, required, _ROOT, optional | set(V2_SECTIONS))
@@ -566,6 +586,7 @@ class Calibration:
         resp, delay, free_tip, mu = (d.get(k) for k in ("response", "delay", "free_tip", "wall_friction"))
         if mu is not None:
             mu = _wrap(f"{_ROOT}.wall_friction", non_negative, "wall_friction", mu)
+        gain = _force_gain(d.get("force_gain", 1.0), f"{_ROOT}.force_gain")
         return cls(
             catheter_id=d["catheter_id"],
             geometry=Geometry.from_dict(d["geometry"], f"{_ROOT}.geometry"),
@@ -580,6 +601,7 @@ class Calibration:
             delay=None if delay is None else DelayTable.from_dict(delay, f"{_ROOT}.delay"),
             wall_friction=None if mu is None else float(mu),
             free_tip=None if free_tip is None else FreeTipTable.from_dict(free_tip, f"{_ROOT}.free_tip"),
+            force_gain=gain,
             source=d.get("source", ""),
             version=int(version),
         )

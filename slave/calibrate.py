@@ -37,6 +37,9 @@ force-deflection samples with camera frames. From it:
       the handle map's free angle reads the rest angles from it.
 5. *Free-space curvature reference*: window-mean curvature of the free frames against handle.
 6. *Force-index Gaussians* (eq 5.10, §5.4): λ of each loaded sample against the reference.
+7. *Force gain* (``fit_force_gain``): the factor on the PRB's sensorless force that matches the
+   force sensor on the sliding presses, each row's free angle predicted as the slave predicts
+   it on line (``press_free_angles``).
 
 ``calibrate_session(path)`` returns the ``shared.calibration.Calibration`` and a report of the
 fit quality (JSON-ready).
@@ -48,19 +51,20 @@ import math
 import sys
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from shared.calibration import (Calibration, CurvatureReference, DelayTable, FreeTipTable, Geometry, PRBParams,
-                                ResponseParams, RestTable, TipComplianceModel)
+from shared.calibration import (FORCE_GAIN_RANGE, Calibration, CurvatureReference, DelayTable, FreeTipTable,
+                                Geometry, PRBParams, ResponseParams, RestTable, TipComplianceModel)
 from shared.models import prb3r
 from shared.models.maps import HandleAngleMap, HysteresisMap
 from shared.units import GF
-from slave.estimation.strain import FIBRE_NAMES, fit_strain_sweep
+from slave.estimation.model import CatheterModel
 from slave.estimation.response import HandleResponse
+from slave.estimation.strain import FIBRE_NAMES, fit_strain_sweep
 from slave.vision.centerline import Centerline, extract_centerline_detailed
 from slave.vision.force_index import (LABELS, WINDOW_MM, ForceRangeClassifier, confusion_matrix, force_index,
                                       force_range_of_newtons, window_mean_curvature)
@@ -99,6 +103,8 @@ class Measured:
     relaxed catheter, knob at rest)."""
     free_slip: float = 0.0
     """The same for the loaded sample's free-space frame, m."""
+    t: float = math.nan
+    """When the row was read (session clock, s; NaN where the session gives no time)."""
 
 
 def _require(d: dict, key: str, where: str):
@@ -298,16 +304,17 @@ def measure_presses(session: dict, free: list[Measured], hmap: HysteresisMap,
         for j, row in enumerate(press["rows"]):
             where = f"session.wall_presses[{i}].rows[{j}]"
             force = np.asarray(row["force"], dtype=float) - drift(row)
+            stamp = float(row["t"]) if "t" in row else math.nan
             if "frame" in row:
                 tip, shape = _see(session, row["frame"], where)
                 slip = 0.0 if ref is None else shape.length_mm * 1e-3 - ref
                 direction = row.get("direction", "push")
                 free_tip = sweep_free_pose(free, float(hmap.angle(float(row["handle"]), direction)))
                 rows.append(Measured(float(row["handle"]), direction, tip, _window(shape, WINDOW_MM),
-                                     force, free_tip=free_tip, shape=shape, slip=slip))
+                                     force, free_tip=free_tip, shape=shape, slip=slip, t=stamp))
             else:
                 rows.append(Measured(float(row["handle"]), row.get("direction", "push"),
-                                     _vector(row["tip"], 3, f"{where}.tip"), None, force))
+                                     _vector(row["tip"], 3, f"{where}.tip"), None, force, t=stamp))
             done += 1
             if progress:
                 progress(done, total, "presses")
@@ -449,6 +456,75 @@ def fit_wall_friction(presses: list[Press]) -> float | None:
         raise ValueError("session.wall_presses: need at least 4 rows above "
                          f"{WALL_FRICTION_MIN_FORCE_GF:g} gf to fit the wall friction")
     return float(math.tan(float(np.median(lean))))
+
+
+PRESS_MOVE_S = 0.1
+"""Time the knob takes between two press rows (0.5 mm at the stage's speed), s: the fitter's
+replay of the knob's staircase moves it right after a row is read and rests it until the next."""
+FORCE_GAIN_MIN_ROWS = 4
+"""Fewest press rows the force gain is fitted from (fewer: no gain, 1)."""
+PLAY_AGREE_RAD = math.radians(0.05)
+"""A press row is on the push branch whatever the play state the press began in when the
+replays from either branch agree on its free angle within this."""
+
+
+def press_free_angles(model: CatheterModel, rows: list[Measured], dt: float = 0.01) -> np.ndarray:
+    """Free angle (rad) that the slave's own prediction gives at each row of one press, the rows
+    in the order they were read (each with its time ``t``): the knob's staircase through the
+    identified lag/creep response and the play between the map's branches, as the estimator
+    follows it on line (the rows are settled: the tip's own lag is spent). A press begins in an
+    unknown play state, so the replay runs twice, from either branch at the first row; rows
+    where the two differ by more than ``PLAY_AGREE_RAD`` are NaN. A row read a few seconds
+    after a knob step is not settled in the creep, so the map's angle at the row's handle would
+    be off by up to a degree."""
+    t = np.array([m.t for m in rows], dtype=float)
+    h = np.array([m.handle for m in rows], dtype=float)
+    knots_t, knots_h = [t[0]], [h[0]]
+    for i in range(1, len(rows)):
+        knots_t += [t[i - 1] + min(PRESS_MOVE_S, 0.5 * (t[i] - t[i - 1])), t[i]]
+        knots_h += [h[i], h[i]]
+    grid = np.arange(t[0], t[-1] + dt, dt)
+    eff = model.response.simulate(grid, np.interp(grid, knots_t, knots_h))
+    runs = []
+    for branch in (1, -1):
+        phi, out = model.free_angle(float(h[0]), branch), np.empty(len(grid))
+        for k, e in enumerate(eff):
+            phi = out[k] = model.free_angle_play(float(e), phi)
+        runs.append(np.interp(t, grid, out))
+    return np.where(np.abs(runs[0] - runs[1]) <= PLAY_AGREE_RAD, runs[0], np.nan)
+
+
+def fit_force_gain(model: CatheterModel, presses: list[Press]) -> tuple[float, dict]:
+    """Factor g on the PRB's sensorless force (``CatheterModel.prb_force``) that best matches the
+    force sensor over the sliding presses: least squares of |F| against g·F_PRB on the push rows
+    above ``WALL_FRICTION_MIN_FORCE_GF``, F_PRB from each row's tip angle, the free angle of
+    ``press_free_angles`` and the measured force's direction. The PRB 3R stands in for a
+    continuous catheter, and on some catheters it reads a few percent high or low on every wall
+    alike. Returns (g, report); g = 1 from fewer than ``FORCE_GAIN_MIN_ROWS`` rows or rows
+    without times (the report says why)."""
+    measured, prb = [], []
+    for press in presses:
+        if len(press.rows) < 2 or not all(math.isfinite(m.t) for m in press.rows):
+            continue
+        for m, phi_free in zip(press.rows, press_free_angles(model, press.rows)):
+            f = float(np.hypot(*m.force))
+            if m.direction != "push" or f <= WALL_FRICTION_MIN_FORCE_GF * GF or not math.isfinite(phi_free):
+                continue
+            e = model.prb_force(float(m.tip[2]), float(phi_free), math.atan2(m.force[1], m.force[0]), m.handle)
+            if math.isfinite(e) and e > 0:
+                measured.append(f)
+                prb.append(e)
+    if len(measured) < FORCE_GAIN_MIN_ROWS:
+        return 1.0, {"gain": 1.0, "rows": len(measured),
+                     "why": f"fewer than {FORCE_GAIN_MIN_ROWS} timed push rows above {WALL_FRICTION_MIN_FORCE_GF:g} gf"}
+    f, e = np.array(measured), np.array(prb)
+    g = float(f @ e / (e @ e))
+    lo, hi = FORCE_GAIN_RANGE
+    if not lo <= g <= hi:
+        raise ValueError(f"session.wall_presses: the PRB reads {1 / g:.2f}x the force sensor on the presses "
+                         f"(gain {g:.3f} outside [{lo:g}, {hi:g}]): it is no model of this catheter")
+    ratio = f / (g * e)
+    return g, {"gain": g, "rows": len(f), "ratio_rms": float(np.sqrt(np.mean((ratio - 1.0) ** 2)))}
 
 
 def fit_free_tip(free: list[Measured]) -> FreeTipTable | None:
@@ -807,6 +883,8 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
         response=response, delay=delay, wall_friction=mu, free_tip=free_tip, strain=strain,
         source=f"catheter-slave calibrate {Path(path).name}: {session.get('source', '')}".strip(),
     )
+    gain, gain_report = fit_force_gain(CatheterModel(cal), presses)
+    cal = replace(cal, force_gain=gain)
     report = {
         "samples": {"free_space": len(free), "loaded": len(loaded)},
         "handle_map": {d: {"r2": b.report.r2, "rmse_deg": math.degrees(b.report.rmse), "n": b.report.n}
@@ -830,6 +908,7 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
         "response": None if response is None else response.to_dict(),
         "delay": delay_rows,
         "wall_friction": mu,
+        "force_gain": gain_report,
         "presses": {"walls": len(presses), "rows": sum(len(p.rows) for p in presses), "prb_rows": len(press_rows),
                     **({"prb": prb_pose_errors(cal.model, press_rows, online_rest(cal, press_rows))} if press_rows else {})},
         "missing": list(cal.missing),
@@ -887,6 +966,10 @@ def format_report(report: dict) -> str:
         lines.append(f"wall friction μ {report['wall_friction']:.3f} ({pr['rows']} rows on {pr['walls']} walls; "
                      f"{pr['prb_rows']} of them in the PRB fit"
                      + (f", tip RMSE {pr['prb']['tip_rmse_mm']:.2f} mm" if "prb" in pr else "") + ")")
+    fg = report.get("force_gain")
+    if fg is not None:
+        lines.append(f"force gain {fg['gain']:.3f} on the PRB's force ({fg['rows']} press rows"
+                     + (f", RMS misfit {100 * fg['ratio_rms']:.1f} %)" if "ratio_rms" in fg else f": {fg['why']})"))
     if report.get("missing"):
         lines.append("not in the session, so not in the file: " + ", ".join(report["missing"]))
     return "\n".join(lines)

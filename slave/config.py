@@ -147,7 +147,7 @@ class Estimation:
     slide_accel_sigma: float = 0.1
     """White-noise acceleration of the tip along the wall in that filter, m/s² (a tip sliding
     at ~30 mm/s turning back at 1-2 Hz)."""
-    friction_play_sigmas: float = 2.5
+    friction_play_sigmas: float = 3.0
     """Half-width of the friction state's play operator, in standard deviations of the
     filtered tip position: the travel back along the wall that turns the friction from one
     cone edge towards the other."""

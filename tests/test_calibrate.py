@@ -276,3 +276,57 @@ def test_press_forces_are_corrected_for_the_sensor_s_thermal_drift(tmp_path):
     assert np.abs(raw).max() > 1.0                  # the drift is there to take out
     assert np.abs(fixed).max() < 0.5
     assert np.allclose(sensor_drift({"rows": []})({"t": 1.0}), 0.0)     # a press without readings: as read
+
+
+def test_press_free_angles_follow_the_creep_of_the_knob_s_staircase(calibrated):
+    """A press row read 3 s after its knob step is not settled in the creep: the fitter's free
+    angle is the map's angle at the effective handle of a staircase through the response,
+    against the creep's closed form z ← h + (z − h)·exp(−Δ/τ) per interval."""
+    from slave.calibrate import PRESS_MOVE_S, Measured, press_free_angles
+    from slave.estimation.model import CatheterModel
+    from slave.estimation.response import HandleResponse
+    model = CatheterModel(load_calibration(calibrated[0]))
+    beta, tau = 0.5, 2.0
+    model.response = HandleResponse(lag_s=1e-4, creep_frac=beta, creep_s=tau)
+    handles = np.array([12.0, 13.5, 15.0, 16.5, 18.0, 19.5]) * 1e-3
+    stamps = 3.0 * np.arange(len(handles))
+    rows = [Measured(h, "push", np.zeros(3), None, t=t) for h, t in zip(handles, stamps)]
+    got = press_free_angles(model, rows, dt=0.002)
+    z, want = handles[0], [math.nan]
+    for i in range(1, len(handles)):
+        z = handles[i] + (z - handles[i]) * math.exp(-(3.0 - PRESS_MOVE_S / 2) / tau)  # the step taken mid-move
+        want.append(model.free_angle((1 - beta) * handles[i] + beta * z, 1))
+    settled = [model.free_angle(h, 1) for h in handles]
+    on_push = np.isfinite(got)
+    assert on_push[-3:].all()                       # the play is taken up within a few rows
+    np.testing.assert_allclose(got[on_push], np.array(want)[on_push], atol=math.radians(0.02))
+    assert (np.abs(np.array(settled) - np.array(want))[on_push] > math.radians(0.3)).all()   # the creep shows
+
+
+def test_the_force_gain_makes_the_model_read_the_true_force_on_a_held_out_wall(calibrated):
+    """The file's force gain, fitted on the session's presses, against the simulator's truth on
+    a wall the session never touched: the model given the true tip angle, free angle and force
+    direction reads the true force within 1.5 % on average, closer than the PRB alone."""
+    from shared.units import GF
+    from sim.config import with_overrides
+    from sim.scenarios.walls import HELD_OUT_WALLS
+    from sim.world import World
+    from slave.estimation.model import CatheterModel
+    cal = load_calibration(calibrated[0])
+    assert calibrated[1]["force_gain"]["rows"] >= 4 and cal.force_gain != 1.0
+    model = CatheterModel(cal)
+    cfg = load_bench_config()
+    world = World(with_overrides(cfg, HELD_OUT_WALLS[0].overrides(cfg.tissue.point[0])), seed=7, handle0=0.014)
+    ratios, prb_ratios = [], []
+    for h_mm in np.arange(16.0, 21.01, 1.0):
+        world.command_stage(h_mm * 1e-3)
+        world.advance(world.t + 8.0)                # settled in the creep
+        tr = world.truth()
+        if tr.force_magnitude < 5 * GF:
+            continue
+        d = math.atan2(tr.contact_force[1], tr.contact_force[0])
+        ratios.append(model.force(tr.tip[2], tr.free_tip_angle, d, tr.handle) / tr.force_magnitude)
+        prb_ratios.append(model.prb_force(tr.tip[2], tr.free_tip_angle, d, tr.handle) / tr.force_magnitude)
+    assert len(ratios) >= 3
+    assert abs(np.mean(ratios) - 1.0) < 0.015
+    assert abs(np.mean(ratios) - 1.0) < abs(np.mean(prb_ratios) - 1.0)

@@ -13,7 +13,7 @@ the same units (m, rad, N, N·m, s):
   branch, blended toward the pull branch's as the play state at ``handle`` moves from the
   push to the pull branch), else the tip-moment distribution;
 * ``force(phi, phi_free, direction)`` — the sensorless force of ch. 3/4/6 (signed: < 0 when
-  the observed angle would need a pull);
+  the observed angle would need a pull), times the calibration's ``force_gain``;
 * ``free_tip(phi_free)`` — free-space tip pose, and ``angle_for_normal_shift`` — the free
   angle that moves the free tip by a given distance along a direction (motion compensation);
 * ``measured_free_position(phi_free, direction)`` — where the camera saw the free tip along a
@@ -54,6 +54,8 @@ class CatheterModel:
         resp = getattr(calibration, "response", None)
         # no response in the file (version 1): the tip follows the map at once
         self.response = HandleResponse() if resp is None else HandleResponse.from_dict(resp.to_dict())
+        self.force_gain = float(getattr(calibration, "force_gain", 1.0))
+        """Factor on the PRB's force fitted against the force sensor on the sliding presses."""
         self.wall_friction = float(getattr(calibration, "wall_friction", None) or 0.0)
         """Coulomb coefficient μ of the tip on the tissue (0 when the calibration has none)."""
         self.free_tip_table = getattr(calibration, "free_tip", None)
@@ -116,6 +118,10 @@ class CatheterModel:
         """Signed |F| (N) along ``direction`` (rad) turning the tip bent to ``phi_free`` into
         ``phi``; NaN when no stable equilibrium explains the angle. With ``handle`` (m) the
         free configuration follows the play state between the knob branches."""
+        return self.force_gain * self.prb_force(phi, phi_free, direction, handle)
+
+    def prb_force(self, phi: float, phi_free: float, direction: float, handle: float | None = None) -> float:
+        """``force`` before the calibration's ``force_gain`` (N): the PRB's own figure."""
         rest = self.free_configuration(phi_free, handle)
         return float(self.prb.force_from_angle(phi, 0.0, direction, errors="nan", rest=rest))
 
