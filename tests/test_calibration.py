@@ -1,5 +1,6 @@
 """Calibration file: versioned JSON, round trip, validation with the key named."""
 import json
+import math
 
 import numpy as np
 import pytest
@@ -107,6 +108,8 @@ def test_force_index_vector_means():
     (lambda d: d["response"].update(creep_frac=1.5), "calibration.response: creep_frac"),
     (lambda d: d["delay"].update(freqs_hz=[0.1, 0.1, 2.0]), "calibration.delay: freqs_hz"),
     (lambda d: d.update(wall_friction=-0.1), "calibration.wall_friction"),
+    (lambda d: d.update(force_gain=0.3), "calibration.force_gain"),
+    (lambda d: d.update(force_gain=True), "calibration.force_gain"),
     (lambda d: d["free_tip"].update(y=[0.0]), "calibration.free_tip"),
     (lambda d: d.update(colour="red"), "calibration: unknown colour"),
     (lambda d: d["geometry"].update(diameter=0.0), "calibration.geometry: diameter"),
@@ -183,6 +186,21 @@ def test_an_older_file_loads_and_names_what_it_lacks(tmp_path):
     from slave.estimation.model import CatheterModel
     m = CatheterModel(cal)
     assert m.response.lag_s == 0.0 and m.wall_friction == 0.0 and m.measured_free_position(0.5, 0.0) is None
+
+
+def test_the_force_gain_round_trips_defaults_to_1_and_scales_the_model_s_force():
+    from dataclasses import replace
+    from slave.estimation.model import CatheterModel
+    d = _full().to_dict()
+    d.pop("force_gain")
+    assert Calibration.from_dict(d).force_gain == 1.0            # a file from before the gain
+    cal = replace(_full(), force_gain=0.9)
+    assert from_json(to_json(cal)).force_gain == 0.9
+    m, m1 = CatheterModel(cal), CatheterModel(_full())
+    phi_free = m.free_angle(0.015, 1)
+    f1 = m1.force(phi_free - 0.05, phi_free, -np.pi / 2, 0.015)
+    assert math.isfinite(f1) and m.force(phi_free - 0.05, phi_free, -np.pi / 2, 0.015) == pytest.approx(0.9 * f1)
+    assert m.prb_force(phi_free - 0.05, phi_free, -np.pi / 2, 0.015) == pytest.approx(f1)
 
 
 def test_a_current_file_must_name_every_section():
