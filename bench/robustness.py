@@ -23,7 +23,8 @@ code, ``sim.scenarios.calibration``, cached):
   wrong calibration costs); omitted on the default bench itself.
 * ``recovered``: what the variant's own calibration recovered of its parameters beside the
   variant file's truth (EI, base rotation and slip stiffness of the tip compliance, the response's
-  lag and creep, wall friction) and of its free-space behaviour beside the plant's own quasi-static
+  lag and creep, wall friction; ``force_gain``, the factor fitted on the PRB's force, has no
+  counterpart in the plant) and of its free-space behaviour beside the plant's own quasi-static
   sweep (``sim.experiments.static_sweep``): the handle map's angle RMSE over the sweep, the peak
   angle and the half-width of the push/pull loop at mid angle.
 * ``effects`` (``--effects``): the ``own`` figures again with each of the variant's effects
@@ -157,6 +158,7 @@ def recovered(bench: str, overrides: dict[str, Any] | None = None) -> dict[str, 
         "base_slip_stiffness_n_per_m": _pair(_inverse_stiffness(tc.slip_m_per_n) if tc else None,
                                              cat.base_slip_stiffness),
         "wall_friction": _pair(cal.wall_friction, cfg.tissue.friction),
+        "force_gain": cal.force_gain,
     }
     if cal.response is not None:
         out["lag_s"] = _pair(cal.response.lag_s, act.lag_s)
