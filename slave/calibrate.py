@@ -485,12 +485,8 @@ def press_free_angles(model: CatheterModel, rows: list[Measured], dt: float = 0.
         knots_h += [h[i], h[i]]
     grid = np.arange(t[0], t[-1] + dt, dt)
     eff = model.response.simulate(grid, np.interp(grid, knots_t, knots_h))
-    runs = []
-    for branch in (1, -1):
-        phi, out = model.free_angle(float(h[0]), branch), np.empty(len(grid))
-        for k, e in enumerate(eff):
-            phi = out[k] = model.free_angle_play(float(e), phi)
-        runs.append(np.interp(t, grid, out))
+    runs = [np.interp(t, grid, play_angles(model.hmap, eff, model.free_angle(float(h[0]), branch)))
+            for branch in (1, -1)]
     return np.where(np.abs(runs[0] - runs[1]) <= PLAY_AGREE_RAD, runs[0], np.nan)
 
 
