@@ -181,6 +181,10 @@ def load_session(path: str | Path) -> dict:
             _vector(_require(row, "force", f"{w}.rows[{j}]"), 2, f"{w}.rows[{j}].force")
             if "t" in row:
                 _number(row["t"], f"{w}.rows[{j}].t")
+                prev = press["rows"][j - 1] if j else None
+                if prev is not None and "t" in prev and not row["t"] > prev["t"]:
+                    raise ValueError(f"{w}.rows[{j}].t must be later than rows[{j - 1}].t (the rows in the order "
+                                     f"they were read), got {row['t']!r} after {prev['t']!r}")
             if "frame" not in row and "tip" not in row:
                 raise ValueError(f"{w}.rows[{j}] needs a 'frame' or a measured 'tip'")
         for j, ref in enumerate(press.get("unloaded") or []):

@@ -217,6 +217,17 @@ def test_every_press_row_needs_a_frame_or_a_tip(tmp_path, session):
         load_session(bad)
 
 
+def test_press_rows_must_be_in_the_order_they_were_read(tmp_path, session):
+    """The force gain replays each press's knob staircase from its rows' times."""
+    data = json.loads(session.read_text())
+    press = next(p for p in data["wall_presses"] if len(p["rows"]) > 2)
+    press["rows"][2]["t"] = press["rows"][1]["t"]
+    bad = tmp_path / "s.json"
+    bad.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=r"rows\[2\]\.t must be later than rows\[1\]\.t"):
+        load_session(bad)
+
+
 def test_a_version_1_session_calibrates_without_the_version_2_models(tmp_path, session):
     data = json.loads(session.read_text())
     data["version"] = 1
