@@ -17,6 +17,12 @@ Each lease request carries the master's send time and its estimate of its clock 
 slave's (:mod:`master.clocksync`), so the slave judges target ages on its own clock. A first
 command acquires the lease if that has not been done (waiting for it); a first streamed target
 starts acquiring it in the background (the sender's loop never waits).
+
+A command is sent again, with the same ``seq`` and a fresh ``stamp``, until the slave's
+``measured.command_seq`` shows it arrived (a lossy link such as Zenoh over UDP may drop one
+message): the slave's sequence check acts on the first copy that arrives and refuses the
+others as out of order (counted like any refusal), so a command acts once. A newer command replaces an unacknowledged one; after
+``COMMAND_ACK_TIMEOUT_S`` the link gives up and counts it in ``stats.commands_unacknowledged``.
 """
 from __future__ import annotations
 
@@ -43,6 +49,10 @@ EXCHANGE_TIMEOUT_S = 0.5
 """One lease exchange is given up (and retried) after this long: a request or reply may be lost."""
 RETRY_AFTER_S = 1.0
 """After a refused or unanswered lease request, sending does not ask again for this long."""
+COMMAND_RESEND_MIN_S = 0.1
+"""An unacknowledged command is sent again after this long, or three round trips if longer."""
+COMMAND_ACK_TIMEOUT_S = 2.0
+"""A command not acknowledged within this long is given up (and counted)."""
 
 
 def live_slaves(session, timeout: float = 1.0) -> list[str]:
@@ -79,6 +89,10 @@ class LinkStats:
     """Measured messages missing from the sequence."""
     malformed: int = 0
     events: int = 0
+    commands_resent: int = 0
+    """Copies of commands sent again because no acknowledgement had come."""
+    commands_unacknowledged: int = 0
+    """Commands given up after ``COMMAND_ACK_TIMEOUT_S`` without an acknowledgement."""
 
 
 class MasterLink:
@@ -116,6 +130,12 @@ class MasterLink:
         self.events: deque[dict] = deque(maxlen=1000)
         self.stats = LinkStats()
         self._sent: dict[int, float] = {}
+        self._pending_command: dict | None = None
+        """The newest unacknowledged command: ``msg``, ``first`` and ``last`` send (monotonic s)."""
+        self._command_answered: int | None = None
+        self._commands_acked: deque[int] = deque(maxlen=64)
+        self._command_cv = threading.Condition()
+        self._resender: threading.Thread | None = None
         self.rtt: deque[float] = deque(maxlen=rtt_history)
         """Network round trips, s (dwell removed)."""
         self.rtt_raw: deque[float] = deque(maxlen=rtt_history)
@@ -267,12 +287,46 @@ class MasterLink:
         return msg
 
     def send_command(self, command: str) -> dict:
+        """Send a discrete command (``enable``, ``disable``, ``estop``, ``reset``); it is sent
+        again until acknowledged (see the module's docstring). Returns the message sent."""
         self._ensure_lease(wait=True)
         msg = self._seq.stamp("command", {"command": command, "lease": self.holder})
+        self._put_command(msg)
+        now = time.monotonic()
+        with self._command_cv:
+            self._pending_command = {"msg": msg, "first": now, "last": now}
+        if self._resender is None or not self._resender.is_alive():
+            self._resender = threading.Thread(target=self._resend_commands, name="command-resend", daemon=True)
+            self._resender.start()
+        return msg
+
+    def wait_command_acked(self, msg: dict, timeout: float) -> bool:
+        """Wait until the slave has answered ``msg`` (a :meth:`send_command` result: acted on it
+        or refused it, the refusal on ``slave/event``); True when it has."""
+        with self._command_cv:
+            return self._command_cv.wait_for(lambda: msg["seq"] in self._commands_acked, timeout)
+
+    def _put_command(self, msg: dict) -> None:
         payload = encode("command", msg)
         self._pub_command.put(payload)
         self._record("master/command", payload)
-        return msg
+
+    def _resend_commands(self) -> None:
+        while not self._stop.wait(0.02):
+            now = time.monotonic()
+            interval = max(COMMAND_RESEND_MIN_S, 3.0 * self.rtt[-1]) if self.rtt else COMMAND_RESEND_MIN_S
+            with self._command_cv:
+                p = self._pending_command
+                if p is None or now - p["last"] < interval:
+                    continue
+                if now - p["first"] > COMMAND_ACK_TIMEOUT_S:
+                    self._pending_command = None
+                    self.stats.commands_unacknowledged += 1
+                    continue
+                p["last"] = now
+                msg = {**p["msg"], "stamp": self.clock()}  # same seq: the slave acts on one copy
+            self.stats.commands_resent += 1
+            self._put_command(msg)
 
     def send_raw(self, channel: str, payload: bytes) -> None:
         """Put an arbitrary payload on a master channel (tests and tools; no validation), reliably."""
@@ -350,6 +404,15 @@ class MasterLink:
         if self._last_measured_seq is not None and seq > self._last_measured_seq + 1:
             self.stats.measured_gaps += seq - self._last_measured_seq - 1
         self._last_measured_seq = seq
+        command_seq = msg.get("command_seq")
+        if command_seq is not None and command_seq != self._command_answered:
+            self._command_answered = command_seq  # another master's refused command may show here
+            with self._command_cv:
+                p = self._pending_command
+                if p is not None and command_seq == p["msg"]["seq"]:
+                    self._pending_command = None
+                    self._commands_acked.append(command_seq)
+                    self._command_cv.notify_all()
         acked = msg.get("servo_seq")
         if acked is not None and acked != self._last_acked:
             self._last_acked = acked
@@ -400,6 +463,8 @@ class MasterLink:
             self._acquirer.join(timeout=3.0)
         if self._renewer is not None:
             self._renewer.join(timeout=2.0)
+        if self._resender is not None:
+            self._resender.join(timeout=1.0)
         if self.lease_granted:
             try:
                 self._lease_exchange("release", 0.5)

@@ -119,6 +119,9 @@ class SlaveEndpoint:
         self.servo_received = 0
         self.inputs_rejected = 0
         self._last_servo: tuple[int, float] | None = None  # (seq, receipt time on clock)
+        self._last_command_seq: int | None = None
+        """The newest command answered (acted on or refused, with the reason on ``slave/event``):
+        the master's acknowledgement."""
         self.master_alive = False
         self.loop_stats: dict | None = None
         """The control loop's recent statistics (``RateLoop.recent_stats``), published as
@@ -179,7 +182,7 @@ class SlaveEndpoint:
             with self._lock:
                 cmd = self.validator.command(payload)
         except Rejected as exc:
-            self._inbox.append(("rejected", f"master/command {exc}", now, "master/command", payload))
+            self._inbox.append(("rejected", f"master/command {exc}", now, "master/command", payload, exc.seq))
             return
         except Exception as exc:
             self._inbox.append(("rejected", f"master/command internal: {type(exc).__name__}", now,
@@ -294,11 +297,14 @@ class SlaveEndpoint:
                               None if accepted else core.last_rejection)
             elif kind == "command":
                 refused = core.submit_command(item[1], now)
+                self._last_command_seq = item[1].seq
                 if rec is not None:
                     rec.input("master/command", item[2], item[3], refused is None, refused)
             elif kind == "rejected":
                 self.inputs_rejected += 1
                 core.note_rejected(item[1], now)
+                if len(item) > 5 and item[5] is not None:
+                    self._last_command_seq = item[5]  # a command answered by its refusal
                 if rec is not None:
                     rec.input(item[3], item[2], item[4], False, item[1])
             elif kind == "master_lost":
@@ -375,6 +381,7 @@ class SlaveEndpoint:
         # a client compare the estimate with a reference at the right time on any clock
         measured["tip_age"] = now - state.tip_stamp if state.tip_stamp is not None else None
         measured["servo_received"] = self.servo_received
+        measured["command_seq"] = self._last_command_seq
         measured["master_alive"] = self.master_alive
         if self.loop_stats is not None:
             measured["loop"] = self.loop_stats
@@ -405,3 +412,4 @@ class SlaveEndpoint:
         self._session_token.undeclare()
         for p in (self._pub_measured, self._pub_feedback, self._pub_shape, self._pub_event, self._pub_lease):
             p.undeclare()
+

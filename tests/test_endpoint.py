@@ -210,6 +210,46 @@ def test_session_works_through_30ms_jittery_lossy_link_stale_rejected_limits_hol
             session.close()
 
 
+def test_a_command_lost_on_the_link_is_resent_until_answered_and_acts_once():
+    """Zenoh over UDP is best effort: a command dropped on the way is sent again (same seq)
+    until the slave's ``command_seq`` answers it; a refused command is answered too (no resend
+    storm); a command nobody answers is given up and counted."""
+    port, pport = free_port(2), free_port(2)
+    with SlaveProc(f"udp/127.0.0.1:{port}") as slave, \
+            LinkProxy(f"127.0.0.1:{pport}", f"127.0.0.1:{port}", "udp") as proxy:
+        session, link = master(f"udp/127.0.0.1:{pport}", wait=15.0)
+        try:
+            link.acquire()
+            proxy.cut()  # the first copy of the command is dropped for certain
+            msg = link.send_command("enable")
+            time.sleep(0.05)
+            proxy.restore()
+            assert link.wait_command_acked(msg, 3.0)
+            assert proxy.stats.dropped_cut > 0 and link.stats.commands_resent >= 1
+            assert wait_for(lambda: measured(link)["enabled"], 2.0, 0.02)
+            enabled_events = [e for e in link.events if e["kind"] == "command" and e["reason"] == "enabled"]
+            assert len(enabled_events) == 1, enabled_events  # acted on once
+            # refused (e-stop latched): answered by the refusal, not resent
+            stop = link.send_command("estop")
+            assert link.wait_command_acked(stop, 3.0)
+            resent = link.stats.commands_resent
+            refused = link.send_command("enable")
+            assert link.wait_command_acked(refused, 3.0)
+            time.sleep(0.3)
+            assert link.stats.commands_resent == resent
+            assert measured(link)["enabled"] is False and measured(link)["faults"]
+            # no answer at all: given up after COMMAND_ACK_TIMEOUT_S and counted
+            from master.link import COMMAND_ACK_TIMEOUT_S
+            proxy.cut()
+            lost = link.send_command("reset")
+            assert not link.wait_command_acked(lost, COMMAND_ACK_TIMEOUT_S + 0.5)
+            assert wait_for(lambda: link.stats.commands_unacknowledged == 1, 1.0, 0.02)
+            proxy.restore()
+        finally:
+            link.close()
+            session.close()
+
+
 def test_hardware_composition_drives_the_emulated_bench(tmp_path):
     """``catheter-slave`` with device options: Zaber binary stage on a pty and Net F/T over UDP,
     both served by ``catheter-sim bench``; the master's target moves the emulated stage."""

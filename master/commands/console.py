@@ -166,6 +166,8 @@ def run(args) -> int:
             "rtt_p50_us": float(np.percentile(rtt, 50)) if rtt.size else None,
             "rtt_p99_us": float(np.percentile(rtt, 99)) if rtt.size else None,
             "commands": [c for _, c in stats.commands], "overruns": stats.overruns,
+            "commands_resent": link.stats.commands_resent,
+            "commands_unacknowledged": link.stats.commands_unacknowledged,
             "slave_lost": link.slave_lost_count,
             "inbound_rejected": link.inbound.rejected,
             "slave_insecure": link.slave_insecure,

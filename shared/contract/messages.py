@@ -32,12 +32,14 @@ MAX_LEASE_CHARS = 64           # a lease holder id (the master's random id)
 
 
 class Rejected(ValueError):
-    """A received message failed validation; ``reason`` is a short machine-readable cause."""
+    """A received message failed validation; ``reason`` is a short machine-readable cause,
+    ``seq`` the message's sequence number when it was well formed enough to have one."""
 
-    def __init__(self, reason: str, detail: str = ""):
+    def __init__(self, reason: str, detail: str = "", seq: int | None = None):
         super().__init__(f"{reason}: {detail}" if detail else reason)
         self.reason = reason
         self.detail = detail
+        self.seq = seq
 
 
 _num = {"type": "number"}
@@ -105,6 +107,7 @@ MEASURED = _schema(
         "servo_seq": {"type": ["integer", "null"]},
         "servo_dwell": _nullable_num,
         "servo_received": {"type": "integer", "minimum": 0},
+        "command_seq": {"type": ["integer", "null"]},
         "tip_age": _nullable_num,
         "force_estimate_sigma": {"type": ["number", "null"], "minimum": 0.0},
         "force_estimate_reason": {"type": ["string", "null"]},

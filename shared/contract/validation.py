@@ -74,7 +74,11 @@ class InboundValidator:
     def command(self, payload: bytes) -> Command:
         """Validate a ``master/command`` payload."""
         msg = decode("command", payload)
-        self._check_time_and_seq("command", msg)
+        try:
+            self._check_time_and_seq("command", msg)
+        except Rejected as exc:
+            exc.seq = int(msg["seq"])  # well formed: the refusal answers this command
+            raise
         return Command(command=CommandKind(msg["command"]), seq=int(msg["seq"]), stamp=float(msg["stamp"]),
                        lease=msg.get("lease"))
 
