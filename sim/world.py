@@ -148,6 +148,8 @@ class World:
         self._stage_vel = 0.0
         self._stage_target = float(handle0)
         self._stage_speed = a.max_speed
+        self._stage_driven = False
+        """True once an external carriage drives the stage (``drive_stage``)."""
         self._q = self.rod.free_angles(self.chain.alpha(), float(self.chain.slip0))
         self._force = np.zeros(2)
         self._contact_state = None
@@ -185,9 +187,15 @@ class World:
         every = self._rod_every
         dt = self._step
         fps = self.cfg.camera.fps
+        if self._stage_driven and n > 0:  # the carriage's travel, spread evenly over the steps
+            drive_step = (self._stage_target - self._stage_pos) / n
+            self._stage_vel = drive_step / dt
         for _ in range(max(n, 0)):
-            self._stage_pos, self._stage_vel = stage_step_scalar(self._stage_pos, self._stage_vel, self._stage_target,
-                                                                 self._stage_speed, amax, dt)
+            if self._stage_driven:
+                self._stage_pos += drive_step
+            else:
+                self._stage_pos, self._stage_vel = stage_step_scalar(self._stage_pos, self._stage_vel,
+                                                                     self._stage_target, self._stage_speed, amax, dt)
             self._k += 1
             self.t = self._k * dt
             if self._k % every == 0:
@@ -313,10 +321,22 @@ class World:
         """(position m, velocity m/s, target m) of the stage now."""
         return self._stage_pos, self._stage_vel, self._stage_target
 
+    def drive_stage(self, position: float) -> None:
+        """Move the stage rigidly with an external carriage (an emulated Zaber stage, which has
+        speed and acceleration limits of its own): the next ``advance`` takes it to
+        ``position`` (m, clamped to the travel) in equal steps, and it rests there after. The
+        World's own stage law (``command_stage``) would add a second lag that no bench has: a
+        follower with the same limits trails a carriage near those limits by a good part of a
+        millimetre, and the slave, reading the carriage, would misjudge the knob by that much."""
+        a = self.cfg.actuation
+        self._stage_driven = True
+        self._stage_target = min(max(float(position), a.stage_min), a.stage_max)
+
     def command_stage(self, target: float, speed: float | None = None) -> None:
         """Track ``target`` (m, clamped to the travel) at ≤ ``speed`` (m/s, capped at the limit;
-        None keeps the current speed)."""
+        None keeps the current speed) with the World's own stage law (ends ``drive_stage``)."""
         a = self.cfg.actuation
+        self._stage_driven = False
         self._stage_target = min(max(float(target), a.stage_min), a.stage_max)
         if speed is not None:
             self._stage_speed = min(float(speed), a.max_speed)

@@ -218,3 +218,46 @@ def test_rendered_camera_hands_over_frames_the_slave_frame_path_measures(cfg):
     w.camera.fail()
     with pytest.raises(DeviceError):
         tracker.latest()
+
+
+def test_an_emulated_stage_carries_the_knob_rigidly(cfg):
+    """Behind the hardware emulators the knob rides the emulated Zaber carriage (which has its
+    own speed and acceleration limits): the World's handle is where the carriage is, at every
+    1 kHz sync, not a second follower trailing it."""
+    from sim.emulators.force_source import WorldWrench
+    from sim.emulators.stage import StageModel, StageSpec
+    spec = StageSpec()
+    w = World(cfg, seed=0)
+    stage = StageModel(spec, now=0.0)
+    start = w.stage_state()[0]
+    stage.set_position(start / spec.microstep_m, 0.0)
+    stage.set_speed(0.02 / spec.microstep_m)
+    stage.set_accel(0.2 / spec.microstep_m)
+    bench = WorldWrench(w, stage)
+    bench.sync(0.0)
+    gaps, travel = [], []
+    for k in range(1, 3001):  # the carriage reverses between two targets 3 mm apart, at its limits
+        t = k * 1e-3
+        if k % 400 == 1:
+            stage.move_absolute((start + (3e-3 if (k // 400) % 2 == 0 else 0.0)) / spec.microstep_m, t)
+        bench.sync(t)
+        gaps.append(w.stage_state()[0] - stage.position_m)
+        travel.append(stage.velocity * spec.microstep_m * 1e-3)
+    assert max(abs(g) for g in gaps) <= max(abs(v) for v in travel) + 1e-9  # within one step's travel
+    assert max(abs(v) for v in travel) > 1e-5  # and it did move at speed (≥ 10 mm/s)
+    # the World's own stage law fed the same carriage would trail it (why drive_stage exists)
+    w2 = World(cfg, seed=0)
+    lag = []
+    stage2 = StageModel(spec, now=0.0)
+    stage2.set_position(start / spec.microstep_m, 0.0)
+    stage2.set_speed(0.02 / spec.microstep_m)
+    stage2.set_accel(0.2 / spec.microstep_m)
+    for k in range(1, 3001):
+        t = k * 1e-3
+        if k % 400 == 1:
+            stage2.move_absolute((start + (3e-3 if (k // 400) % 2 == 0 else 0.0)) / spec.microstep_m, t)
+        stage2.update(t)
+        w2.command_stage(stage2.position_m, cfg.actuation.max_speed)
+        w2.advance(t)
+        lag.append(abs(w2.stage_state()[0] - stage2.position_m))
+    assert max(lag) > 10 * max(abs(g) for g in gaps)

@@ -115,7 +115,7 @@ def _force_source(args: argparse.Namespace, stage: StageModel) -> tuple[ForceSou
     world = World(bench_from_args(args), seed=args.seed,
                   motion=tissue_motion(args.tissue_motion, args.tissue_amplitude_mm, args.tissue_freq_hz,
                                        args.tissue_resp_mm, args.tissue_resp_hz))
-    return WorldWrench(world, stage, max_speed=world.cfg.actuation.max_speed), "sim.world.World force sensor"
+    return WorldWrench(world, stage), "sim.world.World force sensor"
 
 
 def _camera(source: WorldWrench, clock, port: int, seed: int):

@@ -80,18 +80,16 @@ class SpringWall:
 class WorldWrench:
     """The simulated bench behind the emulated devices.
 
-    :meth:`sync` commands the World's handle to the emulated stage's position (offset by
+    :meth:`sync` moves the World's handle rigidly with the emulated stage's carriage (offset by
     ``handle_offset_m``) and advances the World to the elapsed time; every device backed by the
     World (the force box here, the camera stream beside it) syncs it under :attr:`lock` before
     reading it. The wrench is the World force sensor's latest reading (planar fx, fy, fz and tz).
     """
 
-    def __init__(self, world: Any, stage: StageModel, handle_offset_m: float = 0.0,
-                 max_speed: float = 0.02) -> None:
+    def __init__(self, world: Any, stage: StageModel, handle_offset_m: float = 0.0) -> None:
         self.world = world
         self.stage = stage
         self.handle_offset_m = handle_offset_m
-        self.max_speed = max_speed
         self._t0: float | None = None
         self.lock = threading.RLock()
         self._last: Sequence[float] = (0.0,) * 6
@@ -106,7 +104,7 @@ class WorldWrench:
             if sim_t - self.world.t <= lead:
                 return
             self.stage.update(t)
-            self.world.actuator.command(self.stage.position_m + self.handle_offset_m, self.max_speed)
+            self.world.drive_stage(self.stage.position_m + self.handle_offset_m)  # the knob rides the carriage
             self.world.advance(sim_t)
 
     def wrench(self, t: float) -> Sequence[float]:
