@@ -31,7 +31,8 @@ and implement the slave's device interfaces structurally:
   the slave's vision returns from such frames (see :class:`SimTipTracker`).
 
 The twins read and drive the bench through the World's public interface (``stage_state``,
-``command_stage``, ``contact_force``, ``rod_state``, ``markers``, ``tissue_marker``, ``render``). The stage and
+``command_stage``, ``contact_force``, ``rod_state``, ``markers``, ``tissue_marker``, ``render``); behind the
+hardware emulators ``drive_stage`` moves the knob with the emulated carriage instead. The stage and
 the camera clock run at the 1 ms step; the wire chain advances with the rod (it is smooth on
 that scale); force-sensor samples are computed when read, on their 1 kHz grid. Each twin has
 ``fail(reason)`` to make it raise :class:`shared.devices.DeviceError` (a lost device), for
