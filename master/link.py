@@ -7,7 +7,9 @@ channel and ``alive/slave``, and keeps the newest of each. Every message in and 
 ``on_message(channel, stamp_ns, payload)`` (the session log). Link latency is the
 servo → measured round trip: the slave echoes the newest servo ``seq`` it acted on and how
 long it held it before publishing (``servo_dwell``), so the network round trip is
-``receipt − send − dwell``.
+``receipt − send − dwell``. A gap in the measured stream is filled from the slave's
+``slave/measured_history`` (a query off the callback thread); the recovered messages go to the
+log just before the one that revealed the gap, so the log reads in sequence.
 
 Commanding needs the slave's lease (:mod:`slave.lease`): :meth:`MasterLink.acquire` asks for it
 on ``master/lease`` and waits for the answer on ``slave/lease`` (a refusal raises :class:`LeaseRefused` naming who commands), a thread renews it every quarter of
@@ -53,6 +55,8 @@ COMMAND_RESEND_MIN_S = 0.1
 """An unacknowledged command is sent again after this long, or three round trips if longer."""
 COMMAND_ACK_TIMEOUT_S = 2.0
 """A command not acknowledged within this long is given up (and counted)."""
+RECOVERY_TIMEOUT_S = 0.5
+"""How long a ``slave/measured_history`` query for a gap's messages may take."""
 
 
 def live_slaves(session, timeout: float = 1.0) -> list[str]:
@@ -86,7 +90,9 @@ Recorder = Callable[[str, int, bytes], None]
 class LinkStats:
     measured_received: int = 0
     measured_gaps: int = 0
-    """Measured messages missing from the sequence."""
+    """Measured messages missing from the sequence (and not recovered from the slave's history)."""
+    measured_recovered: int = 0
+    """Measured messages missed on the link and fetched from ``slave/measured_history``."""
     malformed: int = 0
     events: int = 0
     commands_resent: int = 0
@@ -136,6 +142,11 @@ class MasterLink:
         self._commands_acked: deque[int] = deque(maxlen=64)
         self._command_cv = threading.Condition()
         self._resender: threading.Thread | None = None
+        self._gaps: deque[tuple[int, int, int]] = deque(maxlen=64)
+        """Gaps to fetch from the slave's history: (first seq, last seq, log time ns of the next)."""
+        self._gaps_cv = threading.Condition()
+        self._gaps_in_flight = 0
+        self._recoverer: threading.Thread | None = None
         self.rtt: deque[float] = deque(maxlen=rtt_history)
         """Network round trips, s (dwell removed)."""
         self.rtt_raw: deque[float] = deque(maxlen=rtt_history)
@@ -334,9 +345,12 @@ class MasterLink:
         self.session.put(f"{self.keys.prefix}/{channel}", payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
     # ------------------------------------------------------------------ in
-    def _record(self, channel: str, payload: bytes) -> None:
+    def _record(self, channel: str, payload: bytes, stamp_ns: int | None = None) -> int:
+        """Log a message (at ``stamp_ns``, default now); returns the log time used, ns."""
+        stamp_ns = time.time_ns() if stamp_ns is None else stamp_ns
         if self.on_message is not None:
-            self.on_message(channel, time.time_ns(), payload)
+            self.on_message(channel, stamp_ns, payload)
+        return stamp_ns
 
     def _on_sample(self, sample) -> None:
         t = time.perf_counter()
@@ -353,12 +367,12 @@ class MasterLink:
                 self.stats.malformed += 1
             return
         name = channel.split("/", 1)[1]
-        self._record(channel, payload)
+        logged_ns = self._record(channel, payload)
         with self._lock:
             self.latest[name] = msg
             self.received_at[name] = time.monotonic()
             if name == "measured":
-                self._on_measured(msg, t)
+                self._on_measured(msg, t, logged_ns)
             elif name == "lease":
                 self._on_lease_reply(msg)
             elif name == "event":
@@ -398,11 +412,12 @@ class MasterLink:
             self._record("master/event", json.dumps(ev).encode())
         return out
 
-    def _on_measured(self, msg: dict, t: float) -> None:
+    def _on_measured(self, msg: dict, t: float, logged_ns: int) -> None:
         self.stats.measured_received += 1
         seq = msg["seq"]
         if self._last_measured_seq is not None and seq > self._last_measured_seq + 1:
             self.stats.measured_gaps += seq - self._last_measured_seq - 1
+            self._fetch_gap(self._last_measured_seq + 1, seq - 1, logged_ns)
         self._last_measured_seq = seq
         command_seq = msg.get("command_seq")
         if command_seq is not None and command_seq != self._command_answered:
@@ -421,6 +436,61 @@ class MasterLink:
                 raw = t - sent
                 self.rtt_raw.append(raw)
                 self.rtt.append(max(raw - float(msg.get("servo_dwell") or 0.0), 0.0))
+
+    def _fetch_gap(self, first: int, last: int, next_logged_ns: int) -> None:
+        """Queue a gap for the recovery thread (a query must not run on Zenoh's callback thread)."""
+        with self._gaps_cv:
+            self._gaps.append((first, last, next_logged_ns))
+            self._gaps_cv.notify()
+        if self._recoverer is None or not self._recoverer.is_alive():
+            self._recoverer = threading.Thread(target=self._recover_gaps, name="measured-recovery", daemon=True)
+            self._recoverer.start()
+
+    def _recover_gaps(self) -> None:
+        import zenoh
+
+        from shared.contract.messages import decode
+        while not self._stop.is_set():
+            with self._gaps_cv:
+                if not self._gaps:
+                    self._gaps_cv.wait(0.2)
+                    continue
+                first, last, next_ns = self._gaps.popleft()
+                self._gaps_in_flight += 1
+            want = set(range(first, last + 1))
+            try:
+                # every reply has the same key: no consolidation, or only the latest would come
+                replies = self.session.get(f"{self.keys.measured_history}?from={first};to={last}",
+                                           consolidation=zenoh.ConsolidationMode.NONE, timeout=RECOVERY_TIMEOUT_S)
+                for reply in replies:
+                    replier = reply.replier_id
+                    if reply.ok is None or replier is None or str(replier.zid) != self.inbound.followed:
+                        continue  # only the session that speaks for the catheter
+                    payload = reply.ok.payload.to_bytes()
+                    try:
+                        seq = decode("measured", payload)["seq"]
+                    except Rejected:
+                        self.stats.malformed += 1
+                        continue
+                    if seq not in want:
+                        continue
+                    want.discard(seq)
+                    # logged just before the message that revealed the gap, in sequence order
+                    self._record("slave/measured", payload, next_ns - (last - seq + 1))
+                    with self._lock:
+                        self.stats.measured_gaps -= 1
+                        self.stats.measured_recovered += 1
+            except Exception:
+                pass  # the slave is gone or the link is cut: the gap stays counted
+            finally:
+                with self._gaps_cv:
+                    self._gaps_in_flight -= 1
+                    self._gaps_cv.notify_all()
+
+    def wait_recovered(self, timeout: float = 1.0) -> bool:
+        """Wait (up to ``timeout`` s) until every gap seen so far has been asked for; True then."""
+        with self._gaps_cv:
+            return self._gaps_cv.wait_for(lambda: not self._gaps and not self._gaps_in_flight, timeout)
 
     def _tally_refusal(self, msg: dict) -> None:
         reasons = msg.get("reasons")
@@ -463,8 +533,9 @@ class MasterLink:
             self._acquirer.join(timeout=3.0)
         if self._renewer is not None:
             self._renewer.join(timeout=2.0)
-        if self._resender is not None:
-            self._resender.join(timeout=1.0)
+        for thread in (self._resender, self._recoverer):
+            if thread is not None:
+                thread.join(timeout=1.0)
         if self.lease_granted:
             try:
                 self._lease_exchange("release", 0.5)

@@ -7,7 +7,9 @@ loop) hands queued targets/commands/rejections to the core, runs one core tick a
 ``slave/measured``, ``slave/feedback`` (real-time priority, express), ``slave/shape`` (at
 camera rate) and ``slave/event``. It declares ``alive/slave`` and watches ``alive/master``:
 when the master's token goes away the core is told (safe hold). Queryables answer
-``slave/config`` and ``slave/calibration``. Lease requests on ``master/lease`` are answered on
+``slave/config``, ``slave/calibration`` and ``slave/measured_history`` (the last
+``MEASURED_HISTORY`` ``slave/measured`` payloads as published, one reply each, for the seqs
+``from``..``to`` the selector asks: a master fills a gap in its stream from it). Lease requests on ``master/lease`` are answered on
 ``slave/lease`` (:mod:`slave.lease`: one commanding master at a time; put, not queried, so the
 access-control rules that let only a catheter's master identity publish on its ``master/*``
 decide who may ask; the requests also carry the master's clock offset, which moves target
@@ -48,6 +50,10 @@ NOTICE_PERIOD_S = 1.0
 """Standing notices (``insecure``) are published again this often, s."""
 MAX_REASONS = 16
 """Distinct reasons tallied in one batched ``rejected`` event."""
+MEASURED_HISTORY = 1000
+"""``slave/measured`` payloads kept for ``slave/measured_history`` (2 s at 500 Hz)."""
+MAX_HISTORY_REPLIES = 200
+"""At most this many payloads answer one history query."""
 
 
 def _jsonable(obj: Any) -> Any:
@@ -149,7 +155,9 @@ class SlaveEndpoint:
         self._queryables = [
             session.declare_queryable(keys.config, self._on_config_query),
             session.declare_queryable(keys.calibration, self._on_calibration_query),
+            session.declare_queryable(keys.measured_history, self._on_history_query),
         ]
+        self._recent_measured: deque[tuple[int, bytes]] = deque(maxlen=MEASURED_HISTORY)
         self._subs.append(session.declare_subscriber(keys.lease_request, self._on_lease_request))
         self._pub_lease = session.declare_publisher(keys.lease, priority=zenoh.Priority.INTERACTIVE_HIGH,
                                                     congestion_control=zenoh.CongestionControl.BLOCK)
@@ -280,6 +288,20 @@ class SlaveEndpoint:
     def _on_calibration_query(self, query) -> None:
         self._reply_json(query, self.keys.calibration, {"calibration": calibration_body(self.core.calibration)})
 
+    def _on_history_query(self, query) -> None:
+        """Reply each kept ``slave/measured`` payload whose seq is in ``from``..``to`` (the
+        selector's parameters), oldest first; an error for a selector without both."""
+        try:
+            lo, hi = int(query.parameters.get("from")), int(query.parameters.get("to"))
+        except (ValueError, TypeError):
+            query.reply_err("measured_history: the selector needs integer from= and to= parameters")
+            return
+        sent = 0
+        for seq, payload in list(self._recent_measured):  # one C-level copy: the loop appends
+            if lo <= seq <= hi and sent < MAX_HISTORY_REPLIES:
+                query.reply(self.keys.measured_history, payload)
+                sent += 1
+
     # ------------------------------------------------------------ loop thread
     def _drain_inbox(self, now: float) -> None:
         core = self.core
@@ -344,7 +366,8 @@ class SlaveEndpoint:
             else:
                 tally["(other reasons)"] = tally.get("(other reasons)", 0) + 1
 
-    def _publish(self, pub, name: str, body: dict) -> bytes:
+    def _publish(self, pub, name: str, body: dict, keep: deque | None = None) -> bytes:
+        """Stamp, encode and put ``body``; ``keep`` gets (seq, payload). Returns the payload."""
         msg = self._seq.stamp(name, body)
         try:
             payload = encode(name, msg, validate=self.validate_outgoing)
@@ -358,6 +381,8 @@ class SlaveEndpoint:
         if gid is None:
             gid = self._source_ids[key] = pub.id
         pub.put(payload, source_info=self._zenoh.SourceInfo(gid, sn))
+        if keep is not None:
+            keep.append((msg["seq"], payload))
         return payload
 
     def tick(self, now: float):
@@ -388,7 +413,7 @@ class SlaveEndpoint:
         measured["lease_holder"] = self.lease.holder_name(now)
         measured["clock_offset"] = self.validator.clock_offset if self._clock_offset_known else None
         measured["clock_rtt"] = self.clock_rtt
-        payload = self._publish(self._pub_measured, "measured", measured)
+        payload = self._publish(self._pub_measured, "measured", measured, keep=self._recent_measured)
         if rec is not None:
             rec.state(payload)
         self._publish(self._pub_feedback, "feedback", {**state.feedback(), "contact": state.contact})

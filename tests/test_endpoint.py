@@ -250,6 +250,35 @@ def test_a_command_lost_on_the_link_is_resent_until_answered_and_acts_once():
             session.close()
 
 
+def test_measured_messages_lost_on_the_link_are_fetched_from_the_slave_history():
+    """A gap in ``slave/measured`` (UDP, the link cut for 40 ms) is filled from the slave's
+    ``slave/measured_history``: counted as recovered, not lost, and logged in sequence."""
+    port, pport = free_port(2), free_port(2)
+    with SlaveProc(f"udp/127.0.0.1:{port}") as slave, \
+            LinkProxy(f"127.0.0.1:{pport}", f"127.0.0.1:{port}", "udp") as proxy:
+        session, link = master(f"udp/127.0.0.1:{pport}", wait=15.0)
+        log = []
+        link.on_message = lambda ch, ns, p: log.append((ns, json.loads(p)["seq"])) if ch == "slave/measured" else None
+        try:
+            time.sleep(0.5)
+            proxy.cut()
+            time.sleep(0.04)
+            proxy.restore()
+            time.sleep(0.5)
+            assert link.wait_recovered(3.0)
+            assert proxy.stats.dropped_cut > 0
+            assert link.stats.measured_recovered >= 10, link.stats
+            assert link.stats.measured_gaps == 0, link.stats
+            seqs = [seq for _, seq in sorted(log)]
+            assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # in sequence, none missing
+            # a selector without its range is answered with an error, not the whole history
+            replies = list(session.get(link.keys.measured_history, timeout=2.0))
+            assert replies and all(r.err is not None for r in replies)
+        finally:
+            link.close()
+            session.close()
+
+
 def test_hardware_composition_drives_the_emulated_bench(tmp_path):
     """``catheter-slave`` with device options: Zaber binary stage on a pty and Net F/T over UDP,
     both served by ``catheter-sim bench``; the master's target moves the emulated stage."""

@@ -158,11 +158,13 @@ def run(args) -> int:
             if viewer is not None:
                 viewer.close()
         time.sleep(0.2)  # let the last measured messages arrive
+        link.wait_recovered(1.0)  # and the gaps' messages be fetched from the slave's history
         link.flush_inbound_events(float("inf"))
         rtt = np.array(link.rtt) * 1e6
         summary = {
             "servo_sent": link.servo_sent, "measured_received": link.stats.measured_received,
-            "measured_gaps": link.stats.measured_gaps, "events": link.stats.events,
+            "measured_gaps": link.stats.measured_gaps, "measured_recovered": link.stats.measured_recovered,
+            "events": link.stats.events,
             "rtt_p50_us": float(np.percentile(rtt, 50)) if rtt.size else None,
             "rtt_p99_us": float(np.percentile(rtt, 99)) if rtt.size else None,
             "commands": [c for _, c in stats.commands], "overruns": stats.overruns,

@@ -42,6 +42,8 @@ class Keys:
     @property
     def calibration(self) -> str: return self._k("slave/calibration")
     @property
+    def measured_history(self) -> str: return self._k("slave/measured_history")
+    @property
     def lease_request(self) -> str: return self._k("master/lease")
     @property
     def lease(self) -> str: return self._k("slave/lease")

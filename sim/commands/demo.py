@@ -3,7 +3,8 @@ a master process running the scripted demo session over Zenoh on loopback: enabl
 contact, hold 20 gf on beating tissue without and with motion compensation, the handle held
 fixed (for the FTI ratio), release. Prints the summary, writes the MCAP log and the report
 (plots + summary.json); with ``--json`` the last line of output is one JSON object holding
-the scenario metrics of docs/commands.md (plus ``measured_gaps``, ``faults`` and ``windows``: per script
+the scenario metrics of docs/commands.md (plus ``measured_gaps``: measured messages lost and not
+recovered from the slave's history, ``measured_recovered``, ``faults`` and ``windows``: per script
 step the force RMS error, mean, max and in-band share); the default tissue is a 1.2 Hz cardiac
 waveform of 5 mm with 2 mm of respiration; with ``--view`` the master serves a meshcat view and
 prints its address.
@@ -240,7 +241,7 @@ def run(args) -> int:
     result["windows"] = metrics.get("windows", {})
     result.update(log=str(log), report=str(report), fixed_handle_mm=fixed_mm, servo_sent=summary["servo_sent"],
                   measured_received=summary["measured_received"], measured_gaps=summary["measured_gaps"],
-                  rtt_p50_us=summary["rtt_p50_us"], rtt_p99_us=summary["rtt_p99_us"],
+                  measured_recovered=summary.get("measured_recovered", 0), rtt_p50_us=summary["rtt_p50_us"], rtt_p99_us=summary["rtt_p99_us"],
                   rejected=summary["final"]["rejected"], faults=summary["final"]["faults"],
                   hardware=bool(args.hardware))
     lines = [f"session log: {log}", f"report: {report}/ (force.png, ripple.png, fti.png, tip_angle.png, "
