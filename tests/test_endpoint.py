@@ -167,14 +167,19 @@ def test_session_works_through_30ms_jittery_lossy_link_stale_rejected_limits_hol
     pport = free_port(2 if proto == "udp" else 1)
     loss = 0.02 if proto == "udp" else 0.0
     with SlaveProc(f"{proto}/127.0.0.1:{port}") as slave, \
-            LinkProxy(f"127.0.0.1:{pport}", f"127.0.0.1:{port}", proto, delay=0.03, jitter=0.01, loss=loss, seed=3) as proxy:
+            LinkProxy(f"127.0.0.1:{pport}", f"127.0.0.1:{port}", proto, delay=0.03, jitter=0.01, seed=3) as proxy:
         session, link = master(f"{proto}/127.0.0.1:{pport}", wait=15.0)
         samples = []
         link.on_message = lambda ch, t, p: samples.append(json.loads(p)) if ch == "slave/measured" else None
         try:
-            link.send_command("enable")
+            # the session comes up before the loss starts: Zenoh's UDP link resends nothing, not even
+            # the declarations exchanged while a session opens, and a lost one leaves the session
+            # deaf for good (docs/wire-contract.md); an established session must work through loss
+            assert link.wait_command_acked(link.send_command("disable"), 5.0)
             stream(link, 0.2, "hold")
-            link.send_command("enable")  # commands may be lost on UDP; enabling twice is harmless
+            proxy.set_impairment(loss=loss)
+            stream(link, 0.2, "hold")
+            link.send_command("enable")  # through the lossy link: sent again until answered
             # ramp the knob target to its 21 mm limit: the slave limits the speed
             stream(link, 2.0, "handle", lambda t: min(20.9 * MM * t / 1.0, 20.9 * MM))
             m = measured(link)
