@@ -75,7 +75,9 @@ def hardware(ctx: Context) -> list[dict]:
     }
     specs = (("force_est_rmse_gf", "gf", {"max": 3.0}, "the sensorless estimate within 3 gf RMS of the force sensor"),
              ("freq_error_pct", "%", {"max": 3.0}, f"the tissue frequency ({HARDWARE_TISSUE_HZ:g} Hz) within 3 %"),
-             ("measured_gaps", "messages", {"max": 0.0}, "no slave/measured message lost on the link"),
+             ("measured_gaps", "messages", {"max": 0.0},
+              "no slave/measured message lost to the session (one lost on the link is fetched back from "
+              "the slave's history and counted in measured_recovered)"),
              ("faults", "faults", {"max": 0.0}, "no fault latched in the session"))
     rows = []
     for key, unit, tol, why in specs:
