@@ -23,8 +23,9 @@ starts acquiring it in the background (the sender's loop never waits).
 A command is sent again, with the same ``seq`` and a fresh ``stamp``, until the slave's
 ``measured.command_seq`` shows it arrived (a lossy link such as Zenoh over UDP may drop one
 message): the slave's sequence check acts on the first copy that arrives and refuses the
-others as out of order (counted like any refusal), so a command acts once. A newer command replaces an unacknowledged one; after
-``COMMAND_ACK_TIMEOUT_S`` the link gives up and counts it in ``stats.commands_unacknowledged``.
+others as out of order (counted like any refusal), so a command acts once. A newer command
+replaces an unacknowledged one; after ``COMMAND_ACK_TIMEOUT_S`` the link gives up and counts
+it in ``stats.commands_unacknowledged``.
 """
 from __future__ import annotations
 
@@ -42,7 +43,7 @@ from dataclasses import dataclass
 from master.clocksync import ClockFilter, clock_sample
 from master.inbound import InboundGuard
 from shared.contract.keys import Keys
-from shared.contract.messages import Rejected, encode
+from shared.contract.messages import MEASURED_HISTORY, Rejected, decode, encode
 from shared.contract.validation import Sequencer
 
 ACQUIRE_EXCHANGES = 4
@@ -448,14 +449,13 @@ class MasterLink:
 
     def _recover_gaps(self) -> None:
         import zenoh
-
-        from shared.contract.messages import decode
         while not self._stop.is_set():
             with self._gaps_cv:
                 if not self._gaps:
                     self._gaps_cv.wait(0.2)
                     continue
                 first, last, next_ns = self._gaps.popleft()
+                first = max(first, last - MEASURED_HISTORY + 1)  # what the slave can still have
                 self._gaps_in_flight += 1
             want = set(range(first, last + 1))
             try:

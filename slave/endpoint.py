@@ -8,7 +8,7 @@ loop) hands queued targets/commands/rejections to the core, runs one core tick a
 camera rate) and ``slave/event``. It declares ``alive/slave`` and watches ``alive/master``:
 when the master's token goes away the core is told (safe hold). Queryables answer
 ``slave/config``, ``slave/calibration`` and ``slave/measured_history`` (the last
-``MEASURED_HISTORY`` ``slave/measured`` payloads as published, one reply each, for the seqs
+``shared.contract.messages.MEASURED_HISTORY`` ``slave/measured`` payloads as published, one reply each, for the seqs
 ``from``..``to`` the selector asks: a master fills a gap in its stream from it). Lease requests on ``master/lease`` are answered on
 ``slave/lease`` (:mod:`slave.lease`: one commanding master at a time; put, not queried, so the
 access-control rules that let only a catheter's master identity publish on its ``master/*``
@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from shared.contract.keys import Keys
-from shared.contract.messages import Rejected, decode, encode
+from shared.contract.messages import MEASURED_HISTORY, Rejected, decode, encode
 from shared.contract.targets import CommandKind
 from shared.contract.validation import InboundValidator, Sequencer
 from slave.lease import Lease, offset_plausible
@@ -50,10 +50,7 @@ NOTICE_PERIOD_S = 1.0
 """Standing notices (``insecure``) are published again this often, s."""
 MAX_REASONS = 16
 """Distinct reasons tallied in one batched ``rejected`` event."""
-MEASURED_HISTORY = 1000
-"""``slave/measured`` payloads kept for ``slave/measured_history`` (2 s at 500 Hz)."""
-MAX_HISTORY_REPLIES = 200
-"""At most this many payloads answer one history query."""
+
 
 
 def _jsonable(obj: Any) -> Any:
@@ -296,11 +293,9 @@ class SlaveEndpoint:
         except (ValueError, TypeError):
             query.reply_err("measured_history: the selector needs integer from= and to= parameters")
             return
-        sent = 0
         for seq, payload in list(self._recent_measured):  # one C-level copy: the loop appends
-            if lo <= seq <= hi and sent < MAX_HISTORY_REPLIES:
+            if lo <= seq <= hi:
                 query.reply(self.keys.measured_history, payload)
-                sent += 1
 
     # ------------------------------------------------------------ loop thread
     def _drain_inbox(self, now: float) -> None:

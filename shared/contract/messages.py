@@ -29,6 +29,7 @@ MAX_FORCE = 2.0                # N (~204 gf), force target
 MAX_HANDLE = 0.05              # m, handle (knob) displacement target
 MAX_SEQ = 2**53                # JSON-safe integer
 MAX_LEASE_CHARS = 64           # a lease holder id (the master's random id)
+MEASURED_HISTORY = 1000        # slave/measured payloads the slave keeps for slave/measured_history
 
 
 class Rejected(ValueError):
