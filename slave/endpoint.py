@@ -8,9 +8,9 @@ loop) hands queued targets/commands/rejections to the core, runs one core tick a
 camera rate) and ``slave/event``. It declares ``alive/slave`` and watches ``alive/master``:
 when the master's token goes away the core is told (safe hold). Queryables answer
 ``slave/config``, ``slave/calibration`` and ``slave/measured_history`` (the last
-``shared.contract.messages.MEASURED_HISTORY`` ``slave/measured`` payloads as published, one reply each, for the seqs
-``from``..``to`` the selector asks: a master fills a gap in its stream from it). Lease requests on ``master/lease`` are answered on
-``slave/lease`` (:mod:`slave.lease`: one commanding master at a time; put, not queried, so the
+``shared.contract.messages.MEASURED_HISTORY`` ``slave/measured`` payloads as published, one
+reply each, for the seqs ``from``..``to`` the selector asks: a master fills a gap in its stream
+from it). Lease requests on ``master/lease`` are answered on ``slave/lease`` (:mod:`slave.lease`: one commanding master at a time; put, not queried, so the
 access-control rules that let only a catheter's master identity publish on its ``master/*``
 decide who may ask; the requests also carry the master's clock offset, which moves target
 stamps onto the slave's clock before their age is judged). Inputs from anyone but the lease holder are
@@ -50,7 +50,6 @@ NOTICE_PERIOD_S = 1.0
 """Standing notices (``insecure``) are published again this often, s."""
 MAX_REASONS = 16
 """Distinct reasons tallied in one batched ``rejected`` event."""
-
 
 
 def _jsonable(obj: Any) -> Any:
@@ -172,11 +171,10 @@ class SlaveEndpoint:
             with self._lock:
                 target = self.validator.servo(payload)
         except Rejected as exc:
-            self._inbox.append(("rejected", f"master/servo {exc}", now, "master/servo", payload))
+            self._reject("master/servo", str(exc), now, payload)
             return
         except Exception as exc:  # anything unforeseen in a hostile payload is a rejection too
-            self._inbox.append(("rejected", f"master/servo internal: {type(exc).__name__}", now, "master/servo",
-                                payload))
+            self._reject("master/servo", f"internal: {type(exc).__name__}", now, payload)
             return
         self._inbox.append(("target", target, now, payload))
 
@@ -187,13 +185,17 @@ class SlaveEndpoint:
             with self._lock:
                 cmd = self.validator.command(payload)
         except Rejected as exc:
-            self._inbox.append(("rejected", f"master/command {exc}", now, "master/command", payload, exc.seq))
+            self._reject("master/command", str(exc), now, payload, answers=exc.seq)
             return
         except Exception as exc:
-            self._inbox.append(("rejected", f"master/command internal: {type(exc).__name__}", now,
-                                "master/command", payload))
+            self._reject("master/command", f"internal: {type(exc).__name__}", now, payload)
             return
         self._inbox.append(("command", cmd, now, payload))
+
+    def _reject(self, channel: str, reason: str, now: float, payload: bytes, answers: int | None = None) -> None:
+        """Queue a refused input for the loop (counted, reported, recorded); ``answers``: the seq of
+        the command the refusal answers (``measured.command_seq``)."""
+        self._inbox.append(("rejected", f"{channel} {reason}", now, channel, payload, answers))
 
     def _authorize(self, key: str, msg: dict) -> str | None:
         """The validator's hook: only the lease holder commands; anyone may stop the catheter."""
@@ -215,10 +217,10 @@ class SlaveEndpoint:
         try:
             req = decode("lease_request", raw)
         except Rejected as exc:
-            self._inbox.append(("rejected", f"master/lease {exc}", now, "master/lease", raw))
+            self._reject("master/lease", str(exc), now, raw)
             return
         except Exception as exc:
-            self._inbox.append(("rejected", f"master/lease internal: {type(exc).__name__}", now, "master/lease", raw))
+            self._reject("master/lease", f"internal: {type(exc).__name__}", now, raw)
             return
         holder = req["holder"]
         if req["op"] == "release":
@@ -320,7 +322,7 @@ class SlaveEndpoint:
             elif kind == "rejected":
                 self.inputs_rejected += 1
                 core.note_rejected(item[1], now)
-                if len(item) > 5 and item[5] is not None:
+                if item[5] is not None:
                     self._last_command_seq = item[5]  # a command answered by its refusal
                 if rec is not None:
                     rec.input(item[3], item[2], item[4], False, item[1])
@@ -432,4 +434,3 @@ class SlaveEndpoint:
         self._session_token.undeclare()
         for p in (self._pub_measured, self._pub_feedback, self._pub_shape, self._pub_event, self._pub_lease):
             p.undeclare()
-

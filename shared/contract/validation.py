@@ -48,19 +48,20 @@ class InboundValidator:
         self._last_seq.clear()
 
     def _check_time_and_seq(self, key: str, msg: dict) -> None:
+        """Age, order and sender of a well-formed message; a refusal carries its ``seq``."""
+        seq = int(msg["seq"])
         age = self.clock() - (float(msg["stamp"]) - self.clock_offset)
         if age > self.max_age:
-            raise Rejected("stale", f"{key} age {age * 1e3:.1f} ms > {self.max_age * 1e3:.0f} ms")
+            raise Rejected("stale", f"{key} age {age * 1e3:.1f} ms > {self.max_age * 1e3:.0f} ms", seq)
         if age < -self.max_future:
-            raise Rejected("future", f"{key} stamp {-age * 1e3:.1f} ms ahead")
+            raise Rejected("future", f"{key} stamp {-age * 1e3:.1f} ms ahead", seq)
         last = self._last_seq.get(key)
-        seq = int(msg["seq"])
         if last is not None and seq <= last:
-            raise Rejected("out_of_order", f"{key} seq {seq} <= last {last}")
+            raise Rejected("out_of_order", f"{key} seq {seq} <= last {last}", seq)
         if self.authorize is not None:
             refused = self.authorize(key, msg)
             if refused is not None:
-                raise Rejected("lease", refused)
+                raise Rejected("lease", refused, seq)
         self._last_seq[key] = seq
 
     def servo(self, payload: bytes) -> ServoTarget:
@@ -74,11 +75,7 @@ class InboundValidator:
     def command(self, payload: bytes) -> Command:
         """Validate a ``master/command`` payload."""
         msg = decode("command", payload)
-        try:
-            self._check_time_and_seq("command", msg)
-        except Rejected as exc:
-            exc.seq = int(msg["seq"])  # well formed: the refusal answers this command
-            raise
+        self._check_time_and_seq("command", msg)
         return Command(command=CommandKind(msg["command"]), seq=int(msg["seq"]), stamp=float(msg["stamp"]),
                        lease=msg.get("lease"))
 
