@@ -241,7 +241,8 @@ def run(args) -> int:
     result["windows"] = metrics.get("windows", {})
     result.update(log=str(log), report=str(report), fixed_handle_mm=fixed_mm, servo_sent=summary["servo_sent"],
                   measured_received=summary["measured_received"], measured_gaps=summary["measured_gaps"],
-                  measured_recovered=summary.get("measured_recovered", 0), rtt_p50_us=summary["rtt_p50_us"], rtt_p99_us=summary["rtt_p99_us"],
+                  measured_recovered=summary["measured_recovered"],
+                  rtt_p50_us=summary["rtt_p50_us"], rtt_p99_us=summary["rtt_p99_us"],
                   rejected=summary["final"]["rejected"], faults=summary["final"]["faults"],
                   hardware=bool(args.hardware))
     lines = [f"session log: {log}", f"report: {report}/ (force.png, ripple.png, fti.png, tip_angle.png, "
