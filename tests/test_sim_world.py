@@ -227,37 +227,39 @@ def test_an_emulated_stage_carries_the_knob_rigidly(cfg):
     from sim.emulators.force_source import WorldWrench
     from sim.emulators.stage import StageModel, StageSpec
     spec = StageSpec()
-    w = World(cfg, seed=0)
-    stage = StageModel(spec, now=0.0)
-    start = w.stage_state()[0]
-    stage.set_position(start / spec.microstep_m, 0.0)
-    stage.set_speed(0.02 / spec.microstep_m)
-    stage.set_accel(0.2 / spec.microstep_m)
-    bench = WorldWrench(w, stage)
-    bench.sync(0.0)
-    gaps, travel = [], []
-    for k in range(1, 3001):  # the carriage reverses between two targets 3 mm apart, at its limits
-        t = k * 1e-3
-        if k % 400 == 1:
-            stage.move_absolute((start + (3e-3 if (k // 400) % 2 == 0 else 0.0)) / spec.microstep_m, t)
-        bench.sync(t)
-        gaps.append(w.stage_state()[0] - stage.position_m)
-        travel.append(stage.velocity * spec.microstep_m * 1e-3)
-    assert max(abs(g) for g in gaps) <= max(abs(v) for v in travel) + 1e-9  # within one step's travel
-    assert max(abs(v) for v in travel) > 1e-5  # and it did move at speed (≥ 10 mm/s)
-    # the World's own stage law fed the same carriage would trail it (why drive_stage exists)
-    w2 = World(cfg, seed=0)
-    lag = []
-    stage2 = StageModel(spec, now=0.0)
-    stage2.set_position(start / spec.microstep_m, 0.0)
-    stage2.set_speed(0.02 / spec.microstep_m)
-    stage2.set_accel(0.2 / spec.microstep_m)
-    for k in range(1, 3001):
-        t = k * 1e-3
-        if k % 400 == 1:
-            stage2.move_absolute((start + (3e-3 if (k // 400) % 2 == 0 else 0.0)) / spec.microstep_m, t)
-        stage2.update(t)
-        w2.command_stage(stage2.position_m, cfg.actuation.max_speed)
-        w2.advance(t)
-        lag.append(abs(w2.stage_state()[0] - stage2.position_m))
-    assert max(lag) > 10 * max(abs(g) for g in gaps)
+
+    def follow(couple) -> tuple[float, float]:
+        """(largest |knob − carriage|, largest carriage travel in one 1 ms step), m, while the
+        carriage reverses between two targets 3 mm apart at its limits; ``couple(world,
+        stage, t)`` brings the World to t with its knob on the carriage."""
+        w = World(cfg, seed=0)
+        stage = StageModel(spec, now=0.0)
+        start = w.stage_state()[0]
+        stage.set_position(start / spec.microstep_m, 0.0)
+        stage.set_speed(0.02 / spec.microstep_m)
+        stage.set_accel(0.2 / spec.microstep_m)
+        gap = travel = 0.0
+        for k in range(1, 3001):
+            t = k * 1e-3
+            if k % 400 == 1:
+                stage.move_absolute((start + (3e-3 if (k // 400) % 2 == 0 else 0.0)) / spec.microstep_m, t)
+            couple(w, stage, t)
+            gap = max(gap, abs(w.stage_state()[0] - stage.position_m))
+            travel = max(travel, abs(stage.velocity) * spec.microstep_m * 1e-3)
+        return gap, travel
+
+    benches: dict[int, WorldWrench] = {}
+
+    def through_the_bench(w, stage, t):
+        benches.setdefault(id(w), WorldWrench(w, stage)).sync(t)
+
+    def with_the_worlds_own_law(w, stage, t):
+        stage.update(t)
+        w.command_stage(stage.position_m, cfg.actuation.max_speed)
+        w.advance(t)
+
+    gap, travel = follow(through_the_bench)
+    assert gap <= travel + 1e-9  # within one step's travel
+    assert travel > 1e-5  # and it did move at speed (≥ 10 mm/s)
+    lag, _ = follow(with_the_worlds_own_law)  # why drive_stage exists: the World's law trails it
+    assert lag > 10 * gap
