@@ -31,10 +31,10 @@ def _decode(img: np.ndarray) -> int:
 def test_frames_are_served_no_earlier_than_the_latency_after_their_exposure(latency_s):
     exposed: dict[int, float] = {}
 
-    def render() -> np.ndarray:
+    def render() -> tuple[np.ndarray, float]:  # a source that knows when it sampled, as the bench's
         n = len(exposed) + 1
         exposed[n] = time.monotonic()
-        return _coded(n)
+        return _coded(n), exposed[n]
 
     stream = MjpegStream(render, fps=30.0, latency_s=latency_s)
     camera = Camera(CaptureConfig(source=stream.url, latency=latency_s, stale_after=1.0))

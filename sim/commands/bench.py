@@ -127,11 +127,12 @@ def _camera(source: WorldWrench, clock, port: int, seed: int):
     cam = world.cfg.camera
     rng = np.random.default_rng([seed, 1])  # the camera's own noise stream, apart from the World's
 
-    def render() -> np.ndarray:
+    def render() -> tuple[np.ndarray, float]:
         with source.lock:
-            source.sync(clock(), lead=CAMERA_SYNC_LAG_S)
+            exposed = clock()
+            source.sync(exposed, lead=CAMERA_SYNC_LAG_S)
             scene = world.scene()
-        return render_frame(**scene, camera=cam, rng=rng)[0]
+        return render_frame(**scene, camera=cam, rng=rng)[0], exposed
 
     return MjpegStream(render, fps=cam.fps, port=port, latency_s=cam.mean_latency)
 

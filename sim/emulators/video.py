@@ -8,9 +8,11 @@ the newest frame, never a backlog; with no client connected nothing is rendered.
 when a camera stalls; new connections are refused) and ``resume()`` restarts it.
 
 ``latency_s`` is the camera's exposure-to-output delay (sensor readout, on-board compression,
-its network stack): a frame is served that long after the moment ``render()`` was called for
-it (its exposure), never earlier, so the stream's latency is the configured one and not
-whatever this process' rendering took. A client that knows it (a datasheet figure, or
+its network stack): a frame is served that long after its exposure, never earlier, so the
+stream's latency is the configured one and not whatever this process' rendering took. The
+exposure is the moment ``render()`` was called, or the time it returns beside the image
+(``(image, t)`` on ``time.monotonic``) when it knows when it sampled the scene: a busy process
+can start the call milliseconds after the stream asked for it. A client that knows it (a datasheet figure, or
 measured once) stamps frames with their exposure time as arrival − latency.
 """
 from __future__ import annotations
@@ -35,7 +37,8 @@ JPEG_QUALITY = 95
 class MjpegStream:
     """MJPEG-over-HTTP server; see the module docstring."""
 
-    def __init__(self, render: Callable[[], np.ndarray], fps: float = 30.0, host: str = "127.0.0.1",
+    def __init__(self, render: Callable[[], np.ndarray | tuple[np.ndarray, float]], fps: float = 30.0,
+                 host: str = "127.0.0.1",
                  port: int = 0, latency_s: float = 0.0) -> None:
         if not (math.isfinite(fps) and 0 < fps <= 240):
             raise ValueError(f"fps must be in (0, 240], got {fps!r}")
@@ -120,9 +123,15 @@ class MjpegStream:
             if self._paused.is_set() or idle:
                 self._pending.clear()
                 continue
-            exposed = time.monotonic()
+            called = time.monotonic()
             try:
-                ok, buf = cv2.imencode(".jpg", self.render(), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+                out = self.render()
+                image, exposed = out if isinstance(out, tuple) else (out, called)
+                exposed = float(exposed)
+                if not math.isfinite(exposed):
+                    raise ValueError(f"render: exposure time {exposed!r} is not finite")
+                exposed = max(exposed, called)  # a scene is not sampled before it is asked for
+                ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
             except Exception:  # a broken frame source must not kill the stream thread
                 self.errors += 1
                 continue
