@@ -14,6 +14,14 @@ import time
 from shared.contract.keys import Keys
 from shared.contract.transport import add_transport_args, open_session, options_from_args
 
+def read_rows(path) -> list[dict]:
+    """The observer's rows so far. A line the observer is still writing (no newline yet) is left
+    for the next read: the file is read while it grows."""
+    text = open(path).read()
+    complete = text[:text.rfind("\n") + 1]
+    return [json.loads(line) for line in complete.splitlines() if line.strip()]
+
+
 FIELDS = ("stamp", "seq", "mode", "enabled", "faults", "force_measured", "master_alive", "handle", "rejected", "servo_received")
 
 

@@ -20,6 +20,7 @@ import time
 import pytest
 
 from shared.units import GF
+from tests._observe import read_rows
 
 pytestmark = pytest.mark.skipif(os.geteuid() != 0 or shutil.which("ip") is None,
                                 reason="needs root and iproute2 for network namespaces")
@@ -119,7 +120,7 @@ def test_session_through_a_router_link_cut_and_router_restart(sites, tmp_path):
         marks = {}
 
         def rows():
-            return [json.loads(line) for line in observed.read_text().splitlines() if line.strip()]
+            return read_rows(observed) if observed.exists() else []
 
         def act():
             end = time.monotonic() + 40
@@ -154,7 +155,7 @@ def test_session_through_a_router_link_cut_and_router_restart(sites, tmp_path):
         results = [p.stop() for p in procs]
     assert master.returncode == 0, err[-2000:]
     summary = json.loads(out.strip().splitlines()[-1])
-    rows = [json.loads(line) for line in observed.read_text().splitlines() if line.strip()]
+    rows = read_rows(observed)
     t0 = marks["t0"]
 
     def window(a, b):
