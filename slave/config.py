@@ -225,6 +225,14 @@ class Estimation:
     """Relative σ of a direction-change full-period frequency measurement."""
     tissue_half_period_sd: float = 0.06
     """Relative σ of a half-period (peak to trough) frequency measurement."""
+    tissue_relock_periods: int = 3
+    """Re-lock: this many direction-change periods in a row that agree with one another
+    (``tissue_relock_agree``) but all lie far from the filter's rate (``tissue_relock_share``)
+    re-start the filter at their rate and phase."""
+    tissue_relock_share: float = 0.25
+    """Re-lock: a period's rate is far from the filter's when they differ by more than this share of it."""
+    tissue_relock_agree: float = 0.15
+    """Re-lock: the periods agree when their rates span less than this share of their mean."""
 
 
 @dataclass(frozen=True)

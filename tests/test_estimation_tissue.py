@@ -63,3 +63,34 @@ def test_direction_change_estimator_on_an_asymmetric_cardiac_wave():
 def test_bad_measurement_is_a_value_error():
     with pytest.raises(ValueError, match="finite"):
         TissueMotionEstimator().update(math.nan, 0.0)
+
+
+def test_a_filter_far_from_the_motions_rate_re_locks_from_the_periods():
+    # 10 s at 0.2 Hz make the filter sure of 0.2 Hz; then the wall beats at 1.2 Hz: the
+    # periods alone would move ω a few % of the gap per beat (about 24 cycles to settle)
+    m = FrequencyStep(0.2, 1.2, 10.0, 0.005)
+    est, ts, out = feed(m, 25.0)
+    fe = np.array([o.frequency_hz for o in out])
+    assert est.relocks == 1
+    assert M.resync_cycles(ts, fe, 10.0, 1.2) <= 3.0
+    late = ts > 15
+    assert abs(np.mean(fe[late]) - 1.2) / 1.2 < 0.01
+    assert np.sqrt(np.mean(np.square([o.position - float(m.position(t)) for o, t in zip(np.array(out)[late], ts[late])]))) < 0.3e-3
+
+
+@pytest.mark.parametrize("amplitude_mm", [3.0, 4.0, 5.0])
+@pytest.mark.parametrize("f", [1.0, 1.5, 2.0])
+def test_a_cardiac_wall_at_heart_rates_is_locked_from_the_start(f, amplitude_mm):
+    # from its 0.4 Hz guess the EKF alone can settle on its lower clamp (5 mm at 1.5 Hz did)
+    est, ts, out = feed(Cardiac(amplitude=amplitude_mm * 1e-3, freq_hz=f), 20.0)
+    fe = np.array([o.frequency_hz for o in out])
+    assert abs(np.mean(fe[ts > 10]) - f) / f < 0.03
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_beat_to_beat_variability_does_not_re_lock_a_locked_filter(seed):
+    m = FrequencyStep(1.2, 1.2, 1.0, 0.005, waveform="cardiac", beat_spread=0.1, seed=seed)
+    est, ts, out = feed(m, 30.0, seed=seed)
+    assert est.relocks <= 1  # the start (from the 0.4 Hz guess) may take one
+    fe = np.array([o.frequency_hz for o in out])
+    assert abs(np.mean(fe[ts > 10]) - 1.2) / 1.2 < 0.03

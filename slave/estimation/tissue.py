@@ -12,8 +12,15 @@ the first-harmonic peak) and the state has no redundant rotation. The direction-
 estimator times successive peaks (and troughs) of the tracked position, with an amplitude
 hysteresis against noise; each new cycle period is fed to the filter as a second, linear
 measurement of ω, which keeps the filter locked after a frequency jump (ch. 6: resynchronised
-within one or two cycles). ``predict(t)`` gives the tissue position at a future time — over
-the actuation delay for the motion compensator.
+within one or two cycles).
+
+An EKF whose ω has gone far from the motion's rate (a slow breathing component caught while
+the first harmonic's amplitude was still unknown, a large jump) can be too sure of itself for
+the periods to pull it back: each moves ω by a share of the gap that shrinks with the filter's
+variance. So periods far from ω are not fused but counted; ``tissue_relock_periods`` of them
+in a row that agree with one another re-start the filter at their rate, with the phase of the
+last peak and the last peak-to-trough excursion (a re-lock). ``predict(t)`` gives the tissue
+position at a future time — over the actuation delay for the motion compensator.
 """
 from __future__ import annotations
 
@@ -119,6 +126,8 @@ class DirectionChangeEstimator:
         self._seeking_peak = True
         self._peaks: deque[tuple[float, float]] = deque(maxlen=4)
         self._troughs: deque[tuple[float, float]] = deque(maxlen=4)
+        self.periods: deque[float] = deque(maxlen=8)
+        """The latest full periods (peak to peak, trough to trough), oldest first, s."""
         self.frequency_hz: float | None = None
         self.half_period: float | None = None
         """Twice the time between the last peak and trough, s (None until both were seen)."""
@@ -182,6 +191,16 @@ class DirectionChangeEstimator:
         """Peaks and troughs seen so far."""
         return self._n_extrema
 
+    @property
+    def last_peak(self) -> tuple[float, float] | None:
+        """(time s, position m) of the latest peak, None before one."""
+        return self._peaks[-1] if self._peaks else None
+
+    @property
+    def last_trough(self) -> tuple[float, float] | None:
+        """(time s, position m) of the latest trough, None before one."""
+        return self._troughs[-1] if self._troughs else None
+
     def _record(self, store: deque, t: float, v: float) -> float | None:
         self._n_extrema += 1
         store.append((t, v))
@@ -195,6 +214,7 @@ class DirectionChangeEstimator:
             return None
         self.frequency_hz = 1.0 / period
         self.cycles += 1
+        self.periods.append(period)
         return period
 
 
@@ -210,7 +230,9 @@ class TissueMotionEstimator:
         self._t: float | None = None
         self._initialised = False
         self._updates = 0
-        self._last: TissueEstimate | None = None
+        self._far = 0
+        self.relocks = 0
+        """Times the filter was re-started from the direction-change periods."""
 
     # -- model pieces (pure in the state) -----------------------------------------------
     def hx(self, x: np.ndarray) -> np.ndarray:
@@ -283,7 +305,7 @@ class TissueMotionEstimator:
         if self.dc.extrema > n_before and self.dc.half_period:
             self._fuse_frequency(1.0 / self.dc.half_period, self.config.tissue_half_period_sd)
         if period is not None:
-            self._fuse_frequency(1.0 / period, self.config.tissue_period_sd)
+            self._period(period, t)
         self._clamp()
         self._updates += 1
         return self.estimate(t)
@@ -295,6 +317,43 @@ class TissueMotionEstimator:
         self.ekf.Q = Q
         self.ekf.predict()
         self._t = t
+
+    def _period(self, period: float, t: float) -> None:
+        """Fuse a new full period, or count it as far from ω and re-lock on enough of them."""
+        cfg = self.config
+        f_kf = float(self.ekf.x[2]) / TWO_PI
+        if abs(1.0 / period - f_kf) <= cfg.tissue_relock_share * f_kf:
+            self._far = 0
+            self._fuse_frequency(1.0 / period, cfg.tissue_period_sd)
+            return
+        self._far += 1
+        n = max(1, int(cfg.tissue_relock_periods))
+        rates = [1.0 / p for p in list(self.dc.periods)[-n:]]
+        if self._far < n or len(rates) < n:
+            return
+        f = float(np.mean(rates))
+        if (max(rates) - min(rates)) < cfg.tissue_relock_agree * f and cfg.tissue_freq_min_hz <= f <= cfg.tissue_freq_max_hz:
+            self._relock(f, t)
+
+    def _relock(self, f_hz: float, t: float) -> None:
+        """Re-start the filter at rate ``f_hz`` (Hz), phased on the last peak (θ = 0 there) and
+        sized on the last peak and trough; the harmonics above the first start again at zero."""
+        peak, trough = self.dc.last_peak, self.dc.last_trough
+        if peak is None or trough is None:
+            return
+        w = TWO_PI * f_hz
+        x = np.zeros(self.n)
+        x[0] = 0.5 * (peak[1] + trough[1])
+        x[1] = math.fmod(w * (t - peak[0]), TWO_PI)
+        x[2] = w
+        x[3] = 0.5 * abs(peak[1] - trough[1])
+        P = np.eye(self.n) * (2e-3) ** 2
+        P[0, 0] = P[3, 3] = (1e-3) ** 2
+        P[1, 1] = 0.5 ** 2  # a cardiac wave's peak is not its first harmonic's
+        P[2, 2] = (w * self.config.tissue_period_sd) ** 2
+        self.ekf.x, self.ekf.P = x, P
+        self._far = 0
+        self.relocks += 1
 
     def _fuse_frequency(self, f_hz: float, rel_sd: float) -> None:
         """Linear measurement of ω from the direction-change estimator (σ = rel_sd·ω)."""
