@@ -92,6 +92,30 @@ class Compensation:
 
     feedforward_gain: float = 1.0
     """Scale on the feed-forward handle motion (1 = the inverse static map as is)."""
+    ripple_signal: str = "auto"
+    """What the supervisor and the repetitive correction learn from: ``indentation``, the
+    ripple of the tip's indentation of the tissue seen by the camera (tissue marker against
+    tip, converted with ``ripple_stiffness``), or ``force``, the fed-back force's error (with
+    estimated feedback, the estimate's own heartbeat-correlated error then looks like ripple to
+    them); ``auto``: ``force`` when the feedback is a force sensor's, else ``indentation``."""
+    ripple_stiffness: float = 100.0
+    """Nominal tissue stiffness (N/m) turning the indentation ripple into a force-equivalent
+    error: it scales the learning rate and the supervisor's figures, not its decisions (those
+    compare ripples with one another)."""
+    feedforward_harmonics: int = 1
+    """Harmonics of the predicted tissue motion fed forward (each advanced by τ_d at its own
+    frequency): the handle's speed limit binds on a cardiac wall's fundamental already, so the
+    higher ones are left to the repetitive correction, which learns what the actuator can give."""
+    speed_share: float = 0.45
+    """Share of the handle's speed limit (``Limits.speed_max``) the periodic offset (feed-forward
+    and repetitive correction) may ask for at the tissue's frequency; a larger motion is scaled
+    down to it (0: no cap). Past the limit the stage clips the command into a slower, later
+    motion than the one the advance by τ_d(f) was computed for, and the rest of the speed is the
+    force trim's and the play crossings'."""
+    min_speed_cap: float = 0.3
+    """Below this speed cap (the share of the periodic offset that fits ``speed_share``) the
+    feed-forward and the correction are off, on again above 1.1× it: what little of the motion
+    the handle could still follow is outweighed by the error of following it late."""
     trim_kp: float = 0.0
     """Force-trim proportional gain while compensating, m/N (0 = use ForceGains)."""
     trim_ki: float = 0.0
@@ -124,7 +148,10 @@ class Compensation:
     review_s: float = 4.0
     """The compensated ripple is compared with that reference over windows this long (s)."""
     review_margin: float = 0.05
-    """Scale the feed-forward down when the compensated ripple exceeds the reference by this share."""
+    """Scale the feed-forward down when the compensated ripple exceeds (1 + this) × the reference
+    (below 0, compensation would have to cut the ripple by that share to stay on: at 0.3 Hz the
+    camera's indentation ripple did not show the cut a compensated force ripple 23 % below the
+    PID's had, and -0.1 turned it off)."""
     ramp_s: float = 1.0
     """Feed-forward scale ramp time (s), up or down."""
     min_residual_gain: float = 0.35
@@ -208,7 +235,7 @@ class Estimation:
     free_angle_sigma: float = math.radians(0.3)
     """Standard deviation of the predicted free angle, rad (map, play and lag errors): with the
     tip angle's, it sets the force estimate's σ."""
-    tissue_harmonics: int = 1
+    tissue_harmonics: int = 2
     """Fourier harmonics in the quasi-periodic tissue-motion model (1 keeps the frequency lock
     most robust on near-sinusoidal motion; raise for cardiac waveforms)."""
     tissue_freq_init_hz: float = 0.4
@@ -220,7 +247,11 @@ class Estimation:
     tissue_freq_walk_hz: float = 0.02
     """Frequency random walk, Hz/√s."""
     tissue_amp_walk: float = 0.5 * MM
-    """Fourier-coefficient random walk, m/√s."""
+    """Random walk of the mean and the first harmonic's amplitude, m/√s."""
+    tissue_harmonic_walk: float = 0.05 * MM
+    """Random walk of the higher harmonics' coefficients, m/√s: the waveform's shape changes
+    slowly; freer coefficients soak up a phase error the frequency should take (after a rate
+    step a two-harmonic filter took 2.9 cycles at the first harmonic's walk, 1.9 at this)."""
     tissue_period_sd: float = 0.03
     """Relative σ of a direction-change full-period frequency measurement."""
     tissue_half_period_sd: float = 0.06
@@ -265,6 +296,14 @@ class SlaveConfig:
             raise ValueError("limits.hard_force must exceed limits.soft_force")
         if not lim.angle_min < lim.angle_max:
             raise ValueError("limits.angle_min must be below limits.angle_max")
+        comp = self.compensation
+        if comp.ripple_signal not in ("auto", "indentation", "force"):
+            raise ValueError(f"compensation.ripple_signal: expected 'auto', 'indentation' or 'force', "
+                             f"got {comp.ripple_signal!r}")
+        for name in ("speed_share", "min_speed_cap"):
+            v = getattr(comp, name)
+            if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+                raise ValueError(f"compensation.{name}: expected a share in [0, 1], got {v!r}")
 
     @property
     def period(self) -> float:

@@ -23,7 +23,7 @@ from __future__ import annotations
 import copy
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -34,7 +34,7 @@ from slave.config import SlaveConfig
 from slave.control.angle import AngleController
 from slave.control.actuation import ActuationInverse
 from slave.control.force import ForceController
-from slave.control.compensation import MotionCompensator, RippleMeter
+from slave.control.compensation import IndentationRipple, MotionCompensator, RippleMeter
 from slave.devices import Actuator, AnalogSource, DeviceError, ForceSensor, TipObservation, TipTracker, Wrench
 from slave.estimation.bands import band_posteriors, force_band
 from slave.estimation.force import ForceEstimate, ForceEstimator
@@ -263,13 +263,19 @@ class SlaveCore:
         angle_range = self.model.angle_range if self.model is not None else (-0.2, 2.6)
         self._force_ctl = ForceController(self.config.force, (angle_range[0] - 0.05, angle_range[1] + 0.05))
         self._angle_ctl = AngleController(self.config.angle, lim, self.actuation, self.delay_model)
-        self._comp = MotionCompensator(self.config.compensation, self.model,
+        comp_cfg = self.config.compensation
+        if comp_cfg.ripple_signal == "auto":
+            comp_cfg = replace(comp_cfg, ripple_signal="indentation" if self._feedback_is_estimate() else "force")
+        self._comp = MotionCompensator(comp_cfg, self.model,
                                        self.actuation.residual if self.actuation is not None else None,
-                                       self.config.estimation.contact_direction, self.delay_model)
+                                       self.config.estimation.contact_direction, self.delay_model,
+                                       speed_max=self.config.limits.speed_max,
+                                       handle_gain=self.actuation.fast_gain if self.actuation is not None else 1.0)
         self._last_state: SlaveState | None = None
         self._fb_filt: float | None = None
         self._last_clamp: float | None = None
         self._comp_est_stamp: float | None = None
+        self._indentation = IndentationRipple(self.config.compensation.ripple_stiffness)
         self._pid_ripple = RippleMeter(self.config.compensation.reference_s)
         """Force-error ripple in force mode without compensation: the reference compensation
         must beat when it is switched on next."""
@@ -510,12 +516,10 @@ class SlaveCore:
             self.actuation.reset(self._force_ctl.base)
         base = self._force_ctl.base
         offset, centre, gain = 0.0, None, 1.0
-        if not tgt.motion_compensation and not self._force_ctl.seeking:
-            obs = self._force_error_sample(now, float(tgt.value), feedback)
-            if obs is not None:
-                self._pid_ripple.add(*obs)
+        obs = self._ripple_sample(now, float(tgt.value), feedback)
+        if obs is not None and not tgt.motion_compensation and not self._force_ctl.seeking:
+            self._pid_ripple.add(*obs)
         if tgt.motion_compensation:
-            obs = self._force_error_sample(now, float(tgt.value), feedback)
             if obs is not None:
                 t_obs, error = obs
                 tissue = self._tissue_view.estimate(t_obs) if self._tissue_est is not None else None
@@ -534,6 +538,21 @@ class SlaveCore:
         phi_cmd = self._force_ctl.step(float(tgt.value), filtered, contact, dt, offset,
                                        kp=g.kp * scale, ki=g.ki * scale)
         return self.actuation.handle_for(phi_cmd, centre, gain)
+
+    def _ripple_sample(self, now: float, target: float, feedback: float | None) -> tuple[float, float] | None:
+        """(time, force error in N) for the supervisor and the repetitive correction: the
+        indentation ripple of each new frame (``Compensation.ripple_signal``), else the force error."""
+        if self._comp.config.ripple_signal != "indentation":
+            return self._force_error_sample(now, target, feedback)
+        sample = self._tissue_sample
+        if sample is None or sample.indentation is None or sample.stamp == self._comp_est_stamp:
+            return None
+        self._comp_est_stamp = sample.stamp
+        tissue = self._tissue_view.estimate(sample.stamp) if self._tissue_est is not None else None
+        if tissue is None:
+            return None
+        error = self._indentation.error(sample.stamp, sample.indentation, tissue.frequency_hz)
+        return (sample.stamp, error) if error is not None else None
 
     def _force_error_sample(self, now: float, target: float, feedback: float | None) -> tuple[float, float] | None:
         """(time, force error F_ref − F in N) for the instant the feedback refers to: each new

@@ -72,9 +72,10 @@ def test_compensator_moves_the_free_tip_with_the_tissue(free_bench):
     cfg, bc = free_bench
     model = CatheterModel(bc)
 
-    class Pred:
-        def predict(self, t):
-            return 0.002 * math.sin(2 * math.pi * 0.37 * t)
+    class Pred:  # a tissue filter's prediction of a 2 mm sinusoid at 0.37 Hz
+        def predict_periodic(self, t, advance, gain=None, min_gain=0.2, harmonics=None):
+            g = max(gain(0.37), min_gain) if gain is not None else 1.0
+            return 0.002 * math.sin(2 * math.pi * 0.37 * (t + advance(0.37))) / g
 
     # no PID-only reference measurement and no ramp: the feed-forward itself from the start
     comp = MotionCompensator(Compensation(reference_s=0.0, ramp_s=0.0, repetitive_harmonics=0), model,
@@ -89,6 +90,52 @@ def test_compensator_moves_the_free_tip_with_the_tissue(free_bench):
     # amplitude: the free tip moves ~±2 mm along y
     y = [model.normal_position(base + o, -math.pi / 2) - model.normal_position(base, -math.pi / 2) for o in offs]
     assert max(y) - min(y) > 3e-3
+
+
+class SinePred:
+    """A tissue filter's prediction of a sinusoid of ``amp`` (m) at ``freq`` (Hz)."""
+
+    def __init__(self, amp: float, freq: float) -> None:
+        self.amp, self.freq = amp, freq
+
+    def predict_periodic(self, t, advance, gain=None, min_gain=0.2, harmonics=None):
+        g = max(gain(self.freq), min_gain) if gain is not None else 1.0
+        return self.amp * math.sin(2 * math.pi * self.freq * (t + advance(self.freq))) / g
+
+    def periodic_rate(self, gain=None, min_gain=0.2, harmonics=None):
+        g = max(gain(self.freq), min_gain) if gain is not None else 1.0
+        return 2 * math.pi * self.freq * self.amp / g
+
+
+@pytest.mark.parametrize("amp_mm, freq, capped", [(3.0, 1.2, True), (1.0, 0.3, False), (5.0, 1.5, None)])
+def test_compensator_keeps_the_knob_within_its_share_of_the_speed_limit(free_bench, amp_mm, freq, capped):
+    """Capped (True), free (False), or off (None: less than min_speed_cap of the motion fits)."""
+    cfg, bc = free_bench
+    model = CatheterModel(bc)
+    speed_max, share, fast_gain = 0.020, 0.45, 1.0 / (1.0 - model.response.creep_frac)
+    comp = MotionCompensator(Compensation(reference_s=0.0, ramp_s=0.0, repetitive_harmonics=0, speed_share=share),
+                             model, model.response, contact_direction=-math.pi / 2, speed_max=speed_max,
+                             handle_gain=fast_gain)
+    est = TissueEstimate(0.0, 0.0, 0.0, freq, 0.0, amp_mm * 1e-3, freq, 1.0)
+    base = math.radians(55)
+    ts = np.arange(0.0, 3.0 / freq, 0.002)
+    offs = np.array([comp.feedforward(est, t, base, SinePred(amp_mm * 1e-3, freq)) for t in ts])
+    # the knob's own trajectory through the map, amplified by the creep cancellation as the
+    # actuation inverse does it: its speed, by finite differences, after the first check
+    knob = np.array([model.handle_for_angle(base + o) for o in offs]) * fast_gain
+    speed = np.abs(np.diff(knob)) / np.diff(ts)
+    peak = float(np.max(speed[ts[1:] > 0.1]))
+    if capped is None:
+        assert comp.too_fast and np.all(offs == 0.0)
+        assert comp.reason.startswith("compensation off: the tissue moves faster than the handle follows")
+    elif capped:
+        assert comp.speed_cap < 0.95
+        assert peak == pytest.approx(share * speed_max, rel=0.2)
+        assert "scaled to 45% of the handle's 20 mm/s" in comp.reason
+    else:
+        assert comp.speed_cap == 1.0
+        assert peak < share * speed_max
+        assert "handle's" not in comp.reason
 
 
 def test_delay_model_from_frequency_response_rows():

@@ -45,9 +45,18 @@ def test_repetitive_correction_is_bounded_and_skips_harmonics_beyond_its_band():
         corr.update(i * 0.01, 1.0, 0.3 * i, 1.2, lambda fk: 0.1)
     assert sum(corr.amplitudes) <= 0.2 + 1e-12
     assert corr.amplitudes[2] == corr.amplitudes[3] == 0.0
+    # the rate rises so that 2·f leaves the band: the second harmonic is frozen, not forgotten
+    corr = PhaseCorrection(harmonics=4, gain=1.0, leak=0.0, max_harmonic_hz=2.5, max_amplitude=100.0)
+    for i in range(200):
+        corr.update(i * 0.01, 1.0, 0.3 * i, 1.2, lambda fk: 0.1)
+    second = corr.amplitudes[1]
+    assert second > 0.0
+    for i in range(200, 300):
+        corr.update(i * 0.01, 1.0, 0.3 * i, 1.3, lambda fk: 0.1)
+    assert corr.active(1.3) == 1 and corr.amplitudes[1] == pytest.approx(second)
 
 
-def test_supervisor_waits_for_lock_measures_the_pid_ripple_and_halves_a_worse_feedforward():
+def test_supervisor_waits_for_lock_measures_the_pid_ripple_halves_a_worse_feedforward_then_stops_it():
     cfg = Compensation(reference_s=2.0, review_s=2.0, ramp_s=0.5)
     sup = CompensationSupervisor(cfg)
     assert sup.decide(0.0, False, 1.0).scale == 0.0
@@ -63,7 +72,12 @@ def test_supervisor_waits_for_lock_measures_the_pid_ripple_and_halves_a_worse_fe
         sup.observe(t, 3 * GF * math.sqrt(2) * math.sin(7 * t))
         d = sup.decide(t, True, 1.0)
         t += 0.01
-    assert d.scale == 0.5 and "exceeded the PID-only" in d.reason
+    assert d.scale == 0.5 and "did not go below 1.05 × the PID-only" in d.reason
+    while t < 7.6:  # still worse at half scale at the next review: off
+        sup.observe(t, 3 * GF * math.sqrt(2) * math.sin(7 * t))
+        d = sup.decide(t, True, 1.0)
+        t += 0.01
+    assert d.scale == 0.0 and "compensation off" in d.reason
     # beyond what the actuator follows: scaled by the residual gain
     sup2 = CompensationSupervisor(Compensation(reference_s=0.0, min_residual_gain=0.5))
     d2 = sup2.decide(0.0, True, 0.25)
@@ -130,3 +144,32 @@ def test_report_windows_per_script_step_against_analytic_forces():
     assert w["compensation"]["in_band_frac"] == 1.0 and w["compensation"]["mean_force_gf"] == pytest.approx(20.0, abs=0.05)
     assert w["fixed"]["mean_force_gf"] == pytest.approx(5.0) and w["fixed"]["in_band_frac"] == 0.0
     assert w["fixed"]["duration_s"] == pytest.approx(5.0 - SETTLE_S, abs=0.01)
+
+
+def test_indentation_ripple_is_the_periodic_part_as_a_force_error():
+    """δ = δ0 + a·sin(2πft) + drift-free: the one-period mean removes δ0 exactly, so the error
+    is −k·a·sin(2πft) (more indentation, more force: a negative force error)."""
+    from slave.control.compensation import IndentationRipple
+    r = IndentationRipple(stiffness=100.0)
+    f, a = 1.3, 0.4e-3
+    got, want = [], []
+    for t in np.arange(0.0, 5.0, 1.0 / 30.0):
+        e = r.error(float(t), 2.0e-3 + a * math.sin(2 * math.pi * f * t), f)
+        if e is not None:
+            got.append(e)
+            want.append(-100.0 * a * math.sin(2 * math.pi * f * t))
+    assert len(got) > 100
+    assert np.max(np.abs(np.array(got) - np.array(want))) < 0.02 * 100.0 * a
+    with pytest.raises(ValueError, match="stiffness"):
+        IndentationRipple(0.0)
+
+
+def test_tissue_sample_carries_the_indentation_only_in_contact():
+    from shared.devices import TipObservation
+    from slave.estimation.tissue_source import TissueSource
+    src = TissueSource(-math.pi / 2)          # axis −y: along = −y
+    obs = TipObservation(tip=(0.05, 0.021, 0.7), stamp=1.0, tissue=-0.019)
+    assert src.sample(obs, contact=False).indentation is None
+    s = src.sample(obs, contact=True)
+    assert s.stamp == 1.0
+    assert s.indentation == pytest.approx(-0.019 - (-0.021))

@@ -14,7 +14,8 @@ wire drag) and the rod against the moving wall. The cost is the true force's RMS
 the setpoint over an evaluation window. Levenberg-Marquardt minimises it — a forward-difference
 Jacobian once, then kept current by Broyden's rank-one updates, so each further step costs one
 bench run — from the best of several starts (the handle trajectories the PID-only and the
-compensated slave actually commanded, projected onto the basis), within a budget of bench
+compensated slave actually commanded, projected onto the basis, and the best of them with its
+periodic part scaled up and down), within a budget of bench
 runs; the result is then refined with more harmonics
 (``refine_harmonics``): how much that refinement still gains says how close the K-harmonic
 optimum is to the bound.
@@ -149,9 +150,11 @@ class OracleResult:
 def optimise(cfg: BenchConfig, motion: Any, setpoint_n: float, t_eval: float, t_end: float,
              starts: dict[str, tuple[np.ndarray, np.ndarray]], K: int = 4, J: int = 1,
              refine_harmonics: int = 2, warmup_s: float = 2.0, opt_window_s: float = 5.0,
-             max_runs: int = 40, seed: int = 0, verbose: bool = False) -> OracleResult:
+             max_runs: int = 40, seed: int = 0, verbose: bool = False,
+             start_gains: tuple[float, ...] = (0.6, 1.4)) -> OracleResult:
     """Best periodic handle trajectory (see the module docstring). ``starts``: name → (t, handle m)
-    records to project onto the basis as starting points; ``max_runs``: bench runs for the
+    records to project onto the basis as starting points, the best of them also tried with its
+    periodic part scaled by each of ``start_gains``; ``max_runs``: bench runs for the
     K-harmonic search (the refinement takes about half as many again)."""
     from shared.metrics import in_band_frac
     phases = motion_phases(motion)
@@ -218,6 +221,17 @@ def optimise(cfg: BenchConfig, motion: Any, setpoint_n: float, t_eval: float, t_
     for name, (t, h) in starts.items():  # each recorded trajectory, projected onto the basis
         m = (np.asarray(t) >= t_eval) & (np.asarray(t) <= t_end)
         p0 = bounded(basis, np.linalg.lstsq(basis.matrix(np.asarray(t)[m], phases), np.asarray(h)[m], rcond=None)[0])
+        r0 = residual(basis, p0)
+        tried[name] = (p0, r0)
+        reached[name] = rms(r0)
+    best = min(tried, key=lambda n: reached[n])
+    # a recorded trajectory may be right in shape and wrong in size (the slave's feed-forward
+    # scaled down, or clamped by the speed limit): its periodic part scaled up and down too
+    for gain in start_gains:
+        p0 = np.array(tried[best][0], float)
+        p0[1:] *= gain
+        p0 = bounded(basis, p0)
+        name = f"{best}×{gain:g}"
         r0 = residual(basis, p0)
         tried[name] = (p0, r0)
         reached[name] = rms(r0)

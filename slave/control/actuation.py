@@ -44,6 +44,13 @@ class ActuationInverse:
         self._direction = direction
         self._extreme = phi_now
 
+    @property
+    def fast_gain(self) -> float:
+        """Handle excursion per unit of effective-drive excursion for motion much faster than the
+        creep: 1/(1 − β) when the creep is cancelled (only the fast share 1 − β of the knob's
+        motion reaches the drive at once), else 1."""
+        return 1.0 / (1.0 - self.response.creep_frac) if self.creep_cancel else 1.0
+
     def observe_handle(self, t: float, handle: float) -> None:
         """Drive the internal response model with the measured handle (m) at time t (s)."""
         if self._state is None or self._t is None:

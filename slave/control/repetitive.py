@@ -85,8 +85,9 @@ class PhaseCorrection:
         n = self.active(freq_hz)
         if dt <= 0.0 or n == 0 or not math.isfinite(error) or not math.isfinite(theta):
             return
-        self.C[n:] = 0.0
-        self.C *= max(0.0, 1.0 - self.leak * dt)
+        # harmonics beyond the band right now keep what they learnt (the heart rate's own
+        # variability moves k·f back and forth across max_harmonic_hz): frozen, not zeroed
+        self.C[:n] *= max(0.0, 1.0 - self.leak * dt)
         for i in range(n):
             k = i + 1
             fk = k * freq_hz
@@ -96,6 +97,11 @@ class PhaseCorrection:
         total = float(np.sum(np.abs(self.C)))
         if total > self.max_amplitude > 0:
             self.C *= self.max_amplitude / total
+
+    def peak_rate(self, freq_hz: float) -> float:
+        """Bound on |du/dt| (rad/s) at tissue frequency ``freq_hz``: Σ k·2πf·|C_k| over the active harmonics."""
+        n = self.active(freq_hz)
+        return float(sum((i + 1) * TWO_PI * freq_hz * abs(self.C[i]) for i in range(n)))
 
     def pause(self, t: float) -> None:
         """Skip the time since the last update (no learning across it)."""

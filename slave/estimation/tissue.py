@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,6 +91,47 @@ class TissuePredictor:
             return math.nan
         x = self.x
         return _position(x, float(x[1]) + float(x[2]) * (t - self.t), self.K)
+
+    def _harmonic(self, k: int) -> tuple[float, float]:
+        """(cosine, sine) coefficients (m) of harmonic ``k`` ≥ 1 (the first's sine is 0 by construction)."""
+        if k == 1:
+            return float(self.x[3]), 0.0
+        return float(self.x[4 + 2 * (k - 2)]), float(self.x[5 + 2 * (k - 2)])
+
+    def predict_periodic(self, t: float, advance: Callable[[float], float],
+                         gain: Callable[[float], float] | None = None, min_gain: float = 0.2,
+                         harmonics: int | None = None) -> float:
+        """The periodic part of the motion (m, mean left out) at time ``t`` with each harmonic
+        k taken ``advance(k·f)`` (s) ahead and divided by ``gain(k·f)`` (floored at
+        ``min_gain``): what a command must carry now so that, through a response of that delay
+        and amplitude ratio at each harmonic, the motion it makes matches the tissue's; the
+        first ``harmonics`` only (None: all the model's). NaN before the first measurement."""
+        if self.t is None:
+            return math.nan
+        w = float(self.x[2])
+        f = w / TWO_PI
+        theta = float(self.x[1]) + w * (t - self.t)
+        z = 0.0
+        for k in range(1, min(self.K, harmonics or self.K) + 1):
+            a, b = self._harmonic(k)
+            th = k * (theta + w * float(advance(k * f)))
+            part = a * math.cos(th) + b * math.sin(th)
+            z += part / max(float(gain(k * f)), min_gain) if gain is not None else part
+        return z
+
+    def periodic_rate(self, gain: Callable[[float], float] | None = None, min_gain: float = 0.2,
+                      harmonics: int | None = None) -> float:
+        """Bound on the speed (m/s) of ``predict_periodic``'s motion: Σ_k k·ω·|c_k| / gain(k·f)
+        (floored at ``min_gain``) over its first ``harmonics``, with |c_k| each harmonic's
+        amplitude; NaN before the first measurement."""
+        if self.t is None:
+            return math.nan
+        w = float(self.x[2])
+        rate = 0.0
+        for k in range(1, min(self.K, harmonics or self.K) + 1):
+            g = max(float(gain(k * w / TWO_PI)), min_gain) if gain is not None else 1.0
+            rate += k * abs(w) * math.hypot(*self._harmonic(k)) / g
+        return rate
 
     def estimate(self, t: float) -> TissueEstimate:
         """The published estimate, propagated (without updating) to time ``t``."""
@@ -269,8 +311,9 @@ class TissueMotionEstimator:
         Q[1, 1] = q_w * dt * dt / 3.0 + 1e-6 * dt
         Q[1, 2] = Q[2, 1] = q_w * dt / 2.0
         Q[2, 2] = q_w
-        for i in range(3, self.n):
-            Q[i, i] = q_a
+        Q[3, 3] = q_a
+        for i in range(4, self.n):
+            Q[i, i] = cfg.tissue_harmonic_walk ** 2 * dt
         return F, Q
 
     # -- API ------------------------------------------------------------------------------
@@ -396,6 +439,17 @@ class TissueMotionEstimator:
     def predict(self, t: float) -> float:
         """Tissue position (m) predicted at time ``t`` from the latest state (no covariance update)."""
         return self.snapshot().predict(t)
+
+    def predict_periodic(self, t: float, advance: Callable[[float], float],
+                         gain: Callable[[float], float] | None = None, min_gain: float = 0.2,
+                         harmonics: int | None = None) -> float:
+        """``TissuePredictor.predict_periodic`` on the latest state."""
+        return self.snapshot().predict_periodic(t, advance, gain, min_gain, harmonics)
+
+    def periodic_rate(self, gain: Callable[[float], float] | None = None, min_gain: float = 0.2,
+                      harmonics: int | None = None) -> float:
+        """``TissuePredictor.periodic_rate`` on the latest state."""
+        return self.snapshot().periodic_rate(gain, min_gain, harmonics)
 
     def estimate(self, t: float) -> TissueEstimate:
         """The published estimate, propagated (without updating) to time ``t``."""

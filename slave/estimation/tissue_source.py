@@ -32,6 +32,13 @@ class TissueSample:
     """``camera``, ``tip`` or None."""
     reason: str | None
     """Why there is no measurement (None when there is one)."""
+    stamp: float | None = None
+    """Exposure time of the frame, s."""
+    indentation: float | None = None
+    """Tissue position less the tip's along the motion axis (m) when the frame shows both and
+    the tip is in contact: the tip's indentation of the tissue up to a constant. Its ripple
+    follows the contact force's (a constant force keeps a constant indentation) with no force
+    model in between, so it shows the true force ripple whatever the force estimate's error."""
 
 
 class TissueSource:
@@ -60,15 +67,17 @@ class TissueSource:
         tissue = obs.tissue
         if tissue is not None and math.isfinite(tissue):
             self._camera_seen = True
+            indentation = None
             if contact:
-                self._learn_offset(tissue - self._tip_along(obs), obs.stamp)
-            return TissueSample(float(tissue), CAMERA, None)
+                indentation = float(tissue - self._tip_along(obs))
+                self._learn_offset(indentation, obs.stamp)
+            return TissueSample(float(tissue), CAMERA, None, obs.stamp, indentation)
         seen = obs.tissue_reason or "no tissue position in the frame"
         if not contact:
-            return TissueSample(None, None, f"{seen}; tip not in contact")
+            return TissueSample(None, None, f"{seen}; tip not in contact", obs.stamp)
         if self._camera_seen and self.offset is None:
-            return TissueSample(None, None, f"{seen}; tip-to-tissue offset not yet measured")
-        return TissueSample(self._tip_along(obs) + (self.offset or 0.0), TIP, None)
+            return TissueSample(None, None, f"{seen}; tip-to-tissue offset not yet measured", obs.stamp)
+        return TissueSample(self._tip_along(obs) + (self.offset or 0.0), TIP, None, obs.stamp)
 
     def _learn_offset(self, value: float, stamp: float) -> None:
         if self.offset is None or self._last_offset_stamp is None:
