@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sim.scenarios import metrics as M
-from sim.tissue import Cardiac, FrequencyStep, Sinusoid
+from sim.tissue import Cardiac, FrequencyStep, RespirationHeartbeat, Sinusoid
 from slave.estimation.tissue import DirectionChangeEstimator, TissueMotionEstimator
 
 FPS = 30.0
@@ -46,7 +46,7 @@ def test_frequency_step_is_followed_within_two_cycles():
     m = FrequencyStep(0.30, 0.45, 30.0, 0.005)
     est, ts, out = feed(m, 60.0)
     fe = np.array([o.frequency_hz for o in out])
-    assert M.resync_cycles(ts, fe, 30.0, 0.45) <= 3.0
+    assert M.resync_cycles(ts, fe, 30.0, 0.45) <= 2.0
     assert abs(np.mean(fe[ts > 50]) - 0.45) / 0.45 < 0.03
     assert abs(np.mean(fe[(ts > 20) & (ts < 30)]) - 0.30) / 0.30 < 0.03
 
@@ -94,3 +94,21 @@ def test_beat_to_beat_variability_does_not_re_lock_a_locked_filter(seed):
     assert est.relocks <= 1  # the start (from the 0.4 Hz guess) may take one
     fe = np.array([o.frequency_hz for o in out])
     assert abs(np.mean(fe[ts > 10]) - 1.2) / 1.2 < 0.03
+
+
+@pytest.mark.parametrize("f", [0.8, 1.2, 1.6])
+def test_a_breathing_cardiac_wall_gives_its_heart_rate_within_one_percent(f):
+    # a one-harmonic model reads a cardiac wave's rate 1-2 % off; the second harmonic, on its
+    # slow walk, takes the waveform's asymmetry out of the phase
+    m = RespirationHeartbeat(heart_amplitude=5e-3, heart_hz=f, resp_amplitude=2e-3, resp_hz=0.2)
+    est, ts, out = feed(m, 40.0)
+    fe = np.array([o.frequency_hz for o in out])
+    late = ts > 30
+    assert abs(np.mean(fe[late]) - np.mean(m.frequency(ts[late]))) / f < 0.01
+
+
+def test_a_cardiac_rate_step_is_followed_within_four_cycles():
+    m = FrequencyStep(0.9, 1.4, 20.0, 0.005, waveform="cardiac")
+    est, ts, out = feed(m, 40.0)
+    fe = np.array([o.frequency_hz for o in out])
+    assert M.resync_cycles(ts, fe, 20.0, 1.4) <= 4.0

@@ -48,10 +48,8 @@ def test_moving_wall_keeps_contact_and_raises_the_fti():
 
 
 def test_moving_wall_on_rendered_frames_measures_the_tissue_and_compensation_still_helps():
-    """vision=on: the tissue's frequency and motion come from its marker in rendered frames
-    (the filter takes its rate after 2.5 cycles, ~7 s at 0.37 Hz; then the PID-only ripple is
-    measured for 3 s before the feed-forward starts)."""
-    common = ["duration_s=17", "eval_s=6", "baseline=off", "vision=on"]
+    """vision=on: the tissue's frequency and motion come from its marker in rendered frames."""
+    common = ["duration_s=13", "eval_s=8", "baseline=off", "vision=on"]
     on = run_scenario("moving-wall", common)
     off = run_scenario("moving-wall", common + ["compensation=off"])
     assert on["freq_est_hz"] == pytest.approx(0.37, rel=0.03)
