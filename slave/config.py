@@ -236,8 +236,9 @@ class Estimation:
     """Standard deviation of the predicted free angle, rad (map, play and lag errors): with the
     tip angle's, it sets the force estimate's σ."""
     tissue_harmonics: int = 2
-    """Fourier harmonics in the quasi-periodic tissue-motion model (1 keeps the frequency lock
-    most robust on near-sinusoidal motion; raise for cardiac waveforms)."""
+    """Fourier harmonics in the quasi-periodic tissue-motion model: a cardiac wall's second
+    harmonic is a large share of its excursion, and a one-harmonic model reads its rate and
+    phase off by the waveform's asymmetry (1 suits a sinusoidal bench wall best)."""
     tissue_freq_init_hz: float = 0.4
     """Initial frequency guess of the tissue motion, Hz."""
     tissue_freq_min_hz: float = 0.05
