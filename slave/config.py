@@ -263,8 +263,10 @@ class Estimation:
     re-start the filter at their rate and phase."""
     tissue_relock_share: float = 0.25
     """Re-lock: a period's rate is far from the filter's when they differ by more than this share of it."""
-    tissue_relock_agree: float = 0.15
-    """Re-lock: the periods agree when their rates span less than this share of their mean."""
+    tissue_relock_agree: float = 0.3
+    """Re-lock: the periods agree when their rates span less than this share of their mean (the
+    heart's own variability spreads them: at 0.3 Hz with breathing-driven sinus arrhythmia of
+    ±0.05 Hz, 0.15 never re-locked a filter wandering at half the rate)."""
 
 
 @dataclass(frozen=True)
