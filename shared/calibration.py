@@ -17,7 +17,8 @@ describes each section)::
      "geometry": {"flex_length": 0.065, "tip_length": 0.015, "diameter": 0.00233},
      "ei": 5.9e-4,
      "prb": {"gamma": [g0, g1, g2, g3], "k_theta": [k1, k2, k3],
-             "rest"?: {"push": {"phi_free": [...], "theta": [[t1, t2, t3], ...]}, "pull"?: {...}}},
+             "rest"?: {"push": {"phi_free": [...], "theta": [[t1, t2, t3], ...]}, "pull"?: {...}},
+             "drag"?: [d1, d2, d3]},
      "handle_map": {"push": {"a", "b", "c", "d0", "handle_range", "fit"?}, "pull": {...}},
      "strain": null | {"top": {"angle_of_voltage": {...}, "voltage_of_handle": {...} | null}, "bottom": ...},
      "free_curvature_ref": null | {"handle_m": [...], "mean_curvature_per_m": [...]},
@@ -182,11 +183,18 @@ class PRBParams:
     acting about it (``prb3r`` rest angles): the wire's friction moves the bend along the
     section as it is pulled, and puts it elsewhere on release than on push at the same tip
     angle, neither of which one tip moment reproduces. Without it (or for a branch it lacks)
-    the actuation is a tip moment: Θ⁰_i = φ·(1/k_i)/Σ(1/k_j)."""
+    the actuation is a tip moment: Θ⁰_i = φ·(1/k_i)/Σ(1/k_j).
+
+    ``drag`` (optional, s): the shift of the rest angles per unit of the free tip angle's rate
+    Φ̇ (rad/s), Θ⁰ + Φ̇·drag. The wire slides through its lumen against a viscous drag, so while
+    the knob pulls fast the wire's tension falls off along the section and the bend moves
+    toward the base; releasing fast, toward the tip. The free tip angle is unchanged: the
+    three values sum to 0. Absent: no rate dependence (the sweep's settled shapes)."""
 
     gamma: tuple[float, float, float, float]
     k_theta: tuple[float, float, float]
     rest: dict[str, RestTable] | None = None
+    drag: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         # PRB3R's constructor is the one place these are validated
@@ -198,6 +206,13 @@ class PRBParams:
                     or not all(k in BRANCHES and isinstance(v, RestTable) for k, v in self.rest.items())):
                 raise ValueError("rest must map 'push' and/or 'pull' to a RestTable")
             object.__setattr__(self, "rest", dict(self.rest))
+        if self.drag is not None:
+            drag = finite_array("drag", self.drag)
+            if drag.shape != (3,):
+                raise ValueError(f"drag must be three rest-angle shifts [d1, d2, d3] (s), got shape {drag.shape}")
+            if abs(float(drag.sum())) > 1e-6 * max(1.0, float(np.abs(drag).max())):
+                raise ValueError(f"drag must sum to 0 (the free tip angle is unchanged), got sum {drag.sum()!r}")
+            object.__setattr__(self, "drag", tuple(float(v) for v in drag))
 
     @property
     def spread(self) -> np.ndarray:
@@ -220,11 +235,13 @@ class PRBParams:
         d = {"gamma": list(self.gamma), "k_theta": list(self.k_theta)}
         if self.rest is not None:
             d["rest"] = {k: v.to_dict() for k, v in self.rest.items()}
+        if self.drag is not None:
+            d["drag"] = list(self.drag)
         return d
 
     @classmethod
     def from_dict(cls, d: dict, where: str) -> PRBParams:
-        _keys(d, {"gamma", "k_theta"}, where, {"rest", "pull"})
+        _keys(d, {"gamma", "k_theta"}, where, {"rest", "pull", "drag"})
         if "pull" in d:
             # files of the first calibrate command carried a pull-branch link set, which the
             # slave never read; the free configuration tables took its place
@@ -236,7 +253,9 @@ class PRBParams:
             if not rest:
                 raise ValueError(f"{where}.rest must name at least one branch or be null")
             rest = {k: RestTable.from_dict(v, f"{where}.rest.{k}") for k, v in rest.items()}
-        return _wrap(where, lambda: cls(tuple(d["gamma"]), tuple(d["k_theta"]), rest))
+        drag = d.get("drag")
+        return _wrap(where, lambda: cls(tuple(d["gamma"]), tuple(d["k_theta"]), rest,
+                                        None if drag is None else tuple(drag)))
 
 
 @dataclass(frozen=True)

@@ -210,3 +210,22 @@ def test_a_current_file_must_name_every_section():
         Calibration.from_dict(d)
     d["free_tip"] = None                                  # present but null: no such model
     assert Calibration.from_dict(d).free_tip is None
+
+
+def test_the_wire_drag_round_trips_is_optional_and_validated():
+    from dataclasses import replace
+    from shared.calibration import PRBParams
+    from slave.estimation.model import CatheterModel
+    base = _full()
+    cal = replace(base, prb=PRBParams(base.prb.gamma, base.prb.k_theta, base.prb.rest, (0.1, 0.03, -0.13)))
+    again = from_json(to_json(cal))
+    assert again.prb.drag == (0.1, 0.03, -0.13) and again == cal
+    d = cal.to_dict()
+    assert d["prb"]["drag"] == [0.1, 0.03, -0.13]
+    del d["prb"]["drag"]
+    assert Calibration.from_dict(d).prb.drag is None                  # a file from before the drag
+    assert CatheterModel(Calibration.from_dict(d)).drag is None
+    for bad, needle in (([0.1, 0.03, -0.1], "sum to 0"), ([0.1, -0.1], "three"), ([0.1, math.nan, -0.1], "finite")):
+        d["prb"]["drag"] = bad
+        with pytest.raises(ValueError, match=f"calibration.prb.*{needle}"):
+            Calibration.from_dict(d)

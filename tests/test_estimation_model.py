@@ -84,3 +84,23 @@ def test_free_configuration_follows_the_play_state_between_the_knob_branches():
     # the force is read about that configuration
     th = _equilibrium(cal.model, blend, 0.2, -math.pi / 2)
     assert cm.force(float(th.sum()), mid, -math.pi / 2, d) == pytest.approx(0.2, rel=1e-6)
+
+
+def test_the_wire_drag_shifts_the_free_configuration_with_the_free_angle_s_rate():
+    """``prb.drag``: the rest angles move by rate·drag (the tip angle kept), and the force
+    read about them changes with it; without the drag (or at rest) nothing changes."""
+    _, measured = _calibrations()
+    drag = (0.1, 0.03, -0.13)
+    dragged = Calibration(measured.catheter_id, measured.geometry, measured.ei,
+                          PRBParams(measured.prb.gamma, measured.prb.k_theta, measured.prb.rest, drag),
+                          measured.handle_map)
+    cm, plain = CatheterModel(dragged), CatheterModel(measured)
+    phi, rate = math.radians(45.0), -0.8
+    shifted = cm.free_configuration(phi, None, rate)
+    assert np.allclose(shifted, plain.free_configuration(phi) + rate * np.array(drag))
+    assert shifted.sum() == pytest.approx(phi)
+    assert np.allclose(cm.free_configuration(phi), plain.free_configuration(phi))
+    direction, f = math.radians(-150.0), 0.05            # a force along the tip's axis: the shape matters
+    th = _equilibrium(measured.model, shifted, f, direction)
+    assert cm.force(float(th.sum()), phi, direction, None, rate) == pytest.approx(f, rel=1e-6)
+    assert abs(plain.force(float(th.sum()), phi, direction) - f) > 0.2 * f

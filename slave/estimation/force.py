@@ -5,9 +5,10 @@ exposure time (the identified lag/creep response, ``HandleResponse``); the calib
 hysteresis map, followed as a play operator between its push and pull branches, turns it
 into the angle the wire drives the tip to, which the tip follows with a lag of its own: the
 angle it would have in free space (``phi_free``); the PRB model turns that
-into the actuation moment; the measured tip angle departing from ``phi_free`` means
-contact (ch. 4: detected below 1 gf), and PRB ``force_from_angle`` along the contact
-direction gives the force magnitude.
+into the actuation moment (its free configuration shifted by the wire's viscous drag at the
+rate ``phi_free`` changes, when the calibration has it: ``prb.drag``); the measured tip
+angle departing from ``phi_free`` means contact (ch. 4: detected below 1 gf), and PRB
+``force_from_angle`` along the contact direction gives the force magnitude.
 
 The contact direction is the wall normal leaned by the tip-tissue friction: a sliding tip is
 pushed along the edge of the Coulomb cone (atan μ off the normal, against the sliding), and a
@@ -294,7 +295,9 @@ class ForceEstimator:
             return est
         map_prev = self._phi_free
         self._phi_free = self.model.free_angle_play(float(handle), self._phi_free)
+        stamp_prev = self._tip_stamp
         phi_free_prev, phi_free = self._tip_free, self._tip_free_angle(obs.stamp, map_prev, self._phi_free)
+        rate = free_rate(phi_free_prev, phi_free, obs.stamp - stamp_prev if stamp_prev is not None else 0.0)
         departure = phi - phi_free
         threshold = self._angle_threshold(obs.stamp, float(handle))
         pos_contact = self._position_contact(obs, phi_free, phi_free_prev)
@@ -303,7 +306,7 @@ class ForceEstimator:
         # contact decision on a short average of the departure (camera angle noise ~0.5°)
         a = cfg.contact_smoothing
         self._dep_filt = departure if self._dep_filt is None else self._dep_filt + a * (departure - self._dep_filt)
-        raw = self.model.force(phi, phi_free, dirn, float(handle))
+        raw = self.model.force(phi, phi_free, dirn, float(handle), rate)
         pushing = math.isfinite(raw) and raw > 0
         if pos_contact is not None:
             # the position channel listens: its verdict stands (ten times the angle's SNR)
@@ -325,22 +328,31 @@ class ForceEstimator:
         else:
             force = max(raw, 0.0) if self._contact else 0.0
             sig_phi = math.hypot(cfg.camera_angle_sigma if angle_sigma is None else angle_sigma, cfg.free_angle_sigma)
-            sigma = self._force_sigma(phi, phi_free, dirn, float(handle), raw, sig_phi)
+            sigma = self._force_sigma(phi, phi_free, dirn, float(handle), raw, sig_phi, rate)
             est = ForceEstimate(obs.stamp, force, dirn, phi_free, phi, departure, self._contact, True, "", raw, sigma)
         self.last = est
         return est
 
 
     def _force_sigma(self, phi: float, phi_free: float, dirn: float, handle: float, raw: float,
-                     sigma_phi: float) -> float:
+                     sigma_phi: float, rate: float = 0.0) -> float:
         """σ of the force (N) for an angle uncertainty ``sigma_phi`` (rad): |dF/dφ|·σ_φ, the
         slope by a central difference of the model (NaN where it has no equilibrium)."""
         h = max(sigma_phi, math.radians(0.05))
-        lo = self.model.force(phi - h, phi_free, dirn, handle)
-        hi = self.model.force(phi + h, phi_free, dirn, handle)
+        lo = self.model.force(phi - h, phi_free, dirn, handle, rate)
+        hi = self.model.force(phi + h, phi_free, dirn, handle, rate)
         if not (math.isfinite(lo) and math.isfinite(hi)):
             return math.nan
         return abs(hi - lo) / (2 * h) * sigma_phi
+
+
+def free_rate(prev: float, now: float, dt: float) -> float:
+    """Rate of the predicted free tip angle (rad/s) from ``prev`` to ``now`` (rad) over ``dt``
+    (s): what sets the wire's sliding speed in its lumen, so its drag (``CatheterModel.drag``);
+    0 without an interval or a previous angle."""
+    if not (dt > 0 and math.isfinite(prev) and math.isfinite(now)):
+        return 0.0
+    return (now - prev) / dt
 
 
 class _PositionChannel:

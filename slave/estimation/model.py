@@ -8,12 +8,14 @@ the same units (m, rad, N, N·m, s):
   branch (eq 3.12 form, fitted); ``free_angle_play(handle, phi_prev)`` follows the play
   operator between the branches;
 * ``handle_for_angle(angle, direction)`` — the inverse map, clamped to the handle range;
-* ``free_configuration(phi_free, handle)`` — PRB rest angles of the free shape with tip
+* ``free_configuration(phi_free, handle, rate)`` — PRB rest angles of the free shape with tip
   angle phi_free: the calibration's measured free configuration where it has one (push
   branch, blended toward the pull branch's as the play state at ``handle`` moves from the
-  push to the pull branch), else the tip-moment distribution;
-* ``force(phi, phi_free, direction)`` — the sensorless force of ch. 3/4/6 (signed: < 0 when
-  the observed angle would need a pull), times the calibration's ``force_gain``;
+  push to the pull branch), else the tip-moment distribution; shifted by the wire's viscous
+  drag in proportion to the free angle's rate (``prb.drag``) when the calibration has it;
+* ``force(phi, phi_free, direction, handle, rate)`` — the sensorless force of ch. 3/4/6
+  (signed: < 0 when the observed angle would need a pull), times the calibration's
+  ``force_gain``;
 * ``free_tip(phi_free)`` — free-space tip pose, and ``angle_for_normal_shift`` — the free
   angle that moves the free tip by a given distance along a direction (motion compensation);
 * ``measured_free_position(phi_free, direction)`` — where the camera saw the free tip along a
@@ -56,6 +58,9 @@ class CatheterModel:
         self.response = HandleResponse() if resp is None else HandleResponse.from_dict(resp.to_dict())
         self.force_gain = float(getattr(calibration, "force_gain", 1.0))
         """Factor on the PRB's force fitted against the force sensor on the sliding presses."""
+        drag = getattr(getattr(calibration, "prb", None), "drag", None)
+        self.drag = None if drag is None else np.asarray(drag, dtype=float)
+        """Rest-angle shift per unit of the free angle's rate (3,), s (``PRBParams.drag``), or None."""
         self.wall_friction = float(getattr(calibration, "wall_friction", None) or 0.0)
         """Coulomb coefficient μ of the tip on the tissue (0 when the calibration has none)."""
         self.free_tip_table = getattr(calibration, "free_tip", None)
@@ -100,29 +105,41 @@ class CatheterModel:
         return min(a), max(a)
 
     # -- PRB -----------------------------------------------------------------------------
-    def free_configuration(self, phi_free, handle: float | None = None):
+    def free_configuration(self, phi_free, handle: float | None = None, rate: float = 0.0):
         """PRB rest angles (..., 3) in rad of the unloaded tip bent to ``phi_free`` (rad): the
         push branch's free configuration, or with ``handle`` (m) the push and pull branches'
         weighted by where ``phi_free`` lies between the two branches' angles at that handle
-        (the play state: 0 on the push branch, 1 on the pull branch)."""
+        (the play state: 0 on the push branch, 1 on the pull branch); plus ``rate``·drag, the
+        wire's viscous drag at the free angle's rate ``rate`` (rad/s; none without
+        ``prb.drag``)."""
         push = np.asarray(self._rest[1](phi_free), dtype=float)
         if handle is None or not self.has_branches:
-            return push
+            return self._drag_shift(push, rate)
         on_push, on_pull = self.free_angle(handle, 1), self.free_angle(handle, -1)
         if abs(on_pull - on_push) < 1e-9:
-            return push
+            return self._drag_shift(push, rate)
         w = min(max((float(phi_free) - on_push) / (on_pull - on_push), 0.0), 1.0)
-        return push if w == 0.0 else (1.0 - w) * push + w * np.asarray(self._rest[-1](phi_free), dtype=float)
+        rest = push if w == 0.0 else (1.0 - w) * push + w * np.asarray(self._rest[-1](phi_free), dtype=float)
+        return self._drag_shift(rest, rate)
 
-    def force(self, phi: float, phi_free: float, direction: float, handle: float | None = None) -> float:
+    def _drag_shift(self, rest: np.ndarray, rate: float) -> np.ndarray:
+        """``rest`` (..., 3) rad shifted by the wire drag at free-angle rate ``rate`` (rad/s)."""
+        if self.drag is None or rate == 0.0:
+            return rest
+        return rest + float(rate) * self.drag
+
+    def force(self, phi: float, phi_free: float, direction: float, handle: float | None = None,
+              rate: float = 0.0) -> float:
         """Signed |F| (N) along ``direction`` (rad) turning the tip bent to ``phi_free`` into
         ``phi``; NaN when no stable equilibrium explains the angle. With ``handle`` (m) the
-        free configuration follows the play state between the knob branches."""
-        return self.force_gain * self.prb_force(phi, phi_free, direction, handle)
+        free configuration follows the play state between the knob branches; ``rate``
+        (rad/s): the free angle's rate, for the wire drag's shift of that configuration."""
+        return self.force_gain * self.prb_force(phi, phi_free, direction, handle, rate)
 
-    def prb_force(self, phi: float, phi_free: float, direction: float, handle: float | None = None) -> float:
+    def prb_force(self, phi: float, phi_free: float, direction: float, handle: float | None = None,
+                  rate: float = 0.0) -> float:
         """``force`` before the calibration's ``force_gain`` (N): the PRB's own figure."""
-        rest = self.free_configuration(phi_free, handle)
+        rest = self.free_configuration(phi_free, handle, rate)
         return float(self.prb.force_from_angle(phi, 0.0, direction, errors="nan", rest=rest))
 
     def free_tip(self, phi_free: float) -> np.ndarray:
