@@ -392,6 +392,85 @@ def fit_response(session: dict, hmap: HysteresisMap) -> ResponseParams | None:
     return ResponseParams(r.lag_s, r.creep_frac, r.creep_s, r.dead_time_s, r.fit_rmse, r.tip_lag_s)
 
 
+DRAG_RATE_FRAMES = 9
+"""Frames of the local quadratic (Savitzky-Golay) that differentiates the tracked free tip
+angle in the wire-drag fit (0.3 s at 30 fps: the camera's angle noise, not the sinusoids)."""
+
+
+def drag_shape(model: CatheterModel, phi: float) -> np.ndarray:
+    """The wire drag's redistribution of the bend on the PRB chain, per unit of τ·Φ̇ (3,; sums
+    to 0): the wire slides at r·Φ̇·(1 − C(s)) at arc length s (C the share of the bend proximal
+    of s, anchored at the tip), so its tension falls by the drag integrated from the base,
+    ∝ G(s) = ∫₀ˢ (1 − C) ds′, and each joint's bend by its share w_i times (g_i − ḡ), g = G/L,
+    ḡ = Σ w_i g_i; the rest angles move by −τ·Φ̇·w_i (g_i − ḡ). ``w`` is the free
+    configuration's at tip angle ``phi`` (rad), the joints where the PRB's links put them."""
+    gamma = np.asarray(model.prb.gamma, dtype=float)
+    length = float(model.prb.length)
+    s_joint = np.cumsum(gamma)[:3] * length
+    rest = np.asarray(model.free_configuration(phi), dtype=float)
+    w = rest / rest.sum()
+    c = np.cumsum(w) - 0.5 * w
+    g = np.concatenate([[s_joint[0]], s_joint[0] + np.cumsum(0.5 * ((1 - c[1:]) + (1 - c[:-1])) * np.diff(s_joint))])
+    g = g / length
+    return w * (g - np.sum(w * g))
+
+
+def fit_wire_drag(session: dict, model: CatheterModel) -> tuple[tuple[float, float, float] | None, dict]:
+    """The wire's viscous drag (``PRBParams.drag``, s) from the free-space frequency record:
+    during the sinusoids the tracked tip strays from the pose of the free configuration at its
+    own tip angle in proportion to that angle's rate Φ̇ (the bend moved toward the base while
+    the knob pulls, toward the tip while it releases). One time constant τ is fitted by least
+    squares along ``drag_shape``, the drag being −τ·shape, beside what else moves the tracked
+    tip without changing its shape: the body's slip in the sheath along x (an offset, the
+    shortening in proportion to the effective knob, the sheath play's offset with the direction
+    of motion) and an offset of y per direction. Returns (drag or None, report); None without
+    a record, or when the fit finds no drag (τ ≤ 0)."""
+    rec = session.get("response_record")
+    if rec is None:
+        return None, {"why": "no frequency-sweep record"}
+    from scipy.signal import savgol_filter
+    t = np.asarray(rec["t"], dtype=float)
+    d = np.asarray(rec["handle"], dtype=float)
+    tip = np.asarray(rec["tip"], dtype=float)
+    if len(t) < 3 * DRAG_RATE_FRAMES or not np.all(np.diff(t) > 0):
+        return None, {"why": "record too short or not in time order"}
+    dt = float(np.median(np.diff(t)))
+    resp = model.response
+    state, eff = resp.initial(float(d[0])), [float(d[0])]
+    for k in range(1, len(t)):
+        state, e = resp.step(state, float(d[k]), float(t[k] - t[k - 1]))
+        eff.append(e)
+    eff = np.array(eff)
+    ok = np.isfinite(tip).all(axis=1)
+    phi = np.interp(t, t[ok], tip[ok, 2])
+    rate = savgol_filter(phi, DRAG_RATE_FRAMES, 2, deriv=1, delta=dt)
+    shape = drag_shape(model, float(np.median(phi[ok])))
+    eps = 1e-3
+    rows, ys = [], []
+    for k in np.flatnonzero(ok):
+        rest = np.asarray(model.free_configuration(phi[k], float(eff[k])), dtype=float)
+        pose = np.asarray(model.prb.pose(rest), dtype=float)
+        dpose = (np.asarray(model.prb.pose(rest - eps * shape)) - np.asarray(model.prb.pose(rest + eps * shape))) / (2 * eps)
+        sgn = float(np.sign(rate[k]))
+        rows.append([dpose[0] * rate[k], 1.0, eff[k], sgn, 0.0, 0.0])
+        ys.append(tip[k, 0] - pose[0])
+        rows.append([dpose[1] * rate[k], 0.0, 0.0, 0.0, 1.0, sgn])
+        ys.append(tip[k, 1] - pose[1])
+    A, y = np.array(rows), np.array(ys)
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    without, *_ = np.linalg.lstsq(A[:, 1:], y, rcond=None)
+    tau = float(coef[0])
+    report = {"tau_s": tau, "frames": int(ok.sum()),
+              "max_rate_deg_s": float(np.degrees(np.max(np.abs(rate[ok])))),
+              "tip_rmse_mm": float(np.sqrt(np.mean((y - A @ coef) ** 2)) * 1e3),
+              "tip_rmse_without_mm": float(np.sqrt(np.mean((y - A[:, 1:] @ without) ** 2)) * 1e3)}
+    if not tau > 0:
+        return None, {**report, "why": "no drag found (τ ≤ 0)"}
+    drag = -tau * shape
+    report["drag"] = drag.tolist()
+    return (float(drag[0]), float(drag[1]), float(drag[2])), report
+
+
 def _sine(t: np.ndarray, y: np.ndarray, freq_hz: float) -> tuple[float, float]:
     """Amplitude and phase (rad) of the ``freq_hz`` sinusoid in y(t), least squares with an offset
     and a linear drift."""
@@ -883,6 +962,9 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
         response=response, delay=delay, wall_friction=mu, free_tip=free_tip, strain=strain,
         source=f"catheter-slave calibrate {Path(path).name}: {session.get('source', '')}".strip(),
     )
+    drag, drag_report = fit_wire_drag(session, CatheterModel(cal))
+    if drag is not None:
+        cal = replace(cal, prb=replace(cal.prb, drag=drag))
     gain, gain_report = fit_force_gain(CatheterModel(cal), presses)
     cal = replace(cal, force_gain=gain)
     report = {
@@ -906,6 +988,7 @@ def calibrate_session(path: str | Path, catheter_id: str | None = None, progress
         "tip_compliance": tc_report,
         "strain": strain_report,
         "response": None if response is None else response.to_dict(),
+        "wire_drag": drag_report,
         "delay": delay_rows,
         "wall_friction": mu,
         "force_gain": gain_report,
@@ -957,6 +1040,12 @@ def format_report(report: dict) -> str:
         lines.append(f"response: lag {r['lag_s']:.3f} s, creep {r['creep_frac']:.2f} over {r['creep_s']:.2f} s, "
                      f"dead time {r['dead_time_s'] * 1e3:.0f} ms, tip lag {r.get('tip_lag_s', 0.0) * 1e3:.0f} ms "
                      f"(tip-angle RMSE {math.degrees(r['fit_rmse'] or 0):.2f}°)")
+    wd = report.get("wire_drag")
+    if wd and "tau_s" in wd:
+        lines.append(f"wire drag: τ {wd['tau_s']:.2f} s on the PRB chain"
+                     + (f" ({wd['why']})" if "why" in wd else f", {[round(v, 3) for v in wd['drag']]} s") +
+                     f"; free tip RMSE {wd['tip_rmse_without_mm']:.2f} → {wd['tip_rmse_mm']:.2f} mm over "
+                     f"{wd['frames']} frames (rates to {wd['max_rate_deg_s']:.0f}°/s)")
     if report.get("delay"):
         lines.append("delay τ_d(f): " + ", ".join(
             f"{d['freq_hz']:g} Hz " + (f"{d['delay_s'] * 1e3:.0f} ms" if d["valid"] else

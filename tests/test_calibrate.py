@@ -341,3 +341,15 @@ def test_the_force_gain_makes_the_model_read_the_true_force_on_a_held_out_wall(c
     assert len(ratios) >= 3
     assert abs(np.mean(ratios) - 1.0) < 0.015
     assert abs(np.mean(ratios) - 1.0) < abs(np.mean(prb_ratios) - 1.0)
+
+
+def test_the_wire_drag_is_fitted_on_the_frequency_sweep(calibrated):
+    """The session's bench drags its wire (``actuation.wire_drag_s``): the fit finds a drag
+    that moves the bend baseward while the knob pulls (the tip angle kept), which explains
+    much of how far the tracked free tip strays from its settled pose during the sinusoids."""
+    out, report, _ = calibrated
+    cal = load_calibration(out)
+    wd = report["wire_drag"]
+    assert wd["tau_s"] > 0 and cal.prb.drag == pytest.approx(tuple(wd["drag"]))
+    assert sum(cal.prb.drag) == pytest.approx(0.0, abs=1e-9) and cal.prb.drag[0] > 0 > cal.prb.drag[2]
+    assert wd["tip_rmse_mm"] < 0.8 * wd["tip_rmse_without_mm"]

@@ -124,3 +124,32 @@ def test_friction_cone_direction_follows_the_sliding(bench):
     # slides back, -x: the other edge within a few frames
     d = directions(frames(91 / 30, 0.070, -0.010, 30))
     assert d[-20:] == pytest.approx([normal + lean] * 20)
+
+def test_the_wire_drag_makes_the_model_read_the_true_force_while_the_knob_moves(bench):
+    """The bench's wire drags in its lumen (rate dependent, unlike the branches' friction): the
+    calibration's drag, fitted on the free-space frequency sweep, against the simulator's truth
+    on the wall while the knob swings 2 mm at 1 Hz: the model given the true tip angle, free
+    angle, force direction, knob and free-angle rate reads the true force closer with the
+    drag's shift of the free configuration than without it."""
+    cfg, cal = bench
+    from slave.estimation.model import CatheterModel
+    assert cal.prb.drag is not None and cal.prb.drag[0] > 0 > cal.prb.drag[2]   # pulling moves the bend baseward
+    model = CatheterModel(cal)
+    world = World(cfg, seed=5, handle0=0.014)
+    world.command_stage(0.0185)
+    world.advance(world.t + 4.0)
+    t0, rows = world.t, []
+    for k in range(1, 301):
+        t = t0 + 0.01 * k
+        world.command_stage(0.0185 + 0.002 * math.sin(2 * math.pi * (t - t0)))
+        world.advance(t)
+        tr = world.truth()
+        rows.append((t, tr.force_magnitude, math.atan2(tr.contact_force[1], tr.contact_force[0]), tr.tip[2],
+                     tr.free_tip_angle, tr.handle))
+    r = np.array(rows)
+    rate = np.gradient(r[:, 4], r[:, 0])
+    assert r[:, 1].min() > 5 * GF and np.abs(rate).max() > math.radians(30.0)   # pressed throughout, and fast
+    with_drag = np.array([model.force(p, pf, d, h, w) for _, _, d, p, pf, h, w in np.column_stack([r, rate])]) - r[:, 1]
+    without = np.array([model.force(p, pf, d, h) for _, _, d, p, pf, h in r]) - r[:, 1]
+    assert np.sqrt(np.mean(with_drag ** 2)) < 0.8 * np.sqrt(np.mean(without ** 2))
+    assert np.abs(with_drag).max() < 0.7 * np.abs(without).max()
