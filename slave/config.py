@@ -151,6 +151,12 @@ class Estimation:
     """Half-width of the friction state's play operator, in standard deviations of the
     filtered tip position: the travel back along the wall that turns the friction from one
     cone edge towards the other."""
+    friction_stick_range: float = 0.15 * MM
+    """Least half-width of that play, m: the tissue's stick range, its tangential compliance
+    times μ·F_n (0.15 mm at 20 gf on the bench tissue: μ 0.3, 400 N/m), which a camera good to
+    a few hundredths of a millimetre resolves. Wider than it (3 σ of 0.12 mm: 0.31 mm) the
+    lean turned ~8° late after the tip reversed on a 1 Hz moving wall, and the force falling
+    through 15 gf read up to 1 gf high."""
     position_contact_threshold: float = 0.5e-3
     """Tip displacement along ``contact_direction`` off the free-space curve, beyond its
     free-space baseline, that signals contact (m): the camera's position noise is ~0.1 mm."""

@@ -153,3 +153,24 @@ def test_the_wire_drag_makes_the_model_read_the_true_force_while_the_knob_moves(
     without = np.array([model.force(p, pf, d, h) for _, _, d, p, pf, h in r]) - r[:, 1]
     assert np.sqrt(np.mean(with_drag ** 2)) < 0.8 * np.sqrt(np.mean(without ** 2))
     assert np.abs(with_drag).max() < 0.7 * np.abs(without).max()
+
+
+def test_the_friction_play_is_the_stick_range_where_the_camera_resolves_it():
+    """``friction_stick_range`` is the play's least half-width: a camera good to 0.02 mm turns
+    the friction across the cone over the tissue's stick range (0.15 mm back from a slide puts
+    it midway), not over three of its own σ; a noisy camera's play stays 3 σ of its position."""
+    from slave.estimation.friction import WallSlide, play_half_width
+    assert play_half_width(0.15e-3, 3.0, (0.02e-3) ** 2) == pytest.approx(0.15e-3)
+    assert play_half_width(0.15e-3, 3.0, (0.1e-3) ** 2) == pytest.approx(0.3e-3)
+    rng = np.random.default_rng(5)
+    ws = WallSlide(0.02e-3, 0.1, 3.0, 0.15e-3)
+    t, x = 0.0, 0.060
+    for _ in range(30):                     # slides +x at 10 mm/s: s = +1
+        t, x = t + 1 / 30, x + 0.010 / 30
+        s = ws.update(t, x + rng.normal(0.0, 0.02e-3))
+    assert s == pytest.approx(1.0)
+    for _ in range(15):                     # turns back 0.15 mm, then sticks there
+        t, x = t + 1 / 30, x - 0.15e-3 / 15
+        ws.update(t, x + rng.normal(0.0, 0.02e-3))
+    held = [ws.update(t + k / 30, x + rng.normal(0.0, 0.02e-3)) for k in range(1, 31)]
+    assert abs(np.mean(held)) < 0.25 and np.all(np.abs(held) < 0.6)

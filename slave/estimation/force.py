@@ -94,7 +94,7 @@ class ForceEstimator:
         self._dep_filt: float | None = None
         self._init: list[float] = []
         self._slide = WallSlide(self.config.tip_position_sigma, self.config.slide_accel_sigma,
-                                self.config.friction_play_sigmas)
+                                self.config.friction_play_sigmas, self.config.friction_stick_range)
         self._pos = _PositionChannel()
         self._strain_ch = _PositionChannel()
         self._motion = 0.0
