@@ -74,3 +74,27 @@ def test_cli_prints_one_json_line_and_rejects_bad_input():
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
     assert set(SCENARIOS) == {"static-wall", "angle-track", "moving-wall", "freq-step", "cardiac", "free-sweep"}
+
+
+def test_the_force_range_on_line_matches_the_truth_on_a_fast_moving_wall():
+    """Issue 12 (eq 5.11's ranges): on the 5 mm / 1 Hz moving wall held at 20 gf, rendered
+    frames through the slave's vision and the estimate fed back, the range of the estimate
+    matches the true force's range over ≥ 0.9 of the contact time in each range reached (the
+    force dips briefly below 15 gf as the tip turns back on the wall); the truth is the
+    simulator's force at each estimate's frame time."""
+    out = run_scenario("moving-wall", ["feedback=estimated", "tissue.freq_hz=1.0", "tissue.amplitude_mm=5",
+                                       "setpoint_gf=20", "vision=true", "baseline=false", "compensation=true"])
+    match = out["force_range_match"]
+    assert match["insufficient"] is not None and match["insufficient"] >= 0.9, match
+    assert match["safe"] >= 0.9, match
+    assert out["force_est_rmse_gf"] <= 1.5 and out["faults"] == []
+
+
+def test_a_set_up_with_rendered_frames_gives_the_slave_its_camera_s_tip_noise():
+    from sim.scenarios.setup import RENDERED_TIP_SIGMA, default_bench, slave_config
+    from slave.config import Estimation
+    cfg = default_bench()
+    assert slave_config(cfg).estimation.tip_position_sigma == Estimation().tip_position_sigma
+    assert slave_config(cfg, vision=True).estimation.tip_position_sigma == RENDERED_TIP_SIGMA
+    mine = slave_config(cfg, overrides={"estimation.tip_position_sigma": 1e-4}, vision=True)
+    assert mine.estimation.tip_position_sigma == 1e-4                     # an override still wins

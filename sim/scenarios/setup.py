@@ -84,11 +84,22 @@ def operator_normal(cfg: BenchConfig, error_deg: float = 0.0) -> float:
     return math.atan2(ny, nx) + math.radians(error_deg)
 
 
+RENDERED_TIP_SIGMA = 0.04e-3
+"""The tip position σ (m) a set-up with rendered frames gives the slave
+(``estimation.tip_position_sigma``): the slave's vision finds the tip in them to ~0.02 mm per
+frame (its spread about the simulator's true tip on the 5 mm / 1 Hz moving wall), taken
+twice for margin; the fast camera keeps the slave's default (0.12 mm, its markers' 0.3 px)."""
+
+
 def slave_config(cfg: BenchConfig, feedback: str = "measured", rate_hz: float = 500.0,
-                 overrides: Mapping[str, Any] | None = None, normal_error_deg: float = 0.0) -> SlaveConfig:
-    """Slave configuration for this set-up: contact direction = the operator's wall normal."""
+                 overrides: Mapping[str, Any] | None = None, normal_error_deg: float = 0.0,
+                 vision: bool = False) -> SlaveConfig:
+    """Slave configuration for this set-up: contact direction = the operator's wall normal;
+    with rendered frames (``vision``) the camera's tip position σ of ``RENDERED_TIP_SIGMA``."""
     base = {"feedback": feedback, "rate_hz": rate_hz,
             "estimation.contact_direction": operator_normal(cfg, normal_error_deg)}
+    if vision:
+        base["estimation.tip_position_sigma"] = RENDERED_TIP_SIGMA
     base.update(overrides or {})
     return slave_overrides(SlaveConfig(), base)
 
@@ -106,7 +117,7 @@ def build_slave(world: World, cfg: BenchConfig, feedback: str = "measured", rate
     if sensors not in SENSORS:
         raise ValueError(f"--set sensors={sensors}: expected one of {', '.join(SENSORS)}")
     cal = calibration or calibration_for(cfg, verbose=verbose)
-    config = slave_config(cfg, feedback, rate_hz, overrides, normal_error_deg)
+    config = slave_config(cfg, feedback, rate_hz, overrides, normal_error_deg, vision=world.vision)
     tracker = tip_tracker(world, config.estimation.contact_direction) if "camera" in sensors else None
     return SlaveCore(world.actuator, tracker, force_sensor=world.force_sensor, calibration=cal, config=config,
                      strain=world.strain_sensor if "strain" in sensors else None)
