@@ -159,8 +159,9 @@ def hardware_slave_command(endpoints: dict, endpoint: str, calibration: str, run
     """``catheter-slave run`` on its real drivers at the emulated bench's ``endpoints``: the ASCII
     Zaber stage behind its stable link (115200 baud; the binary one's 9600 baud allows 25 moves a
     second, too few for the force loop the in-process demo runs), the Net F/T box, the camera stream (with its calibration,
-    its delivery latency, the catheter's marker-to-tip distance and the wall's normal as the set-up gives them)."""
-    from sim.scenarios.setup import default_bench
+    its delivery latency, the catheter's marker-to-tip distance, the wall's normal and the rendered
+    frames' tip σ as the set-up gives them)."""
+    from sim.scenarios.setup import RENDERED_TIP_SIGMA, default_bench
     bench = default_bench()
     cam = endpoints["camera_calibration"]
     nx, ny = bench.tissue.normal
@@ -172,6 +173,7 @@ def hardware_slave_command(endpoints: dict, endpoint: str, calibration: str, run
             "--base-px", *(repr(float(v)) for v in cam["base_px"]), "--tip-offset-mm", repr(tip_offset_mm),
             "--camera-latency-s", repr(endpoints["camera_latency_s"]),
             "--calibration", calibration, "--set", f"estimation.contact_direction={math.atan2(ny, nx)!r}",
+            "--set", f"estimation.tip_position_sigma={RENDERED_TIP_SIGMA!r}",
             *(a for k, v in HARDWARE_LIMITS.items() for a in ("--set", f"{k}={v!r}")),
             "--duration", str(run_s), *(extra or [])]
 
