@@ -112,21 +112,21 @@ class CatheterModel:
         (the play state: 0 on the push branch, 1 on the pull branch); plus ``rate``·drag, the
         wire's viscous drag at the free angle's rate ``rate`` (rad/s; none without
         ``prb.drag``)."""
-        push = np.asarray(self._rest[1](phi_free), dtype=float)
-        if handle is None or not self.has_branches:
-            return self._drag_shift(push, rate)
-        on_push, on_pull = self.free_angle(handle, 1), self.free_angle(handle, -1)
-        if abs(on_pull - on_push) < 1e-9:
-            return self._drag_shift(push, rate)
-        w = min(max((float(phi_free) - on_push) / (on_pull - on_push), 0.0), 1.0)
-        rest = push if w == 0.0 else (1.0 - w) * push + w * np.asarray(self._rest[-1](phi_free), dtype=float)
-        return self._drag_shift(rest, rate)
-
-    def _drag_shift(self, rest: np.ndarray, rate: float) -> np.ndarray:
-        """``rest`` (..., 3) rad shifted by the wire drag at free-angle rate ``rate`` (rad/s)."""
+        rest = self._settled_configuration(phi_free, handle)
         if self.drag is None or rate == 0.0:
             return rest
         return rest + float(rate) * self.drag
+
+    def _settled_configuration(self, phi_free, handle: float | None) -> np.ndarray:
+        """``free_configuration`` without the drag: the sweep's settled shapes."""
+        push = np.asarray(self._rest[1](phi_free), dtype=float)
+        if handle is None or not self.has_branches:
+            return push
+        on_push, on_pull = self.free_angle(handle, 1), self.free_angle(handle, -1)
+        if abs(on_pull - on_push) < 1e-9:
+            return push
+        w = min(max((float(phi_free) - on_push) / (on_pull - on_push), 0.0), 1.0)
+        return push if w == 0.0 else (1.0 - w) * push + w * np.asarray(self._rest[-1](phi_free), dtype=float)
 
     def force(self, phi: float, phi_free: float, direction: float, handle: float | None = None,
               rate: float = 0.0) -> float:

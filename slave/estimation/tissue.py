@@ -59,12 +59,20 @@ class TissueEstimate:
     """0..1: how far to trust the model for prediction."""
 
 
+def _harmonic(x: np.ndarray, k: int) -> tuple[float, float]:
+    """(cosine, sine) coefficients (m) of harmonic ``k`` ≥ 1 in state ``x`` (the first's sine
+    is 0 by construction)."""
+    if k == 1:
+        return float(x[3]), 0.0
+    return float(x[4 + 2 * (k - 2)]), float(x[5 + 2 * (k - 2)])
+
+
 def _position(x: np.ndarray, theta: float, K: int) -> float:
     """The model's tissue position (m) at phase ``theta`` for state ``x`` with ``K`` harmonics."""
-    z = float(x[0]) + float(x[3]) * math.cos(theta)
-    for k in range(2, K + 1):
-        a, b = x[4 + 2 * (k - 2)], x[5 + 2 * (k - 2)]
-        z += float(a) * math.cos(k * theta) + float(b) * math.sin(k * theta)
+    z = float(x[0])
+    for k in range(1, K + 1):
+        a, b = _harmonic(x, k)
+        z += a * math.cos(k * theta) + b * math.sin(k * theta)
     return z
 
 
@@ -92,12 +100,6 @@ class TissuePredictor:
         x = self.x
         return _position(x, float(x[1]) + float(x[2]) * (t - self.t), self.K)
 
-    def _harmonic(self, k: int) -> tuple[float, float]:
-        """(cosine, sine) coefficients (m) of harmonic ``k`` ≥ 1 (the first's sine is 0 by construction)."""
-        if k == 1:
-            return float(self.x[3]), 0.0
-        return float(self.x[4 + 2 * (k - 2)]), float(self.x[5 + 2 * (k - 2)])
-
     def predict_periodic(self, t: float, advance: Callable[[float], float],
                          gain: Callable[[float], float] | None = None, min_gain: float = 0.2,
                          harmonics: int | None = None) -> float:
@@ -113,7 +115,7 @@ class TissuePredictor:
         theta = float(self.x[1]) + w * (t - self.t)
         z = 0.0
         for k in range(1, min(self.K, harmonics or self.K) + 1):
-            a, b = self._harmonic(k)
+            a, b = _harmonic(self.x, k)
             th = k * (theta + w * float(advance(k * f)))
             part = a * math.cos(th) + b * math.sin(th)
             z += part / max(float(gain(k * f)), min_gain) if gain is not None else part
@@ -130,7 +132,7 @@ class TissuePredictor:
         rate = 0.0
         for k in range(1, min(self.K, harmonics or self.K) + 1):
             g = max(float(gain(k * w / TWO_PI)), min_gain) if gain is not None else 1.0
-            rate += k * abs(w) * math.hypot(*self._harmonic(k)) / g
+            rate += k * abs(w) * math.hypot(*_harmonic(self.x, k)) / g
         return rate
 
     def estimate(self, t: float) -> TissueEstimate:
