@@ -305,6 +305,16 @@ class SlaveConfig:
             raise ValueError("limits.hard_force must exceed limits.soft_force")
         if not lim.angle_min < lim.angle_max:
             raise ValueError("limits.angle_min must be below limits.angle_max")
+        est = self.estimation
+        if not (isinstance(est.tissue_relock_periods, int) and est.tissue_relock_periods >= 1):
+            raise ValueError(f"estimation.tissue_relock_periods: expected an integer >= 1, got "
+                             f"{est.tissue_relock_periods!r}")
+        for name in ("tissue_relock_share", "tissue_relock_agree"):
+            _check_positive(f"estimation.{name}", getattr(est, name))
+        for name in ("tissue_harmonic_walk", "friction_stick_range"):
+            v = getattr(est, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"estimation.{name}: expected a finite number >= 0, got {v!r}")
         comp = self.compensation
         if comp.ripple_signal not in ("auto", "indentation", "force"):
             raise ValueError(f"compensation.ripple_signal: expected 'auto', 'indentation' or 'force', "

@@ -101,6 +101,12 @@ def test_config_round_trip_and_bad_overrides():
         with_overrides(cfg, {"rate_hz": -5})
     with pytest.raises(ValueError, match="feedback"):
         with_overrides(cfg, {"feedback": "psychic"})
+    for key, bad in (("estimation.tissue_relock_periods", 0),
+                     ("estimation.tissue_relock_share", 0.0), ("estimation.tissue_relock_agree", math.nan),
+                     ("estimation.tissue_harmonic_walk", -1e-4), ("estimation.friction_stick_range", math.inf),
+                     ("compensation.speed_share", 1.5), ("compensation.ripple_signal", "vibes")):
+        with pytest.raises(ValueError, match=key):
+            with_overrides(cfg, {key: bad})
 
 
 def test_modes_needing_a_calibration_are_refused_without_one():
