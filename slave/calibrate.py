@@ -435,12 +435,7 @@ def fit_wire_drag(session: dict, model: CatheterModel) -> tuple[tuple[float, flo
     if len(t) < 3 * DRAG_RATE_FRAMES or not np.all(np.diff(t) > 0):
         return None, {"why": "record too short or not in time order"}
     dt = float(np.median(np.diff(t)))
-    resp = model.response
-    state, eff = resp.initial(float(d[0])), [float(d[0])]
-    for k in range(1, len(t)):
-        state, e = resp.step(state, float(d[k]), float(t[k] - t[k - 1]))
-        eff.append(e)
-    eff = np.array(eff)
+    eff = model.response.simulate(t, d)  # the effective knob each frame saw, dead time included as on line
     ok = np.isfinite(tip).all(axis=1)
     phi = np.interp(t, t[ok], tip[ok, 2])
     rate = savgol_filter(phi, DRAG_RATE_FRAMES, 2, deriv=1, delta=dt)
