@@ -241,6 +241,17 @@ class Estimation:
     free_angle_sigma: float = math.radians(0.3)
     """Standard deviation of the predicted free angle, rad (map, play and lag errors): with the
     tip angle's, it sets the force estimate's σ."""
+    pose_fusion: bool = False
+    """Fuse the angle method's force with the full-pose estimate (``slave.estimation.pose_force``:
+    the force vector whose PRB equilibrium about the predicted free shape best explains the
+    tip's position and angle), by their uncertainties along the contact direction."""
+    pose_free_position_sigma: float = 0.77 * MM
+    """σ of the predicted free tip position per axis that the predicted free angle's error does
+    not explain, m: measured on the calibration session's free-space frequency record
+    (``bench/pose_free_error.py``), in the pose estimate's residual covariance."""
+    pose_max_misfit: float = 16.0
+    """Largest normalised misfit χ² (one degree of freedom) of a pose estimate that is used: a
+    frame the model does not explain (4 σ) leaves the angle method alone, with the reason."""
     tissue_harmonics: int = 2
     """Fourier harmonics in the quasi-periodic tissue-motion model: a cardiac wall's second
     harmonic is a large share of its excursion, and a one-harmonic model reads its rate and
@@ -309,9 +320,9 @@ class SlaveConfig:
         if not (isinstance(est.tissue_relock_periods, int) and est.tissue_relock_periods >= 1):
             raise ValueError(f"estimation.tissue_relock_periods: expected an integer >= 1, got "
                              f"{est.tissue_relock_periods!r}")
-        for name in ("tissue_relock_share", "tissue_relock_agree"):
+        for name in ("tissue_relock_share", "tissue_relock_agree", "pose_max_misfit"):
             _check_positive(f"estimation.{name}", getattr(est, name))
-        for name in ("tissue_harmonic_walk", "friction_stick_range"):
+        for name in ("tissue_harmonic_walk", "friction_stick_range", "pose_free_position_sigma"):
             v = getattr(est, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"estimation.{name}: expected a finite number >= 0, got {v!r}")

@@ -45,6 +45,7 @@ import numpy as np
 
 from slave.config import Estimation
 from slave.devices import TipObservation
+from slave.estimation import pose_force
 from slave.estimation.friction import WallSlide
 from slave.estimation.model import CatheterModel, finite
 
@@ -73,7 +74,19 @@ class ForceEstimate:
     """Signed model force before contact gating, N."""
     sigma: float = math.nan
     """Standard deviation of ``force``, N: the tip angle's and the predicted free angle's
-    uncertainties through the model's sensitivity dF/dφ (NaN when not valid)."""
+    uncertainties through the model's sensitivity dF/dφ, or the fusion's σ with the pose
+    estimate (NaN when not valid)."""
+    angle_sigma: float = math.nan
+    """σ of the angle method's force alone, N."""
+    pose_force: float = math.nan
+    """The full-pose estimate's component along ``direction``, N (NaN when not computed:
+    ``Estimation.pose_fusion`` off or no contact; or not valid)."""
+    pose_sigma: float = math.nan
+    """Its σ, N."""
+    pose_weight: float = 0.0
+    """Weight of the pose estimate in ``force`` (0: the angle method alone)."""
+    pose_reason: str = ""
+    """Why the pose estimate was not used (empty when it was or was not computed)."""
 
 
 class ForceEstimator:
@@ -326,24 +339,42 @@ class ForceEstimator:
             est = ForceEstimate(obs.stamp, 0.0, dirn, phi_free, phi, departure, self._contact, False,
                                 "no stable PRB equilibrium explains the tip angle", raw)
         else:
-            force = max(raw, 0.0) if self._contact else 0.0
-            sig_phi = math.hypot(cfg.camera_angle_sigma if angle_sigma is None else angle_sigma, cfg.free_angle_sigma)
-            sigma = self._force_sigma(phi, phi_free, dirn, float(handle), raw, sig_phi, rate)
-            est = ForceEstimate(obs.stamp, force, dirn, phi_free, phi, departure, self._contact, True, "", raw, sigma)
+            sig_cam = cfg.camera_angle_sigma if angle_sigma is None else angle_sigma
+            sig_phi = math.hypot(sig_cam, cfg.free_angle_sigma)
+            slope = self._force_slope(phi, phi_free, dirn, float(handle), sig_phi, rate)
+            sigma = abs(slope) * sig_phi
+            fused, fused_sigma, pose, w = raw, sigma, None, 0.0
+            if cfg.pose_fusion and self._contact:
+                pose = self._pose_force(obs, phi_free, float(handle), rate, raw, dirn, sig_cam)
+                fused, fused_sigma, w = pose_force.fuse(raw, sigma, slope, pose, dirn)
+            force = max(fused, 0.0) if self._contact else 0.0
+            pf, ps = pose.along(dirn) if pose is not None and pose.valid else (math.nan, math.nan)
+            est = ForceEstimate(obs.stamp, force, dirn, phi_free, phi, departure, self._contact, True, "", raw,
+                                fused_sigma, sigma, pf, ps, w, "" if pose is None else pose.reason)
         self.last = est
         return est
 
+    def _pose_force(self, obs: TipObservation, phi_free: float, handle: float, rate: float, raw: float,
+                    dirn: float, sig_cam: float) -> pose_force.PoseForce:
+        """The full-pose estimate (``slave.estimation.pose_force``) for this frame, started from
+        the angle method's force vector."""
+        cfg = self.config
+        noise = pose_force.PoseNoise(cfg.tip_position_sigma, sig_cam, cfg.free_angle_sigma,
+                                     cfg.pose_free_position_sigma)
+        start = np.array([math.cos(dirn), math.sin(dirn)]) * max(raw, 0.0)
+        return pose_force.estimate(self.model, np.asarray(obs.tip, dtype=float), phi_free, handle, rate, noise,
+                                   start, self.model.slip_compliance, cfg.pose_max_misfit)
 
-    def _force_sigma(self, phi: float, phi_free: float, dirn: float, handle: float, raw: float,
-                     sigma_phi: float, rate: float = 0.0) -> float:
-        """σ of the force (N) for an angle uncertainty ``sigma_phi`` (rad): |dF/dφ|·σ_φ, the
-        slope by a central difference of the model (NaN where it has no equilibrium)."""
+    def _force_slope(self, phi: float, phi_free: float, dirn: float, handle: float, sigma_phi: float,
+                     rate: float = 0.0) -> float:
+        """dF/dφ (N/rad) of the angle method at ``phi`` (rad), by a central difference over
+        ``sigma_phi`` (rad; NaN where the model has no equilibrium); |dF/dφ|·σ_φ is the force's σ."""
         h = max(sigma_phi, math.radians(0.05))
         lo = self.model.force(phi - h, phi_free, dirn, handle, rate)
         hi = self.model.force(phi + h, phi_free, dirn, handle, rate)
         if not (math.isfinite(lo) and math.isfinite(hi)):
             return math.nan
-        return abs(hi - lo) / (2 * h) * sigma_phi
+        return (hi - lo) / (2 * h)
 
 
 def free_rate(prev: float, now: float, dt: float) -> float:

@@ -63,6 +63,10 @@ class CatheterModel:
         """Rest-angle shift per unit of the free angle's rate (3,), s (``PRBParams.drag``), or None."""
         self.wall_friction = float(getattr(calibration, "wall_friction", None) or 0.0)
         """Coulomb coefficient μ of the tip on the tissue (0 when the calibration has none)."""
+        tcm = getattr(calibration, "tip_compliance", None)
+        self.slip_compliance = float(getattr(tcm, "slip_m_per_n", 0.0) or 0.0)
+        """Axial slip of the body in the sheath per newton of tip force along x, m/N
+        (``tip_compliance.slip_m_per_n``; 0 when the calibration has none)."""
         self.free_tip_table = getattr(calibration, "free_tip", None)
         """Measured push-branch free tip position against angle (``FreeTipTable``), or None."""
         rng = getattr(hmap, "handle_range", (0.0, 0.021))
