@@ -2,6 +2,7 @@
 not use, through rendered frames and the slave's vision, feedback estimated.
 
     python bench/sensing.py --json [--fast-camera] [--tilts 0 15 30] [--setpoints 5 8 25 40]
+                            [--slave estimation.pose_fusion=true]
 
 * ``static``: one row per wall tilt × setpoint (static-wall on the scenario wall, which no
   calibration press touches): ``steady_state_error_gf`` (mean true force against the setpoint
@@ -41,7 +42,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--excessive-setpoint", type=float, default=30.0,
                     help="moving-wall setpoint without compensation, gf (the beat drives the force past 35 gf)")
     ap.add_argument("--skip-moving", action="store_true")
+    ap.add_argument("--slave", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="slave config overrides for every run, e.g. estimation.pose_fusion=true")
     args = ap.parse_args(argv)
+    extra = [f"slave.{kv}" for kv in args.slave]
     setpoints = [*args.setpoints, args.moving_setpoint, args.excessive_setpoint]
     if any(not 0 < s <= 40 for s in setpoints) or any(not -45 <= t <= 45 for t in args.tilts):
         print("error: setpoints must lie in (0, 40] gf and tilts in [-45, 45] degrees", file=sys.stderr)
@@ -52,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         for sp in args.setpoints:
             print(f"static-wall tilt {tilt:g} deg, {sp:g} gf", file=sys.stderr, flush=True)
             out = run_scenario("static-wall", [f"setpoint_gf={sp}", "feedback=estimated", f"tissue.tilt_deg={tilt}",
-                                               f"vision={vision}"])
+                                               f"vision={vision}", *extra])
             static.append({"tilt_deg": tilt, "setpoint_gf": sp, **_row(out, (
                 "steady_state_error_gf", "force_est_rmse_contact_gf", "force_est_valid_frac", "force_range_match",
                 "contact_detect_force_gf", "faults"))})
@@ -62,11 +66,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"moving-wall 5 mm, 1 Hz, {sp:g} gf, compensation {'on' if comp else 'off'}", file=sys.stderr, flush=True)
         out = run_scenario("moving-wall", ["feedback=estimated", "tissue.freq_hz=1.0", "tissue.amplitude_mm=5",
                                            f"setpoint_gf={sp}", f"vision={vision}", "baseline=false",
-                                           f"compensation={comp}"])
+                                           f"compensation={comp}", *extra])
         moving.append({"setpoint_gf": sp, "compensation": comp, **_row(out, (
             "force_est_rmse_gf", "force_est_valid_frac", "force_range_match", "rms_error_gf", "in_band_frac",
             "max_force_gf", "faults"))})
-    emit_rows = {"camera": "fast" if args.fast_camera else "rendered", "static": static, "moving": moving}
+    emit_rows = {"camera": "fast" if args.fast_camera else "rendered", "slave": args.slave, "static": static,
+                 "moving": moving}
     _bench.emit(emit_rows, args.json)
     return 0
 
