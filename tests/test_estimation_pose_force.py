@@ -48,9 +48,9 @@ NOISE = pose_force.PoseNoise(tip_position=0.02 * MM, tip_angle=math.radians(0.1)
 
 
 def test_small_transverse_load_matches_the_closed_form_compliance():
-    """Straight PRB 3R, a small tip force across it: the tip moves by F·Σ a_i²/k_i and turns by
-    F·Σ a_i/k_i (a_i the lever arm from joint i to the tip); the estimate reads F back from that
-    pose, and its σ (fx given) is the compliance's over the noise."""
+    """Straight PRB 3R, a small tip force across it: the tip moves by F·Σ a_i²/k_i (a_i the
+    lever arm from joint i to the tip, k_i its spring; no solver); the estimate reads F back
+    from that position, and its σ is that compliance over the position's noise, 1/√(gᵀC⁻¹g)."""
     prb = PRB3R(0.065, 2.0e-3, rigid_tip=0.015)
     model = CatheterModel(SimpleNamespace(model=prb, handle_map=_Map()))
     l0, l1, l2, l3 = prb.link_lengths
@@ -58,52 +58,53 @@ def test_small_transverse_load_matches_the_closed_form_compliance():
     k = prb.stiffness
     f = 0.2 * GF
     tip = np.array([l0 + l1 + l2 + l3, f * np.sum(arms ** 2 / k), f * np.sum(arms / k)])
-    est = pose_force.estimate(model, tip, 0.0, 0.01, 0.0, NOISE)
+    est = pose_force.estimate(model, tip, 0.0, 0.01, 0.0, NOISE, 0.5 * math.pi)
     assert est.valid, est.reason
-    assert est.force[1] == pytest.approx(f, rel=0.01)
-    # along the straight tip a force barely moves it (second order): fx is loosely determined,
-    # and the estimate says so
-    assert abs(est.force[0]) < 3 * math.sqrt(est.cov[0, 0])
-    assert math.sqrt(est.cov[0, 0]) > 10 * math.sqrt(est.cov[1, 1])
-    # σ of fy with fx known: the closed-form compliance g = ∂pose/∂fy over the residual's
-    # covariance, 1/√(gᵀC⁻¹g)
-    g = np.array([0.0, np.sum(arms ** 2 / k), np.sum(arms / k)])
-    cov = pose_force.residual_covariance(pose_force.free_tangent(model, 0.0, 0.01), NOISE)
-    cov_y_given_x = est.cov[1, 1] - est.cov[0, 1] ** 2 / est.cov[0, 0]
-    assert math.sqrt(cov_y_given_x) == pytest.approx(1 / math.sqrt(g @ np.linalg.solve(cov, g)), rel=0.05)
+    assert est.force == pytest.approx(f, rel=0.01)
+    g = np.array([0.0, np.sum(arms ** 2 / k)])
+    cov = pose_force.residual_covariance(pose_force.free_tangent(model, 0.0, 0.01), NOISE)[:2, :2]
+    assert est.sigma == pytest.approx(1 / math.sqrt(g @ np.linalg.solve(cov, g)), rel=0.02)
+    # along the straight tip a force does not move it (to first order): flagged, not a guess
+    est = pose_force.estimate(model, tip, 0.0, 0.01, 0.0, NOISE, 0.0)
+    assert not est.valid and est.reason
 
 
-def test_fuse_is_inverse_variance_without_correlation_and_never_leaves_the_two(bench):
-    _, cal = bench
-    good = pose_force.PoseForce(np.array([0.0, -0.1]), np.diag([1e-4, 4e-4]), np.zeros((3, 2)), 0.5, True)
-    force, sigma, w = pose_force.fuse(0.12, 0.01, 0.0, good, -0.5 * math.pi)
-    assert w == pytest.approx(1e-4 / (1e-4 + 4e-4))
-    assert force == pytest.approx(0.12 + w * (0.1 - 0.12))
-    assert sigma == pytest.approx(math.sqrt(1 / (1 / 1e-4 + 1 / 4e-4)))
+def _pose(force: float, sigma: float, gain=(0.0, 0.0, 0.0), cov=None, valid: bool = True) -> pose_force.PoseForce:
+    return pose_force.PoseForce(force, sigma, np.array(gain), np.eye(3) if cov is None else cov, 0.5, valid,
+                                "" if valid else "misfit")
+
+
+def test_fuse_is_inverse_variance_without_correlation_and_never_leaves_the_two():
+    force, sigma, w = pose_force.fuse(0.12, 0.01, 0.0, _pose(0.10, 0.02))
+    assert w == pytest.approx(0.01 ** 2 / (0.01 ** 2 + 0.02 ** 2))
+    assert force == pytest.approx(0.12 + w * (0.10 - 0.12))
+    assert sigma == pytest.approx(math.sqrt(1 / (1 / 0.01 ** 2 + 1 / 0.02 ** 2)))
     # a pose estimate that is not valid leaves the angle method's figures
-    bad = pose_force.PoseForce(np.array([0.0, -0.1]), np.diag([1e-4, 4e-4]), np.zeros((3, 2)), 50.0, False, "misfit")
-    assert pose_force.fuse(0.12, 0.01, 0.0, bad, -0.5 * math.pi) == (0.12, 0.01, 0.0)
-    # a strong correlation would ask for w outside [0, 1]: held at the edge
-    jac = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, -1.0]])
-    _, _, w = pose_force.fuse(0.12, 0.01, 1.0, good, -0.5 * math.pi)
-    corr = pose_force.PoseForce(good.force, good.cov, jac, 0.5, True)
-    _, _, w2 = pose_force.fuse(0.12, 0.03, 100.0, corr, -0.5 * math.pi)
-    assert 0.0 <= w <= 1.0 and 0.0 <= w2 <= 1.0
+    assert pose_force.fuse(0.12, 0.01, 0.0, _pose(0.10, 0.02, valid=False)) == (0.12, 0.01, 0.0)
+    # correlated errors (the shared free-angle residual): c = slope·Kᵀ·C·e_φ enters the weight
+    cov = np.diag([1.0, 1.0, 1.0])
+    cov[0, 2] = cov[2, 0] = 0.5
+    _, _, w_c = pose_force.fuse(0.12, 0.01, 0.01, _pose(0.10, 0.02, (0.01, 0.0, 0.0), cov))
+    c = 0.01 * 0.01 * 0.5
+    assert w_c == pytest.approx((0.01 ** 2 - c) / (0.01 ** 2 + 0.02 ** 2 - 2 * c))
+    # so strong a correlation that the best combination would leave the interval: held at 0
+    _, _, w_h = pose_force.fuse(0.12, 0.01, 1.0, _pose(0.10, 0.02, (0.02, 0.0, 0.0), cov))
+    assert w_h == 0.0
 
 
 def test_invalid_poses_are_flagged_with_the_reason(bench):
     cfg, cal = bench
     model = CatheterModel(cal)
     noise = pose_force.PoseNoise(0.04 * MM, math.radians(0.6), math.radians(0.3), 0.77 * MM)
-    phi_free = math.radians(60.0)
+    phi_free, normal = math.radians(60.0), math.radians(-90.0)
     free = pose_force.free_pose(model, phi_free, 0.018)
-    est = pose_force.estimate(model, np.array([math.nan, math.nan, free[2]]), phi_free, 0.018, 0.0, noise)
+    est = pose_force.estimate(model, np.array([math.nan, math.nan, free[2]]), phi_free, 0.018, 0.0, noise, normal)
     assert not est.valid and "no tip position" in est.reason
-    # the tip 10 mm off its free curve sideways, yet at the free angle: no tip force explains it
-    off = free + np.array([0.0, 0.0, 0.0])
-    off[:2] += 10 * MM * np.array([math.cos(phi_free), math.sin(phi_free)])
-    est = pose_force.estimate(model, off, phi_free, 0.018, 0.0, noise)
-    assert not est.valid and ("misfit" in est.reason or "bound" in est.reason)
+    # the tip 10 mm off its free curve along the wall: no force along the normal explains it
+    off = free.copy()
+    off[0] += 10 * MM
+    est = pose_force.estimate(model, off, phi_free, 0.018, 0.0, noise, normal)
+    assert not est.valid and "misfit" in est.reason
 
 
 def _press(cfg, cal, handle_mm: float, plant_ei_scale: float = 1.0, seed: int = 4):
@@ -125,17 +126,23 @@ def _press(cfg, cal, handle_mm: float, plant_ei_scale: float = 1.0, seed: int = 
 
 @pytest.mark.parametrize("ei_scale", [1.0, 0.8, 1.2])
 def test_pose_estimate_and_fusion_against_the_rod_solver(bench, ei_scale):
-    """A still press on the bench (the plant's EI as calibrated, or 20 % off): the pose
-    estimate's component along the normal lies within 3 σ of the true force (its σ is honest),
-    it is down-weighted (its σ is several times the angle method's), and the fused estimate is
-    no further from the truth than the angle method alone by more than the camera's noise."""
+    """A still press on the bench (the plant's EI as calibrated, or 20 % off): both estimates
+    take part in the fusion, and the fused estimate is no further from the truth than the angle
+    method alone by more than the camera's noise. On the calibrated plant the position
+    estimate lies within 3 σ of the true force (its σ is honest); a plant 20 % stiffer or
+    softer than the calibration biases both estimates alike (by about the EI's error: a model
+    error their σ's do not carry), the position estimate no more than the angle method."""
     cfg, cal = bench
     core, r = _press(cfg, cal, 18.5, ei_scale)
     true, angle, pose, pose_sigma, fused, w, valid, contact = r.T
     assert valid.all() and contact.all() and true.min() > 5 * GF
     assert np.isfinite(pose).all()
-    assert np.all(np.abs(pose - true) < 3 * pose_sigma)
-    assert np.all((w > 0) & (w < 0.5))
+    if ei_scale == 1.0:
+        assert np.all(np.abs(pose - true) < 3 * pose_sigma)
+    else:
+        assert abs(np.mean(pose) - np.mean(true)) < 0.25 * np.mean(true)
+        assert abs(np.mean(pose) - np.mean(true)) <= abs(np.mean(angle) - np.mean(true)) + 0.3 * GF
+    assert np.all((w > 0.05) & (w < 0.95))
     err_angle = abs(np.mean(angle) - np.mean(true))
     err_fused = abs(np.mean(fused) - np.mean(true))
     noise = np.std(angle) / math.sqrt(len(angle))

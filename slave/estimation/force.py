@@ -79,8 +79,8 @@ class ForceEstimate:
     angle_sigma: float = math.nan
     """σ of the angle method's force alone, N."""
     pose_force: float = math.nan
-    """The full-pose estimate's component along ``direction``, N (NaN when not computed:
-    ``Estimation.pose_fusion`` off or no contact; or not valid)."""
+    """The tip-position estimate along ``direction`` (``slave.estimation.pose_force``), N (NaN
+    when not computed: ``Estimation.pose_fusion`` off or no contact; or not valid)."""
     pose_sigma: float = math.nan
     """Its σ, N."""
     pose_weight: float = 0.0
@@ -346,9 +346,9 @@ class ForceEstimator:
             fused, fused_sigma, pose, w = raw, sigma, None, 0.0
             if cfg.pose_fusion and self._contact:
                 pose = self._pose_force(obs, phi_free, float(handle), rate, raw, dirn, sig_cam)
-                fused, fused_sigma, w = pose_force.fuse(raw, sigma, slope, pose, dirn)
+                fused, fused_sigma, w = pose_force.fuse(raw, sigma, slope, pose)
             force = max(fused, 0.0) if self._contact else 0.0
-            pf, ps = pose.along(dirn) if pose is not None and pose.valid else (math.nan, math.nan)
+            pf, ps = (pose.force, pose.sigma) if pose is not None and pose.valid else (math.nan, math.nan)
             est = ForceEstimate(obs.stamp, force, dirn, phi_free, phi, departure, self._contact, True, "", raw,
                                 fused_sigma, sigma, pf, ps, w, "" if pose is None else pose.reason)
         self.last = est
@@ -356,14 +356,13 @@ class ForceEstimator:
 
     def _pose_force(self, obs: TipObservation, phi_free: float, handle: float, rate: float, raw: float,
                     dirn: float, sig_cam: float) -> pose_force.PoseForce:
-        """The full-pose estimate (``slave.estimation.pose_force``) for this frame, started from
-        the angle method's force vector."""
+        """The tip-position estimate (``slave.estimation.pose_force``) along ``dirn`` (rad) for
+        this frame, started from the angle method's force ``raw`` (N)."""
         cfg = self.config
         noise = pose_force.PoseNoise(cfg.tip_position_sigma, sig_cam, cfg.free_angle_sigma,
                                      cfg.pose_free_position_sigma)
-        start = np.array([math.cos(dirn), math.sin(dirn)]) * max(raw, 0.0)
         return pose_force.estimate(self.model, np.asarray(obs.tip, dtype=float), phi_free, handle, rate, noise,
-                                   start, self.model.slip_compliance, cfg.pose_max_misfit)
+                                   dirn, max(raw, 0.0), self.model.slip_compliance, cfg.pose_max_misfit)
 
     def _force_slope(self, phi: float, phi_free: float, dirn: float, handle: float, sigma_phi: float,
                      rate: float = 0.0) -> float:

@@ -1,32 +1,34 @@
-"""Tip force from the full tip pose: the PRB 3R about the predicted free shape (thesis ch. 3).
+"""Tip force from the tip position: the PRB 3R about the predicted free shape (thesis ch. 3).
 
-The angle method (``CatheterModel.force``) reads the force magnitude along one assumed
-direction from the tip angle alone. The camera also gives the tip *position*, which a force
-moves by ~1 mm per gf across the tip, against ~0.02-0.1 mm of camera noise. This module turns
-the whole pose [x, y, φ] (m, m, rad) into a force vector (fx, fy) (N, base frame):
+The angle method (``CatheterModel.force``) reads the force magnitude along the contact
+direction from the tip angle alone. The camera also gives the tip *position*; this module reads
+the same force magnitude F (N, along the same direction u) from it, and ``fuse`` joins the two
+by their uncertainties. The model of the tip pose [x, y, φ] (m, m, rad) under the force:
 
-    pose(F) = p_free(φ_free) + [PRB(F / g; Θ⁰) − PRB(0; Θ⁰)] + [c_δ·F_x, 0, 0]
+    pose(F) = p_free(φ_free) + [PRB(F·u / g; Θ⁰) − PRB(0; Θ⁰)] + [c_δ·F·u_x, 0, 0]
 
 * Θ⁰ = ``CatheterModel.free_configuration(φ_free, handle, rate)``: the PRB rest angles of the
   free shape the handle history predicts (push/pull blend and the wire-drag shift);
-  PRB(F; Θ⁰) the chain's equilibrium pose under the tip force F (eqs 3.2-3.4 with the springs
-  about Θ⁰, ``PRB3R.forward``), g the calibration's ``force_gain`` (the angle method's own
-  factor, so both read the same force from the same angle);
+  PRB(F; Θ⁰) the chain's equilibrium pose under the tip force (eqs 3.2-3.4, the springs about
+  Θ⁰: ``PRB3R.statics``), g the calibration's ``force_gain`` (the angle method's own factor);
 * p_free the measured free tip (the calibration's free-tip table, which includes the body's
-  settled slip in the sheath, where the PRB's base is fixed) shifted by the PRB's change of
-  pose from the settled push-branch shape to Θ⁰; the PRB's own free pose without a table;
+  settled slip in the sheath, where the PRB's base is fixed) moved by the PRB's change of pose
+  from the settled push-branch shape to Θ⁰; the PRB's own free pose without a table;
 * c_δ the slip compliance in the sheath (``tip_compliance.slip_m_per_n``): the PRB was fitted on
   poses corrected for the slip, so the load's slip is added here.
 
-F̂ minimises the generalised least squares rᵀC⁻¹r of the residual r = observed − pose(F), with
-C (3×3) the covariance of that residual: the camera's tip position and angle noise, the
-predicted free angle's error along the free curve's tangent ∂p_free/∂φ_free (it moves x, y and
-φ together), and a free-position error the angle does not explain (measured on the
-calibration session's free-space frequency record: ``bench/pose_free_error.py``). Its
-covariance is Σ = (JᵀC⁻¹J)⁻¹, J = ∂pose/∂F (``PRB3R.pose_sensitivity``, eq 3.3's Jᵀ through
-the stability Hessian). ``fuse`` combines it with the angle method's estimate along the
-contact direction, accounting for the residual the two share (both read the same tip angle
-and the same predicted free angle).
+F̂ minimises rᵀC⁻¹r over the position residual r = observed − predicted (x, y), C its
+covariance: the camera's tip position noise, the predicted free angle's error along the free
+curve's tangent ∂p_free/∂φ_free (which moves x, y and φ together: the source of the two
+estimates' correlation), and a free-position error the angle does not explain (measured on the
+calibration session's free-space frequency record: ``bench/pose_free_error.py``). σ_F =
+1/√(gᵀC⁻¹g), g = ∂(x, y)/∂F = J·H⁻¹·Jᵀ·u (``PRB3R.pose_sensitivity``: eq 3.3's Jᵀ through the
+stability Hessian).
+
+Why along the angle method's direction and not a force vector (fx, fy) from the whole pose:
+near the bench's working shapes a force along the tip and one across it move [x, y, φ] almost
+alike (their sensitivities are nearly parallel), so the pose does not tell the direction; the
+vector fit's component along the normal read 15-20 % low on the bench with a σ of 5-8 gf.
 """
 from __future__ import annotations
 
@@ -58,29 +60,27 @@ class PoseNoise:
 
 @dataclass(frozen=True)
 class PoseForce:
-    """Full-pose force estimate for one frame (SI units)."""
+    """Tip-position force estimate for one frame (SI units)."""
 
-    force: np.ndarray
-    """(fx, fy), N, base frame."""
-    cov: np.ndarray
-    """2×2 covariance of ``force``, N²."""
-    pose_jacobian: np.ndarray
-    """3×2 ∂pose/∂F at the estimate, m/N and rad/N."""
+    force: float
+    """Force magnitude along the given direction, N (signed: < 0 when the tip sits where a pull
+    would put it)."""
+    sigma: float
+    """Its standard deviation, N (linearised: 1/√(gᵀC⁻¹g))."""
+    gain: np.ndarray
+    """(3,) ∂F̂/∂r, N/m and N/rad: how the estimate answers a residual of the pose [x, y, φ]
+    (0 on φ: the tip angle is the angle method's; for the fusion's correlation)."""
+    residual_cov: np.ndarray
+    """3×3 covariance C of the pose residual (m², m·rad, rad²)."""
     misfit: float
-    """Normalised misfit rᵀC⁻¹r at the estimate (χ² with one degree of freedom)."""
+    """Normalised misfit rᵀC⁻¹r of the position at the estimate (χ², one degree of freedom)."""
     valid: bool
     reason: str = ""
     """Why it is not valid (empty when it is)."""
 
-    def along(self, direction: float) -> tuple[float, float]:
-        """(component (N), its σ (N)) along the unit vector at ``direction`` (rad)."""
-        d = np.array([math.cos(direction), math.sin(direction)])
-        return float(d @ self.force), float(math.sqrt(max(d @ self.cov @ d, 0.0)))
-
 
 def _invalid(reason: str) -> PoseForce:
-    nan2 = np.full(2, math.nan)
-    return PoseForce(nan2, np.full((2, 2), math.nan), np.full((3, 2), math.nan), math.nan, False, reason)
+    return PoseForce(math.nan, math.nan, np.full(3, math.nan), np.full((3, 3), math.nan), math.nan, False, reason)
 
 
 def free_pose(model: CatheterModel, phi_free: float, handle: float | None = None, rate: float = 0.0) -> np.ndarray:
@@ -116,101 +116,101 @@ def residual_covariance(tangent: np.ndarray, noise: PoseNoise) -> np.ndarray:
 
 
 def estimate(model: CatheterModel, tip: np.ndarray, phi_free: float, handle: float | None, rate: float,
-             noise: PoseNoise, start: np.ndarray | None = None, slip: float = 0.0,
+             noise: PoseNoise, direction: float, start: float = 0.0, slip: float = 0.0,
              max_misfit: float = 16.0, max_force: float = 1.0) -> PoseForce:
-    """The force vector (N) whose PRB equilibrium about the predicted free shape best explains
-    the observed tip pose ``tip`` [x, y, φ] (m, m, rad); see the module docstring.
+    """The force magnitude (N) along ``direction`` (rad, base frame) whose PRB equilibrium about
+    the predicted free shape best explains the observed tip position (``tip`` = [x, y, φ], m, m,
+    rad; see the module docstring): generalised least squares over the position's residual,
+    whose covariance (the first two rows of C) carries the predicted free angle's error along
+    the free curve. The tip angle is left to the angle method; ``fuse`` joins the two.
 
-    ``start``: first guess (fx, fy) in N (the angle method's vector); ``slip``: the slip
-    compliance c_δ, m/N. Not valid (with the reason) when no stable equilibrium explains the
-    pose, the misfit χ² exceeds ``max_misfit`` (the model does not describe the frame), the
-    force reaches ``max_force`` (N), or the sensitivity is singular."""
+    The direction is the angle method's (the wall normal leaned by friction): the pose does not
+    tell it, a force along the tip and one across it moving the tip pose almost alike.
+    ``start``: first guess in N; ``slip``: the slip compliance c_δ, m/N. Not valid (with the
+    reason) when there is no tip position, no stable equilibrium explains it, the misfit χ²
+    exceeds ``max_misfit`` (the model does not describe the frame), the force reaches
+    ``max_force`` (N), or the position does not depend on the force (ill-conditioned)."""
     tip = np.asarray(tip, dtype=float)
-    if tip.shape != (3,) or not np.all(np.isfinite(tip)):
+    if tip.shape != (3,) or not np.all(np.isfinite(tip[:2])):
         return _invalid("no tip position (angle-only observation)")
-    if not math.isfinite(phi_free):
-        return _invalid("no predicted free angle")
+    if not (math.isfinite(phi_free) and math.isfinite(direction)):
+        return _invalid("no predicted free angle or force direction")
     prb, g = model.prb, model.force_gain
+    u = np.array([math.cos(direction), math.sin(direction)])
     rest = np.asarray(model.free_configuration(phi_free, handle, rate), dtype=float)
     base = free_pose(model, phi_free, handle, rate) - np.asarray(prb.pose(rest), dtype=float)
     cov = residual_covariance(free_tangent(model, phi_free, handle, rate), noise)
-    try:
-        white = np.linalg.inv(np.linalg.cholesky(cov))          # r_w = W·r has unit covariance
-    except np.linalg.LinAlgError:
-        return _invalid("singular pose covariance")
-    cache: dict[tuple[float, float], tuple[np.ndarray, np.ndarray] | None] = {}
+    cxy = cov[:2, :2]
+    white = np.linalg.inv(np.linalg.cholesky(cxy))            # W·r has unit covariance
+    cache: dict[float, tuple[np.ndarray, np.ndarray] | None] = {}
 
-    def solve(f: np.ndarray):
-        key = (float(f[0]), float(f[1]))
-        if key not in cache:
+    def solve(f: float):
+        if f not in cache:
             try:
-                th = prb.statics(f[0] / g, f[1] / g, 0.0, rest=rest)
+                th = np.asarray(prb.statics(f * u[0] / g, f * u[1] / g, 0.0, rest=rest), dtype=float)
                 p = np.asarray(prb.pose(th), dtype=float) + base
-                p[0] += slip * f[0]
-                cache[key] = (p, np.asarray(th, dtype=float))
+                p[0] += slip * f * u[0]
+                cache[f] = (p, th)
             except ValueError:
-                cache[key] = None
-        return cache[key]
+                cache[f] = None
+        return cache[f]
 
-    def jacobian(f: np.ndarray) -> np.ndarray | None:
+    def slope(f: float) -> np.ndarray | None:
+        """∂[x, y]/∂F along u (m/N): J·H⁻¹·Jᵀ (``PRB3R.pose_sensitivity``) on the direction."""
         got = solve(f)
         if got is None:
             return None
-        jac = np.asarray(prb.pose_sensitivity(got[1], f[0] / g, f[1] / g), dtype=float)[:, :2] / g
-        jac[0, 0] += slip
-        return jac
+        sens = np.asarray(prb.pose_sensitivity(got[1], f * u[0] / g, f * u[1] / g), dtype=float)[:2, :2] @ u / g
+        return sens + np.array([slip * u[0], 0.0])
 
-    def res(f: np.ndarray) -> np.ndarray:
-        got = solve(f)
-        return np.full(3, 1e3) if got is None else white @ (tip - got[0])
+    def res(x: np.ndarray) -> np.ndarray:
+        got = solve(float(x[0]))
+        return np.full(2, 1e3) if got is None else white @ (tip[:2] - got[0][:2])
 
-    def res_jac(f: np.ndarray) -> np.ndarray:
-        jac = jacobian(f)
-        return np.zeros((3, 2)) if jac is None else -white @ jac
+    def res_jac(x: np.ndarray) -> np.ndarray:
+        s_ = slope(float(x[0]))
+        return np.zeros((2, 1)) if s_ is None else -(white @ s_)[:, None]
 
-    f0 = np.zeros(2) if start is None or not np.all(np.isfinite(start)) else np.clip(start, -0.9 * max_force,
-                                                                                       0.9 * max_force)
-    sol = least_squares(res, f0, jac=res_jac, bounds=(-max_force, max_force), method="trf",
+    f0 = min(max(float(start), -0.9 * max_force), 0.9 * max_force) if math.isfinite(start) else 0.0
+    sol = least_squares(res, [f0], jac=res_jac, bounds=([-max_force], [max_force]), method="trf",
                         x_scale=0.01, xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=50)
-    jac = jacobian(sol.x)
-    if jac is None:
-        return _invalid("no stable PRB equilibrium explains the tip pose")
-    info = jac.T @ np.linalg.solve(cov, jac)
-    if not np.all(np.isfinite(info)) or np.linalg.cond(info) > 1e12:
-        return _invalid("the pose does not determine the force (singular sensitivity)")
-    fcov = np.linalg.inv(info)
+    f = float(sol.x[0])
+    s_ = slope(f)
+    if s_ is None:
+        return _invalid("no stable PRB equilibrium explains the tip position")
+    info = float(s_ @ np.linalg.solve(cxy, s_))
+    if not info > 0 or not math.isfinite(info):
+        return _invalid("the tip position does not depend on the force (ill-conditioned)")
+    sigma = 1.0 / math.sqrt(info)
+    gain = np.append(np.linalg.solve(cxy, s_) / info, 0.0)
     misfit = float(np.sum(res(sol.x) ** 2))
     reason = ""
     if misfit > max_misfit:
-        reason = f"pose misfit χ² {misfit:.3g} > {max_misfit:.3g}: the model does not explain the frame"
-    elif np.any(np.abs(sol.x) >= 0.999 * max_force):
+        reason = f"tip position misfit χ² {misfit:.3g} > {max_misfit:.3g}: the model does not explain the frame"
+    elif abs(f) >= 0.999 * max_force:
         reason = f"pose force reached the bound {max_force:.3g} N"
-    return PoseForce(sol.x.copy(), fcov, jac, misfit, reason == "", reason)
+    return PoseForce(f, sigma, gain, cov, misfit, reason == "", reason)
 
 
-def fuse(angle_force: float, angle_sigma: float, angle_slope: float, pose: PoseForce,
-         direction: float) -> tuple[float, float, float]:
-    """Inverse-variance fusion along the contact direction ``direction`` (rad) of the angle
-    method's force ``angle_force`` (N, σ ``angle_sigma``; ``angle_slope`` = dF/dφ, N/rad, its
-    sensitivity to the tip angle) with the pose estimate's component along it.
+def fuse(angle_force: float, angle_sigma: float, angle_slope: float, pose: PoseForce) -> tuple[float, float, float]:
+    """Inverse-variance fusion of the angle method's force ``angle_force`` (N, σ
+    ``angle_sigma``; ``angle_slope`` = dF/dφ, N/rad, its answer to the tip angle's residual)
+    with the pose estimate along the same direction.
 
-    Both read the same angle residual r_φ (the same tip angle, the same predicted free angle),
-    so their errors correlate: the angle method's is slope·r_φ, the pose estimate's K·r with
-    K = Σ·JᵀC⁻¹, so their covariance along d is c = slope·dᵀ·Σ·J_φᵀ (J_φ the angle row of J).
-    The best linear combination F_a + w·(F_p − F_a) has w = (σ_a² − c)/(σ_a² + σ_p² − 2c); w
-    is held in [0, 1] so that a model error cannot pull the fusion outside the two estimates.
-    Returns (force (N), σ (N), w); the angle method's own figures (w = 0) when the pose
-    estimate is not valid."""
-    fp, sp = pose.along(direction)
-    if not (pose.valid and math.isfinite(fp) and math.isfinite(sp) and math.isfinite(angle_sigma)
+    Their errors correlate through the residual both read (the predicted free angle moves the
+    predicted tip angle and position together): the angle method's error is slope·r_φ, the
+    pose estimate's K·r (``PoseForce.gain``), so their covariance is c = slope·Kᵀ·C·e_φ. The
+    best linear combination F_a + w·(F_p − F_a) has w = (σ_a² − c)/(σ_a² + σ_p² − 2c); w is
+    held in [0, 1] so that the fusion stays between the two estimates. Returns (force (N),
+    σ (N), w); the angle method's own figures (w = 0) when the pose estimate is not valid."""
+    if not (pose.valid and math.isfinite(pose.force) and math.isfinite(pose.sigma) and math.isfinite(angle_sigma)
             and math.isfinite(angle_force) and math.isfinite(angle_slope)):
         return angle_force, angle_sigma, 0.0
-    d = np.array([math.cos(direction), math.sin(direction)])
-    c = float(angle_slope * d @ pose.cov @ pose.pose_jacobian[2])
-    va, vp = angle_sigma ** 2, sp ** 2
+    c = float(angle_slope * pose.gain @ pose.residual_cov[:, 2])
+    va, vp = angle_sigma ** 2, pose.sigma ** 2
     den = va + vp - 2 * c
     if not den > 0:
         return angle_force, angle_sigma, 0.0
     w = min(max((va - c) / den, 0.0), 1.0)
     var = (1 - w) ** 2 * va + w ** 2 * vp + 2 * w * (1 - w) * c
-    return angle_force + w * (fp - angle_force), math.sqrt(max(var, 0.0)), w
+    return angle_force + w * (pose.force - angle_force), math.sqrt(max(var, 0.0)), w
