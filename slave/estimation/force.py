@@ -31,6 +31,11 @@ observation (the optical strain sensor's: no tip position, but an angle noise fa
 camera's) gets the same baseline logic on the angle held back from the free angle
 (``strain_contact_threshold``), the thesis' §4.5.1 detection from the strain sensor's trend.
 
+With ``Estimation.pose_fusion`` the force in contact is the angle method's fused with a
+second estimate along the same direction from the tip *position* (``pose_force``: the PRB
+about the predicted free shape), by their correlated uncertainties; off by default (on the
+rendered-frame bench it made the estimate worse: see the setting's docstring).
+
 The handle response runs at loop rate (``advance``), the estimate at frame rate
 (``update``); both are cheap (a few exponentials and one Newton solve per frame).
 """
@@ -350,7 +355,8 @@ class ForceEstimator:
             force = max(fused, 0.0) if self._contact else 0.0
             pf, ps = (pose.force, pose.sigma) if pose is not None and pose.valid else (math.nan, math.nan)
             est = ForceEstimate(obs.stamp, force, dirn, phi_free, phi, departure, self._contact, True, "", raw,
-                                fused_sigma, sigma, pf, ps, w, "" if pose is None else pose.reason)
+                                fused_sigma, angle_sigma=sigma, pose_force=pf, pose_sigma=ps, pose_weight=w,
+                                pose_reason="" if pose is None else pose.reason)
         self.last = est
         return est
 
