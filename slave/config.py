@@ -241,6 +241,24 @@ class Estimation:
     free_angle_sigma: float = math.radians(0.3)
     """Standard deviation of the predicted free angle, rad (map, play and lag errors): with the
     tip angle's, it sets the force estimate's σ."""
+    pose_fusion: bool = False
+    """Fuse the angle method's force with the tip-position estimate (``slave.estimation.pose_force``:
+    the force along the same direction whose PRB equilibrium about the predicted free shape
+    best explains where the camera sees the tip), by their correlated uncertainties. Off by
+    default: on the rendered-frame bench it made the estimate worse (``bench/sensing.py``:
+    static RMSE 0.07-0.17 → 0.10-0.29 gf, moving wall 0.43 → 0.72 gf), because the angle
+    method's configured σ (``camera_angle_sigma``) overstates the rendered frames' angle noise
+    and the free tip position under a moving knob is off by ~1 mm in a way that depends on its
+    direction (the sheath's play and slip, which the file does not model); it helped on still
+    presses with the fast camera (RMS error 0.7-1.0 → 0.5-0.8 gf)."""
+    pose_free_position_sigma: float = 0.77 * MM
+    """σ of the predicted free tip position per axis that the predicted free angle's error does
+    not explain, m: measured on the default bench's calibration session, free-space frequency
+    record (``bench/pose_free_error.py``: 0.77 mm, x 0.89, y 0.61; the session camera's noise
+    included), in the position estimate's residual covariance."""
+    pose_max_misfit: float = 16.0
+    """Largest normalised misfit χ² (one degree of freedom) of a pose estimate that is used: a
+    frame the model does not explain (4 σ) leaves the angle method alone, with the reason."""
     tissue_harmonics: int = 2
     """Fourier harmonics in the quasi-periodic tissue-motion model: a cardiac wall's second
     harmonic is a large share of its excursion, and a one-harmonic model reads its rate and
@@ -309,9 +327,9 @@ class SlaveConfig:
         if not (isinstance(est.tissue_relock_periods, int) and est.tissue_relock_periods >= 1):
             raise ValueError(f"estimation.tissue_relock_periods: expected an integer >= 1, got "
                              f"{est.tissue_relock_periods!r}")
-        for name in ("tissue_relock_share", "tissue_relock_agree"):
+        for name in ("tissue_relock_share", "tissue_relock_agree", "pose_max_misfit"):
             _check_positive(f"estimation.{name}", getattr(est, name))
-        for name in ("tissue_harmonic_walk", "friction_stick_range"):
+        for name in ("tissue_harmonic_walk", "friction_stick_range", "pose_free_position_sigma"):
             v = getattr(est, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"estimation.{name}: expected a finite number >= 0, got {v!r}")
