@@ -245,17 +245,17 @@ class Estimation:
     """Fuse the angle method's force with the tip-position estimate (``slave.estimation.pose_force``:
     the force along the same direction whose PRB equilibrium about the predicted free shape
     best explains where the camera sees the tip), by their correlated uncertainties. Off by
-    default: on the rendered-frame bench it made the estimate worse (``bench/sensing.py``:
-    static RMSE 0.07-0.17 → 0.10-0.29 gf, moving wall 0.43 → 0.72 gf), because the angle
-    method's configured σ (``camera_angle_sigma``) overstates the rendered frames' angle noise
-    and the free tip position under a moving knob is off by ~1 mm in a way that depends on its
-    direction (the sheath's play and slip, which the file does not model); it helped on still
-    presses with the fast camera (RMS error 0.7-1.0 → 0.5-0.8 gf)."""
+    default: on rendered frames it makes the estimate worse (``bench/sensing.py --slave
+    estimation.pose_fusion=true``), because ``camera_angle_sigma`` overstates those frames'
+    angle noise, so the position estimate gets too much weight, and the free tip position under
+    a moving knob carries an offset that depends on the knob's direction (the sheath's play
+    and slip, which the calibration file does not model). It helps on still presses seen by
+    the noisier fast camera."""
     pose_free_position_sigma: float = 0.77 * MM
     """σ of the predicted free tip position per axis that the predicted free angle's error does
     not explain, m: measured on the default bench's calibration session, free-space frequency
-    record (``bench/pose_free_error.py``: 0.77 mm, x 0.89, y 0.61; the session camera's noise
-    included), in the position estimate's residual covariance."""
+    record (``bench/pose_free_error.py``; the session camera's noise included), in the
+    position estimate's residual covariance."""
     pose_max_misfit: float = 16.0
     """Largest normalised misfit χ² (one degree of freedom) of a pose estimate that is used: a
     frame the model does not explain (4 σ) leaves the angle method alone, with the reason."""
