@@ -116,10 +116,17 @@ class Compensation:
     """Below this speed cap (the share of the periodic offset that fits ``speed_share``) the
     feed-forward and the correction are off, on again above 1.1× it: what little of the motion
     the handle could still follow is outweighed by the error of following it late."""
-    trim_kp: float = 0.0
-    """Force-trim proportional gain while compensating, m/N (0 = use ForceGains)."""
-    trim_ki: float = 0.0
-    """Force-trim integral gain while compensating, m/(N·s) (0 = use ForceGains)."""
+    gain_schedule_hz: tuple = (0.5, 0.6)
+    """Tissue rates (Hz, increasing) at which ``kp_schedule`` and ``ki_schedule`` give the force
+    PID's gains while compensating (linear in between, held beyond the ends; empty: the PID's
+    own gains). Up to about 0.5 Hz the force loop is fast enough to fight what the feed-forward
+    leaves, and more proportional, less integral action does it with less lag; at faster
+    heart rates the loop's delay (frame, estimate filter, handle lag) brings its answer to the
+    ripple late enough to add to it, so its gains come down."""
+    kp_schedule: tuple = (2.0, 0.125)
+    """Factors on ``ForceGains.kp`` at the ``gain_schedule_hz`` rates."""
+    ki_schedule: tuple = (0.5, 0.25)
+    """Factors on ``ForceGains.ki`` at the ``gain_schedule_hz`` rates."""
     min_confidence: float = 0.5
     """The tissue estimate must be at least this confident (0..1) before feed-forward starts."""
     mean_feedforward: bool = False
@@ -341,6 +348,15 @@ class SlaveConfig:
             v = getattr(comp, name)
             if not (math.isfinite(v) and 0.0 <= v <= 1.0):
                 raise ValueError(f"compensation.{name}: expected a share in [0, 1], got {v!r}")
+        hz, kp, ki = comp.gain_schedule_hz, comp.kp_schedule, comp.ki_schedule
+        if not len(hz) == len(kp) == len(ki):
+            raise ValueError(f"compensation.gain_schedule_hz, kp_schedule, ki_schedule: expected lists of one "
+                             f"length, got {len(hz)}, {len(kp)}, {len(ki)}")
+        if any(not (math.isfinite(f) and f > 0) for f in hz) or any(b <= a for a, b in zip(hz, hz[1:])):
+            raise ValueError(f"compensation.gain_schedule_hz: expected increasing rates > 0 Hz, got {list(hz)!r}")
+        for name, factors in (("kp_schedule", kp), ("ki_schedule", ki)):
+            if any(not (math.isfinite(v) and v >= 0) for v in factors):
+                raise ValueError(f"compensation.{name}: expected factors >= 0, got {list(factors)!r}")
 
     @property
     def period(self) -> float:

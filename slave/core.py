@@ -33,7 +33,7 @@ from slave import safety
 from slave.config import SlaveConfig
 from slave.control.angle import AngleController
 from slave.control.actuation import ActuationInverse
-from slave.control.force import ForceController
+from slave.control.force import ForceController, scheduled_gains
 from slave.control.compensation import IndentationRipple, MotionCompensator, RippleMeter
 from slave.devices import Actuator, AnalogSource, DeviceError, ForceSensor, TipObservation, TipTracker, Wrench
 from slave.estimation.bands import band_posteriors, force_band
@@ -535,9 +535,19 @@ class SlaveCore:
         filtered = self._filter_feedback(feedback, dt)
         g = self.config.force
         scale = g.estimated_gain_scale if self._feedback_is_estimate() else 1.0
-        phi_cmd = self._force_ctl.step(float(tgt.value), filtered, contact, dt, offset,
-                                       kp=g.kp * scale, ki=g.ki * scale)
+        kp, ki = self._scheduled_gains(g) if tgt.motion_compensation else (g.kp, g.ki)
+        phi_cmd = self._force_ctl.step(float(tgt.value), filtered, contact, dt, offset, kp=kp * scale, ki=ki * scale)
         return self.actuation.handle_for(phi_cmd, centre, gain)
+
+    def _scheduled_gains(self, g: Any) -> tuple[float, float]:
+        """Force PID (kp rad/N, ki rad/(N·s)) while compensating: ``scheduled_gains`` at the
+        tissue's estimated rate (locked or not: a heart rate the lock check doubts is still
+        about the rate); the PID's own before there is a rate, or while the feed-forward is off
+        for a too fast motion (the PID alone then does what PID-only does)."""
+        tissue = self._tissue_est
+        if self._comp.too_fast or tissue is None:
+            return g.kp, g.ki
+        return scheduled_gains(g.kp, g.ki, tissue.frequency_hz, self.config.compensation)
 
     def _ripple_sample(self, now: float, target: float, feedback: float | None) -> tuple[float, float] | None:
         """(time, force error in N) for the supervisor and the repetitive correction: the

@@ -173,3 +173,36 @@ def test_tissue_sample_carries_the_indentation_only_in_contact():
     s = src.sample(obs, contact=True)
     assert s.stamp == 1.0
     assert s.indentation == pytest.approx(-0.019 - (-0.021))
+
+
+def test_scheduled_gains_follow_the_heart_rate_between_the_anchors_and_hold_beyond():
+    from slave.control.force import scheduled_gains
+    c = Compensation(gain_schedule_hz=(0.5, 0.6), kp_schedule=(2.0, 0.125), ki_schedule=(0.5, 0.25))
+    assert scheduled_gains(1.0, 10.0, 0.3, c) == pytest.approx((2.0, 5.0))
+    assert scheduled_gains(1.0, 10.0, 0.55, c) == pytest.approx((1.0625, 3.75))
+    assert scheduled_gains(1.0, 10.0, 2.0, c) == pytest.approx((0.125, 2.5))
+    assert scheduled_gains(1.0, 10.0, math.nan, c) == (1.0, 10.0)
+    assert scheduled_gains(1.0, 10.0, 1.0, Compensation(gain_schedule_hz=(), kp_schedule=(), ki_schedule=())) == (1.0, 10.0)
+
+
+@pytest.mark.parametrize("bad", [{"compensation.gain_schedule_hz": [0.6, 0.5]},
+                                 {"compensation.kp_schedule": [1.0]},
+                                 {"compensation.ki_schedule": [-1.0, 1.0]}])
+def test_gain_schedule_is_refused_when_malformed(bad):
+    from slave.config import SlaveConfig, with_overrides
+    with pytest.raises(ValueError, match="schedule"):
+        with_overrides(SlaveConfig(), bad)
+
+
+def test_scheduled_force_gains_cut_the_ripple_on_a_slow_heart_against_the_pids_own():
+    """Cardiac wall at 0.5 Hz, 5 mm, with respiration, estimated feedback: the schedule's gains
+    (more proportional, less integral action at this rate) leave less force error than the
+    PID's own gains under the same compensation (the simulator's true force)."""
+    from sim.scenarios import run_scenario
+    common = ["tissue.freq_hz=0.5", "tissue.amplitude_mm=5", "feedback=estimated", "compensation=on",
+              "baseline=off", "duration_s=30", "eval_s=18"]
+    scheduled = run_scenario("cardiac", common)
+    own = run_scenario("cardiac", [*common, "slave.compensation.gain_schedule_hz=[]",
+                                   "slave.compensation.kp_schedule=[]", "slave.compensation.ki_schedule=[]"])
+    assert scheduled["rms_error_gf"] < 0.95 * own["rms_error_gf"]
+    assert scheduled["in_band_frac"] >= 0.95 and scheduled["max_force_gf"] <= 40.0

@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import math
 
-from slave.config import ForceGains
+import numpy as np
+
+from slave.config import Compensation, ForceGains
 
 
 class ForceController:
@@ -96,3 +98,15 @@ class ForceController:
         self._last_dphi = new - self.base
         self.base = new
         return self.base + offset
+
+
+def scheduled_gains(kp: float, ki: float, freq_hz: float, schedule: Compensation) -> tuple[float, float]:
+    """The force PID's (kp rad/N, ki rad/(N·s)) while compensating a tissue beating at
+    ``freq_hz``: ``kp`` and ``ki`` times the schedule's factors at that rate
+    (``Compensation.gain_schedule_hz``, ``kp_schedule``, ``ki_schedule``: linear in between,
+    held beyond the ends); unchanged without a schedule or a finite rate."""
+    hz = schedule.gain_schedule_hz
+    if not hz or not math.isfinite(freq_hz):
+        return kp, ki
+    return (kp * float(np.interp(freq_hz, hz, schedule.kp_schedule)),
+            ki * float(np.interp(freq_hz, hz, schedule.ki_schedule)))
