@@ -144,3 +144,30 @@ def test_delay_model_from_frequency_response_rows():
     assert dm.delay(2.0) == pytest.approx(0.4)
     with pytest.raises(ValueError, match="increasing"):
         DelayModel((0.5, 0.1), (0.1, 0.2))
+
+
+def test_compensator_ramps_its_offset_out_when_the_lock_is_lost_instead_of_dropping_it(free_bench):
+    """A confidence dip below ``min_confidence`` cuts the feed-forward over ``ramp_s``, on the
+    last motion model: no tick-to-tick step beyond the motion's own plus the ramp's (dropping
+    it at once would step by the whole offset)."""
+    cfg, bc = free_bench
+    model = CatheterModel(bc)
+    ramp = 0.5
+    comp = MotionCompensator(Compensation(reference_s=0.0, ramp_s=ramp, repetitive_harmonics=0), model,
+                             model.response, contact_direction=-math.pi / 2)
+    pred = SinePred(3e-3, 0.3)
+    base, dt = math.radians(55), 0.002
+    locked = TissueEstimate(0.0, 0.0, 0.0, 0.3, 0.0, 3e-3, 0.3, 1.0)
+    doubted = TissueEstimate(0.0, 0.0, 0.0, 0.3, 0.0, 3e-3, 0.3, 0.2)
+    ts = np.arange(0.0, 4.0, dt)
+    lost_at = 2.5
+    offs = np.array([comp.feedforward(locked if t < lost_at else doubted, t, base, pred) for t in ts])
+    assert comp.scale == 0.0 and offs[-1] == 0.0
+    assert comp.reason == "no lock on the tissue motion"
+    steps = np.abs(np.diff(offs))
+    motion_step = float(np.max(steps[(ts[1:] > 1.5) & (ts[1:] < lost_at)]))  # the locked feed-forward's own
+    ramp_step = float(np.max(np.abs(offs))) * dt / ramp
+    assert float(np.max(steps[ts[1:] >= lost_at])) <= motion_step + 1.1 * ramp_step
+    assert 1.1 * ramp_step + motion_step < 0.05 * float(np.max(np.abs(offs)))
+    # it is gone within the ramp, not held on
+    assert np.all(offs[ts >= lost_at + ramp + 2 * dt] == 0.0)

@@ -358,11 +358,17 @@ class MotionCompensator:
             self.reason = reason
             self._reason_changed = True
         self._ramp(target, now)
-        if not locked or self.scale <= 0.0:
+        # a lost lock ramps the offset out like any other cut, on the last motion model: a step
+        # to 0 would jolt the force by the whole fed-forward excursion
+        usable = (m is not None and predictor is not None and tissue is not None
+                  and math.isfinite(tissue.frequency_hz))
+        if not usable or self.scale <= 0.0:
             self.last_offset = 0.0
             if not locked:
                 self._mean_ref = None
             return 0.0
+        if not locked and self.residual is not None:
+            gain = self.residual.gain(tissue.frequency_hz)
         tau = self.delay(tissue.frequency_hz)
         self.last_delay, self.last_gain = tau, gain
         # eq 6.2, d_m(t) = d_org(t + τ_d), harmonic by harmonic: each advanced by τ_d at its own
