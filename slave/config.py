@@ -120,12 +120,14 @@ class Compensation:
     """Tissue rates (Hz, increasing) at which ``kp_schedule`` and ``ki_schedule`` give the force
     PID's gains while compensating (linear in between, held beyond the ends; empty: the PID's
     own gains). Up to about 0.5 Hz the force loop is fast enough to fight what the feed-forward
-    leaves, and more proportional, less integral action does it with less lag; at faster
-    heart rates the loop's delay (frame, estimate filter, handle lag) brings its answer to the
-    ripple late enough to add to it, so its gains come down."""
+    leaves, and more proportional action does it with less lag than integral action; at faster
+    heart rates the loop's delay (frame, estimate filter, handle lag) brings its proportional
+    answer to the ripple late enough to add to it, so that gain comes down. The integral
+    gain stays at half the PID's at every rate: it holds the mean force where the
+    feed-forward's model is off (a worn catheter's moving wall left the band at a quarter)."""
     kp_schedule: tuple = (2.0, 0.125)
     """Factors on ``ForceGains.kp`` at the ``gain_schedule_hz`` rates."""
-    ki_schedule: tuple = (0.5, 0.25)
+    ki_schedule: tuple = (0.5, 0.5)
     """Factors on ``ForceGains.ki`` at the ``gain_schedule_hz`` rates."""
     min_confidence: float = 0.5
     """The tissue estimate must be at least this confident (0..1) before feed-forward starts."""
