@@ -542,11 +542,12 @@ class SlaveCore:
     def _scheduled_gains(self, g: Any) -> tuple[float, float]:
         """Force PID (kp rad/N, ki rad/(N·s)) while compensating: ``scheduled_gains`` at the
         tissue's estimated rate (locked or not: a heart rate the lock check doubts is still
-        about the rate); the PID's own before the filter has timed a cycle (confidence 0: its
-        rate is still the prior's), or while the feed-forward is off for a too fast motion (the
-        PID alone then does what PID-only does)."""
+        about the rate) while the feed-forward is on; the PID's own whenever it is off (no
+        lock, the supervisor's reference or verdict, a too fast motion), so that compensation
+        off is PID-only, and before the filter has timed a cycle (confidence 0: its rate is
+        still the prior's)."""
         tissue = self._tissue_est
-        if self._comp.too_fast or tissue is None or not tissue.confidence > 0.0:
+        if self._comp.scale <= 0.0 or tissue is None or not tissue.confidence > 0.0:
             return g.kp, g.ki
         return scheduled_gains(g.kp, g.ki, tissue.frequency_hz, self.config.compensation)
 
