@@ -77,13 +77,14 @@ def test_cli_prints_one_json_line_and_rejects_bad_input():
 
 
 def test_the_force_range_on_line_matches_the_truth_on_a_fast_moving_wall():
-    """Issue 12 (eq 5.11's ranges): on the 5 mm / 1 Hz moving wall held at 20 gf, rendered
+    """Issue 12 (eq 5.11's ranges): on the 5 mm / 1 Hz moving wall held at 17 gf, rendered
     frames through the slave's vision and the estimate fed back, the range of the estimate
-    matches the true force's range over ≥ 0.9 of the contact time in each range reached (the
-    force dips briefly below 15 gf as the tip turns back on the wall); the truth is the
-    simulator's force at each estimate's frame time."""
+    matches the true force's range over ≥ 0.9 of the contact time in each range reached; the
+    truth is the simulator's force at each estimate's frame time. 17 gf, near the 15 gf
+    boundary, so that the ripple takes the force into both ranges (held at 20 gf, the
+    compensated force stays above 15 gf)."""
     out = run_scenario("moving-wall", ["feedback=estimated", "tissue.freq_hz=1.0", "tissue.amplitude_mm=5",
-                                       "setpoint_gf=20", "vision=true", "baseline=false", "compensation=true"])
+                                       "setpoint_gf=17", "vision=true", "baseline=false", "compensation=true"])
     match = out["force_range_match"]
     assert match["insufficient"] is not None and match["insufficient"] >= 0.9, match
     assert match["safe"] >= 0.9, match
