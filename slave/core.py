@@ -30,7 +30,7 @@ import numpy as np
 
 from shared.contract.targets import Command, CommandKind, Mode, ServoTarget
 from slave import safety
-from slave.config import SlaveConfig
+from slave.config import ForceGains, SlaveConfig
 from slave.control.angle import AngleController
 from slave.control.actuation import ActuationInverse
 from slave.control.force import ForceController, scheduled_gains
@@ -539,7 +539,7 @@ class SlaveCore:
         phi_cmd = self._force_ctl.step(float(tgt.value), filtered, contact, dt, offset, kp=kp * scale, ki=ki * scale)
         return self.actuation.handle_for(phi_cmd, centre, gain)
 
-    def _scheduled_gains(self, g: Any) -> tuple[float, float]:
+    def _scheduled_gains(self, g: ForceGains) -> tuple[float, float]:
         """Force PID (kp rad/N, ki rad/(N·s)) while compensating: ``scheduled_gains`` at the
         tissue's estimated rate (locked or not: a heart rate the lock check doubts is still
         about the rate) while the feed-forward is on; the PID's own whenever it is off (no

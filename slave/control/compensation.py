@@ -340,8 +340,11 @@ class MotionCompensator:
                     predictor: TissueMotionEstimator | None = None) -> float:
         """Free-angle offset (rad) to add to the force loop's base φ* at time ``now``."""
         m = self.model
-        locked = m is not None and predictor is not None and self._locked(tissue)
-        gain = self.residual.gain(tissue.frequency_hz) if locked and self.residual is not None else 1.0
+        # a motion model to predict from; locked: confident enough to start or keep compensating
+        usable = (m is not None and predictor is not None and tissue is not None
+                  and math.isfinite(tissue.frequency_hz))
+        locked = usable and self._locked(tissue)
+        gain = self.residual.gain(tissue.frequency_hz) if usable and self.residual is not None else 1.0
         decision = self.supervisor.decide(now, locked, gain)
         if locked and (self._cap_t is None or now - self._cap_t >= SPEED_CHECK_S):
             self._cap_t = now
@@ -360,15 +363,11 @@ class MotionCompensator:
         self._ramp(target, now)
         # a lost lock ramps the offset out like any other cut, on the last motion model: a step
         # to 0 would jolt the force by the whole fed-forward excursion
-        usable = (m is not None and predictor is not None and tissue is not None
-                  and math.isfinite(tissue.frequency_hz))
         if not usable or self.scale <= 0.0:
             self.last_offset = 0.0
             if not locked:
                 self._mean_ref = None
             return 0.0
-        if not locked and self.residual is not None:
-            gain = self.residual.gain(tissue.frequency_hz)
         tau = self.delay(tissue.frequency_hz)
         self.last_delay, self.last_gain = tau, gain
         # eq 6.2, d_m(t) = d_org(t + τ_d), harmonic by harmonic: each advanced by τ_d at its own
