@@ -50,6 +50,8 @@ ACQUIRE_EXCHANGES = 4
 """Lease exchanges when acquiring: the first measures the clock, the later ones refine and report it."""
 EXCHANGE_TIMEOUT_S = 0.5
 """One lease exchange is given up (and retried) after this long: a request or reply may be lost."""
+RENEWAL_TIMEOUT_MIN_S = 0.05
+"""A lease renewal waits at least this long for its answer before asking again, s."""
 RETRY_AFTER_S = 1.0
 """After a refused or unanswered lease request, sending does not ask again for this long."""
 COMMAND_RESEND_MIN_S = 0.1
@@ -243,20 +245,35 @@ class MasterLink:
             return body
 
     def _renew_loop(self) -> None:
-        while not self._stop.wait((self.lease_ttl or 1.0) / 4.0):
+        """Renew the lease every quarter of its lifetime. An unanswered exchange is asked again at
+        once, with a timeout of a few round trips: waiting out a long timeout and then the quarter
+        again would let one lost datagram on a lossy link run the lease out."""
+        last_renewed = time.monotonic()
+        wait = (self.lease_ttl or 1.0) / 4.0
+        while not self._stop.wait(wait):
+            ttl = self.lease_ttl or 1.0
+            wait = ttl / 4.0
             if not self.lease_granted:
+                last_renewed = time.monotonic()
                 continue
             try:
-                body = self._lease_exchange("acquire", (self.lease_ttl or 1.0) / 2.0)
-            except Exception as exc:  # unanswered: keep trying until the lease would have run out
-                self._unanswered = getattr(self, "_unanswered", 0) + 1
-                if self._unanswered * (self.lease_ttl or 1.0) / 4.0 > (self.lease_ttl or 1.0):
+                body = self._lease_exchange("acquire", self._renewal_timeout(ttl))
+            except ValueError as exc:  # lost on the way: ask again now, until the lease would have run out
+                if time.monotonic() - last_renewed > ttl:
                     self.lease_lost = f"lease renewal unanswered: {exc}"
+                wait = 0.0
                 continue
-            self._unanswered = 0
+            last_renewed = time.monotonic()
             if not body["granted"]:
                 self.lease_granted = False
                 self.lease_lost = body.get("reason") or "lease not renewed"
+
+    def _renewal_timeout(self, ttl: float) -> float:
+        """How long one renewal waits for its answer, s: three of the best round trips measured,
+        at least ``RENEWAL_TIMEOUT_MIN_S``, at most a quarter of the lease's lifetime."""
+        best = self.clock_filter.best()
+        rtt = best.rtt if best else EXCHANGE_TIMEOUT_S
+        return min(ttl / 4.0, max(RENEWAL_TIMEOUT_MIN_S, 3.0 * rtt))
 
     def clock_offset(self) -> float | None:
         """This master's clock minus the slave's, s (None before the first exchange)."""

@@ -3,7 +3,8 @@
 ``LinkProxy`` listens on ``listen`` and forwards to ``target``, TCP or UDP, adding a delay of
 ``delay ± jitter`` s (uniform) to every chunk/datagram, dropping ``loss`` of UDP datagrams,
 and cutting/restoring the link on demand (``cut()``: everything in flight and everything new
-is discarded, TCP connections are reset; ``restore()``). On TCP the byte stream keeps its
+is discarded, TCP connections are reset; ``restore()``). ``drop_next(pattern, n)`` loses the next
+``n`` UDP datagrams that carry ``pattern`` (a targeted loss: one message kind, on an unencrypted link). On TCP the byte stream keeps its
 order: a chunk never overtakes the one before it, so jitter shows as varying delay, as on a
 real single-path link; UDP datagrams keep their order too (Zenoh's UDP link does not survive
 reordering), only losses are random. Runs in its own threads; ``stats`` counts what passed and what was dropped.
@@ -37,6 +38,7 @@ class ProxyStats:
     forwarded: int = 0
     dropped_loss: int = 0
     dropped_cut: int = 0
+    dropped_match: int = 0
     connections: int = 0
     bytes: int = 0
 
@@ -69,6 +71,8 @@ class LinkProxy:
         self._cut = threading.Event()
         self._stop = threading.Event()
         self._epoch = 0
+        self._drop_pattern: bytes | None = None
+        self._drop_left = 0
         self._queue: list[_Item] = []
         self._qlock = threading.Condition()
         self._order = 0
@@ -115,6 +119,15 @@ class LinkProxy:
     def restore(self) -> None:
         self._cut.clear()
 
+    def drop_next(self, pattern: bytes, count: int = 1) -> None:
+        """Lose the next ``count`` UDP datagrams (either direction) whose bytes contain ``pattern``."""
+        if self.proto != "udp":
+            raise ValueError("drop_next: only for UDP (a TCP stream cannot lose part of itself)")
+        if not pattern or count < 0:
+            raise ValueError(f"drop_next: a non-empty pattern and count >= 0, got {pattern!r}, {count}")
+        with self._qlock:
+            self._drop_pattern, self._drop_left = bytes(pattern), int(count)
+
     def set_impairment(self, delay: float | None = None, jitter: float | None = None, loss: float | None = None) -> None:
         if delay is not None:
             self.delay = delay
@@ -149,6 +162,12 @@ class LinkProxy:
         if self.proto == "udp" and self.loss and self._rng.random() < self.loss:
             self.stats.dropped_loss += 1
             return
+        if self._drop_left and self._drop_pattern in data:
+            with self._qlock:
+                if self._drop_left:
+                    self._drop_left -= 1
+                    self.stats.dropped_match += 1
+                    return
         due = time.monotonic() + self.delay + (self._rng.uniform(-self.jitter, self.jitter) if self.jitter else 0.0)
         with self._qlock:
             if stream_key is not None:  # a byte stream keeps its order

@@ -161,6 +161,28 @@ def test_link_cut_puts_the_slave_in_safe_hold_within_watchdog_plus_50ms(slave):
                 s.close()
 
 
+def test_lost_lease_renewals_on_a_udp_link_do_not_run_the_lease_out():
+    """Two lease renewals in a row lost on a UDP link (30 ms each way): the master asks again
+    within a few round trips, so its 1 s lease never runs out and no target is refused."""
+    port, pport = free_port(2), free_port(2)
+    with SlaveProc(f"udp/127.0.0.1:{port}") as slave, \
+            LinkProxy(f"127.0.0.1:{pport}", f"127.0.0.1:{port}", "udp", delay=0.03, jitter=0.01, seed=5) as proxy:
+        session, link = master(f"udp/127.0.0.1:{pport}", wait=15.0)
+        try:
+            assert link.wait_command_acked(link.send_command("enable"), 5.0)
+            stream(link, 0.3, "handle", 2.0 * MM)
+            proxy.drop_next(b'"acquire"', 2)  # only lease requests say it
+            stream(link, 2.0, "handle", 2.0 * MM)
+            assert proxy.stats.dropped_match == 2
+            m = measured(link)
+            refused = [e for e in link.events if e["kind"] == "rejected"]
+            assert m["enabled"] and m["faults"] == [] and m["rejected"] == 0 and not refused, (m["faults"], refused)
+            assert link.lease_granted and link.lease_lost is None
+        finally:
+            link.close()
+            session.close()
+
+
 @pytest.mark.parametrize("proto", ["tcp", "udp"])
 def test_session_works_through_30ms_jittery_lossy_link_stale_rejected_limits_hold(proto):
     port = free_port(2 if proto == "udp" else 1)
