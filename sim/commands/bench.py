@@ -213,6 +213,9 @@ def run(args: argparse.Namespace) -> int:
         volts = WorldVoltages(source) if isinstance(source, WorldWrench) else HandleVoltages(stage)
         adc = SerialEmulator(StrainAdcDevice(volts, rate_hz=args.adc_rate), baud=None)
         opened.append(adc)
+        if isinstance(source, WorldWrench):
+            source.follow(clock, period_s=2e-3)  # the physics keeps time on its own thread, not on the force stream's
+            opened.append(source)
         endpoints: dict[str, Any] = {"zaber_binary": binary.path, "zaber_ascii": ascii_.path, "netft": netft.endpoint,
                                      "strain_adc": adc.path}
         if isinstance(source, WorldWrench) and not args.no_camera:

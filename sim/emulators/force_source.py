@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -84,6 +84,11 @@ class WorldWrench:
     ``handle_offset_m``) and advances the World to the elapsed time; every device backed by the
     World (the force box here, the camera stream beside it) syncs it under :attr:`lock` before
     reading it. The wrench is the World force sensor's latest reading (planar fx, fy, fz and tz).
+
+    :meth:`follow` gives the World a thread of its own that keeps it in step with the clock; the
+    force box then streams the latest reading without advancing the World itself, so that a slow
+    physics step shows as a lagging reading, not as a gap in the record stream, as on a real bench
+    (a sensor streams whatever the mechanics do).
     """
 
     def __init__(self, world: Any, stage: StageModel, handle_offset_m: float = 0.0) -> None:
@@ -93,6 +98,8 @@ class WorldWrench:
         self._t0: float | None = None
         self.lock = threading.RLock()
         self._last: Sequence[float] = (0.0,) * 6
+        self._follower: threading.Thread | None = None
+        self._stop = threading.Event()
 
     def sync(self, t: float, lead: float = 0.0) -> None:
         """Bring the World to time ``t`` (s, the emulators' clock), its handle on the stage; with
@@ -107,10 +114,40 @@ class WorldWrench:
             self.world.drive_stage(self.stage.position_m + self.handle_offset_m)  # the knob rides the carriage
             self.world.advance(sim_t)
 
+    def _read(self) -> Sequence[float]:
+        sample = self.world.force_sensor.read()
+        if sample is not None:
+            self._last = (sample.fx, sample.fy, sample.fz, 0.0, 0.0, sample.tz)
+        return self._last
+
     def wrench(self, t: float) -> Sequence[float]:
+        if self._follower is not None:
+            return self._last
         with self.lock:
             self.sync(t)
-            sample = self.world.force_sensor.read()
-            if sample is not None:
-                self._last = (sample.fx, sample.fy, sample.fz, 0.0, 0.0, sample.tz)
-            return self._last
+            return self._read()
+
+    def follow(self, clock: Callable[[], float], period_s: float = 1e-3) -> None:
+        """Advance the World on ``clock`` every ``period_s`` s in a thread of its own, until :meth:`close`."""
+        if not period_s > 0:
+            raise ValueError(f"period_s must be > 0, got {period_s!r}")
+        if self._follower is not None:
+            return
+
+        def run() -> None:
+            while not self._stop.wait(period_s):
+                with self.lock:
+                    self.sync(clock())
+                    self._read()
+
+        with self.lock:
+            self.sync(clock())
+            self._read()
+        self._follower = threading.Thread(target=run, name="world-physics", daemon=True)
+        self._follower.start()
+
+    def close(self) -> None:
+        """Stop the :meth:`follow` thread (if any)."""
+        self._stop.set()
+        if self._follower is not None:
+            self._follower.join(timeout=2.0)

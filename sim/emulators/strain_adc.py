@@ -144,7 +144,7 @@ def _microvolts(v: float) -> int:
 
 class WorldVoltages:
     """The simulated bench's strain sensor behind the ADC: ``wrench_source`` (a
-    :class:`sim.emulators.force_source.WorldWrench`, whose force stream keeps the World following
+    :class:`sim.emulators.force_source.WorldWrench`, whose physics thread or force stream keeps the World following
     the emulated stage in time) owns the World; the voltages are its strain sensor's newest
     reading (the ADC never advances the World itself)."""
 
