@@ -104,3 +104,28 @@ def test_the_wire_drag_shifts_the_free_configuration_with_the_free_angle_s_rate(
     th = _equilibrium(measured.model, shifted, f, direction)
     assert cm.force(float(th.sum()), phi, direction, None, rate) == pytest.approx(f, rel=1e-6)
     assert abs(plain.force(float(th.sum()), phi, direction) - f) > 0.2 * f
+
+
+@pytest.mark.parametrize("axis_deg", [-90.0, -150.0, 0.0])
+def test_a_normal_shift_stays_on_the_monotonic_stretch_of_the_free_tip_path(axis_deg):
+    """The free tip's position along an axis first grows then turns back as the catheter bends;
+    a shift is read on the stretch around the start angle, which must be monotonic up to its ends
+    (a point past the turn makes the interpolation wrong near it)."""
+    cm = CatheterModel(_calibrations()[1])
+    axis = math.radians(axis_deg)
+    cm.prepare_normal_tables(axis)
+    phis, pn = cm._normal_table(axis)
+    slopes, los, his = cm._monotonic_runs(axis)
+    turns = np.flatnonzero(np.diff(np.sign(np.diff(pn))) != 0)
+    for i in range(1, len(phis)):
+        d = np.diff(pn[los[i]:his[i] + 1])
+        assert los[i] <= i - 1 and his[i] >= i and np.all(np.sign(d) == slopes[i]), i
+        assert (los[i] == 0 or np.sign(pn[los[i]] - pn[los[i] - 1]) != slopes[i]) and \
+               (his[i] == len(phis) - 1 or np.sign(pn[his[i] + 1] - pn[his[i]]) != slopes[i])  # maximal
+    # and the shift itself, checked by the free tip's own position on both sides of a turn
+    for i in (turns[:1] + 1).tolist() + [5, len(phis) // 2]:
+        phi0 = float(phis[i]) + 1e-4
+        for shift in (-0.4e-3, 0.4e-3):
+            phi = cm.angle_for_normal_shift(phi0, shift, axis)
+            if phi not in (float(phis[los[i]]), float(phis[his[i]])):  # not clamped at the stretch's end
+                assert cm.normal_position(phi, axis) - cm.normal_position(phi0, axis) == pytest.approx(shift, abs=2e-6)

@@ -258,6 +258,8 @@ class MotionCompensator:
         """Optional measured τ_d(f) table (``DelayModel``) to use instead of the residual's phase delay."""
         self.axis = contact_direction
         """Tissue motion axis (rad): its positive direction is the wall normal, toward the catheter."""
+        if model is not None:
+            model.prepare_normal_tables(contact_direction)
         self.correction = (PhaseCorrection(config.repetitive_harmonics, config.repetitive_gain,
                                            config.repetitive_leak, config.repetitive_max_hz,
                                            math.radians(config.repetitive_max_deg))

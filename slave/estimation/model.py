@@ -174,25 +174,23 @@ class CatheterModel:
 
     def _monotonic_runs(self, axis_angle: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For each index i ≥ 1 of the normal table: the sign of its segment (i−1, i) and the
-        table's slice [lo, hi] around it where the position keeps that sign of slope (found
-        once per table, not on every call)."""
+        table indices [lo, hi] of the run of segments around it with that sign of slope (found
+        once per table, in one pass, not on every call)."""
         key = round(axis_angle, 6)
         if key not in self._normal_runs:
             _, pn = self._normal_table(axis_angle)
-            d = np.sign(np.diff(pn))
-            n = len(pn)
-            slopes, los, his = np.zeros(n), np.zeros(n, dtype=int), np.zeros(n, dtype=int)
-            for i in range(1, n):
-                slope = d[i - 1]
-                lo = i - 1
-                while lo > 0 and d[lo - 1] == slope:
-                    lo -= 1
-                hi = i
-                while hi < len(d) and d[hi - 1] == slope:
-                    hi += 1
-                slopes[i], los[i], his[i] = slope, lo, hi
-            self._normal_runs[key] = (slopes, los, his)
+            d = np.sign(np.diff(pn))  # segment j joins table points j and j + 1
+            first = np.r_[True, d[1:] != d[:-1]]
+            run = np.cumsum(first) - 1  # each segment's run
+            starts = np.flatnonzero(first)
+            ends = np.r_[starts[1:] - 1, len(d) - 1]  # each run's last segment
+            self._normal_runs[key] = (np.r_[0.0, d], np.r_[0, starts[run]], np.r_[0, ends[run] + 1])
         return self._normal_runs[key]
+
+    def prepare_normal_tables(self, axis_angle: float) -> None:
+        """Build the tables ``angle_for_normal_shift`` reads along ``axis_angle`` now (they are
+        otherwise built on first use: on the control thread, a tick's work)."""
+        self._monotonic_runs(axis_angle)
 
     def angle_for_normal_shift(self, phi_free: float, shift: float, axis_angle: float) -> float:
         """Free angle (rad) that moves the free tip from its pose at ``phi_free`` by ``shift``
