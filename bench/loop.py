@@ -24,6 +24,7 @@ Prints one JSON object:
     {"rate_hz", "duration_s", "ticks", "overruns", "overrun_share", "skipped",
      "jitter_p50_us", "jitter_p99_us", "jitter_max_us",
      "work_p99_us", "work_p50_us",      # the slave's own work per tick: core.tick
+     "work_over_period",                # ticks whose core.tick alone took longer than a period
      "tick_work_p99_us",                # the whole tick, the simulator's integration included
      "frame_worker", "realtime", "load_processes", "hardware", "devices_realtime", "faults",
      "mode", "contact", "force_estimate_gf"}     # the slave's state at the end
@@ -135,6 +136,9 @@ def main(argv: list[str] | None = None) -> int:
     ct = np.asarray(core_times) * 1e6
     out["work_p99_us"] = float(np.percentile(ct, 99)) if ct.size else None
     out["work_p50_us"] = float(np.percentile(ct, 50)) if ct.size else None
+    # a skipped deadline is the whole tick's (the simulated bench's integration runs in it too,
+    # in process) or the machine's; this counts the ticks the slave's own work alone overran
+    out["work_over_period"] = int(np.count_nonzero(ct > 1e6 / args.rate))
     out["duration_s"] = args.duration
     out["frame_worker"] = args.worker
     out["realtime"] = rt.to_dict() if rt is not None else None
