@@ -258,10 +258,10 @@ class MasterLink:
                 continue
             try:
                 body = self._lease_exchange("acquire", self._renewal_timeout(ttl))
-            except ValueError as exc:  # lost on the way: ask again now, until the lease would have run out
+            except Exception as exc:  # unanswered (ValueError): ask again now; unsent (a closed session): later
                 if time.monotonic() - last_renewed > ttl:
                     self.lease_lost = f"lease renewal unanswered: {exc}"
-                wait = 0.0
+                wait = 0.0 if isinstance(exc, ValueError) else ttl / 4.0
                 continue
             last_renewed = time.monotonic()
             if not body["granted"]:

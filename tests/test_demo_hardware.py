@@ -16,6 +16,18 @@ from _teleop import free_port, master, stream, wait_for
 from sim.commands.demo import HARDWARE_LIMITS, STAGE_TIMEOUT_S, hardware_slave_command, start_bench, stop_process
 from sim.commands.demo import METRIC_KEYS
 
+def _refusals(log) -> list[str]:
+    """The slave's fault and rejection events in a demo's log (what a failed check reports)."""
+    from shared.mcaplog import iter_log
+    out = []
+    for channel, _, payload in iter_log(log):
+        if channel.endswith("slave/event"):
+            ev = json.loads(payload)
+            if ev.get("kind") in ("fault", "rejected"):
+                out.append(f"{ev['kind']} at {ev.get('slave_time', 0.0):.3f} s: {ev.get('reason')}")
+    return out
+
+
 MARGIN_S = 0.35
 """Detection slack on top of a limit: the loop's and the devices' scheduling on a shared machine."""
 
@@ -30,7 +42,7 @@ def test_hardware_demo_completes_with_the_in_process_metrics_keys(tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert set(METRIC_KEYS) <= set(result) and result["hardware"] is True
-    assert result["faults"] == [] and result["rejected"] == 0
+    assert result["faults"] == [] and result["rejected"] == 0, _refusals(log)
     assert result["freq_est_hz"] == pytest.approx(1.2, rel=0.03)
     assert result["in_band_frac"] > 0.8 and 10.0 < result["max_force_gf"] < 45.0
     assert result["force_est_rmse_gf"] is not None and result["force_est_rmse_gf"] < 4.5

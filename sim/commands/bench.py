@@ -130,6 +130,7 @@ def _camera(source: WorldWrench, clock, port: int, seed: int):
     def render() -> tuple[np.ndarray, float]:
         with source.lock:
             exposed = clock()
+            source.touch(exposed)
             source.sync(exposed, lead=CAMERA_SYNC_LAG_S)
             scene = world.scene()
         return render_frame(**scene, camera=cam, rng=rng)[0], exposed

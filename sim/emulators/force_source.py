@@ -77,6 +77,10 @@ class SpringWall:
         return (*f.tolist(), 0.0, 0.0, 0.0)
 
 
+IDLE_AFTER_S = 0.5
+"""The World's :meth:`WorldWrench.follow` thread stops advancing it this long after the last read, s."""
+
+
 class WorldWrench:
     """The simulated bench behind the emulated devices.
 
@@ -85,8 +89,9 @@ class WorldWrench:
     World (the force box here, the camera stream beside it) syncs it under :attr:`lock` before
     reading it. The wrench is the World force sensor's latest reading (planar fx, fy, fz and tz).
 
-    :meth:`follow` gives the World a thread of its own that keeps it in step with the clock; the
-    force box then streams the latest reading without advancing the World itself, so that a slow
+    :meth:`follow` gives the World a thread of its own that keeps it in step with the clock
+    while a device reads it (:meth:`touch`; idle otherwise, caught up on the next read); the force
+    box then streams the latest reading without advancing the World itself, so that a slow
     physics step shows as a lagging reading, not as a gap in the record stream, as on a real bench
     (a sensor streams whatever the mechanics do).
     """
@@ -100,6 +105,8 @@ class WorldWrench:
         self._last: Sequence[float] = (0.0,) * 6
         self._follower: threading.Thread | None = None
         self._stop = threading.Event()
+        self._wanted = threading.Event()
+        self._read_at = -math.inf
 
     def sync(self, t: float, lead: float = 0.0) -> None:
         """Bring the World to time ``t`` (s, the emulators' clock), its handle on the stage; with
@@ -120,8 +127,15 @@ class WorldWrench:
             self._last = (sample.fx, sample.fy, sample.fz, 0.0, 0.0, sample.tz)
         return self._last
 
+    def touch(self, t: float) -> None:
+        """A device reads the World at ``t`` (s, the emulators' clock): the :meth:`follow` thread
+        keeps it in step for ``IDLE_AFTER_S`` more."""
+        self._read_at = t
+        self._wanted.set()
+
     def wrench(self, t: float) -> Sequence[float]:
         if self._follower is not None:
+            self.touch(t)
             return self._last
         with self.lock:
             self.sync(t)
@@ -136,6 +150,10 @@ class WorldWrench:
 
         def run() -> None:
             while not self._stop.wait(period_s):
+                if clock() - self._read_at > IDLE_AFTER_S:  # nobody reads: no physics until someone does
+                    self._wanted.clear()
+                    self._wanted.wait(0.5)
+                    continue
                 with self.lock:
                     self.sync(clock())
                     self._read()
@@ -149,5 +167,6 @@ class WorldWrench:
     def close(self) -> None:
         """Stop the :meth:`follow` thread (if any)."""
         self._stop.set()
+        self._wanted.set()
         if self._follower is not None:
             self._follower.join(timeout=2.0)

@@ -152,6 +152,7 @@ class WorldVoltages:
         self.source = wrench_source
 
     def __call__(self, t: float) -> Sequence[float]:
+        self.source.touch(t)
         with self.source.lock:
             return self.source.world.strain_sensor.read().volts
 
