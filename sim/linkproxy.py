@@ -10,17 +10,22 @@ real single-path link; UDP datagrams keep their order too (Zenoh's UDP link does
 reordering), only losses are random. Runs in its own threads; ``stats`` counts what passed and what was dropped.
 
 ``python -m sim.linkproxy --proto tcp --listen 127.0.0.1:A --target 127.0.0.1:B --delay-ms 30
---jitter-ms 10 [--loss 0.02]`` runs one from the command line (SIGINT/SIGTERM stops it).
+--jitter-ms 10 [--loss 0.02] [--control]`` runs one from the command line, in a process of its
+own (SIGINT/SIGTERM stops it); with ``--control`` it takes the impairment commands on standard
+input (``CONTROL_HELP``). A link run beside a busy Python process (a master decoding its
+stream) shares that process's interpreter lock, and its delivery then waits on it.
 """
 from __future__ import annotations
 
 import argparse
 import heapq
 import json
+import math
 import random
 import selectors
 import signal
 import socket
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -267,6 +272,43 @@ class LinkProxy:
                         pass
 
 
+CONTROL_HELP = "loss FRACTION | delay MS | jitter MS | drop PATTERN COUNT | cut | restore | stats"
+"""The ``--control`` commands, one per line on standard input; each is answered with a JSON line."""
+
+
+def control(proxy: LinkProxy, line: str) -> dict:
+    """Apply one ``--control`` command to ``proxy``: the JSON-ready answer (``ok``, and ``error`` or
+    ``stats``)."""
+    words = line.split()
+    try:
+        if not words:
+            raise ValueError("empty command")
+        verb, args = words[0], words[1:]
+        if verb in ("loss", "delay", "jitter") and len(args) == 1:
+            value = float(args[0])
+            if not math.isfinite(value):
+                raise ValueError(f"{verb}: a finite number, got {args[0]}")
+            if verb == "loss":
+                if not 0.0 <= value < 1.0 or (value and proxy.proto != "udp"):
+                    raise ValueError(f"loss: a fraction in [0, 1), UDP only, got {args[0]}")
+                proxy.set_impairment(loss=value)
+            else:
+                delay = value / 1e3 if verb == "delay" else proxy.delay
+                jitter = value / 1e3 if verb == "jitter" else proxy.jitter
+                if not delay >= jitter >= 0.0:
+                    raise ValueError(f"{verb}: need delay >= jitter >= 0 ms, got {delay * 1e3:g}, {jitter * 1e3:g}")
+                proxy.set_impairment(delay=delay, jitter=jitter)
+        elif verb == "drop" and len(args) == 2:
+            proxy.drop_next(args[0].encode(), int(args[1]))
+        elif verb in ("cut", "restore") and not args:
+            (proxy.cut if verb == "cut" else proxy.restore)()
+        elif verb != "stats" or args:
+            raise ValueError(f"unknown command {line.strip()!r} (commands: {CONTROL_HELP})")
+    except ValueError as exc:
+        return {"control": line.strip(), "ok": False, "error": str(exc)}
+    return {"control": line.strip(), "ok": True, "stats": dict(proxy.stats.__dict__)}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m sim.linkproxy", description=__doc__.split("\n\n")[0])
     p.add_argument("--proto", choices=("tcp", "udp"), default="tcp")
@@ -275,9 +317,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--delay-ms", type=float, default=0.0)
     p.add_argument("--jitter-ms", type=float, default=0.0)
     p.add_argument("--loss", type=float, default=0.0)
+    p.add_argument("--seed", type=int, default=None, help="seed of the jitter and loss draws")
+    p.add_argument("--control", action="store_true",
+                   help=f"take commands on standard input ({CONTROL_HELP}); its end stops the proxy")
     a = p.parse_args(argv)
     try:
-        proxy = LinkProxy(a.listen, a.target, a.proto, a.delay_ms / 1e3, a.jitter_ms / 1e3, a.loss).start()
+        proxy = LinkProxy(a.listen, a.target, a.proto, a.delay_ms / 1e3, a.jitter_ms / 1e3, a.loss, seed=a.seed).start()
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", flush=True)
         return 2
@@ -285,6 +330,13 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     signal.signal(signal.SIGINT, lambda *_: done.set())
     print(json.dumps({"listen": "%s:%d" % proxy.address[:2], "target": a.target}), flush=True)
+    if a.control:
+        def serve() -> None:
+            for line in sys.stdin:
+                if line.strip():
+                    print(json.dumps(control(proxy, line)), flush=True)
+            done.set()  # whoever drove it has gone
+        threading.Thread(target=serve, name="linkproxy-control", daemon=True).start()
     done.wait()
     proxy.close()
     print(json.dumps(proxy.stats.__dict__), flush=True)

@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 import time
+from types import SimpleNamespace
 
 from shared.contract.keys import Keys
 from shared.contract.transport import TransportOptions, open_session
@@ -65,6 +66,54 @@ class SlaveProc:
 
     def __exit__(self, *exc):
         self.stop()
+
+
+class ProxyProc:
+    """``python -m sim.linkproxy --control`` from ``listen`` to ``target`` in a process of its own,
+    so that the link's timing does not wait on this (master) process's interpreter lock; its
+    impairment set on the way through its control commands."""
+
+    def __init__(self, listen: str, target: str, proto: str = "tcp", delay: float = 0.0, jitter: float = 0.0,
+                 seed: int | None = None):
+        cmd = [sys.executable, "-m", "sim.linkproxy", "--control", "--proto", proto, "--listen", listen,
+               "--target", target, "--delay-ms", str(delay * 1e3), "--jitter-ms", str(jitter * 1e3),
+               *(["--seed", str(seed)] if seed is not None else [])]
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True)
+        line = self.proc.stdout.readline()
+        if not line.startswith("{"):
+            raise RuntimeError(f"link proxy did not start: {line}{self.proc.stderr.read()[-2000:]}")
+
+    def command(self, line: str) -> dict:
+        """Send one control command; its answer (raises on a refused one)."""
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        answer = json.loads(self.proc.stdout.readline())
+        if not answer["ok"]:
+            raise ValueError(answer["error"])
+        return answer
+
+    def set_impairment(self, loss: float) -> None:
+        self.command(f"loss {loss!r}")
+
+    def drop_next(self, pattern: bytes, count: int) -> None:
+        self.command(f"drop {pattern.decode()} {count}")
+
+    @property
+    def stats(self) -> SimpleNamespace:
+        return SimpleNamespace(**self.command("stats")["stats"])
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.proc.poll() is None:
+            self.proc.stdin.close()  # the end of its commands stops it
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
 
 
 class RouterProc:

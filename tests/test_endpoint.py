@@ -7,7 +7,7 @@ import time
 import pytest
 
 from sim.linkproxy import LinkProxy
-from tests._teleop import SlaveProc, free_port, master, measured, stream, wait_for
+from tests._teleop import ProxyProc, SlaveProc, free_port, master, measured, stream, wait_for
 
 MM = 1e-3
 
@@ -166,7 +166,7 @@ def test_lost_lease_renewals_on_a_udp_link_do_not_run_the_lease_out():
     within a few round trips, so its 1 s lease never runs out and no target is refused."""
     port, pport = free_port(2), free_port(2)
     with SlaveProc(f"udp/127.0.0.1:{port}") as slave, \
-            LinkProxy(f"127.0.0.1:{pport}", f"127.0.0.1:{port}", "udp", delay=0.03, jitter=0.01, seed=5) as proxy:
+            ProxyProc(f"127.0.0.1:{pport}", f"127.0.0.1:{port}", "udp", delay=0.03, jitter=0.01, seed=5) as proxy:
         session, link = master(f"udp/127.0.0.1:{pport}", wait=15.0)
         try:
             assert link.wait_command_acked(link.send_command("enable"), 5.0)
@@ -189,7 +189,7 @@ def test_session_works_through_30ms_jittery_lossy_link_stale_rejected_limits_hol
     pport = free_port(2 if proto == "udp" else 1)
     loss = 0.02 if proto == "udp" else 0.0
     with SlaveProc(f"{proto}/127.0.0.1:{port}") as slave, \
-            LinkProxy(f"127.0.0.1:{pport}", f"127.0.0.1:{port}", proto, delay=0.03, jitter=0.01, seed=3) as proxy:
+            ProxyProc(f"127.0.0.1:{pport}", f"127.0.0.1:{port}", proto, delay=0.03, jitter=0.01, seed=3) as proxy:
         session, link = master(f"{proto}/127.0.0.1:{pport}", wait=15.0)
         samples = []
         link.on_message = lambda ch, t, p: samples.append(json.loads(p)) if ch == "slave/measured" else None
@@ -210,7 +210,7 @@ def test_session_works_through_30ms_jittery_lossy_link_stale_rejected_limits_hol
             before = m["rejected"]
             stream(link, 0.5, "handle", lambda t: 25.0 * MM if int(t * 200) % 2 else 20.9 * MM)
             m = measured(link)
-            assert m["faults"] == [] and m["rejected"] - before >= 20
+            assert m["faults"] == [] and m["rejected"] - before >= 20, [e for e in link.events if e["kind"] != "mode"]
             assert m["handle_setpoint"] == pytest.approx(20.9 * MM, abs=0.3 * MM)
             assert 0.0 <= max(s["handle_setpoint"] for s in samples) <= 21.0 * MM + 1e-9
             pts = [(s["stamp"], s["handle_setpoint"]) for s in samples[::50]]  # ~0.1 s apart
