@@ -1,6 +1,7 @@
 """Helpers for the teleoperation tests: a ``catheter-slave --sim`` process, master sessions."""
 from __future__ import annotations
 
+import gc
 import json
 import signal
 import socket
@@ -146,8 +147,15 @@ class RouterProc:
 
 def master(endpoint: str, tls=None, wait: float = 10.0, keys: Keys = Keys(), mode: str = "peer", user=None,
            password=None, acl=None, **link_kw):
-    """(session, MasterLink) connected to ``endpoint``; waits for the slave's liveliness."""
+    """(session, MasterLink) connected to ``endpoint``; waits for the slave's liveliness.
+
+    This test process carries the heap of every test before it: a full collection of it on
+    the sending thread would stall the master's stream past the slave's 0.1 s watchdog, which
+    a console process (its own small heap) does not do. So what exists now is collected and
+    frozen out of the collector first (``gc.freeze``)."""
     from master.link import MasterLink
+    gc.collect()
+    gc.freeze()
     session = open_session(TransportOptions(mode=mode, connect=(endpoint,), tls=tls, user=user, password=password,
                                             acl=acl))
     link = MasterLink(session, keys, **link_kw)

@@ -145,11 +145,14 @@ def start_bench(args, link_dir: Path, control: bool = False) -> tuple[subprocess
     return bench, json.loads(line)
 
 
-HARDWARE_LIMITS = {"limits.force_sensor_timeout": 0.15, "limits.camera_timeout": 0.5}
-"""Device staleness limits of the hardware demo (s): three processes on one (shared) machine
-share its cores with the emulated devices, whose force records and frames then arrive with
-scheduling gaps a real Net F/T box and camera do not have; the slave's defaults (0.05 s,
-0.25 s) stay as they are for real hardware."""
+HARDWARE_LIMITS = {"limits.force_sensor_timeout": 0.15, "limits.camera_timeout": 0.5,
+                   "limits.watchdog_timeout": 0.25}
+"""Staleness limits of the hardware demo (s): three processes on one (shared) machine share its
+cores with the emulated devices, whose force records and frames then arrive with scheduling
+gaps a real Net F/T box and camera do not have, and with the console, whose targets then
+arrive with gaps a console on its own machine does not leave (0.11 s measured once in a CI
+run); the slave's defaults (0.05 s, 0.25 s, and the 0.1 s watchdog) stay as they are for real
+hardware."""
 STAGE_TIMEOUT_S = 1.0
 """The hardware demo's stage reply timeout (s; the driver's default 0.5 s), for the same reason."""
 
