@@ -58,17 +58,24 @@ class _Item:
     epoch: int = field(compare=False, default=0)
 
 
+def _check_impairment(proto: str, delay: float, jitter: float, loss: float) -> None:
+    """ValueError unless delay ≥ jitter ≥ 0 s, loss in [0, 1), and loss only on UDP."""
+    if not all(math.isfinite(v) for v in (delay, jitter, loss)):
+        raise ValueError(f"delay, jitter, loss: finite numbers, got {delay}, {jitter}, {loss}")
+    if delay < 0 or jitter < 0 or jitter > delay:
+        raise ValueError(f"delay/jitter: need delay >= jitter >= 0 s, got {delay}, {jitter}")
+    if not 0.0 <= loss < 1.0:
+        raise ValueError(f"loss: a fraction in [0, 1), got {loss}")
+    if loss and proto == "tcp":
+        raise ValueError("loss: UDP only (TCP retransmits; cut() the link instead)")
+
+
 class LinkProxy:
     def __init__(self, listen: str, target: str, proto: str = "tcp", delay: float = 0.0, jitter: float = 0.0,
                  loss: float = 0.0, seed: int | None = None) -> None:
         if proto not in ("tcp", "udp"):
             raise ValueError(f"proto: 'tcp' or 'udp', got {proto!r}")
-        if delay < 0 or jitter < 0 or jitter > delay:
-            raise ValueError(f"delay/jitter: need delay >= jitter >= 0 s, got {delay}, {jitter}")
-        if not 0.0 <= loss < 1.0:
-            raise ValueError(f"loss: a fraction in [0, 1), got {loss}")
-        if loss and proto == "tcp":
-            raise ValueError("loss: only for UDP (TCP retransmits; cut() the link instead)")
+        _check_impairment(proto, delay, jitter, loss)
         self.listen, self.target, self.proto = _addr(listen), _addr(target), proto
         self.delay, self.jitter, self.loss = delay, jitter, loss
         self._rng = random.Random(seed)
@@ -134,12 +141,13 @@ class LinkProxy:
             self._drop_pattern, self._drop_left = bytes(pattern), int(count)
 
     def set_impairment(self, delay: float | None = None, jitter: float | None = None, loss: float | None = None) -> None:
-        if delay is not None:
-            self.delay = delay
-        if jitter is not None:
-            self.jitter = jitter
-        if loss is not None:
-            self.loss = loss
+        """Change the delay (s), jitter (s) or loss share on the way; ValueError (nothing changed)
+        on values the constructor would refuse."""
+        delay = self.delay if delay is None else delay
+        jitter = self.jitter if jitter is None else jitter
+        loss = self.loss if loss is None else loss
+        _check_impairment(self.proto, delay, jitter, loss)
+        self.delay, self.jitter, self.loss = delay, jitter, loss
 
     def close(self) -> None:
         self._stop.set()
@@ -286,18 +294,7 @@ def control(proxy: LinkProxy, line: str) -> dict:
         verb, args = words[0], words[1:]
         if verb in ("loss", "delay", "jitter") and len(args) == 1:
             value = float(args[0])
-            if not math.isfinite(value):
-                raise ValueError(f"{verb}: a finite number, got {args[0]}")
-            if verb == "loss":
-                if not 0.0 <= value < 1.0 or (value and proxy.proto != "udp"):
-                    raise ValueError(f"loss: a fraction in [0, 1), UDP only, got {args[0]}")
-                proxy.set_impairment(loss=value)
-            else:
-                delay = value / 1e3 if verb == "delay" else proxy.delay
-                jitter = value / 1e3 if verb == "jitter" else proxy.jitter
-                if not delay >= jitter >= 0.0:
-                    raise ValueError(f"{verb}: need delay >= jitter >= 0 ms, got {delay * 1e3:g}, {jitter * 1e3:g}")
-                proxy.set_impairment(delay=delay, jitter=jitter)
+            proxy.set_impairment(**{verb: value if verb == "loss" else value / 1e3})  # delay, jitter in ms
         elif verb == "drop" and len(args) == 2:
             proxy.drop_next(args[0].encode(), int(args[1]))
         elif verb in ("cut", "restore") and not args:

@@ -16,6 +16,7 @@ from _teleop import free_port, master, stream, wait_for
 from sim.commands.demo import HARDWARE_LIMITS, STAGE_TIMEOUT_S, hardware_slave_command, start_bench, stop_process
 from sim.commands.demo import METRIC_KEYS
 
+
 def _refusals(log) -> list[str]:
     """The slave's fault and rejection events in a demo's log (what a failed check reports)."""
     from shared.mcaplog import iter_log
