@@ -26,8 +26,14 @@ Prints one JSON object:
      "work_p99_us", "work_p50_us",      # the slave's own work per tick: core.tick
      "work_over_period",                # ticks whose core.tick alone took longer than a period
      "tick_work_p99_us",                # the whole tick, the simulator's integration included
+     "steal_ms",                        # CPU time the hypervisor took from this machine meanwhile
      "frame_worker", "realtime", "load_processes", "hardware", "devices_realtime", "faults",
      "mode", "contact", "force_estimate_gf"}     # the slave's state at the end
+
+A skipped tick is the loop's, whatever took the time. On a virtual machine the hypervisor
+takes the CPU at times (``steal_ms``, from ``/proc/stat``, counted in 10 ms ticks): ``--bare``
+shows what that does to an empty tick, and it shows in a thread's CPU time as well, so no
+per-tick figure tells it from work.
 
 Run: ``python bench/loop.py --json [--duration 10] [--rate 500] [--realtime] [--load 2]
 [--worker process|thread|inline] [--bare]``.
@@ -120,7 +126,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"bench/loop: --realtime: {problem}", file=sys.stderr, flush=True)
         print(f"bench/loop: running {args.duration} s at {args.rate} Hz, {load} CPU-bound processes beside it, "
               f"load average {os.getloadavg()[0]:.2f}", file=sys.stderr, flush=True)
+        steal0 = _steal_s()
         stats = loop.run(duration=args.duration)
+        steal1 = _steal_s()
     finally:
         for h in hogs:
             h.kill()
@@ -139,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     # a skipped deadline is the whole tick's (the simulated bench's integration runs in it too,
     # in process) or the machine's; this counts the ticks the slave's own work alone overran
     out["work_over_period"] = int(np.count_nonzero(ct > 1e6 / args.rate))
+    out["steal_ms"] = _steal_ms(steal0, steal1)
     out["duration_s"] = args.duration
     out["frame_worker"] = args.worker
     out["realtime"] = rt.to_dict() if rt is not None else None
@@ -216,6 +225,21 @@ def _set_policy(policy: str, priority: int) -> bool:
         return False
 
 
+def _steal_s() -> float | None:
+    """CPU time the hypervisor has stolen from this machine since boot, s (all CPUs, from the
+    ``steal`` column of ``/proc/stat``); None where the system does not say."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def _steal_ms(before: float | None, after: float | None) -> float | None:
+    return None if before is None or after is None else (after - before) * 1e3
+
+
 def _bare(args, load: int) -> int:
     """A RateLoop with an empty tick, under the same scheduling and load."""
     loop = RateLoop(args.rate, lambda now: None, spin=0.0001)
@@ -225,14 +249,17 @@ def _bare(args, load: int) -> int:
         if args.realtime:
             from slave.realtime import make_realtime
             rt = make_realtime()
+        steal0 = _steal_s()
         stats = loop.run(duration=args.duration)
+        steal1 = _steal_s()
     finally:
         for h in hogs:
             h.kill()
             h.wait()
     out = stats.to_dict()
     out.update(duration_s=args.duration, frame_worker=None, bare=True, load_processes=load,
-               realtime=rt.to_dict() if rt is not None else None, load_average_1min=os.getloadavg()[0])
+               realtime=rt.to_dict() if rt is not None else None, load_average_1min=os.getloadavg()[0],
+               steal_ms=_steal_ms(steal0, steal1))
     _bench.emit(out, args.json)
     return 0
 
