@@ -16,9 +16,10 @@ the camera as an MJPEG stream, its tissue beating) runs in its own process and t
 runs on its real drivers (``catheter-slave run``'s, the camera opened in the vision worker
 process), with the hardware demo's staleness limits; the tick is ``core.tick`` alone. With
 ``--realtime`` the emulated bench runs under SCHED_RR at ``BENCH_PRIORITY``, below the control
-thread: real devices do not share the slave's CPUs, and an emulator starved by the CPU-bound
-neighbours would show up as a lost device (a fault, then a loop that only holds), not as loop
-timing.
+thread, and on a CPU of its own, the slave's threads on the others (``cpus_pinned``): real
+devices do not share the slave's CPUs. An emulator starved by the CPU-bound neighbours would
+show up as a lost device (a fault, then a loop that only holds), and one sharing the control
+thread's CPU as stalls that no slave on hardware has.
 Prints one JSON object:
 
     {"rate_hz", "duration_s", "ticks", "overruns", "overrun_share", "skipped",
@@ -27,7 +28,7 @@ Prints one JSON object:
      "work_over_period",                # ticks whose core.tick alone took longer than a period
      "tick_work_p99_us",                # the whole tick, the simulator's integration included
      "steal_ms",                        # CPU time the hypervisor took from this machine meanwhile
-     "frame_worker", "realtime", "load_processes", "hardware", "devices_realtime", "faults",
+     "frame_worker", "realtime", "load_processes", "hardware", "devices_realtime", "cpus_pinned", "faults",
      "mode", "contact", "force_estimate_gf"}     # the slave's state at the end
 
 A skipped tick is the loop's, whatever took the time. On a virtual machine the hypervisor
@@ -84,9 +85,12 @@ def main(argv: list[str] | None = None) -> int:
         return _bare(args, load)
     world = bench = None
     devices_rr = None
+    pinned = None
     if args.hardware:
         bench, core = _hardware_slave(args)
         devices_rr = os.sched_getscheduler(bench.pid) == os.SCHED_RR  # the emulated bench's policy
+        if args.realtime:
+            pinned = _pin_apart(bench.pid)
     else:
         world, cfg = moving_wall_bench(freq_hz=0.37, amplitude=0.005, wall_y=0.026)
         world.force_sensor.bias()
@@ -154,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     out["load_processes"] = load
     out["hardware"] = bool(args.hardware)
     out["devices_realtime"] = devices_rr
+    out["cpus_pinned"] = pinned
     out["load_average_1min"] = os.getloadavg()[0]
     st = core.state
     out["faults"] = list(st.faults) if st is not None else []
@@ -214,6 +219,25 @@ def _hardware_slave(args):
 BENCH_PRIORITY = 40
 """SCHED_RR priority of the emulated bench with ``--hardware --realtime`` (below the control
 thread's ``slave.realtime.DEFAULT_PRIORITY``)."""
+
+
+def _pin_apart(bench_pid: int) -> dict | None:
+    """Give the emulated bench's process the last CPU and this process's threads the others,
+    as real devices have processors of their own; {"bench": [...], "slave": [...]}, or None
+    where the system cannot (one CPU, no affinity calls). The worker processes stay where they
+    are, and so do the CPU-bound neighbours."""
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if len(cpus) < 2:
+        return None
+    bench_cpus, slave_cpus = {cpus[-1]}, set(cpus[:-1])
+    try:
+        for pid, mask in ((bench_pid, bench_cpus), (os.getpid(), slave_cpus)):
+            for tid in os.listdir(f"/proc/{pid}/task"):
+                os.sched_setaffinity(int(tid), mask)
+    except OSError as exc:
+        print(f"bench/loop: --hardware: could not pin the bench and the slave apart: {exc}", file=sys.stderr, flush=True)
+        return None
+    return {"bench": sorted(bench_cpus), "slave": sorted(slave_cpus)}
 
 
 def _set_policy(policy: str, priority: int) -> bool:
