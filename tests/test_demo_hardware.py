@@ -15,6 +15,7 @@ import pytest
 from _teleop import free_port, master, stream, wait_for
 from sim.commands.demo import HARDWARE_LIMITS, STAGE_TIMEOUT_S, hardware_slave_command, start_bench, stop_process
 from sim.commands.demo import METRIC_KEYS
+from sim.tissue import RespirationHeartbeat
 
 
 def _refusals(log) -> list[str]:
@@ -44,7 +45,10 @@ def test_hardware_demo_completes_with_the_in_process_metrics_keys(tmp_path):
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert set(METRIC_KEYS) <= set(result) and result["hardware"] is True
     assert result["faults"] == [] and result["rejected"] == 0, _refusals(log)
-    assert result["freq_est_hz"] == pytest.approx(1.2, rel=0.03)
+    # the estimate is the mean over the window's last quarter (under 2 s), in which the breath's
+    # sinus arrhythmia holds the true rate anywhere within 1.2 Hz ± its depth: 3 % of such a rate
+    rsa_hz = RespirationHeartbeat(heart_hz=1.2).to_spec()["rsa_depth_hz"]
+    assert abs(result["freq_est_hz"] - 1.2) <= rsa_hz + 0.03 * (1.2 + rsa_hz)
     assert result["in_band_frac"] > 0.8 and 10.0 < result["max_force_gf"] < 45.0
     assert result["force_est_rmse_gf"] is not None and result["force_est_rmse_gf"] < 4.5
     assert result["fti_ratio"] > 1.5
