@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
 
     loop = RateLoop(args.rate, tick_world, spin=0.0001)
     sys.setswitchinterval(1e-4)  # the worker thread hands the GIL back to the loop quickly
-    hogs = [subprocess.Popen([sys.executable, "-c", BURN]) for _ in range(load)]
+    hogs = _start_hogs(load)
     rt = None
     try:
         if args.realtime:
@@ -130,13 +130,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"bench/loop: --realtime: {problem}", file=sys.stderr, flush=True)
         print(f"bench/loop: running {args.duration} s at {args.rate} Hz, {load} CPU-bound processes beside it, "
               f"load average {os.getloadavg()[0]:.2f}", file=sys.stderr, flush=True)
-        steal0 = _steal_s()
-        stats = loop.run(duration=args.duration)
-        steal1 = _steal_s()
+        stats, steal_ms = _run_counting_steal(loop, args.duration)
     finally:
-        for h in hogs:
-            h.kill()
-            h.wait()
+        _stop_hogs(hogs)
         core.close()
         if bench is not None:
             for dev in (core.actuator, core.tracker, core.force_sensor):
@@ -151,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     # a skipped deadline is the whole tick's (the simulated bench's integration runs in it too,
     # in process) or the machine's; this counts the ticks the slave's own work alone overran
     out["work_over_period"] = int(np.count_nonzero(ct > 1e6 / args.rate))
-    out["steal_ms"] = _steal_ms(steal0, steal1)
+    out["steal_ms"] = steal_ms
     out["duration_s"] = args.duration
     out["frame_worker"] = args.worker
     out["realtime"] = rt.to_dict() if rt is not None else None
@@ -260,30 +256,41 @@ def _steal_s() -> float | None:
         return None
 
 
-def _steal_ms(before: float | None, after: float | None) -> float | None:
-    return None if before is None or after is None else (after - before) * 1e3
+def _run_counting_steal(loop: RateLoop, duration: float):
+    """``loop.run(duration)``: (its LoopStats, the CPU time the hypervisor took meanwhile in ms, or None)."""
+    before = _steal_s()
+    stats = loop.run(duration=duration)
+    after = _steal_s()
+    return stats, None if before is None or after is None else (after - before) * 1e3
+
+
+def _start_hogs(n: int) -> list[subprocess.Popen]:
+    """``n`` CPU-bound neighbour processes."""
+    return [subprocess.Popen([sys.executable, "-c", BURN]) for _ in range(n)]
+
+
+def _stop_hogs(hogs: list[subprocess.Popen]) -> None:
+    for h in hogs:
+        h.kill()
+        h.wait()
 
 
 def _bare(args, load: int) -> int:
     """A RateLoop with an empty tick, under the same scheduling and load."""
     loop = RateLoop(args.rate, lambda now: None, spin=0.0001)
-    hogs = [subprocess.Popen([sys.executable, "-c", BURN]) for _ in range(load)]
+    hogs = _start_hogs(load)
     rt = None
     try:
         if args.realtime:
             from slave.realtime import make_realtime
             rt = make_realtime()
-        steal0 = _steal_s()
-        stats = loop.run(duration=args.duration)
-        steal1 = _steal_s()
+        stats, steal_ms = _run_counting_steal(loop, args.duration)
     finally:
-        for h in hogs:
-            h.kill()
-            h.wait()
+        _stop_hogs(hogs)
     out = stats.to_dict()
     out.update(duration_s=args.duration, frame_worker=None, bare=True, load_processes=load,
                realtime=rt.to_dict() if rt is not None else None, load_average_1min=os.getloadavg()[0],
-               steal_ms=_steal_ms(steal0, steal1))
+               steal_ms=steal_ms)
     _bench.emit(out, args.json)
     return 0
 
